@@ -1,0 +1,1 @@
+"""The identified LPV model as data (paper Sec. IV, eq. (13))."""
