@@ -1,0 +1,397 @@
+r"""Generic learning driver: trial → error → update, with the safety and durability rules R9/R10.
+
+One *trial* applies the current correction :math:`u^j` (per axis, lifted, [rad]) through
+``trial_fn`` — a nominal simulation, a perturbed one or the real arm — and receives the measured
+lifted outputs :math:`\hat y^j` (window :math:`y_1..y_N`, see :mod:`softarm.ilc.lifted`). The
+error is :math:`e^j = y_{SP} - \hat y^j` and the next correction is
+``clip(solver.update(u^j, e^j), -bound, bound)``.
+
+Rules
+-----
+* The certificate (:mod:`softarm.ilc.certificate`) must pass (ρ < 1 on every plant) before the
+  first trial, unless ``override_certificate=True``; otherwise :class:`CertificateError`.
+* A trial with ``valid=False``, non-finite unmasked outputs or more than
+  ``max_masked_fraction`` masked samples is skipped: no update, counted, the same correction is
+  retried. Masked samples (``mask`` False) carry no learning signal (their error is set to 0) and
+  are excluded from the metrics.
+* Divergence guard: if the error norm grows by more than ``growth_limit`` (10 %) in
+  ``growth_patience`` (2) consecutive valid trials, the next correction is the best one so far and
+  :math:`W_{\Delta u}` is multiplied by ``du_scale_factor`` (solvers refactored).
+* After every trial the learning state is written atomically to ``states/trial_NNNNN.json`` and a
+  line with its checksum is appended to ``manifest.jsonl``. ``resume=True`` restarts from the
+  state of the last complete manifest line: a trial killed before its line was written is run
+  again, a completed one never.
+"""
+
+from __future__ import annotations
+
+import shutil
+from collections.abc import Callable, Mapping
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from softarm.ilc.certificate import Certificate, CertificateError
+from softarm.ilc.norm_optimal import ILCSolver
+from softarm.ilc.storage import (
+    StorageError,
+    append_record,
+    atomic_write_json,
+    dumps,
+    read_json,
+    read_records,
+    sha256,
+    truncate_fragment,
+)
+
+FloatArray = npt.NDArray[np.float64]
+MANIFEST = "manifest.jsonl"
+STATES = "states"
+RUN_INFO = "driver.json"
+
+
+class RunDirectoryExists(FileExistsError):
+    """The run directory already holds a learning run and neither resume nor force was given."""
+
+
+class LearningAborted(RuntimeError):
+    """Too many consecutive bad trials; the state up to the last trial is saved."""
+
+
+@dataclass(frozen=True)
+class TrialOutcome:
+    """Result of one trial as seen by the learning.
+
+    Attributes
+    ----------
+    outputs : mapping axis -> ndarray
+        Measured lifted outputs [rad] on the learning grid (length N per axis).
+    valid : bool
+        False for a trial that must not drive learning (protective stop, dropout, ...).
+    mask : mapping axis -> bool ndarray, optional
+        True where a sample is usable (False e.g. in saturation or a motion-capture dropout).
+    info : mapping
+        JSON-serialisable notes stored in the manifest (e.g. the reason for ``valid=False``).
+    """
+
+    outputs: Mapping[str, npt.ArrayLike]
+    valid: bool = True
+    mask: Mapping[str, npt.ArrayLike] | None = None
+    info: Mapping[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class AxisProblem:
+    """Learning problem of one axis: lifted reference :math:`y_{SP}` [rad] and its solver."""
+
+    reference: FloatArray
+    solver: ILCSolver
+
+
+@dataclass(frozen=True)
+class DriverConfig:
+    r"""Driver settings (all validated on construction).
+
+    Attributes
+    ----------
+    n_trials : int
+        Trials to run in total (including skipped ones).
+    correction_bound : float
+        Clamp of every correction sample, :math:`|u_k| \le` bound [rad].
+    growth_limit : float
+        Factor counted as growth of the error norm (1.10 = +10 %).
+    growth_patience : int
+        Consecutive growths that trigger a revert.
+    du_scale_factor : float
+        Factor (> 1) applied to :math:`W_{\Delta u}` on a revert.
+    max_masked_fraction : float
+        Fraction of masked samples above which a trial is treated as invalid.
+    max_consecutive_invalid : int
+        Consecutive bad trials after which :class:`LearningAborted` is raised.
+    """
+
+    n_trials: int
+    correction_bound: float = float(np.radians(30.0))
+    growth_limit: float = 1.10
+    growth_patience: int = 2
+    du_scale_factor: float = 4.0
+    max_masked_fraction: float = 0.2
+    max_consecutive_invalid: int = 5
+
+    def __post_init__(self) -> None:
+        checks = {
+            "n_trials": self.n_trials >= 1,
+            "correction_bound": self.correction_bound > 0,
+            "growth_limit": self.growth_limit >= 1.0,
+            "growth_patience": self.growth_patience >= 1,
+            "du_scale_factor": self.du_scale_factor > 1.0,
+            "max_masked_fraction": 0.0 <= self.max_masked_fraction < 1.0,
+            "max_consecutive_invalid": self.max_consecutive_invalid >= 1,
+        }
+        for name, ok in checks.items():
+            if not ok:
+                raise ValueError(f"DriverConfig.{name} out of range: {getattr(self, name)!r}")
+
+
+@dataclass
+class LearningState:
+    """Everything needed to continue learning; saved after every trial."""
+
+    trial: int
+    correction: dict[str, list[float]]
+    best_correction: dict[str, list[float]]
+    best_norm: float | None = None
+    best_trial: int | None = None
+    du_scale: float = 1.0
+    growth_count: int = 0
+    last_norm: float | None = None
+    n_invalid: int = 0
+    consecutive_invalid: int = 0
+    n_reverts: int = 0
+    history: list[dict[str, Any]] = field(default_factory=list)
+
+    def correction_arrays(self) -> dict[str, FloatArray]:
+        """Current correction as arrays."""
+        return {k: np.asarray(v, dtype=float) for k, v in self.correction.items()}
+
+
+TrialFn = Callable[[dict[str, FloatArray]], TrialOutcome]
+
+
+class LearningDriver:
+    """Run norm-optimal learning trials durably.
+
+    Parameters
+    ----------
+    axes : mapping axis -> AxisProblem
+        Independent per-axis problems (α and β are decoupled).
+    trial_fn : callable
+        ``trial_fn(correction) -> TrialOutcome`` with ``correction[axis]`` the lifted correction.
+    run_dir : path
+        Directory for ``driver.json``, ``manifest.jsonl`` and ``states/``.
+    config : DriverConfig
+        Settings.
+    certificate : Certificate or mapping axis -> Certificate or None
+        Certificate(s) checked before learning; None requires ``override_certificate``.
+    override_certificate : bool
+        Learn even if the certificate fails or is missing (recorded in ``driver.json``).
+    resume : bool
+        Continue from the last complete manifest line.
+    force : bool
+        Discard an existing run in ``run_dir`` (only the driver's own files).
+    initial_correction : mapping axis -> ndarray, optional
+        Warm start :math:`u^0` (default zero).
+    """
+
+    def __init__(
+        self,
+        axes: Mapping[str, AxisProblem],
+        trial_fn: TrialFn,
+        run_dir: str | Path,
+        config: DriverConfig,
+        certificate: Certificate | Mapping[str, Certificate] | None,
+        *,
+        override_certificate: bool = False,
+        resume: bool = False,
+        force: bool = False,
+        initial_correction: Mapping[str, npt.ArrayLike] | None = None,
+    ) -> None:
+        if not axes:
+            raise ValueError("at least one axis is required")
+        self._axes = dict(axes)
+        self._base = {k: p.solver for k, p in self._axes.items()}
+        self._solvers = dict(self._base)
+        for k, p in self._axes.items():
+            if np.asarray(p.reference).shape != (p.solver.n,):
+                raise ValueError(f"reference of axis {k!r} must have length {p.solver.n}")
+        self._trial_fn = trial_fn
+        self._dir = Path(run_dir)
+        self._cfg = config
+        self._check_certificate(certificate, override_certificate)
+        self._info = self._run_info(override_certificate)
+        self.state = self._open(resume, force, initial_correction)
+        self._refactor()
+
+    # -- setup ---------------------------------------------------------------------------------
+    def _check_certificate(
+        self, cert: Certificate | Mapping[str, Certificate] | None, override: bool
+    ) -> None:
+        self._cert_summary: dict[str, Any] | None = None
+        if cert is None:
+            if not override:
+                raise CertificateError("no certificate given; pass one or override_certificate")
+            return
+        certs = {"all": cert} if isinstance(cert, Certificate) else dict(cert)
+        self._cert_summary = {k: c.summary() for k, c in certs.items()}
+        if not override:
+            for c in certs.values():
+                c.require()
+
+    def _run_info(self, override: bool) -> dict[str, Any]:
+        return {
+            "axes": {
+                k: {
+                    "n": p.solver.n,
+                    "reference_sha256": sha256(dumps(list(map(float, p.reference)))),
+                }
+                for k, p in self._axes.items()
+            },
+            "config": asdict(self._cfg),
+            "certificate": self._cert_summary,
+            "override_certificate": override,
+        }
+
+    def _open(
+        self, resume: bool, force: bool, init: Mapping[str, npt.ArrayLike] | None
+    ) -> LearningState:
+        manifest = self._dir / MANIFEST
+        exists = manifest.exists() or (self._dir / RUN_INFO).exists()
+        if exists and resume:
+            return self._restore()
+        if exists and not force:
+            raise RunDirectoryExists(
+                f"{self._dir} already holds a learning run; use resume or force"
+            )
+        if exists:
+            for name in (MANIFEST, RUN_INFO):
+                (self._dir / name).unlink(missing_ok=True)
+            shutil.rmtree(self._dir / STATES, ignore_errors=True)
+        self._dir.mkdir(parents=True, exist_ok=True)
+        atomic_write_json(self._dir / RUN_INFO, self._info)
+        u0: dict[str, list[float]] = {}
+        for k, p in self._axes.items():
+            v = np.zeros(p.solver.n) if init is None else np.asarray(init[k], dtype=float)
+            if v.shape != (p.solver.n,) or not np.all(np.isfinite(v)):
+                raise ValueError(
+                    f"initial correction of axis {k!r} must be finite, length {p.solver.n}"
+                )
+            u0[k] = self._clamp(v).tolist()
+        return LearningState(0, u0, {k: list(v) for k, v in u0.items()})
+
+    def _restore(self) -> LearningState:
+        saved = read_json(self._dir / RUN_INFO)
+        if saved["axes"] != self._info["axes"]:
+            raise StorageError(f"{self._dir}: axes or references differ from the saved run")
+        truncate_fragment(self._dir / MANIFEST)
+        records = read_records(self._dir / MANIFEST)
+        for i, rec in enumerate(records):
+            if rec.get("trial") != i + 1:
+                raise StorageError(
+                    f"{self._dir / MANIFEST}: line {i + 1} has trial {rec.get('trial')}"
+                )
+        if not records:
+            atomic_write_json(self._dir / RUN_INFO, self._info)
+            init = {k: np.zeros(p.solver.n) for k, p in self._axes.items()}
+            u0 = {k: self._clamp(v).tolist() for k, v in init.items()}
+            return LearningState(0, u0, {k: list(v) for k, v in u0.items()})
+        last = records[-1]
+        data = read_json(self._dir / last["state"], expect_sha256=last["sha256"])
+        return LearningState(**data)
+
+    def _refactor(self) -> None:
+        r"""Solvers for the current :math:`W_{\Delta u}` scale (always from the base weights)."""
+        s = self.state.du_scale
+        self._solvers = {
+            k: b if s == 1.0 else b.with_weights(b.weights.with_du_scale(s))
+            for k, b in self._base.items()
+        }
+
+    def _clamp(self, u: FloatArray) -> FloatArray:
+        b = self._cfg.correction_bound
+        return np.clip(u, -b, b)
+
+    # -- one trial -----------------------------------------------------------------------------
+    def _errors(self, out: TrialOutcome) -> tuple[dict[str, FloatArray], dict[str, Any]] | str:
+        """Per-axis lifted errors (masked samples zeroed) and metrics, or a skip reason."""
+        if not out.valid:
+            return "trial reported invalid"
+        errors: dict[str, FloatArray] = {}
+        metrics: dict[str, Any] = {}
+        for k, p in self._axes.items():
+            if k not in out.outputs:
+                return f"no output for axis {k}"
+            y = np.asarray(out.outputs[k], dtype=float)
+            if y.shape != (p.solver.n,):
+                return f"output of axis {k} has shape {y.shape}, expected ({p.solver.n},)"
+            ok = np.ones(y.shape, bool)
+            if out.mask is not None and k in out.mask:
+                ok = np.asarray(out.mask[k], dtype=bool).reshape(y.shape)
+            frac = 1.0 - float(ok.mean())
+            if frac > self._cfg.max_masked_fraction:
+                return f"axis {k}: {frac:.0%} of samples masked"
+            if not np.all(np.isfinite(y[ok])):
+                return f"axis {k}: non-finite unmasked output"
+            e = np.where(ok, p.reference - np.where(ok, y, 0.0), 0.0)
+            errors[k] = e
+            e_deg = np.degrees(e[ok])
+            metrics[k] = {
+                "rms_deg": float(np.sqrt(np.mean(e_deg**2))),
+                "max_deg": float(np.max(np.abs(e_deg))),
+                "masked_fraction": frac,
+            }
+        return errors, metrics
+
+    def step(self) -> dict[str, Any]:
+        """Run one trial, update, save; returns the trial's manifest record."""
+        st = self.state
+        u = st.correction_arrays()
+        outcome = self._trial_fn({k: v.copy() for k, v in u.items()})
+        res = self._errors(outcome)
+        rec: dict[str, Any] = {"trial": st.trial + 1, "du_scale": st.du_scale}
+        if isinstance(res, str):
+            st.n_invalid += 1
+            st.consecutive_invalid += 1
+            rec |= {"valid": False, "action": "skip", "reason": res}
+        else:
+            errors, metrics = res
+            st.consecutive_invalid = 0
+            norm = float(np.sqrt(sum(float(e @ e) for e in errors.values())))
+            rec |= {"valid": True, "error_norm": norm, "axes": metrics}
+            if st.best_norm is None or norm < st.best_norm:
+                st.best_norm, st.best_trial = norm, st.trial + 1
+                st.best_correction = {k: v.tolist() for k, v in u.items()}
+            grew = st.last_norm is not None and norm > self._cfg.growth_limit * st.last_norm
+            st.growth_count = st.growth_count + 1 if grew else 0
+            st.last_norm = norm
+            if st.growth_count >= self._cfg.growth_patience:
+                st.correction = {k: list(v) for k, v in st.best_correction.items()}
+                st.du_scale *= self._cfg.du_scale_factor
+                st.growth_count, st.last_norm = 0, None
+                st.n_reverts += 1
+                self._refactor()
+                rec["action"] = "revert"
+            else:
+                nxt = {k: self._clamp(self._solvers[k].update(u[k], errors[k])) for k in u}
+                rec["clamped"] = int(
+                    sum(np.sum(np.abs(v) >= self._cfg.correction_bound) for v in nxt.values())
+                )
+                st.correction = {k: v.tolist() for k, v in nxt.items()}
+                rec["action"] = "update"
+        rec["info"] = dict(outcome.info)
+        st.trial += 1
+        st.history.append(rec)
+        name = f"{STATES}/trial_{st.trial:05d}.json"
+        digest = atomic_write_json(self._dir / name, asdict(st))
+        append_record(self._dir / MANIFEST, {**rec, "state": name, "sha256": digest})
+        if st.consecutive_invalid >= self._cfg.max_consecutive_invalid:
+            raise LearningAborted(f"{st.consecutive_invalid} consecutive bad trials (last: {res})")
+        return rec
+
+    def run(self) -> LearningState:
+        """Run trials until ``config.n_trials`` are complete (continuing a resumed run)."""
+        while self.state.trial < self._cfg.n_trials:
+            self.step()
+        return self.state
+
+    @property
+    def corrections(self) -> dict[str, FloatArray]:
+        """Correction to be applied in the next trial [rad]."""
+        return self.state.correction_arrays()
+
+    @property
+    def best_correction(self) -> dict[str, FloatArray]:
+        """Correction of the best valid trial so far [rad]."""
+        return {k: np.asarray(v, dtype=float) for k, v in self.state.best_correction.items()}
