@@ -1,0 +1,309 @@
+"""Simulated backend: the twin plus its simulated valve board (three 1 kHz PID loops).
+
+Above this boundary the stack sees only :class:`~softarm.backends.base.Measurement`. The twin's
+ground truth is available on the separate :attr:`SimBackend.truth` channel for tests, success
+judgement and plots.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from softarm.backends.base import Command, Measurement, Vacuum
+from softarm.config import SoftarmConfig
+from softarm.control.pressure_pid import STATE_SIZE, make_gains
+from softarm.timing import Clock
+from softarm.twin import disturbances as dist
+from softarm.twin import layout as Ly
+from softarm.twin.core import advance, advance_batch
+from softarm.twin.packing import BAR, pack
+
+
+@dataclass(frozen=True)
+class Truth:
+    """Ground truth of the twin at the last measurement (never fed to the controller)."""
+
+    alpha_rad: float
+    beta_rad: float
+    dalpha_rad_s: float
+    dbeta_rad_s: float
+    radius_m: float
+    p_bar: NDArray[np.float64]
+    vacuum_bar: float
+    attached: bool
+    sealed: bool
+    collision: bool
+    tip_alpha_rad: float
+    tip_beta_rad: float
+    load_kg: float
+
+
+def _truth(t: NDArray[np.float64]) -> Truth:
+    return Truth(
+        alpha_rad=float(t[Ly.T_ALPHA]),
+        beta_rad=float(t[Ly.T_BETA]),
+        dalpha_rad_s=float(t[Ly.T_DALPHA]),
+        dbeta_rad_s=float(t[Ly.T_DBETA]),
+        radius_m=float(t[Ly.T_R]),
+        p_bar=t[Ly.T_P : Ly.T_P + 3].copy(),
+        vacuum_bar=float(t[Ly.T_PVAC]),
+        attached=bool(t[Ly.T_ATTACHED]),
+        sealed=bool(t[Ly.T_SEALED]),
+        collision=bool(t[Ly.T_COLLISION]),
+        tip_alpha_rad=float(t[Ly.T_TIP_ALPHA]),
+        tip_beta_rad=float(t[Ly.T_TIP_BETA]),
+        load_kg=float(t[Ly.T_LOAD]),
+    )
+
+
+def _measurement(m: NDArray[np.float64], clock: Clock) -> Measurement:
+    return Measurement(
+        tick=int(m[Ly.M_TICK]),
+        time_s=clock.tick_time(int(m[Ly.M_TICK])),
+        frame=int(m[Ly.M_FRAME]),
+        capture_time_s=clock.tick_time(int(m[Ly.M_CAPTURE_TICK])),
+        alpha_rad=float(m[Ly.M_ALPHA]),
+        beta_rad=float(m[Ly.M_BETA]),
+        valid=bool(m[Ly.M_VALID]),
+        p_bar=m[Ly.M_P : Ly.M_P + 3].copy(),
+        vacuum_bar=float(m[Ly.M_PVAC]),
+        tripped=bool(m[Ly.M_TRIPPED]),
+        saturated_ticks=int(m[Ly.M_SAT]),
+    )
+
+
+def _gains(cfg: SoftarmConfig) -> NDArray[np.float64]:
+    pl = cfg.pressure_loop
+    return make_gains(
+        pl.kp_per_bar,
+        pl.ki_per_bar_s,
+        pl.kd_s_per_bar,
+        pl.derivative_tau_s,
+        pl.output_limit,
+        1.0 / cfg.timing.inner_rate_hz,
+    )
+
+
+class SimBackend:
+    """One simulated arm behind the backend boundary.
+
+    Parameters
+    ----------
+    cfg : SoftarmConfig
+        Resolved configuration (twin parameters, timing, safety, pressure loops).
+    seed : int
+        Run seed; trial ``j`` draws its disturbances and noise from ``SeedSequence([seed, j])``.
+    record_ticks : bool
+        Keep the 1 kHz signals (setpoints, measured and true pressures, valve commands).
+    """
+
+    def __init__(self, cfg: SoftarmConfig, seed: int = 0, record_ticks: bool = False) -> None:
+        self.cfg = cfg
+        self.clock = Clock(cfg.timing.inner_rate_hz, cfg.timing.outer_rate_hz)
+        self.seed = seed
+        self.record_ticks = record_ticks
+        self._nominal = pack(
+            cfg.twin,
+            cfg.timing.inner_rate_hz,
+            cfg.safety.max_pressure_bar,
+            cfg.safety.max_pressure_bar + cfg.safety.trip_margin_bar,
+        )
+        self._gains = _gains(cfg)
+        self.x = np.zeros(Ly.NX)
+        self.d = np.zeros(Ly.ND)
+        self.pid = np.zeros((3, STATE_SIZE))
+        self.ring = np.full((Ly.RING, Ly.NR), -1.0)
+        self.rng = np.ones(1, dtype=np.uint64)
+        self.p = self._nominal.copy()
+        self._meas = np.zeros(Ly.NM)
+        self._truth = np.zeros(Ly.NT)
+        self.tick = 0
+        self.trial = -1
+        self.mounted_load_kg = 0.0
+        self.object_on_tray = False
+        self.disturbance = dist.TrialDisturbance()
+        self.tick_log: list[NDArray[np.float64]] = []
+        self._started = False
+
+    # --- scenario (simulation only) ---------------------------------------------------------
+    def mount_load(self, mass_kg: float) -> None:
+        """Fix a load of ``mass_kg`` rigidly at R from the next reset on (no gripper)."""
+        if not 0.0 <= mass_kg <= 5.0:
+            raise ValueError(f"mass_kg must be in [0, 5] kg, got {mass_kg}")
+        self.mounted_load_kg = float(mass_kg)
+
+    def place_object(self, on_tray: bool = True) -> None:
+        """Put the object on the tray at the pick location from the next reset on."""
+        self.object_on_tray = on_tray
+
+    # --- backend protocol -------------------------------------------------------------------
+    def reset(
+        self,
+        setpoints_bar: NDArray[np.float64],
+        settle_s: float = 2.0,
+        *,
+        trial: int | None = None,
+        keep_state: bool = False,
+    ) -> Measurement:
+        """Start a trial: draw its disturbances, rest ``settle_s`` at the setpoints, tick 0.
+
+        With ``keep_state`` the arm continues from where the previous trial left it (the
+        viscoelastic states carry over, as on the real arm); otherwise it starts at rest at
+        α = β = 0 with the chambers at the setpoints.
+        """
+        sp = np.asarray(setpoints_bar, dtype=float).reshape(3)
+        self.trial = self.trial + 1 if trial is None else trial
+        self.disturbance = dist.draw(self.cfg.twin, self.seed, self.trial)
+        self.p = dist.apply(self._nominal, self.cfg.twin, self.disturbance)
+        self.rng[0] = np.uint64(self.disturbance.rng_seed)
+        if not (keep_state and self._started):
+            self.x[:] = 0.0
+            self.x[Ly.X_P : Ly.X_P + 3] = (
+                sp * BAR + self.cfg.twin.pneumatics.atmosphere_bar_abs * BAR
+            )
+            self.ring[:] = -1.0
+            self.d[:] = 0.0
+        else:
+            self.ring[:, Ly.R_TICK] -= self.tick  # keep the ring consistent with the new origin
+        self.d[Ly.D_TRIPPED] = 0.0
+        self.d[Ly.D_COLLISION] = 0.0
+        self.d[Ly.D_RELEASED] = 0.0
+        self.d[Ly.D_LOST] = 0.0
+        self.d[Ly.D_PMAX] = 0.0
+        self.d[Ly.D_SAT] = 0.0
+        self.d[Ly.D_SEALED] = 0.0
+        self.d[Ly.D_ATTACHED] = 1.0 if self.mounted_load_kg > 0 else 0.0
+        self.d[Ly.D_LOAD] = self.mounted_load_kg * self.disturbance.load_mass_factor
+        self.d[Ly.D_ON_TRAY] = 1.0 if self.object_on_tray else 0.0
+        self.x[Ly.X_PVAC] = 0.0
+        self.pid[:] = 0.0
+        every = self.clock.inner_rate_hz // self.cfg.twin.mocap.rate_hz
+        settle_ticks = round(settle_s * self.clock.inner_rate_hz / every) * every
+        log = np.zeros((max(settle_ticks, 1), Ly.NL))
+        advance(
+            self.x,
+            self.d,
+            self.pid,
+            self.ring,
+            self.rng,
+            self.p,
+            self._gains,
+            sp,
+            float(Vacuum.OFF),
+            settle_ticks,
+            -settle_ticks,
+            self._meas,
+            self._truth,
+            log,
+            False,
+        )
+        self.d[Ly.D_PMAX] = 0.0
+        self.tick = 0
+        self.tick_log = []
+        self._started = True
+        return _measurement(self._meas, self.clock)
+
+    def step(self, command: Command) -> Measurement:
+        """Run one outer period (``clock.ratio`` inner ticks) with the command held."""
+        n = self.clock.ratio
+        sp = np.asarray(command.p_sp_bar, dtype=float).reshape(3)
+        log = np.zeros((n if self.record_ticks else 1, Ly.NL))
+        advance(
+            self.x,
+            self.d,
+            self.pid,
+            self.ring,
+            self.rng,
+            self.p,
+            self._gains,
+            sp,
+            float(int(command.vacuum)),
+            n,
+            self.tick,
+            self._meas,
+            self._truth,
+            log,
+            self.record_ticks,
+        )
+        self.tick += n
+        if self.record_ticks:
+            self.tick_log.append(log)
+        return _measurement(self._meas, self.clock)
+
+    def close(self) -> None:
+        """Nothing to release in simulation."""
+
+    # --- ground truth (separate channel) ------------------------------------------------------
+    @property
+    def truth(self) -> Truth:
+        """Ground truth at the last measurement."""
+        return _truth(self._truth)
+
+    @property
+    def release_state(self) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+        """Tip position and object velocity [m, m/s] at release, if the object left the cup."""
+        if not self.d[Ly.D_RELEASED]:
+            return None
+        return (
+            self.d[Ly.D_REL_POS : Ly.D_REL_POS + 3].copy(),
+            self.d[Ly.D_REL_VEL : Ly.D_REL_VEL + 3].copy(),
+        )
+
+    @property
+    def max_pressure_bar(self) -> float:
+        """Largest true bellows pressure since the reset [bar gauge]."""
+        return float(self.d[Ly.D_PMAX] / BAR)
+
+
+class SimBatch:
+    """A batch of independent simulated arms stepped together (Monte-Carlo, benchmarks).
+
+    Every arm has its own trial disturbances and noise stream; arm ``i`` of a batch gives the
+    same signals as a :class:`SimBackend` reset with ``trial=i`` (same seed).
+    """
+
+    def __init__(self, cfg: SoftarmConfig, n_arms: int, seed: int = 0) -> None:
+        if n_arms < 1:
+            raise ValueError(f"n_arms must be >= 1, got {n_arms}")
+        self.cfg = cfg
+        self.clock = Clock(cfg.timing.inner_rate_hz, cfg.timing.outer_rate_hz)
+        self.n = n_arms
+        self._arms = [SimBackend(cfg, seed) for _ in range(n_arms)]
+        self._gains = self._arms[0]._gains
+        self.tick = 0
+
+    def reset(self, setpoints_bar: NDArray[np.float64], settle_s: float = 2.0) -> None:
+        """Reset every arm (arm i as trial i) and gather their states into batch arrays."""
+        for i, arm in enumerate(self._arms):
+            arm.reset(setpoints_bar, settle_s, trial=i)
+        self.x = np.stack([a.x for a in self._arms])
+        self.d = np.stack([a.d for a in self._arms])
+        self.pid = np.stack([a.pid for a in self._arms])
+        self.ring = np.stack([a.ring for a in self._arms])
+        self.rng = np.stack([a.rng for a in self._arms])
+        self.p = np.stack([a.p for a in self._arms])
+        self.meas = np.zeros((self.n, Ly.NM))
+        self.truth = np.zeros((self.n, Ly.NT))
+        self.tick = 0
+
+    def step(self, setpoints_bar: NDArray[np.float64], vacuum: NDArray[np.float64]) -> None:
+        """One outer period for all arms; setpoints (n, 3) [bar gauge], vacuum (n,)."""
+        advance_batch(
+            self.x,
+            self.d,
+            self.pid,
+            self.ring,
+            self.rng,
+            self.p,
+            self._gains,
+            np.ascontiguousarray(setpoints_bar, dtype=float),
+            np.ascontiguousarray(vacuum, dtype=float),
+            self.clock.ratio,
+            self.tick,
+            self.meas,
+            self.truth,
+        )
+        self.tick += self.clock.ratio

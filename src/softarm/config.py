@@ -1,0 +1,261 @@
+"""One frozen configuration tree, a strict loader and dotted overrides.
+
+A configuration file is YAML (``.yaml``/``.yml``) or TOML (``.toml``) holding any subset of the
+tree below; unknown keys are errors. ``--set a.b.c=value`` overrides one leaf (the value is parsed
+as YAML, so ``--set twin.effects.flex_mode=false`` works). Every error names the field and the
+allowed range; :class:`ConfigError` carries the message for the command line.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from softarm.twin.params import TwinParams
+
+
+class ConfigError(ValueError):
+    """A configuration value or file is invalid; the message names the field."""
+
+
+class _Frozen(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+
+class Timing(_Frozen):
+    """Rates of the multi-rate loop (see :mod:`softarm.timing`)."""
+
+    inner_rate_hz: int = Field(1000, ge=100, le=20000, description="pressure loops, physics hold")
+    outer_rate_hz: int = Field(50, ge=1, le=1000, description="angle controller")
+    command_delay_ticks: int = Field(0, ge=0, le=100, description="setpoint transport delay")
+
+    @model_validator(mode="after")
+    def _divides(self) -> Timing:
+        if self.inner_rate_hz % self.outer_rate_hz:
+            raise ValueError(
+                f"timing.outer_rate_hz={self.outer_rate_hz} must divide "
+                f"timing.inner_rate_hz={self.inner_rate_hz}"
+            )
+        if self.command_delay_ticks >= self.inner_rate_hz // self.outer_rate_hz:
+            raise ValueError("timing.command_delay_ticks must be shorter than one outer step")
+        return self
+
+
+class Arm(_Frozen):
+    """What the user knows about the arm without identification (weighed, measured)."""
+
+    link_mass_kg: float = Field(0.2, gt=0, le=5, description="M, weighed; paper Sec. II")
+    radius_m: float = Field(0.3479, gt=0.05, le=2, description="R0, measured; paper Fig. 9")
+    load_mass_kg: float = Field(0.2, ge=0, le=5, description="object mass, weighed")
+    pbar_range_bar: tuple[float, float] = Field(
+        (1.0, 1.2), description="operating range of p̄ [bar]; paper Sec. V-B"
+    )
+
+    @model_validator(mode="after")
+    def _range(self) -> Arm:
+        lo, hi = self.pbar_range_bar
+        if not 0 <= lo < hi <= 5:
+            raise ValueError(f"arm.pbar_range_bar must satisfy 0 <= lo < hi <= 5, got {lo}, {hi}")
+        return self
+
+
+class Safety(_Frozen):
+    """Pressure and angle limits enforced above and below the backend boundary."""
+
+    burst_pressure_bar: float = Field(6.0, gt=0, le=50, description="actuator burst; paper")
+    safety_factor: float = Field(1.8, ge=1.0, le=10, description="burst / allowed maximum")
+    max_pressure_bar: float = Field(3.0, gt=0, le=50, description="setpoint clamp, gauge")
+    trip_margin_bar: float = Field(0.3, gt=0, le=5, description="vent above max + margin")
+    angle_limit_deg: float = Field(75.0, gt=0, le=120, description="joint range; paper")
+    angle_margin_deg: float = Field(5.0, ge=0, le=60, description="protective-stop margin")
+
+    @model_validator(mode="after")
+    def _below_burst(self) -> Safety:
+        allowed = self.burst_pressure_bar / self.safety_factor
+        if self.max_pressure_bar >= allowed:
+            raise ValueError(
+                f"safety.max_pressure_bar={self.max_pressure_bar} must be below "
+                f"burst_pressure_bar / safety_factor = {allowed:.3g} bar"
+            )
+        return self
+
+
+class PressureLoop(_Frozen):
+    """Discrete PID pressure loops (1 kHz), output = valve spool command in [-1, 1]."""
+
+    kp_per_bar: float = Field(4.0, ge=0, le=1e3)
+    ki_per_bar_s: float = Field(20.0, ge=0, le=1e5)
+    kd_s_per_bar: float = Field(0.01, ge=0, le=10)
+    derivative_tau_s: float = Field(0.002, gt=0, le=1)
+    output_limit: float = Field(1.0, gt=0, le=1)
+
+
+class Lissajous(_Frozen):
+    """Decoupling experiment (paper Fig. 3): open-loop sinusoids in (Δp_α, Δp_β)."""
+
+    pbar_bar: float = Field(1.05, description="fixed p̄; paper Fig. 3 caption")
+    amplitude_alpha_bar: float = Field(0.35, gt=0, le=2)
+    amplitude_beta_bar: float = Field(0.35, gt=0, le=2)
+    base_freq_hz: float = Field(0.25, gt=0, le=5, description="α frequency")
+    ratio_beta_to_alpha: tuple[int, int] = Field((3, 2), description="f_β / f_α as (num, den)")
+    phase_deg: float = Field(90.0, ge=-360, le=360, description="phase of β")
+    periods: int = Field(5, ge=2, le=100, description="full Lissajous periods recorded")
+    settle_periods: int = Field(1, ge=0, le=20, description="periods discarded first")
+
+
+class Experiments(_Frozen):
+    lissajous: Lissajous = Lissajous()
+
+
+class SoftarmConfig(_Frozen):
+    """The whole configuration tree."""
+
+    twin: TwinParams = TwinParams()
+    timing: Timing = Timing()
+    arm: Arm = Arm()
+    safety: Safety = Safety()
+    pressure_loop: PressureLoop = PressureLoop()
+    experiments: Experiments = Experiments()
+
+    @model_validator(mode="after")
+    def _cross(self) -> SoftarmConfig:
+        lo, hi = self.arm.pbar_range_bar
+        p = self.experiments.lissajous.pbar_bar
+        if not lo <= p <= hi:
+            raise ValueError(
+                f"experiments.lissajous.pbar_bar={p} outside arm.pbar_range_bar [{lo}, {hi}] bar"
+            )
+        mocap_rate = self.twin.mocap.rate_hz
+        if self.timing.inner_rate_hz % mocap_rate:
+            raise ValueError(
+                f"twin.mocap.rate_hz={mocap_rate} must divide "
+                f"timing.inner_rate_hz={self.timing.inner_rate_hz}"
+            )
+        return self
+
+
+def _constraint_text(model: type[BaseModel], loc: tuple[Any, ...]) -> str:
+    """Describe the allowed range of the field at ``loc`` from its pydantic constraints."""
+    cls: Any = model
+    info = None
+    for part in loc:
+        fields = getattr(cls, "model_fields", None)
+        if not isinstance(part, str) or fields is None or part not in fields:
+            return ""
+        info = fields[part]
+        cls = info.annotation
+    if info is None:
+        return ""
+    lo = hi = None
+    lo_open = hi_open = False
+    for m in info.metadata:
+        for name, attr in (("gt", True), ("ge", False)):
+            if getattr(m, name, None) is not None:
+                lo, lo_open = getattr(m, name), attr
+        for name, attr in (("lt", True), ("le", False)):
+            if getattr(m, name, None) is not None:
+                hi, hi_open = getattr(m, name), attr
+    if lo is None and hi is None:
+        return ""
+    left = ("(" if lo_open else "[") + ("-inf" if lo is None else f"{lo:g}")
+    right = ("inf" if hi is None else f"{hi:g}") + (")" if hi_open else "]")
+    return f" (allowed range {left}, {right})"
+
+
+def format_validation_error(err: ValidationError, model: type[BaseModel]) -> str:
+    """Turn a pydantic error into lines ``field.path: message (allowed range …)``."""
+    lines = []
+    for e in err.errors():
+        loc = tuple(e["loc"])
+        path = ".".join(str(p) for p in loc) or "<root>"
+        msg = e["msg"]
+        if e["type"] == "extra_forbidden":
+            msg = "unknown key"
+        elif e["type"].startswith(("greater", "less")):
+            msg = f"{msg}, got {e.get('input')!r}{_constraint_text(model, loc)}"
+        lines.append(f"{path}: {msg}")
+    return "; ".join(lines)
+
+
+def _set_dotted(tree: dict[str, Any], key: str, value: Any) -> None:
+    parts = key.split(".")
+    if not all(parts):
+        raise ConfigError(f"--set {key!r}: empty key segment")
+    node = tree
+    for p in parts[:-1]:
+        child = node.setdefault(p, {})
+        if not isinstance(child, dict):
+            raise ConfigError(f"--set {key!r}: {p!r} is not a section")
+        node = child
+    node[parts[-1]] = value
+
+
+def parse_overrides(items: list[str]) -> dict[str, Any]:
+    """Parse ``key=value`` strings into a nested dict (values parsed as YAML scalars/lists)."""
+    tree: dict[str, Any] = {}
+    for item in items:
+        if "=" not in item:
+            raise ConfigError(f"--set {item!r}: expected key=value")
+        key, raw = item.split("=", 1)
+        try:
+            value = yaml.safe_load(raw) if raw.strip() else ""
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"--set {key}: cannot parse value {raw!r}: {exc}") from None
+        _set_dotted(tree, key.strip(), value)
+    return tree
+
+
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for k, v in over.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = _merge(out[k], v)
+        else:
+            out[k] = v
+    return out
+
+
+def read_config_file(path: Path) -> dict[str, Any]:
+    """Read a YAML or TOML file into a dict, with errors naming the file."""
+    if not path.is_file():
+        raise ConfigError(f"config file {path} does not exist")
+    text = path.read_bytes()
+    try:
+        if path.suffix.lower() == ".toml":
+            data: Any = tomllib.loads(text.decode("utf-8"))
+        elif path.suffix.lower() in (".yaml", ".yml"):
+            data = yaml.safe_load(text.decode("utf-8"))
+        else:
+            raise ConfigError(f"config file {path}: use .yaml, .yml or .toml")
+    except (tomllib.TOMLDecodeError, yaml.YAMLError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"config file {path}: cannot parse: {exc}") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"config file {path}: top level must be a mapping")
+    return data
+
+
+def build_config(data: dict[str, Any]) -> SoftarmConfig:
+    """Validate a config dict into a frozen :class:`SoftarmConfig`."""
+    try:
+        return SoftarmConfig.model_validate(data)
+    except ValidationError as err:
+        raise ConfigError(format_validation_error(err, SoftarmConfig)) from None
+
+
+def load_config(path: Path | None = None, overrides: list[str] | None = None) -> SoftarmConfig:
+    """Load the config file (optional), apply ``--set`` overrides, validate strictly."""
+    data = read_config_file(path) if path is not None else {}
+    if overrides:
+        data = _merge(data, parse_overrides(overrides))
+    return build_config(data)
+
+
+def config_to_dict(cfg: SoftarmConfig) -> dict[str, Any]:
+    """The resolved configuration as plain data (saved in every run directory)."""
+    return cfg.model_dump(mode="json")

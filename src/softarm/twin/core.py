@@ -1,0 +1,403 @@
+"""The twin's 1 kHz loop: valve board (PID), physics, gripper, sensors (compiled).
+
+Per inner tick k (see :mod:`softarm.timing`):
+
+1. the pressure sensors sample the chambers (noise, quantisation);
+2. the valve board clamps the setpoints to [0, p_max], trips to vent (latched) if a measured
+   pressure exceeds the trip level, and runs the three PID loops;
+3. the band-limited torque noise is updated;
+4. the continuous state is integrated over [k h, (k+1) h) with the valve commands held
+   (``NSUB`` classical RK4 steps);
+5. the gripper's discrete logic runs (seal, attach, release, holding-force check, tray
+   collision);
+6. if (k+1) is a motion-capture tick, a frame of the state at (k+1) h is captured into the
+   ring buffer (noise, dropouts); it becomes available ``MOCAP_LAT`` ticks later.
+
+Random numbers come from a per-arm xorshift64* generator stored with the arm, so a batch gives
+the same signals as the same arms run one by one, whatever the threading.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+from numpy.typing import NDArray
+
+from softarm.control.pressure_pid import pid_step
+from softarm.twin import layout as Ly
+from softarm.twin import pidx as P
+from softarm.twin.mechanics import angular_offset, contact_force, rhs
+from softarm.twin.packing import BAR
+
+F64 = NDArray[np.float64]
+
+
+@nb.njit(cache=True)
+def rand_u01(rng: NDArray[np.uint64]) -> float:
+    """Uniform (0, 1) from the arm's xorshift64* state (updated in place)."""
+    s = rng[0]
+    s ^= s >> np.uint64(12)
+    s ^= s << np.uint64(25)
+    s ^= s >> np.uint64(27)
+    rng[0] = s
+    v = (s * np.uint64(2685821657736338717)) >> np.uint64(11)
+    return (float(v) + 0.5) / 9007199254740992.0
+
+
+@nb.njit(cache=True)
+def rand_normal(rng: NDArray[np.uint64]) -> float:
+    """Standard normal by Box–Muller."""
+    u1 = rand_u01(rng)
+    u2 = rand_u01(rng)
+    return math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
+
+
+@nb.njit(cache=True)
+def tip_position(a: float, b: float, rad: float, out: F64) -> None:
+    """Tip position [m]: R n with n = (sin β, −cos β sin α, cos β cos α), e_x up."""
+    out[0] = rad * math.sin(b)
+    out[1] = -rad * math.cos(b) * math.sin(a)
+    out[2] = rad * math.cos(b) * math.cos(a)
+
+
+@nb.njit(cache=True)
+def vacuum_dynamics(cmd: float, sealed: float, p: F64) -> tuple[float, float]:
+    """Target pressure [Pa gauge] and time constant [s] of the cup for the current command."""
+    if cmd == 2.0:
+        return p[P.PV_EJ], p[P.TAU_EJ]
+    if cmd == 1.0:
+        if sealed > 0.0:
+            return p[P.PVAC], p[P.TAU_VAC] * p[P.VAC_TAU_FACTOR]
+        return p[P.PV_OPEN], 0.3 * p[P.TAU_VAC]
+    if sealed > 0.0:
+        return 0.0, p[P.TAU_REL]
+    return 0.0, p[P.TAU_EJ]
+
+
+@nb.njit(cache=True)
+def rk4(
+    x: F64,
+    p: F64,
+    u: F64,
+    d: F64,
+    p_sup: float,
+    h: float,
+    k1: F64,
+    k2: F64,
+    k3: F64,
+    k4: F64,
+    tmp: F64,
+) -> None:
+    """One classical RK4 step of length h, in place."""
+    load = d[Ly.D_LOAD] if d[Ly.D_ATTACHED] > 0.0 else 0.0
+    on_tray = d[Ly.D_ON_TRAY]
+    vt, vtau = vacuum_dynamics(d[Ly.D_VAC_CMD], d[Ly.D_SEALED], p)
+    tna, tnb = d[Ly.D_TN_A], d[Ly.D_TN_B]
+    n = x.shape[0]
+    rhs(x, k1, p, u, load, on_tray, p_sup, vt, vtau, tna, tnb)
+    for i in range(n):
+        tmp[i] = x[i] + 0.5 * h * k1[i]
+    rhs(tmp, k2, p, u, load, on_tray, p_sup, vt, vtau, tna, tnb)
+    for i in range(n):
+        tmp[i] = x[i] + 0.5 * h * k2[i]
+    rhs(tmp, k3, p, u, load, on_tray, p_sup, vt, vtau, tna, tnb)
+    for i in range(n):
+        tmp[i] = x[i] + h * k3[i]
+    rhs(tmp, k4, p, u, load, on_tray, p_sup, vt, vtau, tna, tnb)
+    for i in range(n):
+        x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    for i in range(3):
+        s = x[Ly.X_SPOOL + i]
+        if s > 1.0 or s < -1.0:
+            x[Ly.X_SPOOL + i] = 1.0 if s > 0.0 else -1.0
+            x[Ly.X_DSPOOL + i] = 0.0
+
+
+@nb.njit(cache=True)
+def gripper_logic(x: F64, d: F64, p: F64, dxl: F64, tick: int, pos: F64, vel: F64) -> None:
+    """Seal, attach, release, holding-force and tray-collision checks after a tick."""
+    a, b = x[Ly.X_ALPHA], x[Ly.X_BETA]
+    rad = p[P.R0] + x[Ly.X_R]
+    pv = x[Ly.X_PVAC]
+    cmd = d[Ly.D_VAC_CMD]
+    mass = p[P.OBJ_MASS]
+    if d[Ly.D_ON_TRAY] > 0.0:
+        f = contact_force(a, b, rad, p)
+        d[Ly.D_CONTACT] = f
+        if d[Ly.D_SEALED] == 0.0 and cmd == 1.0 and f >= p[P.SEAL_F]:
+            off = angular_offset(a, b, p)
+            if off * rad <= p[P.SEAL_LAT] and off <= p[P.SEAL_TILT]:
+                d[Ly.D_SEALED] = 1.0
+                d[Ly.D_SEAL_TICK] = tick
+        # lift the object once the vacuum holds its weight with a margin of 1.5
+        if d[Ly.D_SEALED] > 0.0 and -pv * p[P.A_CUP] >= 1.5 * mass * p[P.G]:
+            d[Ly.D_ATTACHED] = 1.0
+            d[Ly.D_ON_TRAY] = 0.0
+            d[Ly.D_LOAD] = mass
+        return
+    d[Ly.D_CONTACT] = 0.0
+    if d[Ly.D_ATTACHED] == 0.0:
+        return
+    # holding force against gravity plus the tip's acceleration (tangential + centripetal)
+    cb = math.cos(b)
+    da, db = x[Ly.X_DALPHA], x[Ly.X_DBETA]
+    acc_t = rad * math.sqrt(dxl[Ly.X_DALPHA] ** 2 * cb * cb + dxl[Ly.X_DBETA] ** 2)
+    acc_c = rad * (db * db + cb * cb * da * da)
+    need = d[Ly.D_LOAD] * (p[P.G] + math.sqrt(acc_t * acc_t + acc_c * acc_c))
+    hold = -pv * p[P.A_CUP]
+    if hold < need or pv > p[P.PV_RELEASE]:
+        tip_position(a, b, rad, pos)
+        # tip velocity by differentiating the position numerically over one microsecond
+        eps = 1e-6
+        tip_position(a + da * eps, b + db * eps, rad + x[Ly.X_DR] * eps, vel)
+        for i in range(3):
+            vel[i] = (vel[i] - pos[i]) / eps
+        if cmd == 2.0 and d[Ly.D_LOAD] > 0.0:
+            dv = p[P.EJ_IMPULSE] * p[P.EJ_FACTOR] / d[Ly.D_LOAD]
+            for i in range(3):
+                vel[i] += dv * pos[i] / rad
+            x[Ly.X_DR] -= p[P.EJ_IMPULSE] * p[P.EJ_FACTOR] / p[P.M]
+        for i in range(3):
+            d[Ly.D_REL_POS + i] = pos[i]
+            d[Ly.D_REL_VEL + i] = vel[i]
+        d[Ly.D_REL_TICK] = tick
+        d[Ly.D_RELEASED] = 1.0
+        if cmd == 1.0:
+            d[Ly.D_LOST] = 1.0
+        d[Ly.D_ATTACHED] = 0.0
+        d[Ly.D_SEALED] = 0.0
+        d[Ly.D_LOAD] = 0.0
+        return
+    # tray collision: the held object must rise above the rim before it leaves its slot
+    dal = abs(a - p[P.OBJ_A])
+    if dal < p[P.TRAY_W] and d[Ly.D_RELEASED] == 0.0:
+        rel_b = b - p[P.OBJ_B]
+        if (dal > p[P.SLOT_W] and rel_b < p[P.RIM]) or rel_b < -math.radians(2.0):
+            d[Ly.D_COLLISION] = 1.0
+
+
+@nb.njit(cache=True)
+def capture_frame(x: F64, d: F64, ring: F64, p: F64, rng: NDArray[np.uint64], tick: int) -> None:
+    """Capture one motion-capture frame of the tip at ``tick`` into the ring buffer."""
+    d[Ly.D_FRAME] += 1.0
+    row = int(d[Ly.D_FRAME]) % Ly.RING
+    a = x[Ly.X_ALPHA] + x[Ly.X_PHI_A] * p[P.E_FLEX]
+    b = x[Ly.X_BETA] + x[Ly.X_PHI_B] * p[P.E_FLEX]
+    rad = p[P.R0] + x[Ly.X_R]
+    nx = rad * math.sin(b)
+    ny = -rad * math.cos(b) * math.sin(a)
+    nz = rad * math.cos(b) * math.cos(a)
+    if p[P.E_MNOISE] > 0.0:
+        s = p[P.MARKER_NOISE]
+        nx += s * rand_normal(rng)
+        ny += s * rand_normal(rng)
+        nz += s * rand_normal(rng)
+    ring[row, Ly.R_TICK] = tick
+    ring[row, Ly.R_FRAME] = d[Ly.D_FRAME]
+    if p[P.E_MDROP] > 0.0 and rand_u01(rng) < p[P.DROP_P]:
+        ring[row, Ly.R_VALID] = 0.0
+        ring[row, Ly.R_ALPHA] = np.nan
+        ring[row, Ly.R_BETA] = np.nan
+        return
+    norm = math.sqrt(nx * nx + ny * ny + nz * nz)
+    ring[row, Ly.R_VALID] = 1.0
+    ring[row, Ly.R_BETA] = math.asin(nx / norm)
+    ring[row, Ly.R_ALPHA] = math.atan2(-ny, nz)
+
+
+@nb.njit(cache=True)
+def advance(
+    x: F64,
+    d: F64,
+    pid: F64,
+    ring: F64,
+    rng: NDArray[np.uint64],
+    p: F64,
+    gains: F64,
+    sp: F64,
+    vac_cmd: float,
+    n_ticks: int,
+    tick0: int,
+    meas: F64,
+    truth: F64,
+    log: F64,
+    do_log: bool,
+) -> None:
+    """Advance one arm by ``n_ticks`` inner ticks from tick ``tick0`` (in place).
+
+    ``sp`` holds the three pressure setpoints [bar gauge], ``vac_cmd`` the gripper command;
+    ``meas`` and ``truth`` receive the vectors at tick ``tick0 + n_ticks`` (layout in
+    :mod:`softarm.twin.layout`); ``log`` (n_ticks × NL) the per-tick signals if ``do_log``.
+    """
+    nx = x.shape[0]
+    k1 = np.empty(nx)
+    k2 = np.empty(nx)
+    k3 = np.empty(nx)
+    k4 = np.empty(nx)
+    tmp = np.empty(nx)
+    u = np.zeros(3)
+    pm = np.zeros(3)
+    spc = np.zeros(3)
+    pos = np.zeros(3)
+    vel = np.zeros(3)
+    h = p[P.H]
+    nsub = int(p[P.NSUB])
+    hs = h / nsub
+    d[Ly.D_VAC_CMD] = vac_cmd
+    every = int(p[P.MOCAP_EVERY])
+    sat_count = 0
+    for j in range(n_ticks):
+        tick = tick0 + j
+        # 1. pressure sensors
+        for i in range(3):
+            g = x[Ly.X_P + i] - p[P.PATM]
+            if p[P.E_SNOISE] > 0.0:
+                g += p[P.SENS_NOISE] * rand_normal(rng)
+                g = p[P.SENS_Q] * math.floor(g / p[P.SENS_Q] + 0.5)
+            pm[i] = g / BAR
+            if g > p[P.PTRIP]:
+                d[Ly.D_TRIPPED] = 1.0
+        # 2. valve board: clamp, trip, PID
+        for i in range(3):
+            s = sp[i]
+            if not (s == s):  # NaN setpoint: vent
+                s = 0.0
+            spc[i] = min(max(s, 0.0), p[P.PMAX] / BAR)
+            if d[Ly.D_TRIPPED] > 0.0:
+                u[i] = -1.0
+            else:
+                u[i] = pid_step(gains, pid[i], spc[i], pm[i])
+            if abs(u[i]) >= gains[4]:
+                sat_count += 1
+            if p[P.E_PNEU] == 0.0:
+                x[Ly.X_P + i] = spc[i] * BAR + p[P.PATM]
+        # 3. torque noise (first-order band-limited)
+        aa = p[P.TN_A]
+        bb = p[P.TN_SIGMA] * math.sqrt(1.0 - aa * aa)
+        if bb > 0.0:
+            d[Ly.D_TN_A] = aa * d[Ly.D_TN_A] + bb * rand_normal(rng)
+            d[Ly.D_TN_B] = aa * d[Ly.D_TN_B] + bb * rand_normal(rng)
+        # 4. physics
+        t = tick * h
+        p_sup = p[P.PSUP] + p[P.RIPPLE_AMP] * math.sin(p[P.RIPPLE_W] * t + p[P.RIPPLE_PH])
+        for _ in range(nsub):
+            rk4(x, p, u, d, p_sup, hs, k1, k2, k3, k4, tmp)
+        for i in range(3):
+            gp = x[Ly.X_P + i] - p[P.PATM]
+            if gp > d[Ly.D_PMAX]:
+                d[Ly.D_PMAX] = gp
+        # 5. gripper (k4: derivative at the end of the last RK4 substep)
+        gripper_logic(x, d, p, k4, tick + 1, pos, vel)
+        # 6. motion capture of the state at tick + 1
+        if (tick + 1) % every == 0:
+            capture_frame(x, d, ring, p, rng, tick + 1)
+        if do_log:
+            for i in range(3):
+                log[j, Ly.L_SP + i] = spc[i]
+                log[j, Ly.L_PMEAS + i] = pm[i]
+                log[j, Ly.L_PTRUE + i] = (x[Ly.X_P + i] - p[P.PATM]) / BAR
+                log[j, Ly.L_U + i] = u[i]
+            log[j, Ly.L_ALPHA] = x[Ly.X_ALPHA]
+            log[j, Ly.L_BETA] = x[Ly.X_BETA]
+    d[Ly.D_SAT] += sat_count
+    now = tick0 + n_ticks
+    fill_outputs(x, d, ring, p, rng, now, sat_count, meas, truth)
+
+
+@nb.njit(cache=True)
+def fill_outputs(
+    x: F64,
+    d: F64,
+    ring: F64,
+    p: F64,
+    rng: NDArray[np.uint64],
+    now: int,
+    sat_count: int,
+    meas: F64,
+    truth: F64,
+) -> None:
+    """Write the measurement (newest available frame, fresh pressure samples) and truth."""
+    best = -1
+    best_tick = -1.0
+    lat = p[P.MOCAP_LAT]
+    for row in range(Ly.RING):
+        ct = ring[row, Ly.R_TICK]
+        if ring[row, Ly.R_FRAME] >= 0.0 and ct + lat <= now and (best < 0 or ct > best_tick):
+            best_tick = ct
+            best = row
+    meas[Ly.M_TICK] = now
+    if best >= 0:
+        meas[Ly.M_FRAME] = ring[best, Ly.R_FRAME]
+        meas[Ly.M_CAPTURE_TICK] = ring[best, Ly.R_TICK]
+        meas[Ly.M_ALPHA] = ring[best, Ly.R_ALPHA]
+        meas[Ly.M_BETA] = ring[best, Ly.R_BETA]
+        meas[Ly.M_VALID] = ring[best, Ly.R_VALID]
+    else:
+        meas[Ly.M_FRAME] = -1.0
+        meas[Ly.M_CAPTURE_TICK] = -1.0
+        meas[Ly.M_ALPHA] = np.nan
+        meas[Ly.M_BETA] = np.nan
+        meas[Ly.M_VALID] = 0.0
+    for i in range(3):
+        g = x[Ly.X_P + i] - p[P.PATM]
+        if p[P.E_SNOISE] > 0.0:
+            g += p[P.SENS_NOISE] * rand_normal(rng)
+            g = p[P.SENS_Q] * math.floor(g / p[P.SENS_Q] + 0.5)
+        meas[Ly.M_P + i] = g / BAR
+        truth[Ly.T_P + i] = (x[Ly.X_P + i] - p[P.PATM]) / BAR
+    meas[Ly.M_PVAC] = x[Ly.X_PVAC] / BAR
+    meas[Ly.M_TRIPPED] = d[Ly.D_TRIPPED]
+    meas[Ly.M_SAT] = sat_count
+    truth[Ly.T_ALPHA] = x[Ly.X_ALPHA]
+    truth[Ly.T_BETA] = x[Ly.X_BETA]
+    truth[Ly.T_DALPHA] = x[Ly.X_DALPHA]
+    truth[Ly.T_DBETA] = x[Ly.X_DBETA]
+    truth[Ly.T_R] = p[P.R0] + x[Ly.X_R]
+    truth[Ly.T_PVAC] = x[Ly.X_PVAC] / BAR
+    truth[Ly.T_ATTACHED] = d[Ly.D_ATTACHED]
+    truth[Ly.T_SEALED] = d[Ly.D_SEALED]
+    truth[Ly.T_COLLISION] = d[Ly.D_COLLISION]
+    truth[Ly.T_TIP_ALPHA] = x[Ly.X_ALPHA] + x[Ly.X_PHI_A] * p[P.E_FLEX]
+    truth[Ly.T_TIP_BETA] = x[Ly.X_BETA] + x[Ly.X_PHI_B] * p[P.E_FLEX]
+    truth[Ly.T_LOAD] = d[Ly.D_LOAD] if d[Ly.D_ATTACHED] > 0.0 else 0.0
+
+
+@nb.njit(cache=True, parallel=True)
+def advance_batch(
+    x: F64,
+    d: F64,
+    pid: F64,
+    ring: F64,
+    rng: NDArray[np.uint64],
+    p: F64,
+    gains: F64,
+    sp: F64,
+    vac_cmd: F64,
+    n_ticks: int,
+    tick0: int,
+    meas: F64,
+    truth: F64,
+) -> None:
+    """:func:`advance` for a batch of independent arms (leading axis), in parallel."""
+    n = x.shape[0]
+    for i in nb.prange(n):
+        log = np.zeros((1, Ly.NL))
+        advance(
+            x[i],
+            d[i],
+            pid[i],
+            ring[i],
+            rng[i],
+            p[i],
+            gains,
+            sp[i],
+            vac_cmd[i],
+            n_ticks,
+            tick0,
+            meas[i],
+            truth[i],
+            log,
+            False,
+        )

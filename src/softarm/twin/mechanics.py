@@ -1,0 +1,220 @@
+"""Right-hand side of the twin's continuous dynamics (compiled).
+
+Mechanics (extrinsic Euler angles α about the vertical axis, β elevation; link direction
+n = (sin β, −cos β sin α, cos β cos α), e_x up). With J = (m + M/4) R², R = R0 + r and the
+rigid part J_r = (1 − μ) J when the flexible mode carries the fraction μ:
+
+.. math::
+
+    J_r \\cos^2\\!\\beta\\,\\ddot\\alpha &= \\tau_\\alpha
+        - \\dot J_r \\cos^2\\!\\beta\\,\\dot\\alpha
+        + 2 J_r \\sin\\beta\\cos\\beta\\,\\dot\\alpha\\dot\\beta \\\\
+    J_r \\ddot\\beta &= \\tau_\\beta - \\dot J_r\\dot\\beta
+        - J_r \\sin\\beta\\cos\\beta\\,\\dot\\alpha^2 - (M/2 + m) g R \\cos\\beta \\\\
+    (M + m)\\ddot r &= (m + M/4) R(\\dot\\beta^2 + \\cos^2\\!\\beta\\,\\dot\\alpha^2)
+        - (M/2 + m) g\\sin\\beta - k_r (r - r_{rest}) - c_r \\dot r - F_{contact}
+
+τ_i collects the bellows torque η_g(q)·Δp_i (eqs. 6-7 of the paper in gauge pressure), the joint
+spring −k(p_mean)(1 + c₃ (θ/θ_lim)²) θ, damping −d θ̇, the Prony branches −Σ z_j
+(ż_j = k_j θ̇ − z_j/τ_j), the joint-limit spring, the flexible-mode reaction k_f φ + c_f φ̇
+and band-limited torque noise. The flexible mode (distal inertia μJ at θ + φ) obeys
+μJ(θ̈ + φ̈) = −k_f φ − c_f φ̇. The rest length r_rest grows with the mean bellows pressure.
+Bellows volumes V_i = V0 + η(c_i·q) + A_ax r follow from virtual work (τ·dq = Σ p_i dV_i).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+from numpy.typing import NDArray
+
+from softarm.twin import pidx as P
+from softarm.twin.layout import (
+    X_ALPHA,
+    X_BETA,
+    X_DALPHA,
+    X_DBETA,
+    X_DPHI_A,
+    X_DPHI_B,
+    X_DR,
+    X_DSPOOL,
+    X_P,
+    X_PHI_A,
+    X_PHI_B,
+    X_PVAC,
+    X_R,
+    X_SPOOL,
+    X_ZA,
+    X_ZB,
+)
+from softarm.twin.pneumatics import chamber_rate, mass_flow, spool_opening
+
+S3 = math.sqrt(3.0) / 2.0
+# Direction of each bellows' torque in (α, β): τ = η Σ p_i c_i (paper eqs. 6-7).
+CA = np.array([0.0, S3, -S3])
+CB = np.array([-1.0, 0.5, 0.5])
+
+
+@nb.njit(cache=True)
+def joint_torque(theta: float, dtheta: float, k: float, p: NDArray[np.float64]) -> float:
+    """Elastic, damping and limit torque of one axis of the silicone joint [N·m]."""
+    cubic = 1.0 + p[P.C3] * p[P.E_CUBIC] * (theta / p[P.QLIM]) ** 2
+    tau = -k * cubic * theta - p[P.DAMP] * p[P.E_DAMP] * dtheta
+    if p[P.E_LIM] > 0.0:
+        excess = abs(theta) - p[P.QLIM]
+        if excess > 0.0:
+            s = 1.0 if theta > 0.0 else -1.0
+            tau -= s * p[P.KLIM] * excess + p[P.CLIM] * dtheta
+    return tau
+
+
+@nb.njit(cache=True)
+def rhs(
+    x: NDArray[np.float64],
+    dx: NDArray[np.float64],
+    p: NDArray[np.float64],
+    u: NDArray[np.float64],
+    load: float,
+    on_tray: float,
+    p_supply: float,
+    vac_target: float,
+    vac_tau: float,
+    tn_a: float,
+    tn_b: float,
+) -> None:
+    """Time derivative of the continuous state ``x`` into ``dx`` (SI units)."""
+    a, b, da, db = x[X_ALPHA], x[X_BETA], x[X_DALPHA], x[X_DBETA]
+    r, dr = x[X_R], x[X_DR]
+    big_m = p[P.M]
+    rad = p[P.R0] + r
+    jc_coef = load + big_m / 4.0
+    mu = p[P.FLEX_MU] * p[P.E_FLEX]
+    jr = (1.0 - mu) * jc_coef * rad * rad
+    jf = mu * jc_coef * rad * rad
+    djr = 2.0 * (1.0 - mu) * jc_coef * rad * dr
+    grav = (big_m / 2.0 + load) * p[P.G] * p[P.E_GRAV]
+    cb, sb = math.cos(b), math.sin(b)
+
+    pg_a = x[X_P] - p[P.PATM]
+    pg_b = x[X_P + 1] - p[P.PATM]
+    pg_c = x[X_P + 2] - p[P.PATM]
+    p_mean = (pg_a + pg_b + pg_c) / 3.0
+    if p[P.E_KP] > 0.0:
+        k = p[P.KM] + p[P.KAPPA] * p_mean
+    else:
+        k = p[P.KM] + p[P.KAPPA] * p[P.AX_PREF]
+    q2 = (a * a + b * b) / (p[P.QLIM] * p[P.QLIM])
+    eta = p[P.ETA] * p[P.ETA_FACTOR] * (1.0 - p[P.ETA_SHRINK] * p[P.E_SHRINK] * q2)
+    tau_a = eta * S3 * (pg_b - pg_c) + joint_torque(a, da, k, p) + tn_a
+    tau_b = eta * (-pg_a + 0.5 * (pg_b + pg_c)) + joint_torque(b, db, k, p) + tn_b
+
+    # Prony branches (viscoelastic joint states)
+    ve = p[P.E_VE]
+    za1, za2, zb1, zb2 = x[X_ZA], x[X_ZA + 1], x[X_ZB], x[X_ZB + 1]
+    tau_a -= ve * (za1 + za2)
+    tau_b -= ve * (zb1 + zb2)
+    dx[X_ZA] = ve * (p[P.PK1] * da - za1 / p[P.PT1])
+    dx[X_ZA + 1] = ve * (p[P.PK2] * da - za2 / p[P.PT2])
+    dx[X_ZB] = ve * (p[P.PK1] * db - zb1 / p[P.PT1])
+    dx[X_ZB + 1] = ve * (p[P.PK2] * db - zb2 / p[P.PT2])
+
+    # flexible mode reaction on the rigid part
+    phi_a, phi_b, dphi_a, dphi_b = x[X_PHI_A], x[X_PHI_B], x[X_DPHI_A], x[X_DPHI_B]
+    f_a = p[P.FLEX_K] * phi_a + p[P.FLEX_C] * dphi_a
+    f_b = p[P.FLEX_K] * phi_b + p[P.FLEX_C] * dphi_b
+    if mu > 0.0:
+        tau_a += f_a
+        tau_b += f_b
+
+    dda = (tau_a - djr * cb * cb * da + 2.0 * jr * sb * cb * da * db) / (jr * cb * cb)
+    ddb = (tau_b - djr * db - jr * sb * cb * da * da - grav * rad * cb) / jr
+    dx[X_ALPHA] = da
+    dx[X_BETA] = db
+    dx[X_DALPHA] = dda
+    dx[X_DBETA] = ddb
+    if mu > 0.0:
+        dx[X_PHI_A] = dphi_a
+        dx[X_PHI_B] = dphi_b
+        dx[X_DPHI_A] = -dda - f_a / jf
+        dx[X_DPHI_B] = -ddb - f_b / jf
+    else:
+        dx[X_PHI_A] = 0.0
+        dx[X_PHI_B] = 0.0
+        dx[X_DPHI_A] = 0.0
+        dx[X_DPHI_B] = 0.0
+
+    # axial slide
+    if p[P.E_AXIAL] > 0.0:
+        r_rest = p[P.AX_GAIN] * (p_mean - p[P.AX_PREF])
+        contact = 0.0
+        if on_tray > 0.0:
+            contact = contact_force(a, b, rad, p)
+        ddr = (
+            jc_coef * rad * (db * db + cb * cb * da * da)
+            - grav * sb
+            - p[P.AX_K] * (r - r_rest)
+            - p[P.AX_C] * dr
+            - contact
+        ) / (big_m + load)
+        dx[X_R] = dr
+        dx[X_DR] = ddr
+    else:
+        dx[X_R] = 0.0
+        dx[X_DR] = 0.0
+
+    # chambers and valve spools
+    for i in range(3):
+        if p[P.E_PNEU] > 0.0:
+            if p[P.E_VOL] > 0.0:
+                vol = p[P.V0] + p[P.ETA] * (CA[i] * a + CB[i] * b) + p[P.A_AX] * r
+                dvol = p[P.ETA] * (CA[i] * da + CB[i] * db) + p[P.A_AX] * dr
+            else:
+                vol = p[P.V0]
+                dvol = 0.0
+            o = spool_opening(x[X_SPOOL + i], p[P.SP_DB])
+            pi = x[X_P + i]
+            m_in = 0.0
+            m_out = 0.0
+            if o > 0.0:
+                m_in = mass_flow(o * p[P.CSON], p_supply, pi, p[P.TEMP], p[P.BCRIT], p[P.PR_LAM])
+            elif o < 0.0:
+                m_out = mass_flow(-o * p[P.CSON], pi, p[P.PATM], p[P.TEMP], p[P.BCRIT], p[P.PR_LAM])
+            m_out += mass_flow(p[P.LEAK_C], pi, p[P.PATM], p[P.TEMP], p[P.BCRIT], p[P.PR_LAM])
+            dx[X_P + i] = chamber_rate(
+                pi, vol, dvol, m_in, m_out, p[P.TEMP], p[P.K_IN], p[P.K_OUT], p[P.K_VOL]
+            )
+            w = p[P.SP_W]
+            dx[X_SPOOL + i] = x[X_DSPOOL + i]
+            dx[X_DSPOOL + i] = (
+                w * w * (u[i] - x[X_SPOOL + i]) - 2.0 * p[P.SP_Z] * w * x[X_DSPOOL + i]
+            )
+        else:
+            dx[X_P + i] = 0.0
+            dx[X_SPOOL + i] = 0.0
+            dx[X_DSPOOL + i] = 0.0
+
+    dx[X_PVAC] = (vac_target - x[X_PVAC]) / vac_tau
+
+
+@nb.njit(cache=True)
+def angular_offset(a: float, b: float, p: NDArray[np.float64]) -> float:
+    """Angle between the link direction and the object's direction [rad]."""
+    oa, ob = p[P.OBJ_A], p[P.OBJ_B]
+    n0 = math.sin(b) * math.sin(ob)
+    n1 = (math.cos(b) * math.sin(a)) * (math.cos(ob) * math.sin(oa))
+    n2 = (math.cos(b) * math.cos(a)) * (math.cos(ob) * math.cos(oa))
+    c = min(1.0, max(-1.0, n0 + n1 + n2))
+    return math.acos(c)
+
+
+@nb.njit(cache=True)
+def contact_force(a: float, b: float, rad: float, p: NDArray[np.float64]) -> float:
+    """Axial contact force of the cup pressing on the object's face [N] (0 if apart)."""
+    pen = rad - p[P.OBJ_R]
+    if pen <= 0.0:
+        return 0.0
+    if angular_offset(a, b, p) * rad > p[P.OBJ_HALF]:
+        return 0.0
+    return p[P.K_CONTACT] * pen
