@@ -189,7 +189,7 @@ def fit_axis(
 
 
 def params_from_poles(
-    poles: ComplexArray, dc_gain: float, inertia_kg_m2: float, prior_T: float | None = None
+    poles: npt.ArrayLike, dc_gain: float, inertia_kg_m2: float, prior_T: float | None = None
 ) -> list[AxisParams]:
     """All physical (η, T, d, k) with these three poles and DC gain ``η/k``; chosen one first.
 
