@@ -1,4 +1,4 @@
-"""Nominal closed loop: realised vs ideal, consistency with the controller, stability over the grid."""
+"""Nominal closed loop: realised vs ideal, match with the controller, stability over the grid."""
 
 from __future__ import annotations
 

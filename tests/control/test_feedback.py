@@ -1,4 +1,4 @@
-"""Gain-scheduled feedback controller: discretisation, scheduling, bumpless transfer, anti-windup."""
+"""Gain-scheduled feedback: discretisation, scheduling, bumpless transfer, anti-windup."""
 
 from __future__ import annotations
 
