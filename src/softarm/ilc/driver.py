@@ -387,6 +387,11 @@ class LearningDriver:
         return self.state
 
     @property
+    def solvers(self) -> dict[str, ILCSolver]:
+        """Per-axis solvers currently in use (refactored after a revert)."""
+        return dict(self._solvers)
+
+    @property
     def corrections(self) -> dict[str, FloatArray]:
         """Correction to be applied in the next trial [rad]."""
         return self.state.correction_arrays()
