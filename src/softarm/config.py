@@ -88,10 +88,11 @@ class PressureLoop(_Frozen):
     """Discrete PID pressure loops (1 kHz), output = valve spool command in [-1, 1]."""
 
     kp_per_bar: float = Field(4.0, ge=0, le=1e3)
-    ki_per_bar_s: float = Field(20.0, ge=0, le=1e5)
-    kd_s_per_bar: float = Field(0.01, ge=0, le=10)
+    ki_per_bar_s: float = Field(100.0, ge=0, le=1e5)
+    kd_s_per_bar: float = Field(0.0, ge=0, le=10)
     derivative_tau_s: float = Field(0.002, gt=0, le=1)
     output_limit: float = Field(1.0, gt=0, le=1)
+    exhaust_gain: float = Field(4.0, gt=0, le=100, description="gain on negative commands")
 
 
 class Lissajous(_Frozen):

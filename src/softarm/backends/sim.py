@@ -84,6 +84,7 @@ def _gains(cfg: SoftarmConfig) -> NDArray[np.float64]:
         pl.derivative_tau_s,
         pl.output_limit,
         1.0 / cfg.timing.inner_rate_hz,
+        pl.exhaust_gain,
     )
 
 

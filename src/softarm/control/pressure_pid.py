@@ -8,10 +8,16 @@ At inner tick k with setpoint :math:`r_k` and measured pressure :math:`y_k` [bar
     \\dot y^f_k &= \\dot y^f_{k-1} + \\frac{h}{\\tau_d + h}
         \\Bigl(\\frac{y_k - y_{k-1}}{h} - \\dot y^f_{k-1}\\Bigr)
         \\quad\\text{(derivative on measurement, first-order filter)} \\\\
-    v_k &= K_p e_k + I_{k-1} - K_d \\dot y^f_k \\\\
+    w_k &= K_p e_k + I_{k-1} - K_d \\dot y^f_k, \\qquad
+        v_k = w_k \\text{ if } w_k \\ge 0 \\text{ else } g_{ex} w_k \\\\
     u_k &= \\operatorname{clip}(v_k, -u_{max}, u_{max}) \\\\
     I_k &= \\operatorname{clip}(I_{k-1} + K_i h e_k, -u_{max}, u_{max})
         \\quad\\text{unless } v_k \\text{ is saturated and } e_k \\text{ drives it further}
+
+The exhaust gain :math:`g_{ex}` compensates the valve's flow asymmetry: exhausting to the
+atmosphere from 1-2 bar is several times slower than charging from a 5 bar supply, so the
+negative branch gets a larger gain and the loop has a similar time constant both ways (the
+paper's first-order lag T of the driving torque).
 
 The output :math:`u_k` is the valve spool command in [-1, 1] (+1 fully open to supply, -1 fully
 open to exhaust), held over [k h, (k+1) h). Integration is conditional (clamping anti-windup):
@@ -29,19 +35,27 @@ import numpy as np
 from numpy.typing import NDArray
 
 #: Layout of the gains vector.
-KP, KI, KD, TAU_D, U_MAX, H = range(6)
+KP, KI, KD, TAU_D, U_MAX, H, G_EX = range(7)
 #: Layout of the per-loop state vector.
 S_INT, S_DFILT, S_PREV, S_INIT = range(4)
 STATE_SIZE = 4
 
 
 def make_gains(
-    kp: float, ki: float, kd: float, tau_d: float, u_max: float, dt: float
+    kp: float,
+    ki: float,
+    kd: float,
+    tau_d: float,
+    u_max: float,
+    dt: float,
+    exhaust_gain: float = 1.0,
 ) -> NDArray[np.float64]:
-    """Pack PID gains: K_p [1/bar], K_i [1/(bar·s)], K_d [s/bar], τ_d [s], u_max, h [s]."""
-    if dt <= 0 or tau_d <= 0 or u_max <= 0:
-        raise ValueError("pressure PID needs dt > 0, derivative_tau_s > 0 and output_limit > 0")
-    return np.array([kp, ki, kd, tau_d, u_max, dt], dtype=np.float64)
+    """Pack PID gains: K_p [1/bar], K_i [1/(bar·s)], K_d [s/bar], τ_d [s], u_max, h [s], g_ex."""
+    if dt <= 0 or tau_d <= 0 or u_max <= 0 or exhaust_gain <= 0:
+        raise ValueError(
+            "pressure PID needs dt > 0, derivative_tau_s > 0, output_limit > 0, exhaust_gain > 0"
+        )
+    return np.array([kp, ki, kd, tau_d, u_max, dt, exhaust_gain], dtype=np.float64)
 
 
 def initial_state() -> NDArray[np.float64]:
@@ -65,6 +79,8 @@ def pid_step(
     state[S_PREV] = meas
     e = sp - meas
     v = gains[KP] * e + state[S_INT] - gains[KD] * state[S_DFILT]
+    if v < 0.0:
+        v *= gains[G_EX]
     u = min(max(v, -u_max), u_max)
     windup = (v > u_max and e > 0.0) or (v < -u_max and e < 0.0)
     if not windup:

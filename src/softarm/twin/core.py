@@ -401,3 +401,41 @@ def advance_batch(
             log,
             False,
         )
+
+
+@nb.njit(cache=True)
+def advance_batch_serial(
+    x: F64,
+    d: F64,
+    pid: F64,
+    ring: F64,
+    rng: NDArray[np.uint64],
+    p: F64,
+    gains: F64,
+    sp: F64,
+    vac_cmd: F64,
+    n_ticks: int,
+    tick0: int,
+    meas: F64,
+    truth: F64,
+) -> None:
+    """:func:`advance_batch` on one thread."""
+    log = np.zeros((1, Ly.NL))
+    for i in range(x.shape[0]):
+        advance(
+            x[i],
+            d[i],
+            pid[i],
+            ring[i],
+            rng[i],
+            p[i],
+            gains,
+            sp[i],
+            vac_cmd[i],
+            n_ticks,
+            tick0,
+            meas[i],
+            truth[i],
+            log,
+            False,
+        )

@@ -125,7 +125,7 @@ class Pneumatics(_Frozen):
     polytropic_volume: float = Field(1.2, ge=1, le=1.4, description="volume-change exponent")
     spool_freq_hz: float = Field(100.0, gt=1, le=1000, description="spool bandwidth; estimate")
     spool_zeta: float = Field(0.7, gt=0, le=5, description="spool damping ratio; estimate")
-    spool_deadband: float = Field(0.02, ge=0, lt=0.5, description="fraction of stroke; estimate")
+    spool_deadband: float = Field(0.01, ge=0, lt=0.5, description="fraction of stroke; estimate")
     sensor_noise_bar: float = Field(0.002, ge=0, le=0.1, description="σ pressure sensor; estimate")
     sensor_range_bar: float = Field(10.0, gt=0, le=50, description="sensor full scale")
     sensor_bits: int = Field(12, ge=4, le=24, description="sensor quantisation; estimate")
@@ -234,4 +234,10 @@ class TwinParams(_Frozen):
     scene: Scene = Scene()
     disturbances: Disturbances = Disturbances()
     effects: Effects = Effects()
-    substeps: int = Field(2, ge=1, le=50, description="RK4 steps per 1 ms tick")
+    substeps: int = Field(
+        1,
+        ge=1,
+        le=50,
+        description="RK4 steps per inner tick; 1 keeps the angle within 0.02° of an 8-step "
+        "reference on aggressive setpoint steps (tests/test_twin_integration.py)",
+    )

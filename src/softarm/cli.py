@@ -1,0 +1,164 @@
+"""Command-line interface: parse -> load config -> build -> run -> save. Thin on purpose.
+
+Exit codes: 0 success, 2 bad input (config, option value, data file, existing run directory),
+3 the run failed (unsafe command, backend fault), 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Annotated, Any, TypeVar
+
+import typer
+
+from softarm.config import ConfigError, SoftarmConfig, config_to_dict, load_config
+from softarm.results import RunDirError, prepare_run_dir, provenance, write_config, write_json
+
+app = typer.Typer(
+    help="softarm: control stack of a spherical soft robotic arm (Delta Representation, LPV "
+    "identification, gain-scheduled control, norm-optimal ILC, pick-and-place) with a simulated "
+    "arm.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+OutOpt = Annotated[Path, typer.Option("--out", help="Run directory to create.")]
+ForceOpt = Annotated[bool, typer.Option("--force", help="Overwrite an existing run directory.")]
+SeedOpt = Annotated[
+    int, typer.Option("--seed", min=0, help="Seed of the run (noise, disturbances).")
+]
+ConfigOpt = Annotated[
+    Path | None, typer.Option("--config", help="Configuration file (YAML or TOML).")
+]
+SetOpt = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--set", help="Override one config value, e.g. --set twin.effects.flex_mode=false"
+    ),
+]
+
+T = TypeVar("T")
+
+
+class UserError(Exception):
+    """Bad input from the user; printed without a traceback, exit code 2."""
+
+
+def _fail(msg: str, code: int) -> None:
+    typer.echo(f"error: {msg}", err=True)
+    raise typer.Exit(code)
+
+
+def guarded(fn: Callable[[], T]) -> T:
+    """Run ``fn`` turning user errors into one clear line and an exit code."""
+    try:
+        return fn()
+    except (ConfigError, RunDirError, UserError) as exc:
+        _fail(str(exc), 2)
+    except KeyboardInterrupt:
+        _fail("interrupted", 130)
+    raise AssertionError("unreachable")
+
+
+def setup_run(
+    out: Path, force: bool, seed: int, config: Path | None, overrides: list[str] | None
+) -> tuple[SoftarmConfig, Path]:
+    """Validate the config and create the run directory with config.yaml and provenance.json."""
+    cfg = load_config(config, overrides or [])
+    run_dir = prepare_run_dir(out, force=force)
+    write_config(run_dir / "config.yaml", config_to_dict(cfg))
+    write_json(run_dir / "provenance.json", provenance(seed, sys.argv))
+    return cfg, run_dir
+
+
+def echo_metrics(metrics: dict[str, Any], keys: list[str]) -> None:
+    """Print the headline metrics of a run."""
+    for k in keys:
+        if k in metrics:
+            typer.echo(f"  {k}: {metrics[k]}")
+
+
+@app.command()
+def lissajous(
+    out: OutOpt = Path("runs/lissajous"),
+    force: ForceOpt = False,
+    seed: SeedOpt = 0,
+    config: ConfigOpt = None,
+    set_: SetOpt = None,
+) -> None:
+    """Decoupling validation (paper Fig. 3): open-loop Lissajous inputs in (Δp_α, Δp_β) at fixed
+    p̄, the input path beside the measured angle path; cross-coupling and repeatability."""
+
+    def go() -> None:
+        from softarm.backends.sim import SimBackend
+        from softarm.experiments.lissajous import run_lissajous
+        from softarm.plots import lissajous_figure, save_figure, time_series_figure
+        from softarm.results import save_signals
+        from softarm.runner import sim_observer
+
+        cfg, run_dir = setup_run(out, force, seed, config, set_)
+        backend = SimBackend(cfg, seed=seed)
+        log, metrics, sig = run_lissajous(
+            backend, cfg.experiments.lissajous, observer=sim_observer(backend)
+        )
+        steps = round(sig.period_s * backend.clock.outer_rate_hz)
+        save_signals(run_dir / "signals.h5", log, {"experiment": "lissajous", "seed": seed})
+        save_figure(lissajous_figure(log, metrics, steps), run_dir / "figures" / "lissajous.png")
+        save_figure(
+            time_series_figure(log, "Lissajous experiment"), run_dir / "figures" / "signals.png"
+        )
+        metrics = {k: v for k, v in metrics.items() if k != "paths_deg"}
+        write_json(run_dir / "metrics.json", metrics)
+        typer.echo(f"lissajous: wrote {run_dir}")
+        echo_metrics(metrics, ["cross_coupling", "repeatability_deg", "gain_deg_per_bar"])
+
+    guarded(go)
+
+
+@app.command()
+def bench(
+    out: OutOpt = Path("runs/bench"),
+    force: ForceOpt = False,
+    seed: SeedOpt = 0,
+    config: ConfigOpt = None,
+    set_: SetOpt = None,
+    duration_s: Annotated[
+        float, typer.Option(min=1.0, max=600.0, help="Simulated seconds per trial.")
+    ] = 20.0,
+    batch_size: Annotated[int, typer.Option(min=1, max=4096, help="Arms in the batch.")] = 64,
+    repeats: Annotated[int, typer.Option(min=1, max=50, help="Repeats (median reported).")] = 5,
+    peer: Annotated[bool, typer.Option(help="Also time the soft-robotic-arm MuJoCo twin.")] = True,
+) -> None:
+    """Speed of the twin: real-time factor of one closed-loop trial (1 kHz pressure loops under
+    50 Hz setpoint steps) and the aggregate real-time factor of a batch of arms."""
+
+    def go() -> None:
+        from softarm.bench import run_benchmarks
+
+        cfg, run_dir = setup_run(out, force, seed, config, set_)
+        metrics = run_benchmarks(cfg, seed, duration_s, batch_size, repeats, peer)
+        write_json(run_dir / "metrics.json", metrics)
+        typer.echo(f"bench: wrote {run_dir}")
+        echo_metrics(
+            metrics,
+            [
+                "single_trial_real_time_factor",
+                "batch_real_time_factor",
+                "batch_size",
+                "peer_real_time_factor",
+                "peer_status",
+            ],
+        )
+
+    guarded(go)
+
+
+def main() -> None:  # pragma: no cover - console entry
+    app()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

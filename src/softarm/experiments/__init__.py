@@ -1,0 +1,1 @@
+"""Experiments that run on any backend through the 50 Hz runner."""
