@@ -90,10 +90,11 @@ class NormOptimalILC:
             raise ValueError(f"P must be {n}×{n} to match the weights, got {P.shape}")
         self._P = P
         self._weights = weights
-        self._WeP = _left_multiply(weights.w_e, P)  # W_e P
-        self._gram = P.T @ self._WeP  # Pᵀ W_e P
-        M = self._gram + weights.w_du.matrix() + weights.derivative_penalty()
-        self._chol = cho_factor(M, lower=True, check_finite=False)
+        # Only P and the factor of M are kept (2 n² floats; 1.6 GB at n = 10⁴).
+        M = P.T @ _left_multiply(weights.w_e, P)  # Pᵀ W_e P
+        M += weights.w_du.matrix()
+        M += weights.derivative_penalty()
+        self._chol = cho_factor(M, lower=True, overwrite_a=True, check_finite=False)
 
     @classmethod
     def from_system(cls, sys: DiscreteSISO, weights: ILCWeights, shift: int = 1) -> NormOptimalILC:
@@ -121,7 +122,8 @@ class NormOptimalILC:
 
     def solve(self, rhs: npt.ArrayLike) -> FloatArray:
         """:math:`M^{-1} b` (for one vector or column-stacked vectors) with the stored factor."""
-        return np.asarray(cho_solve(self._chol, np.asarray(rhs, dtype=float)), dtype=float)
+        b = np.asarray(rhs, dtype=float)
+        return np.asarray(cho_solve(self._chol, b, check_finite=False), dtype=float)
 
     def rhs(self, u: npt.ArrayLike, e: npt.ArrayLike) -> FloatArray:
         r""":math:`(P^T W_e P + W_{\Delta u}) u + P^T W_e e`."""
@@ -137,8 +139,9 @@ class NormOptimalILC:
     def learning_matrices(self) -> tuple[FloatArray, FloatArray]:
         """:math:`(Q, L)` computed by solves with the factor (no explicit inverse), O(n³)."""
         w = self._weights
-        Q = self.solve(self._gram + w.w_du.matrix())
-        L = self.solve(self._WeP.T)  # Pᵀ W_e, W_e symmetric
+        # M⁻¹(Pᵀ W_e P + W_Δu) = M⁻¹(M − Dᵀ W_u̇ D) = I − M⁻¹ Dᵀ W_u̇ D.
+        Q = np.eye(self.n) - self.solve(w.derivative_penalty())
+        L = self.solve(_left_multiply(w.w_e, self._P).T)  # M⁻¹ Pᵀ W_e (W_e symmetric)
         return Q, L
 
     def cost(self, u_next: npt.ArrayLike, u: npt.ArrayLike, e: npt.ArrayLike) -> float:

@@ -202,7 +202,9 @@ class ILCWeights:
     def derivative_penalty(self) -> FloatArray:
         r"""Dense :math:`D^T W_{\dot u} D`."""
         D = self.difference()
-        WD = self.w_udot.matrix() @ D.toarray()
+        if self.w_udot.diag is not None:  # tridiagonal, O(n) before densifying
+            return np.asarray((D.T @ sparse.diags(self.w_udot.diag) @ D).toarray(), dtype=float)
+        WD = np.asarray(D.T @ self.w_udot.matrix()).T  # W D (W symmetric), O(n²) with sparse D
         return np.asarray(D.T @ WD, dtype=float)
 
     def with_du_scale(self, factor: float) -> ILCWeights:
