@@ -132,6 +132,11 @@ def _steps(duration_s: float, dt_s: float, what: str) -> int:
     return n
 
 
+def _blend(start: float, end: float, s: Array) -> Array:
+    """start (1 − s) + end s; exactly constant when start == end (held values stay bit-equal)."""
+    return np.full(s.size, start) if start == end else start * (1.0 - s) + end * s
+
+
 class _Builder:
     """Appends segments to a trajectory that starts at one pose (sample 0)."""
 
@@ -160,7 +165,7 @@ class _Builder:
         for i, target in enumerate(targets):
             start = self._last(i)
             end = start if target is None else target
-            seg = start * (1.0 - s) + end * s
+            seg = _blend(start, end, s)
             if i == 1 and lift != 0.0:
                 seg = seg + lift * lift_bump(n, lift_peak)[1:]
             self.cols[i].append(seg)
@@ -177,7 +182,7 @@ class _Builder:
         for i in range(4):
             v = self._last(i)
             end = mass_to if (i == 3 and mass_to is not None) else v
-            self.cols[i].append(v * (1.0 - s) + end * s)
+            self.cols[i].append(_blend(v, end, s))
         self.phases.append(Phase(name, self.n, self.n + n))
         self.n += n
         return self
@@ -421,11 +426,15 @@ def _checked(traj: Trajectory) -> Trajectory:
 
 def _num(wp: Mapping[str, Any], key: str, i: int, lo: float, hi: float, unit: str) -> float:
     v = wp[key]
-    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-        raise TrajectoryError(f"waypoint {i}: {key} must be a finite number, got {v!r}")
-    if not lo <= v <= hi:
-        raise TrajectoryError(f"waypoint {i}: {key} = {v!r} outside [{lo:g}, {hi:g}]{unit}")
-    return float(v)
+    try:
+        f = float(v) if isinstance(v, int | float) and not isinstance(v, bool) else math.nan
+    except OverflowError:
+        f = math.nan
+    if not math.isfinite(f):
+        raise TrajectoryError(f"waypoint {i}: {key} must be a finite number, got {v!r:.40}")
+    if not lo <= f <= hi:
+        raise TrajectoryError(f"waypoint {i}: {key} = {f!r} outside [{lo:g}, {hi:g}]{unit}")
+    return f
 
 
 def from_waypoints(
@@ -462,7 +471,6 @@ def from_waypoints(
     amax, (plo, phi), tmax = lim.angle_max_deg, _pbar_range(model, lim), lim.max_duration_s
     builder: _Builder | None = None
     seg_of_sample: list[int] = [0]
-    t_end = 0.0
     for i, wp in enumerate(waypoints):
         if not isinstance(wp, Mapping):
             raise TrajectoryError(f"waypoint {i}: must be a mapping, got {type(wp).__name__}")
@@ -490,26 +498,23 @@ def from_waypoints(
         else:
             if ("t_s" in wp) == ("duration_s" in wp):
                 raise TrajectoryError(f"waypoint {i}: exactly one of t_s or duration_s is required")
+            t_end = (builder.n - 1) * dt_s
             if "t_s" in wp:
-                t = _num(wp, "t_s", i, t_end + dt_s / 2, tmax, f" s (after t = {t_end:g} s)")
-                duration = t - t_end
+                after = f" s (the previous waypoint ends at t = {t_end:g} s)"
+                duration = _num(wp, "t_s", i, t_end + dt_s - 1e-9, tmax, after) - t_end
             else:
-                duration = _num(wp, "duration_s", i, dt_s / 2, tmax, " s")
+                duration = _num(wp, "duration_s", i, dt_s - 1e-9, tmax, " s")
+            key = "t_s" if "t_s" in wp else "duration_s"
+            _steps(duration, dt_s, f"waypoint {i}: {key} (transition of {duration:.6g} s)")
             n0 = builder.n
-            try:
-                builder.move(duration, f"move_{i}", targets)
-            except TrajectoryError as err:
-                raise TrajectoryError(f"waypoint {i}: {err}") from None
+            builder.move(duration, f"move_{i}", targets)
             seg_of_sample += [i] * (builder.n - n0)
-            t_end += (builder.n - n0) * dt_s
+        _steps(hold, dt_s, f"waypoint {i}: hold_s")
         n0 = builder.n
-        try:
-            builder.hold(hold, f"hold_{i}")
-        except TrajectoryError as err:
-            raise TrajectoryError(f"waypoint {i}: {err}") from None
+        builder.hold(hold, f"hold_{i}")
         seg_of_sample += [i] * (builder.n - n0)
-        t_end += (builder.n - n0) * dt_s
-        if t_end > tmax:
+        t_end = (builder.n - 1) * dt_s
+        if t_end > tmax + 1e-9:
             raise TrajectoryError(f"waypoint {i}: total duration {t_end:g} s exceeds {tmax:g} s")
     assert builder is not None
     traj = builder.build()
