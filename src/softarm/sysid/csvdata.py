@@ -1,0 +1,244 @@
+"""Recorded stepped-sine data as CSV.
+
+Format: a header line, exactly (whitespace around the commas allowed)::
+
+    time_s,pbar_bar,freq_hz,dp_alpha_bar,dp_beta_bar,alpha_deg,beta_deg
+
+then one row per sample at any logging rate: time [s] (strictly increasing over the file), p̄ [bar],
+the excitation frequency of the segment [Hz], the applied Δp_α, Δp_β [bar] and the measured angles
+[deg]. A segment excites one axis (the other Δp column is zero) or both. The file is split into
+segments where (p̄, freq) changes, where the excited axes change, or at a gap in time longer than
+``gap_factor`` times the median sample interval. Every problem raises :class:`DataFileError` with a
+``file:line:column: message`` (column = 1-based character position of the field).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import numpy.typing as npt
+
+from softarm.model.params import Axis
+
+FloatArray = npt.NDArray[np.float64]
+HEADER: tuple[str, ...] = (
+    "time_s", "pbar_bar", "freq_hz", "dp_alpha_bar", "dp_beta_bar", "alpha_deg", "beta_deg",
+)  # fmt: skip
+Excitation = Literal["alpha", "beta", "both"]
+_LABEL: dict[int, Excitation] = {1: "alpha", 2: "beta", 3: "both"}
+
+
+class DataFileError(ValueError):
+    """A data file is malformed; the message starts with ``file:line:column:``."""
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One excitation segment (SI units inside: angles in rad).
+
+    Attributes
+    ----------
+    pbar_bar, freq_hz : float
+        Stiffness level [bar] and excitation frequency [Hz].
+    excited : {"alpha", "beta", "both"}
+        Excited axes.
+    t_s, dp_alpha_bar, dp_beta_bar, alpha_rad, beta_rad : ndarray
+        Samples: time [s], applied Δp [bar], measured angles [rad].
+    first_line : int
+        Line of the first sample in the source file (0 if not from a file).
+    """
+
+    pbar_bar: float
+    freq_hz: float
+    excited: Excitation
+    t_s: FloatArray
+    dp_alpha_bar: FloatArray
+    dp_beta_bar: FloatArray
+    alpha_rad: FloatArray
+    beta_rad: FloatArray
+    first_line: int = 0
+
+    @property
+    def axes(self) -> tuple[Axis, ...]:
+        """The excited axes as a tuple."""
+        return ("alpha", "beta") if self.excited == "both" else (self.excited,)
+
+    @property
+    def n_periods(self) -> float:
+        """Periods spanned, counting the last sample's interval."""
+        dt = float(np.median(np.diff(self.t_s))) if self.t_s.size > 1 else 0.0
+        return (float(self.t_s[-1] - self.t_s[0]) + dt) * self.freq_hz
+
+    def input(self, axis: Axis) -> FloatArray:
+        """Applied Δp of ``axis`` [bar]."""
+        return self.dp_alpha_bar if axis == "alpha" else self.dp_beta_bar
+
+    def output(self, axis: Axis) -> FloatArray:
+        """Measured angle of ``axis`` [rad]."""
+        return self.alpha_rad if axis == "alpha" else self.beta_rad
+
+
+def _err(path: str, line: int, col: int, msg: str) -> DataFileError:
+    return DataFileError(f"{path}:{line}:{col}: {msg}")
+
+
+def _fields(line: str) -> list[tuple[int, str]]:
+    out, pos = [], 0
+    for part in line.split(","):
+        lead = len(part) - len(part.lstrip())
+        out.append((pos + lead + 1, part.strip()))
+        pos += len(part) + 1
+    return out
+
+
+def load_csv(
+    path: str | os.PathLike[str], *, min_periods: float = 6.0, gap_factor: float = 5.0
+) -> list[Segment]:
+    """Read, validate and split a data file into segments.
+
+    Parameters
+    ----------
+    path : path-like
+        The CSV file.
+    min_periods : float
+        Minimum periods per segment (settling plus at least two measured).
+    gap_factor : float
+        A time step above ``gap_factor`` times the median step starts a new segment.
+
+    Returns
+    -------
+    list of Segment
+        In file order.
+    """
+    name = str(path)
+    try:
+        raw = Path(path).read_bytes()
+    except OSError as exc:
+        raise DataFileError(f"{name}:1:1: cannot read file: {exc}") from exc
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        bad_line = raw.count(b"\n", 0, exc.start) + 1
+        col = exc.start - (raw.rfind(b"\n", 0, exc.start) + 1) + 1
+        raise _err(name, bad_line, col, "file is not valid UTF-8 text") from exc
+    lines = text.split("\n")
+    if not lines or not lines[0].strip():
+        raise _err(name, 1, 1, f"missing header; expected: {','.join(HEADER)}")
+    header = _fields(lines[0].rstrip("\r"))
+    for i, want in enumerate(HEADER):
+        if i >= len(header):
+            raise _err(name, 1, len(lines[0]) + 1, f"missing column {want!r}")
+        if header[i][1] != want:
+            raise _err(name, 1, header[i][0], f"expected column {want!r}, got {header[i][1]!r}")
+    if len(header) > len(HEADER):
+        raise _err(name, 1, header[len(HEADER)][0], f"unexpected column {header[len(HEADER)][1]!r}")
+    rows: list[list[float]] = []
+    line_no: list[int] = []
+    for n, raw_line in enumerate(lines[1:], start=2):
+        line = raw_line.rstrip("\r")
+        if not line.strip():
+            continue
+        fields = _fields(line)
+        if len(fields) != len(HEADER):
+            col = fields[len(HEADER)][0] if len(fields) > len(HEADER) else len(line) + 1
+            raise _err(name, n, col, f"expected {len(HEADER)} fields, got {len(fields)}")
+        vals = []
+        for (col, txt), colname in zip(fields, HEADER, strict=True):
+            try:
+                v = float(txt)
+            except ValueError:
+                raise _err(name, n, col, f"non-numeric value {txt!r} in column {colname}") from None
+            if not math.isfinite(v):
+                raise _err(name, n, col, f"{txt!r} in column {colname} is not a finite number")
+            vals.append(v)
+        if rows and vals[0] <= rows[-1][0]:
+            raise _err(name, n, fields[0][0], f"time_s {vals[0]!r} is not increasing")
+        if vals[2] <= 0:
+            raise _err(name, n, fields[2][0], f"freq_hz must be > 0, got {vals[2]!r}")
+        if vals[1] < 0:
+            raise _err(name, n, fields[1][0], f"pbar_bar must be >= 0, got {vals[1]!r}")
+        rows.append(vals)
+        line_no.append(n)
+    if not rows:
+        raise _err(name, 2, 1, "no data rows")
+    data = np.array(rows)
+    segs = _split(data, np.array(line_no), name, gap_factor)
+    for s in segs:
+        if s.n_periods < min_periods - 1e-9:
+            raise _err(
+                name, s.first_line, 1,
+                f"segment at pbar_bar={s.pbar_bar:g}, freq_hz={s.freq_hz:g} spans "
+                f"{s.n_periods:.3g} periods, need at least {min_periods:g}",
+            )  # fmt: skip
+    return segs
+
+
+def _split(data: FloatArray, line_no: npt.NDArray[np.int_], name: str, gap: float) -> list[Segment]:
+    t = data[:, 0]
+    dt = np.diff(t)
+    med = float(np.median(dt)) if dt.size else 0.0
+    brk = np.zeros(len(t), dtype=bool)
+    brk[0] = True
+    if dt.size:
+        brk[1:] = (dt > gap * med) | (data[1:, 1] != data[:-1, 1]) | (data[1:, 2] != data[:-1, 2])
+    starts: list[int] = [*(int(i) for i in np.flatnonzero(brk)), len(t)]
+    out: list[Segment] = []
+    for a, b in itertools.pairwise(starts):
+        code = (data[a:b, 3] != 0).astype(int) + 2 * (data[a:b, 4] != 0).astype(int)
+        if not np.any(code):
+            raise _err(name, int(line_no[a]), 1, "segment has no excitation (both dp columns 0)")
+        for lo, hi, lab in _runs(code, t[a:b], float(data[a, 2])):
+            sl = slice(a + lo, a + hi)
+            out.append(
+                Segment(
+                    float(data[a, 1]), float(data[a, 2]), _LABEL[lab], t[sl].copy(),
+                    data[sl, 3].copy(), data[sl, 4].copy(), np.deg2rad(data[sl, 5]),
+                    np.deg2rad(data[sl, 6]), int(line_no[a + lo]),
+                )
+            )  # fmt: skip
+    return out
+
+
+def _runs(code: npt.NDArray[np.int_], t: FloatArray, freq: float) -> list[tuple[int, int, int]]:
+    """Runs of equal excitation; zero rows join their neighbours, runs < 1 period are merged."""
+    filled = code.copy()
+    nz = np.flatnonzero(filled)
+    filled[: nz[0]] = filled[nz[0]]
+    for i in range(nz[0] + 1, filled.size):
+        if filled[i] == 0:
+            filled[i] = filled[i - 1]
+    bounds: list[int] = [0, *(int(i) + 1 for i in np.flatnonzero(np.diff(filled))), filled.size]
+    runs: list[list[int]] = [[lo, hi, int(filled[lo])] for lo, hi in itertools.pairwise(bounds)]
+    merged: list[list[int]] = []
+    for run in runs:
+        short = (t[run[1] - 1] - t[run[0]]) * freq < 1.0
+        if merged and (short or run[2] == merged[-1][2]):
+            merged[-1][1] = run[1]
+            merged[-1][2] |= run[2]
+        elif merged and (t[merged[-1][1] - 1] - t[merged[-1][0]]) * freq < 1.0:
+            run[0] = merged[-1][0]
+            run[2] |= merged[-1][2]
+            merged[-1] = run
+        else:
+            merged.append(run)
+    return [(lo, hi, lab) for lo, hi, lab in merged]
+
+
+def write_csv(path: str | os.PathLike[str], segments: Sequence[Segment]) -> None:
+    """Write segments in the format read by :func:`load_csv` (angles converted to degrees)."""
+    with open(path, "w", encoding="utf-8", newline="\n") as fh:
+        fh.write(",".join(HEADER) + "\n")
+        for s in segments:
+            cols = (
+                s.t_s, np.full(s.t_s.size, s.pbar_bar), np.full(s.t_s.size, s.freq_hz),
+                s.dp_alpha_bar, s.dp_beta_bar, np.rad2deg(s.alpha_rad), np.rad2deg(s.beta_rad),
+            )  # fmt: skip
+            for row in zip(*cols, strict=True):
+                fh.write(",".join(repr(float(v)) for v in row) + "\n")
