@@ -152,6 +152,12 @@ class PIDGains:
     kd: float
 
 
+def clip_pbar(model: LPVModelLike, pbar_bar: float) -> float:
+    """p̄ clipped to the model's identified range (the scheduling variable is never extrapolated)."""
+    lo, hi = model.pbar_range_bar
+    return min(max(pbar_bar, lo), hi)
+
+
 def scheduled_gains(
     model: LPVModelLike, config: FeedbackConfig, axis: Axis, pbar_bar: float, mass_kg: float
 ) -> PIDGains:
@@ -248,8 +254,9 @@ class FeedbackController:
 
     def gains(self, axis: Axis, pbar_bar: float, mass_kg: float) -> PIDGains:
         """Scheduled gains; p̄ is clipped to the model's identified range."""
-        lo, hi = self.model.pbar_range_bar
-        return scheduled_gains(self.model, self.config, axis, min(max(pbar_bar, lo), hi), mass_kg)
+        return scheduled_gains(
+            self.model, self.config, axis, clip_pbar(self.model, pbar_bar), mass_kg
+        )
 
     def step(
         self,
@@ -290,8 +297,7 @@ class FeedbackController:
             raise ValueError(f"non-finite controller input: {values!r}")
         if mass_kg < 0.0:
             raise ValueError(f"mass_kg must be in [0, inf), got {mass_kg!r}")
-        lo, hi = self.model.pbar_range_bar
-        pbar_sched = min(max(pbar_bar, lo), hi)
+        pbar_sched = clip_pbar(self.model, pbar_bar)
         cfg = self.config
         a, b = filter_coefficients(cfg)
         limit = cfg.dp_limit_bar

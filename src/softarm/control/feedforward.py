@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 
-from softarm.control.feedback import LPVModelLike, Pair
+from softarm.control.feedback import LPVModelLike, Pair, clip_pbar
 
 
 def gravity_torque_amplitude(model: LPVModelLike, mass_kg: float) -> float:
@@ -37,11 +37,12 @@ def gravity_feedforward(
     beta_sp_rad : float
         Set point of β [rad].
     pbar_bar : float
-        Stiffness level p̄ [bar], used for η_β(p̄).
+        Stiffness level p̄ [bar], used for η_β(p̄) (clipped to the model's range, as in the
+        controller).
     mass_kg : float
         Load mass the controller assumes [kg].
     """
-    eta = model.axis_params("beta", pbar_bar).eta
+    eta = model.axis_params("beta", clip_pbar(model, pbar_bar)).eta
     return gravity_torque_amplitude(model, mass_kg) * math.cos(beta_sp_rad) / eta
 
 
@@ -62,8 +63,8 @@ def static_hold_dp(
     At steady state the controller's integrator supplies the stiffness part, the feedforward
     the gravity part.
     """
-    pa = model.axis_params("alpha", pbar_bar)
-    pb = model.axis_params("beta", pbar_bar)
+    pa = model.axis_params("alpha", clip_pbar(model, pbar_bar))
+    pb = model.axis_params("beta", clip_pbar(model, pbar_bar))
     dp_alpha = pa.k * alpha_rad / pa.eta
     dp_beta = pb.k * beta_rad / pb.eta + gravity_feedforward(model, beta_rad, pbar_bar, mass_kg)
     return dp_alpha, dp_beta
