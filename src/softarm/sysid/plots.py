@@ -1,0 +1,88 @@
+"""Pure plotting functions of identification results (matplotlib ``Figure``, no pyplot state).
+
+``bode_figure``: measured points with ±2σ error bars and fitted curves, one colour per p̄ (paper
+Fig. 4). Error bars: the complex standard deviation σ = √var splits as σ/√2 per component, so the
+magnitude has std σ/√2 and the phase σ/(√2 |G|) [rad].
+
+``params_figure``: η, T, d, k against p̄ with ±2σ error bars and the fitted polynomials with
+their ±2σ prediction band (paper Fig. 5).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from softarm.model.lpv import PARAM_UNITS
+from softarm.model.params import Axis
+from softarm.sysid.pipeline import IdentificationResult
+
+_LABELS = {"eta": "η [N·m/bar]", "T": "T [s]", "d": "d [N·m·s/rad]", "k": "k [N·m/rad]"}
+
+
+def bode_figure(result: IdentificationResult, axis: Axis, n_curve: int = 400) -> Figure:
+    """Bode magnitude [dB] and phase [deg] of the points and fits of ``axis``, one colour per p̄."""
+    fig = Figure(figsize=(7.5, 6.0), layout="constrained")
+    ax_m, ax_p = fig.subplots(2, 1, sharex=True)
+    levels = sorted(result.points[axis])
+    colours = [f"C{i % 10}" for i in range(len(levels))]
+    for pb, col in zip(levels, colours, strict=True):
+        pts = result.points[axis][pb]
+        f = np.array([p.freq_hz for p in pts])
+        g = np.array([p.G for p in pts])
+        sd = np.sqrt(np.array([p.var for p in pts]) / 2.0)
+        mag = np.abs(g)
+        lo = 20 * np.log10(np.maximum(mag - 2 * sd, mag * 1e-3))
+        hi = 20 * np.log10(mag + 2 * sd)
+        mdb = 20 * np.log10(mag)
+        ph = np.unwrap(np.angle(g))
+        ax_m.errorbar(f, mdb, yerr=[mdb - lo, hi - mdb], fmt="o", ms=4, color=col, capsize=2,
+                      label=f"p̄ = {pb:g} bar")  # fmt: skip
+        ax_p.errorbar(f, np.rad2deg(ph), yerr=np.rad2deg(2 * sd / mag), fmt="o", ms=4, color=col,
+                      capsize=2)  # fmt: skip
+        fit = result.fits[axis].get(pb)
+        if fit is not None:
+            fc = np.geomspace(f.min() / 1.2, f.max() * 1.2, n_curve)
+            gc = fit.frf(fc)
+            phc = np.unwrap(np.angle(gc))
+            # Align the curve's phase branch with the data at the lowest frequency.
+            phc += 2 * np.pi * np.round((ph[0] - np.interp(f[0], fc, phc)) / (2 * np.pi))
+            ax_m.plot(fc, 20 * np.log10(np.abs(gc)), "-", color=col, lw=1.2)
+            ax_p.plot(fc, np.rad2deg(phc), "-", color=col, lw=1.2)
+    ax_m.set_xscale("log")
+    ax_m.set_ylabel("|G| [dB rad/bar]")
+    ax_p.set_ylabel("phase [deg]")
+    ax_p.set_xlabel("frequency [Hz]")
+    ax_m.set_title(f"G_{axis}: measured (±2σ) and fitted")
+    for a in (ax_m, ax_p):
+        a.grid(True, which="both", alpha=0.3)
+    if levels:
+        ax_m.legend(fontsize=8)
+    return fig
+
+
+def params_figure(result: IdentificationResult, axis: Axis, n_curve: int = 200) -> Figure:
+    """η, T, d, k of ``axis`` against p̄ with ±2σ bars and the fitted polynomials (±2σ band)."""
+    fig = Figure(figsize=(7.5, 5.5), layout="constrained")
+    axs = fig.subplots(2, 2, sharex=True).ravel()
+    levels = sorted(result.fits[axis])
+    model = result.model
+    for i, (ax, name) in enumerate(zip(axs, PARAM_UNITS, strict=True)):
+        vals = np.array([getattr(result.fits[axis][pb].params, name) for pb in levels])
+        sd = np.array([np.sqrt(result.fits[axis][pb].cov[i, i]) for pb in levels])
+        ax.errorbar(levels, vals, yerr=2 * sd, fmt="o", color="C0", capsize=3, label="per-p̄ fit")
+        if model is not None:
+            lo, hi = model.pbar_range_bar
+            pc = np.linspace(lo, hi, n_curve)
+            poly = getattr(model.axis(axis), name)
+            yc, sc = poly(pc), poly.std(pc)
+            ax.plot(pc, yc, "-", color="C1", label=f"degree {poly.degree}")
+            if np.all(np.isfinite(sc)):
+                ax.fill_between(pc, yc - 2 * sc, yc + 2 * sc, color="C1", alpha=0.2)
+        ax.set_ylabel(_LABELS[name])
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8)
+    for ax in axs[2:]:
+        ax.set_xlabel("p̄ [bar]")
+    fig.suptitle(f"Parameters of G_{axis} against p̄")
+    return fig
