@@ -33,7 +33,7 @@ def test_rates_that_do_not_divide_are_refused(inner: int, outer: int) -> None:
 
 def test_divides_names_the_field() -> None:
     assert divides(200, 1000, "twin.mocap.rate_hz") == 5
-    with pytest.raises(ValueError, match="twin.mocap.rate_hz=300"):
+    with pytest.raises(ValueError, match=r"twin\.mocap\.rate_hz=300"):
         divides(300, 1000, "twin.mocap.rate_hz")
 
 

@@ -177,6 +177,7 @@ class SimBackend:
         self.d[Ly.D_SAT] = 0.0
         self.d[Ly.D_SEALED] = 0.0
         self.d[Ly.D_ATTACHED] = 1.0 if self.mounted_load_kg > 0 else 0.0
+        self.d[Ly.D_MOUNTED] = self.d[Ly.D_ATTACHED]
         self.d[Ly.D_LOAD] = self.mounted_load_kg * self.disturbance.load_mass_factor
         self.d[Ly.D_ON_TRAY] = 1.0 if self.object_on_tray else 0.0
         self.x[Ly.X_PVAC] = 0.0

@@ -138,7 +138,7 @@ def gripper_logic(x: F64, d: F64, p: F64, dxl: F64, tick: int, pos: F64, vel: F6
             d[Ly.D_LOAD] = mass
         return
     d[Ly.D_CONTACT] = 0.0
-    if d[Ly.D_ATTACHED] == 0.0:
+    if d[Ly.D_ATTACHED] == 0.0 or d[Ly.D_MOUNTED] > 0.0:
         return
     # holding force against gravity plus the tip's acceleration (tangential + centripetal)
     cb = math.cos(b)

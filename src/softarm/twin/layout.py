@@ -38,7 +38,7 @@ D_PMAX = 19  # largest true gauge pressure seen [Pa]
 D_CONTACT = 20  # axial contact force with the object [N]
 D_LOST = 21  # 1 if the load dropped while the vacuum was commanded on
 D_SAT = 22  # count of ticks with a saturated valve command
-D_RIPPLE_T = 23  # unused slot kept for layout stability
+D_MOUNTED = 23  # 1 when the load is fixed to the link (no gripper involved)
 ND = 24
 
 # --- motion-capture ring buffer (rows) --------------------------------------------------------

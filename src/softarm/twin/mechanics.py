@@ -86,7 +86,8 @@ def rhs(
 ) -> None:
     """Time derivative of the continuous state ``x`` into ``dx`` (SI units)."""
     a, b, da, db = x[X_ALPHA], x[X_BETA], x[X_DALPHA], x[X_DBETA]
-    r, dr = x[X_R], x[X_DR]
+    r = x[X_R]
+    dr = x[X_DR] if p[P.E_AXIAL] > 0.0 else 0.0
     big_m = p[P.M]
     rad = p[P.R0] + r
     jc_coef = load + big_m / 4.0

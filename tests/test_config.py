@@ -1,0 +1,66 @@
+"""Bad values are refused with messages naming the field and the allowed range."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from softarm.config import ConfigError, load_config
+
+
+@pytest.mark.parametrize(
+    ("override", "pattern"),
+    [
+        (
+            "twin.mechanics.link_mass_kg=-0.2",
+            r"twin\.mechanics\.link_mass_kg: .*allowed range \(0, 5\]",
+        ),
+        ("arm.load_mass_kg=-1", r"arm\.load_mass_kg: .*allowed range \[0, 5\]"),
+        ("experiments.lissajous.pbar_bar=1.5", r"pbar_bar=1\.5 outside arm\.pbar_range_bar"),
+        ("safety.max_pressure_bar=4.0", r"max_pressure_bar=4\.0 must be below .*3\.33"),
+        ("timing.outer_rate_hz=30", r"outer_rate_hz=30 must divide"),
+        ("twin.mocap.rate_hz=300", r"twin\.mocap\.rate_hz=300 must divide"),
+        ("twin.mechanics.no_such_key=1", r"twin\.mechanics\.no_such_key: unknown key"),
+        ("nonsense=1", r"nonsense: unknown key"),
+        ("twin.joint.damping_nms_rad=abc", r"twin\.joint\.damping_nms_rad: "),
+    ],
+)
+def test_bad_values_refused(override: str, pattern: str) -> None:
+    with pytest.raises(ConfigError, match=pattern):
+        load_config(overrides=[override])
+
+
+def test_yaml_and_toml_files(tmp_path: Path) -> None:
+    y = tmp_path / "c.yaml"
+    y.write_text("twin:\n  mechanics:\n    link_mass_kg: 0.25\n")
+    t = tmp_path / "c.toml"
+    t.write_text("[twin.mechanics]\nlink_mass_kg = 0.3\n")
+    assert load_config(y).twin.mechanics.link_mass_kg == 0.25
+    assert load_config(t).twin.mechanics.link_mass_kg == 0.3
+    # --set wins over the file
+    assert load_config(t, ["twin.mechanics.link_mass_kg=0.4"]).twin.mechanics.link_mass_kg == 0.4
+
+
+def test_bad_files(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("twin: [1, 2\n")
+    with pytest.raises(ConfigError, match="cannot parse"):
+        load_config(bad)
+    with pytest.raises(ConfigError, match="does not exist"):
+        load_config(tmp_path / "missing.toml")
+    lst = tmp_path / "list.yaml"
+    lst.write_text("- 1\n")
+    with pytest.raises(ConfigError, match="mapping"):
+        load_config(lst)
+
+
+def test_config_is_frozen() -> None:
+    cfg = load_config()
+    with pytest.raises(Exception, match="frozen"):
+        cfg.twin.mechanics.link_mass_kg = 1.0  # type: ignore[misc]
+
+
+def test_bad_override_syntax() -> None:
+    with pytest.raises(ConfigError, match="expected key=value"):
+        load_config(overrides=["twin.mechanics.link_mass_kg"])
