@@ -235,3 +235,24 @@ def test_ilc_never_imports_the_twin():
     code = "import sys, softarm.ilc; print(any(m.startswith('softarm.twin') for m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_initial_correction_is_the_first_trial_input_also_on_an_empty_resume(
+    plant, P, reference, tmp_path
+):
+    axes, cert, outputs = setup(plant, P, reference)
+    seen = []
+
+    def trial(u):
+        seen.append(u["a"].copy())
+        return TrialOutcome(outputs(u))
+
+    u0 = {"a": np.full(N, 0.01)}
+    LearningDriver(axes, trial, tmp_path, DriverConfig(1), cert, initial_correction=u0)
+    (tmp_path / "manifest.jsonl").write_bytes(b'{"trial": 1')  # killed during the first line
+    d = LearningDriver(
+        axes, trial, tmp_path, DriverConfig(1), cert, resume=True, initial_correction=u0
+    )
+    d.run()
+    np.testing.assert_array_equal(seen[0], u0["a"])
+    assert [r["trial"] for r in read_records(tmp_path / "manifest.jsonl")] == [1]

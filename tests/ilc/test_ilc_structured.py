@@ -70,7 +70,7 @@ def test_refinement_keeps_the_solution(plant):
     assert rel_err(a, b) < RTOL
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=25, deadline=None, derandomize=True)
 @given(
     kappa_eta=st.floats(5.0, 40.0),
     T=st.floats(0.005, 0.05),

@@ -250,12 +250,14 @@ class LearningDriver:
         manifest = self._dir / MANIFEST
         exists = manifest.exists() or (self._dir / RUN_INFO).exists()
         if exists and resume:
-            return self._restore()
-        if exists and not force:
+            restored = self._restore()
+            if restored is not None:
+                return restored
+        elif exists and not force:
             raise RunDirectoryExists(
                 f"{self._dir} already holds a learning run; use resume or force"
             )
-        if exists:
+        elif exists:
             for name in (MANIFEST, RUN_INFO):
                 (self._dir / name).unlink(missing_ok=True)
             shutil.rmtree(self._dir / STATES, ignore_errors=True)
@@ -271,7 +273,8 @@ class LearningDriver:
             u0[k] = self._clamp(v).tolist()
         return LearningState(0, u0, {k: list(v) for k, v in u0.items()})
 
-    def _restore(self) -> LearningState:
+    def _restore(self) -> LearningState | None:
+        """State of the last complete manifest line; None if no trial completed."""
         saved = read_json(self._dir / RUN_INFO)
         if saved["axes"] != self._info["axes"]:
             raise StorageError(f"{self._dir}: axes or references differ from the saved run")
@@ -283,10 +286,7 @@ class LearningDriver:
                     f"{self._dir / MANIFEST}: line {i + 1} has trial {rec.get('trial')}"
                 )
         if not records:
-            atomic_write_json(self._dir / RUN_INFO, self._info)
-            init = {k: np.zeros(p.solver.n) for k, p in self._axes.items()}
-            u0 = {k: self._clamp(v).tolist() for k, v in init.items()}
-            return LearningState(0, u0, {k: list(v) for k, v in u0.items()})
+            return None
         last = records[-1]
         data = read_json(self._dir / last["state"], expect_sha256=last["sha256"])
         return LearningState(**data)
