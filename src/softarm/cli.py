@@ -6,15 +6,22 @@ Exit codes: 0 success, 2 bad input (config, option value, data file, existing ru
 
 from __future__ import annotations
 
-import sys
-from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, Any, TypeVar
+from typing import Annotated
 
 import typer
 
-from softarm.config import ConfigError, SoftarmConfig, config_to_dict, load_config
-from softarm.results import RunDirError, prepare_run_dir, provenance, write_config, write_json
+from softarm.cli_common import (
+    ConfigOpt,
+    ForceOpt,
+    OutOpt,
+    SeedOpt,
+    SetOpt,
+    echo_metrics,
+    guarded,
+    setup_run,
+)
+from softarm.results import write_json
 
 app = typer.Typer(
     help="softarm: control stack of a spherical soft robotic arm (Delta Representation, LPV "
@@ -24,61 +31,6 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
-
-OutOpt = Annotated[Path, typer.Option("--out", help="Run directory to create.")]
-ForceOpt = Annotated[bool, typer.Option("--force", help="Overwrite an existing run directory.")]
-SeedOpt = Annotated[
-    int, typer.Option("--seed", min=0, help="Seed of the run (noise, disturbances).")
-]
-ConfigOpt = Annotated[
-    Path | None, typer.Option("--config", help="Configuration file (YAML or TOML).")
-]
-SetOpt = Annotated[
-    list[str] | None,
-    typer.Option(
-        "--set", help="Override one config value, e.g. --set twin.effects.flex_mode=false"
-    ),
-]
-
-T = TypeVar("T")
-
-
-class UserError(Exception):
-    """Bad input from the user; printed without a traceback, exit code 2."""
-
-
-def _fail(msg: str, code: int) -> None:
-    typer.echo(f"error: {msg}", err=True)
-    raise typer.Exit(code)
-
-
-def guarded(fn: Callable[[], T]) -> T:
-    """Run ``fn`` turning user errors into one clear line and an exit code."""
-    try:
-        return fn()
-    except (ConfigError, RunDirError, UserError) as exc:
-        _fail(str(exc), 2)
-    except KeyboardInterrupt:
-        _fail("interrupted", 130)
-    raise AssertionError("unreachable")
-
-
-def setup_run(
-    out: Path, force: bool, seed: int, config: Path | None, overrides: list[str] | None
-) -> tuple[SoftarmConfig, Path]:
-    """Validate the config and create the run directory with config.yaml and provenance.json."""
-    cfg = load_config(config, overrides or [])
-    run_dir = prepare_run_dir(out, force=force)
-    write_config(run_dir / "config.yaml", config_to_dict(cfg))
-    write_json(run_dir / "provenance.json", provenance(seed, sys.argv))
-    return cfg, run_dir
-
-
-def echo_metrics(metrics: dict[str, Any], keys: list[str]) -> None:
-    """Print the headline metrics of a run."""
-    for k in keys:
-        if k in metrics:
-            typer.echo(f"  {k}: {metrics[k]}")
 
 
 @app.command()
@@ -154,6 +106,9 @@ def bench(
         )
 
     guarded(go)
+
+
+# --- commands defined in their own modules register here ---------------------------------------
 
 
 def main() -> None:  # pragma: no cover - console entry

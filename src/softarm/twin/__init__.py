@@ -31,7 +31,7 @@ def _configure_kernel_cache() -> None:
         target.mkdir(parents=True, exist_ok=True)
     except OSError:
         return
-    numba.config.CACHE_DIR = str(target)
+    numba.config.CACHE_DIR = str(target)  # type: ignore[attr-defined]
 
 
 _configure_kernel_cache()

@@ -1,0 +1,80 @@
+"""Shared pieces of the command line: common options, error handling, run set-up.
+
+Every experiment command takes ``--out DIR`` (refused if it exists, unless ``--force``),
+``--seed``, ``--config FILE`` (YAML or TOML) and ``--set key=value`` (dotted overrides).
+Exit codes: 0 success, 2 bad input (config, option value, data file, existing run directory),
+3 the run failed (unsafe command, backend fault), 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Annotated, Any, TypeVar
+
+import typer
+
+from softarm.config import ConfigError, SoftarmConfig, config_to_dict, load_config
+from softarm.results import RunDirError, prepare_run_dir, provenance, write_config, write_json
+
+OutOpt = Annotated[Path, typer.Option("--out", help="Run directory to create.")]
+ForceOpt = Annotated[bool, typer.Option("--force", help="Overwrite an existing run directory.")]
+SeedOpt = Annotated[
+    int, typer.Option("--seed", min=0, help="Seed of the run (noise, disturbances).")
+]
+ConfigOpt = Annotated[
+    Path | None, typer.Option("--config", help="Configuration file (YAML or TOML).")
+]
+SetOpt = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--set", help="Override one config value, e.g. --set twin.effects.flex_mode=false"
+    ),
+]
+
+T = TypeVar("T")
+
+
+class UserError(Exception):
+    """Bad input from the user; printed without a traceback, exit code 2."""
+
+
+class RunFailedError(Exception):
+    """The run itself failed (unsafe command, backend fault); exit code 3."""
+
+
+def _fail(msg: str, code: int) -> None:
+    typer.echo(f"error: {msg}", err=True)
+    raise typer.Exit(code)
+
+
+def guarded(fn: Callable[[], T]) -> T:
+    """Run ``fn`` turning user errors into one clear line and an exit code."""
+    try:
+        return fn()
+    except (ConfigError, RunDirError, UserError) as exc:
+        _fail(str(exc), 2)
+    except RunFailedError as exc:
+        _fail(str(exc), 3)
+    except KeyboardInterrupt:
+        _fail("interrupted", 130)
+    raise AssertionError("unreachable")  # pragma: no cover
+
+
+def setup_run(
+    out: Path, force: bool, seed: int, config: Path | None, overrides: list[str] | None
+) -> tuple[SoftarmConfig, Path]:
+    """Validate the config and create the run directory with config.yaml and provenance.json."""
+    cfg = load_config(config, overrides or [])
+    run_dir = prepare_run_dir(out, force=force)
+    write_config(run_dir / "config.yaml", config_to_dict(cfg))
+    write_json(run_dir / "provenance.json", provenance(seed, sys.argv))
+    return cfg, run_dir
+
+
+def echo_metrics(metrics: dict[str, Any], keys: list[str]) -> None:
+    """Print the headline metrics of a run."""
+    for k in keys:
+        if k in metrics:
+            typer.echo(f"  {k}: {metrics[k]}")
