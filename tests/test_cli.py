@@ -1,0 +1,83 @@
+"""Command line: help, run directories, bad input answered without a traceback."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import h5py
+from typer.testing import CliRunner
+
+from softarm.cli import app
+
+runner = CliRunner()
+SHORT = [
+    "--set",
+    "experiments.lissajous.periods=2",
+    "--set",
+    "experiments.lissajous.settle_periods=1",
+]
+
+
+def test_help_everywhere() -> None:
+    res = runner.invoke(app, ["--help"])
+    assert res.exit_code == 0 and "lissajous" in res.output
+    for cmd in ("lissajous", "bench"):
+        r = runner.invoke(app, [cmd, "--help"])
+        assert r.exit_code == 0
+        for opt in ("--out", "--seed", "--config", "--set", "--force"):
+            assert opt in r.output, (cmd, opt)
+
+
+def test_lissajous_run_directory(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    res = runner.invoke(app, ["lissajous", "--out", str(out), *SHORT])
+    assert res.exit_code == 0, res.output
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert set(metrics["cross_coupling"]) == {"alpha_from_beta", "beta_from_alpha"}
+    # Over seeds 0-7 the default twin gives couplings of 0.62-0.73 % (sd 0.03 %) and a
+    # repeatability of 0.076-0.086° RMS (sd 0.003°): the bounds sit > 10 sd above the spread,
+    # and well below what a broken allocation gives (a swapped axis couples ~100 %).
+    cc = metrics["cross_coupling"]
+    assert cc["alpha_from_beta"] < 0.01 and cc["beta_from_alpha"] < 0.01
+    assert metrics["repeatability_deg"]["rms"] < 0.12
+    assert (out / "config.yaml").is_file() and (out / "provenance.json").is_file()
+    assert (out / "figures" / "lissajous.png").stat().st_size > 10_000
+    with h5py.File(out / "signals.h5") as f:
+        assert f["measured/alpha_rad"].shape == f["time_s"].shape
+        assert "truth" in f and "command" in f
+    # an existing run is never overwritten without --force, and nothing in it is lost
+    before = (out / "metrics.json").read_bytes()
+    res = runner.invoke(app, ["lissajous", "--out", str(out), *SHORT])
+    assert res.exit_code == 2 and "--force" in res.output
+    assert (out / "metrics.json").read_bytes() == before
+    res = runner.invoke(app, ["lissajous", "--out", str(out), "--force", *SHORT])
+    assert res.exit_code == 0
+
+
+def test_bad_input_is_a_clear_error(tmp_path: Path) -> None:
+    cases = [
+        (["--set", "twin.mechanics.link_mass_kg=-1"], "twin.mechanics.link_mass_kg"),
+        (["--set", "experiments.lissajous.pbar_bar=2.0"], "pbar_range_bar"),
+        (["--set", "safety.max_pressure_bar=5"], "burst_pressure_bar"),
+        (["--set", "timing.outer_rate_hz=33"], "must divide"),
+        (["--set", "bogus.key=1"], "unknown key"),
+        (["--config", str(tmp_path / "nope.yaml")], "does not exist"),
+    ]
+    for extra, needle in cases:
+        res = runner.invoke(app, ["lissajous", "--out", str(tmp_path / "x"), *extra])
+        assert res.exit_code == 2, (extra, res.output)
+        assert needle in res.output, (extra, res.output)
+        assert "Traceback" not in res.output
+        assert not (tmp_path / "x" / "metrics.json").exists()
+
+
+def test_bench_small(tmp_path: Path) -> None:
+    out = tmp_path / "b"
+    args = ["bench", "--out", str(out), "--duration-s", "1", "--batch-size", "2", "--repeats", "1"]
+    res = runner.invoke(app, [*args, "--no-peer"])
+    assert res.exit_code == 0, res.output
+    m = json.loads((out / "metrics.json").read_text())
+    for key in ("single_trial_real_time_factor", "batch_real_time_factor", "batch_size"):
+        assert key in m
+    assert m["single_trial_real_time_factor"] > 1.0 and m["batch_size"] == 2
