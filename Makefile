@@ -1,15 +1,17 @@
 # softarm: two commands on a fresh machine with Python 3.11:
 #   make demo   runs the main job on the built-in simulated arm
 #   make test   lint, type check and the default test suite
-PYTHON ?= python3.11
+# Python >= 3.11: python3.11 if present, else python3 (checked below).
+PYTHON ?= $(shell command -v python3.11 >/dev/null 2>&1 && echo python3.11 || echo python3)
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-slow lint bench clean
+.PHONY: demo test test-slow lint bench clean clean-cache
 
 $(STAMP): pyproject.toml
-	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (set PYTHON=...)"; exit 2; }
+	@$(PYTHON) -c 'import sys; sys.exit(sys.version_info < (3, 11))' 2>/dev/null || \
+		{ echo "softarm needs Python >= 3.11 (found: $(PYTHON)); set PYTHON=..."; exit 2; }
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet -e '.[dev]'
@@ -31,7 +33,11 @@ test-slow: $(STAMP)
 	$(BIN)/python -m pytest -m slow -q
 
 bench: $(STAMP)
-	$(BIN)/softarm bench --out benchmarks/results/twin --force
+	$(BIN)/softarm bench --out runs/bench --force
+	cp runs/bench/metrics.json benchmarks/results/twin_speed.json
 
-clean:
+clean: clean-cache
 	rm -rf $(VENV) runs .pytest_cache .mypy_cache .ruff_cache
+
+clean-cache:
+	rm -rf $${XDG_CACHE_HOME:-$$HOME/.cache}/softarm
