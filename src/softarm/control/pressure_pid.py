@@ -63,7 +63,7 @@ def initial_state() -> NDArray[np.float64]:
     return np.zeros(STATE_SIZE)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def pid_step(
     gains: NDArray[np.float64], state: NDArray[np.float64], sp: float, meas: float
 ) -> float:

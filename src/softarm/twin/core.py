@@ -34,7 +34,7 @@ from softarm.twin.packing import BAR
 F64 = NDArray[np.float64]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def rand_u01(rng: NDArray[np.uint64]) -> float:
     """Uniform (0, 1) from the arm's xorshift64* state (updated in place)."""
     s = rng[0]
@@ -46,7 +46,7 @@ def rand_u01(rng: NDArray[np.uint64]) -> float:
     return (float(v) + 0.5) / 9007199254740992.0
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def rand_normal(rng: NDArray[np.uint64]) -> float:
     """Standard normal by Box–Muller."""
     u1 = rand_u01(rng)
@@ -54,7 +54,7 @@ def rand_normal(rng: NDArray[np.uint64]) -> float:
     return math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def tip_position(a: float, b: float, rad: float, out: F64) -> None:
     """Tip position [m]: R n with n = (sin β, −cos β sin α, cos β cos α), e_x up."""
     out[0] = rad * math.sin(b)
@@ -62,7 +62,7 @@ def tip_position(a: float, b: float, rad: float, out: F64) -> None:
     out[2] = rad * math.cos(b) * math.cos(a)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def vacuum_dynamics(cmd: float, sealed: float, p: F64) -> tuple[float, float]:
     """Target pressure [Pa gauge] and time constant [s] of the cup for the current command."""
     if cmd == 2.0:
@@ -76,7 +76,7 @@ def vacuum_dynamics(cmd: float, sealed: float, p: F64) -> tuple[float, float]:
     return 0.0, p[P.TAU_EJ]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def rk4(
     x: F64,
     p: F64,
@@ -115,7 +115,7 @@ def rk4(
             x[Ly.X_DSPOOL + i] = 0.0
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def gripper_logic(x: F64, d: F64, p: F64, dxl: F64, tick: int, pos: F64, vel: F64) -> None:
     """Seal, attach, release, holding-force and tray-collision checks after a tick."""
     a, b = x[Ly.X_ALPHA], x[Ly.X_BETA]
@@ -178,7 +178,7 @@ def gripper_logic(x: F64, d: F64, p: F64, dxl: F64, tick: int, pos: F64, vel: F6
             d[Ly.D_COLLISION] = 1.0
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def capture_frame(x: F64, d: F64, ring: F64, p: F64, rng: NDArray[np.uint64], tick: int) -> None:
     """Capture one motion-capture frame of the tip at ``tick`` into the ring buffer."""
     d[Ly.D_FRAME] += 1.0
@@ -207,7 +207,7 @@ def capture_frame(x: F64, d: F64, ring: F64, p: F64, rng: NDArray[np.uint64], ti
     ring[row, Ly.R_ALPHA] = math.atan2(-ny, nz)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def advance(
     x: F64,
     d: F64,
@@ -306,7 +306,7 @@ def advance(
     fill_outputs(x, d, ring, p, rng, now, sat_count, meas, truth)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def fill_outputs(
     x: F64,
     d: F64,
@@ -364,7 +364,7 @@ def fill_outputs(
     truth[Ly.T_LOAD] = d[Ly.D_LOAD] if d[Ly.D_ATTACHED] > 0.0 else 0.0
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, error_model="numpy")
 def advance_batch(
     x: F64,
     d: F64,
@@ -403,7 +403,7 @@ def advance_batch(
         )
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def advance_batch_serial(
     x: F64,
     d: F64,

@@ -57,7 +57,7 @@ CA = np.array([0.0, S3, -S3])
 CB = np.array([-1.0, 0.5, 0.5])
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def joint_torque(theta: float, dtheta: float, k: float, p: NDArray[np.float64]) -> float:
     """Elastic, damping and limit torque of one axis of the silicone joint [N·m]."""
     cubic = 1.0 + p[P.C3] * p[P.E_CUBIC] * (theta / p[P.QLIM]) ** 2
@@ -70,7 +70,7 @@ def joint_torque(theta: float, dtheta: float, k: float, p: NDArray[np.float64]) 
     return tau
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def rhs(
     x: NDArray[np.float64],
     dx: NDArray[np.float64],
@@ -199,7 +199,7 @@ def rhs(
     dx[X_PVAC] = (vac_target - x[X_PVAC]) / vac_tau
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def angular_offset(a: float, b: float, p: NDArray[np.float64]) -> float:
     """Angle between the link direction and the object's direction [rad]."""
     oa, ob = p[P.OBJ_A], p[P.OBJ_B]
@@ -210,7 +210,7 @@ def angular_offset(a: float, b: float, p: NDArray[np.float64]) -> float:
     return math.acos(c)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def contact_force(a: float, b: float, rad: float, p: NDArray[np.float64]) -> float:
     """Axial contact force of the cup pressing on the object's face [N] (0 if apart)."""
     pen = rad - p[P.OBJ_R]
