@@ -13,20 +13,29 @@ setup at N = 10⁴ is measured once (the counts are stored). Results go to
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
-import platform
-import statistics
-import time
-from collections.abc import Callable
-from pathlib import Path
-from typing import Any
 
-import numpy as np
-import scipy
+# Single-threaded BLAS by default (set the variables to override): on a shared 2-core machine a
+# multi-threaded OpenBLAS spin-waits when another process holds a core, which made dense
+# matrix-vector products 30-50x slower and the figures meaningless. The structured solver is
+# single-threaded anyway.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
-from softarm.ilc import (
+import argparse  # noqa: E402
+import json  # noqa: E402
+import platform  # noqa: E402
+import resource  # noqa: E402
+import statistics  # noqa: E402
+import time  # noqa: E402
+from collections.abc import Callable  # noqa: E402
+from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
+
+import numpy as np  # noqa: E402
+import scipy  # noqa: E402
+
+from softarm.ilc import (  # noqa: E402
     ILCWeights,
     NormOptimalILC,
     StructuredNormOptimalILC,
@@ -117,7 +126,11 @@ def main() -> None:
             "scipy": scipy.__version__,
             "machine": platform.machine(),
             "cpus": os.cpu_count(),
+            "blas_threads": os.environ["OPENBLAS_NUM_THREADS"],
+            "load_average_1min_at_end": os.getloadavg()[0],
+            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         },
+        "note": "shared machine: other processes may run concurrently; see load_average",
         "results": rows,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)

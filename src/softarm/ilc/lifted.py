@@ -161,6 +161,9 @@ def markov_parameters(sys: DiscreteSISO, n: int, shift: int = 1) -> FloatArray:
     for i in range(start, n):
         h[i] = c @ v
         v = sys.A @ v
+    # Long horizons of a stable plant decay into subnormal numbers (below 2.2e-308), which make
+    # dense BLAS kernels many times slower; they are below any meaningful precision, so flush them.
+    h[np.abs(h) < np.finfo(float).tiny] = 0.0
     return h
 
 

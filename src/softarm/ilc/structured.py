@@ -20,12 +20,12 @@ Its optimality conditions, with multipliers :math:`\lambda_{k+1}` for the dynami
     x_{k+1} - A x_k - B \Delta_k &= 0 .
 
 Ordered by stage, :math:`[\Delta_k, x_{k+1}, \lambda_{k+1}]_{k=0}^{N-1}`, this symmetric
-indefinite system is banded (bandwidth O(n)). It is LU-factored once (SuperLU) — the
-elimination performs the backward Riccati recursion of the LQ problem in compiled code — and each
-update is one O(N n²) sparse solve. The time-varying diagonal weights enter stage by stage;
-:math:`W_{\dot u}` (diagonal) makes :math:`H` tridiagonal, which is how the derivative term couples
-consecutive stages instead of augmenting the state. Eliminating :math:`x, \lambda` gives exactly
-:math:`M \Delta = P^T W_e e - g`, the dense solution.
+indefinite system is banded (bandwidth O(n)). It is LU-factored once (SuperLU, natural order,
+partial pivoting): a stage-by-stage elimination that plays the role of the Riccati recursion of
+the LQ problem, in compiled code. Each update is one O(N n²) sparse solve. The time-varying
+diagonal weights enter stage by stage; :math:`W_{\dot u}` (diagonal) makes :math:`H` tridiagonal,
+which couples consecutive stages instead of augmenting the state. Eliminating :math:`x, \lambda`
+gives exactly :math:`M \Delta = P^T W_e e - g`, the dense solution.
 
 A matrix-free product with :math:`M` (Toeplitz products by FFT, O(N log N)) is provided to check
 the residual and, optionally, to apply iterative refinement.
