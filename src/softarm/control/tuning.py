@@ -1,0 +1,67 @@
+"""Choice of the loop gains κ_i from the identified model (no hand tuning per arm).
+
+With the controller's zeros cancelling the mechanical poles (:mod:`softarm.control.feedback`),
+the loop gain of axis i is
+
+.. math:: L_i(s) = \\frac{\\kappa_i \\eta_i(\\bar p)}{s (T_i s + 1)}
+
+whatever k_i, d_i and the load. Its crossover frequency is ω_c ≈ κ_i η_i for ω_c T_i ≪ 1, so
+
+.. math:: \\kappa_i = \\frac{\\omega_c}{\\eta_i(\\bar p_{nom})} \\quad [\\text{bar}/(\\text{N·m·s})]
+
+gives both axes, and any arm variant (stiffer, softer, weaker bellows), the same crossover ω_c
+[rad/s] at the nominal stiffness p̄_nom (the middle of the identified range). ω_c is a config value
+(``control.crossover_rad_s``, default 10 rad/s ≈ 1.6 Hz): the lags in the loop beyond the
+integrator (pressure lag T ≈ 20 ms, roll-off τ_f = 10 ms, half a 50 Hz sample of hold, ≈ 5 ms
+motion-capture latency; together ≈ 45 ms) then cost ω_c · 45 ms ≈ 26° of phase, leaving a phase
+margin of about 60°. Off the nominal p̄, κη varies only as much as η does over the range.
+"""
+
+from __future__ import annotations
+
+from softarm.control.feedback import FeedbackConfig, LPVModelLike
+
+
+def kappa_from_crossover(
+    model: LPVModelLike, crossover_rad_s: float, pbar_nominal_bar: float | None = None
+) -> tuple[float, float]:
+    """(κ_α, κ_β) = ω_c / η_i(p̄_nom) [bar/(N·m·s)] from the identified η.
+
+    Parameters
+    ----------
+    model : LPVModelLike
+        Identified LPV model.
+    crossover_rad_s : float
+        Desired loop crossover ω_c = κη [rad/s], > 0.
+    pbar_nominal_bar : float, optional
+        p̄ at which η is taken [bar]; default the middle of ``model.pbar_range_bar``.
+    """
+    if not crossover_rad_s > 0.0:
+        raise ValueError(f"crossover_rad_s must be > 0, got {crossover_rad_s!r}")
+    lo, hi = model.pbar_range_bar
+    p = 0.5 * (lo + hi) if pbar_nominal_bar is None else min(max(pbar_nominal_bar, lo), hi)
+    eta_a = model.axis_params("alpha", p).eta
+    eta_b = model.axis_params("beta", p).eta
+    if not (eta_a > 0.0 and eta_b > 0.0):
+        raise ValueError(f"identified η must be > 0, got η_α = {eta_a!r}, η_β = {eta_b!r}")
+    return crossover_rad_s / eta_a, crossover_rad_s / eta_b
+
+
+def tuned_config(
+    model: LPVModelLike,
+    crossover_rad_s: float = 10.0,
+    tau_f_s: float = 0.01,
+    dp_limit_bar: float = 1.5,
+    dt_s: float = 0.02,
+    kappa: tuple[float | None, float | None] = (None, None),
+    pbar_nominal_bar: float | None = None,
+) -> FeedbackConfig:
+    """:class:`FeedbackConfig` with κ from :func:`kappa_from_crossover` unless in ``kappa``."""
+    ka, kb = kappa_from_crossover(model, crossover_rad_s, pbar_nominal_bar)
+    return FeedbackConfig(
+        kappa_alpha=ka if kappa[0] is None else kappa[0],
+        kappa_beta=kb if kappa[1] is None else kappa[1],
+        tau_f_s=tau_f_s,
+        dp_limit_bar=dp_limit_bar,
+        dt_s=dt_s,
+    )

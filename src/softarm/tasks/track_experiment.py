@@ -1,0 +1,220 @@
+"""The ``softarm track`` experiment: tracking with and without load, stability, nominal model.
+
+Backends are made by a caller-supplied factory ``make_backend(mounted_load_kg)`` (the CLI builds
+the twin), so this module never sees the twin.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from softarm.backends.base import Backend
+from softarm.config import SoftarmConfig
+from softarm.control import trajectories as tr
+from softarm.control.closed_loop import (
+    NOMINAL_PBAR_BAR,
+    realised_closed_loop,
+    stability_grid,
+    stability_table,
+)
+from softarm.control.feedback import FeedbackConfig, LPVModelLike
+from softarm.control.tuning import tuned_config
+from softarm.model.params import AXES
+from softarm.tasks.closed_loop_sine import ClosedLoopFRF, measure_closed_loop, model_response
+from softarm.tasks.tracking import TrackingResult, run_tracking
+
+BackendFactory = Callable[[float], Backend]
+# Paper Sec. VI (ILC iteration 0 = feedback only), aggressive trajectory with the load, α.
+PAPER_ITERATION0_WITH_LOAD = {"alpha": {"rms_error_deg": 3.3, "max_error_deg": 18.9}}
+GRID_PBAR_BAR = (1.0, 1.05, 1.1, 1.15, 1.2)
+GRID_MASS_KG = (0.0, 0.1, 0.2, 0.3)
+
+
+def feedback_config(cfg: SoftarmConfig, model: LPVModelLike) -> FeedbackConfig:
+    """Controller configuration from ``cfg.control`` with κ_i = ω_c / η_i(p̄_nom)."""
+    c = cfg.control
+    return tuned_config(
+        model,
+        crossover_rad_s=c.crossover_rad_s,
+        tau_f_s=c.tau_f_s,
+        dp_limit_bar=c.dp_limit_bar,
+        dt_s=1.0 / cfg.timing.outer_rate_hz,
+        kappa=(c.kappa_alpha, c.kappa_beta),
+        pbar_nominal_bar=NOMINAL_PBAR_BAR,
+    )
+
+
+def delay_samples(cfg: SoftarmConfig) -> int:
+    """Measurement delay rounded *up* to whole outer samples (conservative for the margins)."""
+    return math.ceil(cfg.control.measurement_delay_s * cfg.timing.outer_rate_hz - 1e-9)
+
+
+def limits(cfg: SoftarmConfig) -> tr.TrajectoryLimits:
+    """Trajectory limits from the safety section."""
+    return tr.TrajectoryLimits(
+        angle_limit_deg=cfg.safety.angle_limit_deg,
+        angle_margin_deg=cfg.safety.angle_margin_deg,
+        p_max_bar=cfg.safety.max_pressure_bar,
+    )
+
+
+def build_trajectory(
+    spec: str, mass_kg: float, model: LPVModelLike, cfg: SoftarmConfig
+) -> tr.Trajectory:
+    """``carry``, ``return`` or a waypoint file, checked against the limits with the model.
+
+    Raises
+    ------
+    TrajectoryError
+        Naming the waypoint/sample and field.
+    """
+    hold_after = cfg.experiments.tracking.hold_after_s
+    if spec == "carry":
+        traj = tr.carry(load_kg=mass_kg, hold_after_s=hold_after)
+    elif spec == "return":
+        traj = tr.return_move(hold_after_s=hold_after)
+    else:
+        path = Path(spec)
+        if not path.is_file():
+            raise tr.TrajectoryError(f"--trajectory: {spec!r} is neither carry, return nor a file")
+        traj = tr.load_trajectory(path, model=model, limits=limits(cfg))
+    tr.check_trajectory(traj, model, limits(cfg))
+    return traj
+
+
+def with_mass(traj: tr.Trajectory, mass_kg: float) -> tr.Trajectory:
+    """The same trajectory with a constant mass schedule (a mounted load does not change)."""
+    m = np.full(traj.n_samples, mass_kg)
+    return tr.Trajectory(traj.dt_s, traj.alpha_rad, traj.beta_rad, traj.pbar_bar, m, traj.phases)
+
+
+def run_cases(
+    make_backend: BackendFactory,
+    model: LPVModelLike,
+    fb: FeedbackConfig,
+    traj: tr.Trajectory,
+    mass_kg: float,
+    cfg: SoftarmConfig,
+    observer_for: Callable[[Backend], Any] | None = None,
+    both: bool = True,
+) -> dict[str, TrackingResult]:
+    """Track ``traj`` with the load ``mass_kg`` mounted and scheduled, and (``both``) without."""
+    cases = {"no load": 0.0} if both or mass_kg == 0.0 else {}
+    if mass_kg > 0.0:
+        cases[f"with load {mass_kg:g} kg"] = mass_kg
+    out = {}
+    for name, m in cases.items():
+        backend = make_backend(m)
+        obs = observer_for(backend) if observer_for is not None else None
+        out[name] = run_tracking(
+            backend,
+            model,
+            fb,
+            with_mass(traj, m),
+            settle_s=cfg.experiments.tracking.settle_s,
+            p_max_bar=cfg.safety.max_pressure_bar,
+            observer=obs,
+        )
+    return out
+
+
+def stability_summary(model: LPVModelLike, fb: FeedbackConfig, delay: int) -> dict[str, Any]:
+    """Poles and margins over the (p̄, m) grid at the given measurement delay [samples]."""
+    lo, hi = model.pbar_range_bar
+    pbar = [p for p in GRID_PBAR_BAR if lo - 1e-9 <= p <= hi + 1e-9] or [lo, hi]
+    rows = stability_grid(model, fb, pbar, GRID_MASS_KG, delay)
+    finite_gm = [r.gain_margin for r in rows if math.isfinite(r.gain_margin)]
+    return {
+        "rows": rows,
+        "summary": {
+            "delay_samples": delay,
+            "all_stable": all(r.stable for r in rows),
+            "max_pole_abs": max(r.max_pole_abs for r in rows),
+            "min_phase_margin_deg": min(r.phase_margin_deg for r in rows),
+            "min_gain_margin": min(finite_gm) if finite_gm else math.inf,
+            "min_gain_margin_db": 20 * math.log10(min(finite_gm)) if finite_gm else math.inf,
+            "min_stability_margin": min(r.stability_margin for r in rows),
+            "gain_crossover_rad_s_range": [
+                min(r.gain_crossover_rad_s for r in rows),
+                max(r.gain_crossover_rad_s for r in rows),
+            ],
+            "table": stability_table(rows),
+        },
+    }
+
+
+@dataclass(frozen=True)
+class ClosedLoopComparison:
+    """Measured closed-loop FRFs and the candidate nominal models' responses."""
+
+    measured: dict[str, ClosedLoopFRF]
+    models: dict[str, dict[str, np.ndarray]]
+    rel_error: dict[str, dict[str, np.ndarray]]
+    best: str
+
+
+def compare_closed_loop(
+    make_backend: BackendFactory,
+    model: LPVModelLike,
+    fb: FeedbackConfig,
+    cfg: SoftarmConfig,
+    delays: tuple[int, ...] = (0, 1),
+) -> ClosedLoopComparison:
+    """Closed-loop stepped sine on each axis vs the realised closed loop at p̄ = 1.10 bar."""
+    tcfg = cfg.experiments.tracking
+    measured = {
+        axis: measure_closed_loop(
+            make_backend(0.0),
+            model,
+            fb,
+            axis,
+            amplitude_rad=math.radians(tcfg.sine_amplitude_deg),
+            n_periods=tcfg.sine_periods,
+            n_discard=tcfg.sine_discard_periods,
+            settle_s=tcfg.settle_s,
+            p_max_bar=cfg.safety.max_pressure_bar,
+        )
+        for axis in AXES
+    }
+    models: dict[str, dict[str, np.ndarray]] = {}
+    errs: dict[str, dict[str, np.ndarray]] = {}
+    for d in delays:
+        name = f"realised, delay {d} sample(s)"
+        models[name], errs[name] = {}, {}
+        for axis in AXES:
+            cl = realised_closed_loop(model, fb, axis, NOMINAL_PBAR_BAR, 0.0, d)
+            g = model_response(cl, measured[axis].freq_hz)
+            models[name][axis] = g
+            errs[name][axis] = np.abs(g - measured[axis].T) / np.abs(measured[axis].T)
+    best = min(errs, key=lambda n: max(float(np.max(e)) for e in errs[n].values()))
+    return ClosedLoopComparison(measured, models, errs, best)
+
+
+def closed_loop_metrics(cmp: ClosedLoopComparison, band_hz: float = 5.0) -> dict[str, Any]:
+    """``closed_loop_model_max_rel_error`` of the best model plus per-frequency arrays."""
+    best = cmp.rel_error[cmp.best]
+    per_model = {}
+    for name, e in cmp.rel_error.items():
+        per_model[name] = {
+            "max_rel_error": max(float(np.max(v)) for v in e.values()),
+            f"max_rel_error_below_{band_hz:g}_hz": max(
+                float(np.max(v[cmp.measured[a].freq_hz <= band_hz])) for a, v in e.items()
+            ),
+        }
+    return {
+        "closed_loop_model_max_rel_error": per_model[cmp.best]["max_rel_error"],
+        "closed_loop_model": {
+            "chosen": cmp.best,
+            "per_model": per_model,
+            "freq_hz": {a: cmp.measured[a].freq_hz for a in AXES},
+            "measured_gain": {a: np.abs(cmp.measured[a].T) for a in AXES},
+            "measured_phase_deg": {a: np.degrees(np.angle(cmp.measured[a].T)) for a in AXES},
+            "rel_error": {a: best[a] for a in AXES},
+        },
+    }

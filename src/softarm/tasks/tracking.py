@@ -1,0 +1,242 @@
+"""Closed-loop trajectory tracking at 50 Hz (paper Sec. V-A, Fig. 6 without the ILC update).
+
+At outer step n (t_n = n·dt) the policy
+
+1. takes the trajectory sample n (the last one after the end): set point
+   :math:`(\\alpha_{SP}, \\beta_{SP})_n` [rad], stiffness :math:`\\bar p_n` [bar] and the load the
+   task knows it carries, :math:`m_n` [kg] (continuous where the trajectory changes it);
+2. adds the serial ILC correction :math:`\\delta r_n` [rad] per axis to form the reference
+   :math:`r_n = SP_n + \\delta r_n`;
+3. uses the newest *valid* measured angle; an invalid frame (``valid=False`` or NaN) is replaced
+   by the last valid one and the integrators are held at their previous value for that step
+   (counted in :attr:`TrackingPolicy.n_invalid`);
+4. runs :class:`~softarm.control.feedback.FeedbackController` scheduled on
+   :math:`(\\bar p_n, m_n)` with the gravity feedforward
+   :math:`\\Delta p_{\\beta,ff}(\\beta_{SP,n}, \\bar p_n, m_n)` (on the set point, not the
+   correction);
+5. maps :math:`(\\bar p_n, \\Delta p_\\alpha, \\Delta p_\\beta)` by ξ to the three setpoints,
+   clipped to [0, ``p_max_bar``]. A non-finite command is never emitted: the previous one is
+   repeated.
+
+The tracking error reported is :math:`e_n = SP_n - y_n` (set point minus measured angle, NaN on
+invalid frames) on the 50 Hz grid.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from softarm.allocation import xi
+from softarm.backends.base import Backend, Command, Measurement, Vacuum
+from softarm.control.feedback import FeedbackConfig, FeedbackController, LPVModelLike
+from softarm.control.feedforward import feedforward_pair, static_hold_dp
+from softarm.control.trajectories import Trajectory
+from softarm.model.params import AXES
+from softarm.runner import RunLog, run
+
+Array = NDArray[np.float64]
+
+
+def _correction_arrays(correction: Mapping[str, Array] | None, n: int) -> tuple[Array, Array]:
+    out = []
+    for axis in AXES:
+        c = np.zeros(n) if correction is None or axis not in correction else correction[axis]
+        arr = np.asarray(c, dtype=float)
+        if arr.shape != (n,) or not np.all(np.isfinite(arr)):
+            raise ValueError(f"correction[{axis!r}] must be {n} finite samples [rad]")
+        out.append(arr)
+    if correction is not None and set(correction) - set(AXES):
+        raise ValueError(f"unknown correction axes {sorted(set(correction) - set(AXES))}")
+    return out[0], out[1]
+
+
+def start_setpoints(model: LPVModelLike, traj: Trajectory) -> Array:
+    """Setpoints [bar] that hold the trajectory's first pose on the identified static model."""
+    dpa, dpb = static_hold_dp(
+        model,
+        float(traj.alpha_rad[0]),
+        float(traj.beta_rad[0]),
+        float(traj.pbar_bar[0]),
+        float(traj.mass_kg[0]),
+    )
+    return np.array(xi(float(traj.pbar_bar[0]), dpa, dpb), dtype=float).reshape(3)
+
+
+class TrackingPolicy:
+    """Closed-loop policy for :func:`softarm.runner.run` (see module docstring).
+
+    Parameters
+    ----------
+    model : LPVModelLike
+        Identified LPV model.
+    feedback : FeedbackConfig
+        Controller configuration (κ, roll-off, Δp limit, period).
+    trajectory : Trajectory
+        Set points, p̄ schedule and mass schedule on the 50 Hz grid.
+    correction : dict, optional
+        Serial ILC correction ``{"alpha": δr_α, "beta": δr_β}`` [rad], one value per trajectory
+        sample; missing axes are zero.
+    vacuum : sequence of Vacuum, optional
+        Gripper command per sample (default: OFF throughout).
+    p_max_bar : float
+        Upper clip of every setpoint [bar] (the safety limit).
+    """
+
+    def __init__(
+        self,
+        model: LPVModelLike,
+        feedback: FeedbackConfig,
+        trajectory: Trajectory,
+        correction: Mapping[str, Array] | None = None,
+        vacuum: Sequence[Vacuum] | None = None,
+        p_max_bar: float = 3.0,
+    ) -> None:
+        n = trajectory.n_samples
+        if vacuum is not None and len(vacuum) != n:
+            raise ValueError(f"vacuum must have {n} entries, got {len(vacuum)}")
+        self.model = model
+        self.traj = trajectory
+        self.controller = FeedbackController(model, feedback)
+        self.corr = _correction_arrays(correction, n)
+        self.vacuum = list(vacuum) if vacuum is not None else [Vacuum.OFF] * n
+        self.p_max_bar = p_max_bar
+        self.state = self.controller.initial_state()
+        self.started = False
+        self.last_meas: tuple[float, float] | None = None
+        self.last_sp = start_setpoints(model, trajectory)
+        self.n_invalid = 0
+        self.n_nonfinite = 0
+
+    def _reference(self, n: int) -> tuple[float, float, float, float, float, float]:
+        t = self.traj
+        k = min(n, t.n_samples - 1)
+        sp_a, sp_b = float(t.alpha_rad[k]), float(t.beta_rad[k])
+        return (
+            sp_a + float(self.corr[0][k]),
+            sp_b + float(self.corr[1][k]),
+            sp_a,
+            sp_b,
+            float(t.pbar_bar[k]),
+            float(t.mass_kg[k]),
+        )
+
+    def command(
+        self, step: int, time_s: float, meas: Measurement
+    ) -> tuple[Command, dict[str, float]]:
+        """Command of outer step ``step`` from the newest measurement (see module docstring)."""
+        ref_a, ref_b, sp_a, sp_b, pbar, mass = self._reference(step)
+        valid = bool(meas.valid) and math.isfinite(meas.alpha_rad) and math.isfinite(meas.beta_rad)
+        if valid:
+            self.last_meas = (float(meas.alpha_rad), float(meas.beta_rad))
+        else:
+            self.n_invalid += 1
+        y = self.last_meas if self.last_meas is not None else (sp_a, sp_b)
+        ff = feedforward_pair(self.model, sp_b, pbar, mass)
+        if not self.started:
+            hold = static_hold_dp(self.model, sp_a, sp_b, pbar, mass)
+            self.state = self.controller.initial_state(
+                error_rad=(ref_a - y[0], ref_b - y[1]),
+                integ_bar=(hold[0] - ff[0], hold[1] - ff[1]),
+            )
+            self.started = True
+        old = self.state
+        new, dp, info = self.controller.step(old, (ref_a, ref_b), y, pbar, mass, ff)
+        if not valid:  # no new information: hold the integrators
+            new = replace(
+                new,
+                alpha=replace(new.alpha, integ_bar=old.alpha.integ_bar),
+                beta=replace(new.beta, integ_bar=old.beta.integ_bar),
+            )
+        self.state = new
+        sp = np.clip(np.array(xi(pbar, dp[0], dp[1]), dtype=float).reshape(3), 0.0, self.p_max_bar)
+        if not np.all(np.isfinite(sp)):
+            self.n_nonfinite += 1
+            sp = self.last_sp
+        self.last_sp = sp
+        k = min(step, self.traj.n_samples - 1)
+        return Command(sp, self.vacuum[k]), {
+            "sp_alpha_rad": sp_a,
+            "sp_beta_rad": sp_b,
+            "ref_alpha_rad": ref_a,
+            "ref_beta_rad": ref_b,
+            "pbar_bar": pbar,
+            "mass_kg": mass,
+            "dp_alpha_bar": dp[0],
+            "dp_beta_bar": dp[1],
+            "ff_beta_bar": ff[1],
+            "integ_alpha_bar": new.alpha.integ_bar,
+            "integ_beta_bar": new.beta.integ_bar,
+            "frame_used": float(valid),
+            "saturated_alpha": float(info.saturated[0]),
+            "saturated_beta": float(info.saturated[1]),
+        }
+
+
+@dataclass(frozen=True)
+class TrackingResult:
+    """One tracking run: log, errors SP − y [rad] per axis on the 50 Hz grid, counters."""
+
+    log: RunLog
+    error_rad: dict[str, Array]
+    n_invalid: int
+    n_nonfinite: int
+
+    def metrics(self, window: slice | None = None) -> dict[str, Any]:
+        """RMS and maximum |error| [deg] per axis over ``window`` (default: the whole run)."""
+        w = window if window is not None else slice(None)
+        rms, mx = {}, {}
+        for axis in AXES:
+            e = np.degrees(self.error_rad[axis][w])
+            e = e[np.isfinite(e)]
+            rms[axis] = float(np.sqrt(np.mean(e**2))) if e.size else math.nan
+            mx[axis] = float(np.max(np.abs(e))) if e.size else math.nan
+        return {
+            "rms_error_deg": rms,
+            "max_error_deg": mx,
+            "invalid_frames": self.n_invalid,
+            "nonfinite_commands": self.n_nonfinite,
+        }
+
+
+def tracking_errors(log: RunLog) -> dict[str, Array]:
+    """SP − measured angle [rad] per axis from a tracking log (NaN on invalid frames)."""
+    valid = log.measured["valid"] > 0.5
+    out = {}
+    for axis in AXES:
+        y = np.where(valid, log.measured[f"{axis}_rad"], np.nan)
+        out[axis] = log.info[f"sp_{axis}_rad"] - y
+    return out
+
+
+def run_tracking(
+    backend: Backend,
+    model: LPVModelLike,
+    feedback: FeedbackConfig,
+    trajectory: Trajectory,
+    correction: Mapping[str, Array] | None = None,
+    *,
+    vacuum: Sequence[Vacuum] | None = None,
+    settle_s: float = 2.0,
+    p_max_bar: float = 3.0,
+    observer: Any = None,
+    initial_setpoints_bar: Array | None = None,
+) -> TrackingResult:
+    """Track ``trajectory`` on ``backend`` (one sample per outer step) and return the result.
+
+    The backend is reset to the setpoints that hold the first pose on the identified static
+    model (:func:`start_setpoints`) and settles ``settle_s`` [s] before step 0.
+    """
+    policy = TrackingPolicy(model, feedback, trajectory, correction, vacuum, p_max_bar)
+    sp0 = (
+        start_setpoints(model, trajectory)
+        if initial_setpoints_bar is None
+        else initial_setpoints_bar
+    )
+    log = run(backend, policy, trajectory.n_samples, sp0, settle_s=settle_s, observer=observer)
+    return TrackingResult(log, tracking_errors(log), policy.n_invalid, policy.n_nonfinite)
