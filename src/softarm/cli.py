@@ -21,6 +21,7 @@ from softarm.cli_common import (
     guarded,
     setup_run,
 )
+from softarm.cli_track import register as _register_track
 from softarm.results import write_json
 
 app = typer.Typer(
@@ -109,6 +110,7 @@ def bench(
 
 
 # --- commands defined in their own modules register here ---------------------------------------
+_register_track(app)
 
 
 def main() -> None:  # pragma: no cover - console entry

@@ -108,8 +108,34 @@ class Lissajous(_Frozen):
     settle_periods: int = Field(1, ge=0, le=20, description="periods discarded first")
 
 
+class Control(_Frozen):
+    """Gain-scheduled angle controller (paper Sec. V-A); see :mod:`softarm.control.tuning`."""
+
+    crossover_rad_s: float = Field(
+        5.0, gt=0, le=60, description="loop crossover ω_c = κ_i η_i(p̄_nom) [rad/s]"
+    )
+    kappa_alpha: float | None = Field(None, gt=0, le=1000, description="κ_α; else ω_c/η_α")
+    kappa_beta: float | None = Field(None, gt=0, le=1000, description="κ_β; else ω_c/η_β")
+    tau_f_s: float = Field(0.01, ge=0.01, le=1, description="roll-off time constant τ_f [s]")
+    dp_limit_bar: float = Field(1.5, gt=0, le=5, description="|Δp_i| limit of the controller")
+    measurement_delay_s: float = Field(
+        0.005, ge=0, le=0.5, description="motion-capture latency (margins: rounded up to samples)"
+    )
+
+
+class Tracking(_Frozen):
+    """``softarm track``: trajectories, holds and the closed-loop stepped sine."""
+
+    hold_after_s: float = Field(1.4, ge=0, le=30, description="hold after the move [s]")
+    settle_s: float = Field(2.0, ge=0, le=30, description="rest before each run [s]")
+    sine_amplitude_deg: float = Field(3.0, gt=0, le=20, description="closed-loop sine [deg]")
+    sine_periods: int = Field(8, ge=4, le=100, description="periods per frequency")
+    sine_discard_periods: int = Field(3, ge=1, le=50, description="settling periods discarded")
+
+
 class Experiments(_Frozen):
     lissajous: Lissajous = Lissajous()
+    tracking: Tracking = Tracking()
 
 
 class SoftarmConfig(_Frozen):
@@ -120,6 +146,7 @@ class SoftarmConfig(_Frozen):
     arm: Arm = Arm()
     safety: Safety = Safety()
     pressure_loop: PressureLoop = PressureLoop()
+    control: Control = Control()
     experiments: Experiments = Experiments()
 
     @model_validator(mode="after")

@@ -11,10 +11,14 @@ whatever k_i, d_i and the load. Its crossover frequency is ω_c ≈ κ_i η_i fo
 
 gives both axes, and any arm variant (stiffer, softer, weaker bellows), the same crossover ω_c
 [rad/s] at the nominal stiffness p̄_nom (the middle of the identified range). ω_c is a config value
-(``control.crossover_rad_s``, default 10 rad/s ≈ 1.6 Hz): the lags in the loop beyond the
-integrator (pressure lag T ≈ 20 ms, roll-off τ_f = 10 ms, half a 50 Hz sample of hold, ≈ 5 ms
-motion-capture latency; together ≈ 45 ms) then cost ω_c · 45 ms ≈ 26° of phase, leaving a phase
-margin of about 60°. Off the nominal p̄, κη varies only as much as η does over the range.
+(``control.crossover_rad_s``, default 5 rad/s ≈ 0.8 Hz). On the nominal model the lags beyond
+the integrator (pressure lag T ≈ 10–20 ms, roll-off τ_f = 10 ms, half a 50 Hz sample of hold,
+≈ 5 ms latency; ≈ 45 ms) would allow ω_c ≈ 10 rad/s with ≈ 60° of phase margin. What limits ω_c
+in practice is the pole-zero cancellation: the cancelled, lightly damped mechanical poles stay
+in the closed loop, and with the load (resonance ≈ 3 Hz, close to crossover) a modest error in
+the assumed inertia pushes them out of the unit circle (see ``realised_closed_loop`` with
+``controller_mass_kg``). On the twin with 0.2 kg mounted, ω_c ≥ 7 rad/s oscillates divergently,
+5 rad/s does not. Off the nominal p̄, κη varies only as much as η does over the range.
 """
 
 from __future__ import annotations
@@ -49,7 +53,7 @@ def kappa_from_crossover(
 
 def tuned_config(
     model: LPVModelLike,
-    crossover_rad_s: float = 10.0,
+    crossover_rad_s: float = 5.0,
     tau_f_s: float = 0.01,
     dp_limit_bar: float = 1.5,
     dt_s: float = 0.02,
