@@ -13,6 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from softarm.backends.base import Command, Measurement, Vacuum
+from softarm.backends.faults import FaultInjector
 from softarm.config import SoftarmConfig
 from softarm.control.pressure_pid import STATE_SIZE, make_gains
 from softarm.timing import Clock
@@ -128,6 +129,8 @@ class SimBackend:
         self.disturbance = dist.TrialDisturbance()
         self.tick_log: list[NDArray[np.float64]] = []
         self._started = False
+        self.faults = FaultInjector(cfg.twin.faults, cfg.timing.inner_rate_hz)
+        self._fault_rng = np.random.default_rng(0)
 
     # --- scenario (simulation only) ---------------------------------------------------------
     def mount_load(self, mass_kg: float) -> None:
@@ -159,6 +162,8 @@ class SimBackend:
         self.trial = self.trial + 1 if trial is None else trial
         self.disturbance = dist.draw(self.cfg.twin, self.seed, self.trial)
         self.p = dist.apply(self._nominal, self.cfg.twin, self.disturbance)
+        self.p = self.faults.pack(self.p, self.cfg.twin.mechanics.radius_m)
+        self._fault_rng = np.random.default_rng([self.seed, self.trial, 1])
         self.rng[0] = np.uint64(self.disturbance.rng_seed)
         if not (keep_state and self._started):
             self.x[:] = 0.0
@@ -176,9 +181,13 @@ class SimBackend:
         self.d[Ly.D_PMAX] = 0.0
         self.d[Ly.D_SAT] = 0.0
         self.d[Ly.D_SEALED] = 0.0
+        self.d[Ly.D_SEALED_ONCE] = 0.0
+        self.d[Ly.D_REJECTED] = 0.0
         self.d[Ly.D_ATTACHED] = 1.0 if self.mounted_load_kg > 0 else 0.0
         self.d[Ly.D_MOUNTED] = self.d[Ly.D_ATTACHED]
-        self.d[Ly.D_LOAD] = self.mounted_load_kg * self.disturbance.load_mass_factor
+        self.d[Ly.D_LOAD] = (
+            self.mounted_load_kg * self.disturbance.load_mass_factor * self.faults.load_factor()
+        )
         self.d[Ly.D_ON_TRAY] = 1.0 if self.object_on_tray else 0.0
         self.x[Ly.X_PVAC] = 0.0
         self.pid[:] = 0.0
@@ -212,6 +221,8 @@ class SimBackend:
         """Run one outer period (``clock.ratio`` inner ticks) with the command held."""
         n = self.clock.ratio
         sp = np.asarray(command.p_sp_bar, dtype=float).reshape(3)
+        if self.faults.faults:
+            sp = self.faults.setpoints(sp, self.tick)
         log = np.zeros((n if self.record_ticks else 1, Ly.NL))
         advance(
             self.x,
@@ -233,7 +244,10 @@ class SimBackend:
         self.tick += n
         if self.record_ticks:
             self.tick_log.append(log)
-        return _measurement(self._meas, self.clock)
+        m = _measurement(self._meas, self.clock)
+        if self.faults.faults:
+            m = self.faults.measurement(m, self._fault_rng)
+        return m
 
     def close(self) -> None:
         """Nothing to release in simulation."""
@@ -253,6 +267,16 @@ class SimBackend:
             self.d[Ly.D_REL_POS : Ly.D_REL_POS + 3].copy(),
             self.d[Ly.D_REL_VEL : Ly.D_REL_VEL + 3].copy(),
         )
+
+    @property
+    def sealed_once(self) -> bool:
+        """Whether the cup sealed on the object during this trial."""
+        return bool(self.d[Ly.D_SEALED_ONCE])
+
+    @property
+    def rejected_pressure_samples(self) -> int:
+        """Non-finite pressure samples the valve board rejected since the reset."""
+        return int(self.d[Ly.D_REJECTED])
 
     @property
     def max_pressure_bar(self) -> float:

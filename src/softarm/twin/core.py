@@ -25,7 +25,7 @@ import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
-from softarm.control.pressure_pid import pid_step
+from softarm.control.pressure_pid import S_INIT, S_PREV, pid_step
 from softarm.twin import layout as Ly
 from softarm.twin import pidx as P
 from softarm.twin.mechanics import angular_offset, contact_force, rhs
@@ -130,6 +130,7 @@ def gripper_logic(x: F64, d: F64, p: F64, dxl: F64, tick: int, pos: F64, vel: F6
             off = angular_offset(a, b, p)
             if off * rad <= p[P.SEAL_LAT] and off <= p[P.SEAL_TILT]:
                 d[Ly.D_SEALED] = 1.0
+                d[Ly.D_SEALED_ONCE] = 1.0
                 d[Ly.D_SEAL_TICK] = tick
         # lift the object once the vacuum holds its weight with a margin of 1.5
         if d[Ly.D_SEALED] > 0.0 and -pv * p[P.A_CUP] >= 1.5 * mass * p[P.G]:
@@ -257,7 +258,13 @@ def advance(
                 g += p[P.SENS_NOISE] * rand_normal(rng)
                 g = p[P.SENS_Q] * math.floor(g / p[P.SENS_Q] + 0.5)
             pm[i] = g / BAR
-            if g > p[P.PTRIP]:
+            if p[P.PNAN_CH] == i and p[P.PNAN_T0] <= tick < p[P.PNAN_T1]:
+                pm[i] = np.nan  # injected sensor fault
+            if not math.isfinite(pm[i]):
+                # the valve board rejects a non-finite sample and keeps the last good one
+                d[Ly.D_REJECTED] += 1.0
+                pm[i] = pid[i][S_PREV] if pid[i][S_INIT] > 0.0 else 0.0
+            if pm[i] * BAR > p[P.PTRIP]:
                 d[Ly.D_TRIPPED] = 1.0
         # 2. valve board: clamp, trip, PID
         for i in range(3):
@@ -269,6 +276,8 @@ def advance(
                 u[i] = -1.0
             else:
                 u[i] = pid_step(gains, pid[i], spc[i], pm[i])
+                if p[P.SAT_CH] == i and p[P.SAT_T0] <= tick < p[P.SAT_T1]:
+                    u[i] = p[P.SAT_U]  # injected valve fault (stuck spool command)
             if abs(u[i]) >= gains[4]:
                 sat_count += 1
             if p[P.E_PNEU] == 0.0:

@@ -39,7 +39,9 @@ D_CONTACT = 20  # axial contact force with the object [N]
 D_LOST = 21  # 1 if the load dropped while the vacuum was commanded on
 D_SAT = 22  # count of ticks with a saturated valve command
 D_MOUNTED = 23  # 1 when the load is fixed to the link (no gripper involved)
-ND = 24
+D_REJECTED = 24  # pressure samples rejected by the valve board (non-finite)
+D_SEALED_ONCE = 25  # 1 once the cup sealed during this trial
+ND = 26
 
 # --- motion-capture ring buffer (rows) --------------------------------------------------------
 RING = 16

@@ -182,7 +182,8 @@ def rhs(
                 m_in = mass_flow(o * p[P.CSON], p_supply, pi, p[P.TEMP], p[P.BCRIT], p[P.PR_LAM])
             elif o < 0.0:
                 m_out = mass_flow(-o * p[P.CSON], pi, p[P.PATM], p[P.TEMP], p[P.BCRIT], p[P.PR_LAM])
-            m_out += mass_flow(p[P.LEAK_C], pi, p[P.PATM], p[P.TEMP], p[P.BCRIT], p[P.PR_LAM])
+            if p[P.LEAK_CH] == i:
+                m_out += mass_flow(p[P.LEAK_C], pi, p[P.PATM], p[P.TEMP], p[P.BCRIT], p[P.PR_LAM])
             dx[X_P + i] = chamber_rate(
                 pi, vol, dvol, m_in, m_out, p[P.TEMP], p[P.K_IN], p[P.K_OUT], p[P.K_VOL]
             )

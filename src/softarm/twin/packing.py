@@ -146,4 +146,7 @@ def pack(
     put("PMAX", max_pressure_bar * BAR)
     put("PTRIP", trip_pressure_bar * BAR)
     put("LEAK_C", 0.0)
+    # fault injection (simulation only; see softarm.backends.faults): off
+    for name in ("LEAK_CH", "SAT_CH", "PNAN_CH"):
+        put(name, -1.0)
     return v

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from softarm.backends.faults import FaultSpec
+
 
 class _Frozen(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
@@ -234,6 +236,9 @@ class TwinParams(_Frozen):
     scene: Scene = Scene()
     disturbances: Disturbances = Disturbances()
     effects: Effects = Effects()
+    faults: tuple[FaultSpec, ...] = Field(
+        (), description="injected faults (simulation only; softarm.backends.faults)"
+    )
     substeps: int = Field(
         1,
         ge=1,

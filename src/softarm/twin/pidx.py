@@ -91,7 +91,15 @@ H = 87
 PMAX = 88
 PTRIP = 89
 LEAK_C = 90
-NP = 91
+LEAK_CH = 91
+SAT_CH = 92
+SAT_U = 93
+SAT_T0 = 94
+SAT_T1 = 95
+PNAN_CH = 96
+PNAN_T0 = 97
+PNAN_T1 = 98
+NP = 99
 
 NAMES: tuple[str, ...] = (
     "M",
@@ -185,4 +193,12 @@ NAMES: tuple[str, ...] = (
     "PMAX",
     "PTRIP",
     "LEAK_C",
+    "LEAK_CH",
+    "SAT_CH",
+    "SAT_U",
+    "SAT_T0",
+    "SAT_T1",
+    "PNAN_CH",
+    "PNAN_T0",
+    "PNAN_T1",
 )

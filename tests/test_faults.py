@@ -1,0 +1,101 @@
+"""Fault injection in the simulated backend: each fault does what it says, deterministically."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from softarm.allocation import xi
+from softarm.backends.base import Command
+from softarm.backends.sim import SimBackend
+from softarm.config import ConfigError, load_config
+from tests.conftest import quiet_overrides
+
+SP = np.array(xi(1.1, 0.2, 0.0)).reshape(3)
+
+
+def _run(faults: str, steps: int = 50) -> tuple[SimBackend, list]:
+    cfg = load_config(overrides=[*quiet_overrides(), f"twin.faults={faults}"])
+    sim = SimBackend(cfg, seed=3)
+    sim.reset(SP, settle_s=0.5)
+    return sim, [sim.step(Command(SP)) for _ in range(steps)]
+
+
+def test_dropout_window() -> None:
+    _, ms = _run("[{kind: mocap_dropout, start_s: 0.2, duration_s: 0.1}]")
+    valid = [m.valid for m in ms]
+    # measurements at t = 0.02 k; the window covers t in [0.2, 0.3): steps 9..13 (t=0.2..0.28)
+    assert valid[:9] == [True] * 9 and valid[9:14] == [False] * 5 and all(valid[14:])
+    assert all(math.isnan(m.alpha_rad) for m in ms[9:14])
+
+
+def test_freeze_repeats_frame_number() -> None:
+    _, ms = _run("[{kind: mocap_freeze, start_s: 0.2, duration_s: 0.2}]")
+    frames = [m.frame for m in ms]
+    assert len(set(frames[9:19])) == 1 and frames[20] > frames[9]
+
+
+def test_flip_and_bias() -> None:
+    _, clean = _run("[]")
+    _, flip = _run("[{kind: mocap_flip, start_s: 0.0}]")
+    _, bias = _run("[{kind: mocap_bias, start_s: 0.0, value: 3.0}]")
+    d_flip = np.array([f.alpha_rad - c.alpha_rad for f, c in zip(flip, clean, strict=True)])
+    assert np.allclose(np.abs(d_flip), math.pi)
+    d_bias = np.array([b.alpha_rad - c.alpha_rad for b, c in zip(bias, clean, strict=True)])
+    assert np.allclose(d_bias, math.radians(3.0))
+
+
+def test_pressure_nan_is_rejected_by_the_valve_board() -> None:
+    sim, ms = _run("[{kind: pressure_nan, channel: 1, start_s: 0.1, duration_s: 0.3}]")
+    assert sim.rejected_pressure_samples == 300
+    assert all(np.all(np.isfinite(m.p_bar)) for m in ms)
+    assert abs(sim.truth.p_bar[1] - SP[1]) < 0.05  # the loop held the pressure meanwhile
+
+
+def test_valve_saturation_and_trip() -> None:
+    sim, ms = _run("[{kind: valve_saturation, channel: 0, value: 1.0, start_s: 0.1}]", 100)
+    cfg = sim.cfg
+    limit = cfg.safety.max_pressure_bar + cfg.safety.trip_margin_bar
+    assert ms[-1].tripped  # stuck-open valve: the board vented on over-pressure
+    # the trip fires on the first sample above the limit; one tick of flow adds < 0.05 bar
+    assert sim.max_pressure_bar < limit + 0.05
+
+
+def test_setpoint_scale_is_clamped_to_the_maximum() -> None:
+    sim, ms = _run("[{kind: setpoint_scale, value: 2.0, start_s: 0.0}]", 100)
+    cfg = sim.cfg
+    assert max(float(m.p_bar.max()) for m in ms) <= cfg.safety.max_pressure_bar + 0.05
+
+
+def test_leak_lowers_pressure_against_command() -> None:
+    sim, _ = _run("[{kind: leak, channel: 2, value: 0.2}]", 50)
+    clean, _ = _run("[]", 50)
+    # the PID compensates most of it but the leak costs steady valve opening; the pressure
+    # error stays small and the valve command differs
+    assert abs(sim.truth.p_bar[2] - clean.truth.p_bar[2]) < 0.05
+    assert sim.x[11] > clean.x[11] + 0.01  # spool C held further open toward supply
+
+
+def test_heavier_object_scales_mounted_load() -> None:
+    cfg = load_config(
+        overrides=[*quiet_overrides(), "twin.faults=[{kind: heavier_object, value: 2}]"]
+    )
+    sim = SimBackend(cfg)
+    sim.mount_load(0.2)
+    sim.reset(SP, settle_s=0.1)
+    assert sim.truth.load_kg == pytest.approx(0.4)
+
+
+def test_bad_fault_specs_refused() -> None:
+    with pytest.raises(ConfigError, match="valve_saturation"):
+        load_config(overrides=["twin.faults=[{kind: valve_saturation, value: 3}]"])
+    with pytest.raises(ConfigError, match="kind"):
+        load_config(overrides=["twin.faults=[{kind: meteor}]"])
+
+
+def test_random_dropouts_are_seeded() -> None:
+    a = [m.valid for m in _run("[{kind: mocap_dropout, probability: 0.3}]")[1]]
+    b = [m.valid for m in _run("[{kind: mocap_dropout, probability: 0.3}]")[1]]
+    assert a == b and 5 < a.count(False) < 30
