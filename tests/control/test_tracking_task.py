@@ -8,6 +8,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from tests.control._control_standin import StandInModel
 
 from softarm.backends.base import Measurement
 from softarm.backends.fake import FakeBackend
@@ -15,7 +16,6 @@ from softarm.control import trajectories as tr
 from softarm.control.closed_loop import realised_closed_loop
 from softarm.control.tuning import kappa_from_crossover, tuned_config
 from softarm.tasks.tracking import TrackingPolicy, run_tracking
-from tests.control._control_standin import StandInModel
 
 MODEL = StandInModel()
 
@@ -35,9 +35,9 @@ def test_kappa_rule_gives_the_same_crossover_on_arm_variants() -> None:
     for scale_eta, scale_k in [(1.0, 1.0), (0.5, 1.0), (2.0, 1.0), (1.0, 2.0), (1.0, 0.5)]:
 
         class Variant(StandInModel):
-            def axis_params(self, axis, pbar_bar):  # type: ignore[no-untyped-def]
+            def axis_params(self, axis, pbar_bar, se=scale_eta, sk=scale_k):  # type: ignore[no-untyped-def]
                 p = super().axis_params(axis, pbar_bar)
-                return replace(p, eta=p.eta * scale_eta, k=p.k * scale_k)
+                return replace(p, eta=p.eta * se, k=p.k * sk)
 
         v = Variant()
         ka, kb = kappa_from_crossover(v, 5.0, 1.1)
@@ -123,7 +123,7 @@ def test_integrator_frozen_on_invalid_frame() -> None:
     bad = Measurement(20, 0.02, 1, 0.02, math.nan, math.nan, False)
     pol.command(0, 0.0, good)
     before = pol.state.alpha.integ_bar
-    cmd, info = pol.command(1, 0.02, bad)
+    cmd, _ = pol.command(1, 0.02, bad)
     assert pol.state.alpha.integ_bar == before
     assert np.all(np.isfinite(cmd.p_sp_bar)) and pol.n_invalid == 1
 

@@ -168,7 +168,7 @@ def compare_closed_loop(
 ) -> ClosedLoopComparison:
     """Closed-loop stepped sine on each axis vs the realised closed loop at p̄ = 1.10 bar."""
     tcfg = cfg.experiments.tracking
-    measured = {
+    measured: dict[str, ClosedLoopFRF] = {
         axis: measure_closed_loop(
             make_backend(0.0),
             model,

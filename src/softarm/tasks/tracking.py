@@ -207,7 +207,7 @@ class TrackingResult:
 def tracking_errors(log: RunLog) -> dict[str, Array]:
     """SP − measured angle [rad] per axis from a tracking log (NaN on invalid frames)."""
     valid = log.measured["valid"] > 0.5
-    out = {}
+    out: dict[str, Array] = {}
     for axis in AXES:
         y = np.where(valid, log.measured[f"{axis}_rad"], np.nan)
         out[axis] = log.info[f"sp_{axis}_rad"] - y
