@@ -65,6 +65,8 @@ def stability_figure(rows: Sequence[StabilityRow], delay_samples: int) -> Figure
         axs[0][col].set_title(
             f"{_LABEL[axis]}: closed-loop spectral radius (< 1: stable)", fontsize=10
         )
+        pm = [r.phase_margin_deg for r in rows if r.axis == axis]
+        axs[1][col].set_ylim(min(pm) - 10.0, max(pm) + 10.0)  # no offset-zoom on tiny spreads
         axs[1][col].set_title(f"{_LABEL[axis]}: phase margin", fontsize=10)
         axs[0][col].set_ylabel("max |pole|")
         axs[1][col].set_ylabel("phase margin [°]")
