@@ -21,6 +21,7 @@ from softarm.cli_common import (
     guarded,
     setup_run,
 )
+from softarm.cli_identify import register as _register_identify
 from softarm.cli_track import register as _register_track
 from softarm.results import write_json
 
@@ -110,6 +111,7 @@ def bench(
 
 
 # --- commands defined in their own modules register here ---------------------------------------
+_register_identify(app)
 _register_track(app)
 
 

@@ -108,6 +108,71 @@ class Lissajous(_Frozen):
     settle_periods: int = Field(1, ge=0, le=20, description="periods discarded first")
 
 
+class Identification(_Frozen):
+    """Stepped-sine identification (paper Sec. IV): design, timing corrections, hold-out check.
+
+    Rates are those of the outer loop (the input is held by a zero-order hold at that rate). The
+    measurement delay is a property of the user's motion-capture system (its specification), not
+    of the twin: the age of the newest frame at the instant the loop samples it [s].
+    """
+
+    pbar_levels_bar: tuple[float, ...] | None = Field(
+        None, description="p̄ of the fits [bar]; None: n_levels evenly across arm.pbar_range_bar"
+    )
+    n_levels: int = Field(5, ge=2, le=20, description="p̄ levels when pbar_levels_bar is None")
+    holdout_pbar_bar: float | None = Field(
+        1.07, description="p̄ of the hold-out measurement [bar]; None: no hold-out"
+    )
+    f_min_hz: float = Field(0.3, gt=0, le=100, description="lowest frequency [Hz]")
+    f_max_hz: float = Field(12.0, gt=0, le=500, description="highest frequency [Hz]")
+    n_freq: int = Field(20, ge=3, le=200, description="log-spaced frequencies before snapping")
+    n_periods: int = Field(10, ge=4, le=200, description="periods per frequency; paper: 10")
+    n_discard_min: int = Field(4, ge=0, le=100, description="periods discarded; paper: 4")
+    n_decay: float = Field(5.0, ge=0, le=50, description="decay times 1/(ζω_n) to discard")
+    measure_periods: int | None = Field(
+        6, ge=2, le=1000, description="average at most the last N periods; None: all settled"
+    )
+    target_amp_deg: float = Field(4.0, gt=0, le=30, description="scheduled angle amplitude")
+    dp_amp_min_bar: float = Field(0.03, gt=0, le=2, description="smallest Δp amplitude [bar]")
+    dp_amp_max_bar: float = Field(0.4, gt=0, le=2, description="largest Δp amplitude [bar]")
+    dp_amp_start_bar: float = Field(
+        0.08, gt=0, le=2, description="first amplitude when no prior model is known [bar]"
+    )
+    gain_growth: float = Field(
+        2.0, ge=1, le=20, description="allowed gain rise between adjacent frequencies (no prior)"
+    )
+    pressure_margin_bar: float = Field(
+        0.1, ge=0, le=5, description="kept below safety.max_pressure_bar [bar]"
+    )
+    gap_s: float = Field(1.0, ge=0, le=60, description="rest at Δp = 0 before each segment [s]")
+    settle_s: float = Field(3.0, ge=0, le=120, description="rest after each p̄ change [s]")
+    delay_s: float = Field(
+        0.005, ge=0, le=0.5, description="measurement delay (motion-capture spec) [s]"
+    )
+    zoh_correction: bool = Field(True, description="divide by the ZOH factor at the outer rate")
+    max_degree: int = Field(2, ge=0, le=4, description="highest polynomial degree in p̄")
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Identification:
+        if self.f_min_hz > self.f_max_hz:
+            raise ValueError(
+                f"experiments.identification.f_min_hz={self.f_min_hz} must be <= "
+                f"f_max_hz={self.f_max_hz}"
+            )
+        if self.n_periods < self.n_discard_min + 2:
+            raise ValueError(
+                "experiments.identification.n_periods must be >= n_discard_min + 2 "
+                f"(got {self.n_periods} and {self.n_discard_min})"
+            )
+        if not self.dp_amp_min_bar <= self.dp_amp_max_bar:
+            raise ValueError("experiments.identification.dp_amp_min_bar must be <= dp_amp_max_bar")
+        if self.pbar_levels_bar is not None and len(set(self.pbar_levels_bar)) < 2:
+            raise ValueError(
+                "experiments.identification.pbar_levels_bar needs >= 2 distinct values"
+            )
+        return self
+
+
 class Control(_Frozen):
     """Gain-scheduled angle controller (paper Sec. V-A); see :mod:`softarm.control.tuning`."""
 
@@ -135,6 +200,7 @@ class Tracking(_Frozen):
 
 class Experiments(_Frozen):
     lissajous: Lissajous = Lissajous()
+    identification: Identification = Identification()
     tracking: Tracking = Tracking()
 
 

@@ -232,7 +232,11 @@ def _runs(code: npt.NDArray[np.int_], t: FloatArray, freq: float) -> list[tuple[
 
 
 def write_csv(path: str | os.PathLike[str], segments: Sequence[Segment]) -> None:
-    """Write segments in the format read by :func:`load_csv` (angles converted to degrees)."""
+    """Write segments in the format read by :func:`load_csv` (angles converted to degrees).
+
+    Samples with a non-finite angle (motion-capture dropouts) are left out: the format holds only
+    finite numbers, and :func:`load_csv` accepts the resulting non-uniform time stamps.
+    """
     with open(path, "w", encoding="utf-8", newline="\n") as fh:
         fh.write(",".join(HEADER) + "\n")
         for s in segments:
@@ -240,5 +244,6 @@ def write_csv(path: str | os.PathLike[str], segments: Sequence[Segment]) -> None
                 s.t_s, np.full(s.t_s.size, s.pbar_bar), np.full(s.t_s.size, s.freq_hz),
                 s.dp_alpha_bar, s.dp_beta_bar, np.rad2deg(s.alpha_rad), np.rad2deg(s.beta_rad),
             )  # fmt: skip
-            for row in zip(*cols, strict=True):
+            ok = np.all(np.isfinite(np.vstack(cols)), axis=0)
+            for row in zip(*(c[ok] for c in cols), strict=True):
                 fh.write(",".join(repr(float(v)) for v in row) + "\n")

@@ -61,12 +61,21 @@ def estimate_segment(
     min_measure_periods: int = 2,
     zoh_rate_hz: float | None = None,
     delay_s: float = 0.0,
+    max_measure_periods: int | None = None,
 ) -> FrequencyPoint:
-    """Estimate one frequency point of ``axis`` from a segment (settling rule in module doc)."""
+    """Estimate one frequency point of ``axis`` from a segment (settling rule in module doc).
+
+    Samples whose angle is not finite (motion-capture dropouts) are removed first; the record is
+    then non-uniform and the sine fit is used. ``max_measure_periods`` (optional) caps the
+    averaged window to the last periods: ``n_discard >= n_total - max_measure_periods``.
+    """
     t, u, y = seg.t_s, seg.input(axis), seg.output(axis)
+    ok = np.isfinite(y)
+    if not np.all(ok):
+        t, u, y = t[ok], u[ok], y[ok]
     dt = np.diff(t)
     med = float(np.median(dt))
-    uniform = bool(np.all(np.abs(dt - med) <= 1e-6 * med))
+    uniform = bool(np.all(np.abs(dt - med) <= 1e-6 * med)) and bool(np.all(ok))
     n_p = samples_per_period(1.0 / med, seg.freq_hz, rtol=1e-6) if uniform else None
     kw: dict[str, Any] = {"zoh_rate_hz": zoh_rate_hz, "delay_s": delay_s}
     if n_p is not None:
@@ -76,12 +85,16 @@ def estimate_segment(
         def est(nd: int) -> FrequencyPoint:
             return correlate(u, y, fs, seg.freq_hz, n_discard_periods=nd, **kw)
     else:
-        n_total = math.floor(seg.n_periods * (1 + 1e-9))
+        span = float(t[-1] - t[0]) + med
+        n_total = math.floor(span * seg.freq_hz * (1 + 1e-9) + 1e-9)
 
         def est(nd: int) -> FrequencyPoint:
             return sine_fit(t, u, y, seg.freq_hz, n_discard_periods=nd, **kw)
 
-    nd = min(min_discard_periods, max(n_total - min_measure_periods, 0))
+    first = min_discard_periods
+    if max_measure_periods is not None:
+        first = max(first, n_total - max_measure_periods)
+    nd = min(first, max(n_total - min_measure_periods, 0))
     point = est(nd)
     while point.diagnostics.drift_flag and n_total - (nd + 1) >= min_measure_periods:
         nd += 1
@@ -102,6 +115,8 @@ def identify(
     max_degree: int = 2,
     pbar_range_bar: tuple[float, float] | None = None,
     pbar_decimals: int = 6,
+    max_measure_periods: int | None = None,
+    model_error_rel: float | str | None = "auto",
 ) -> IdentificationResult:
     """Identify the LPV model from recorded segments.
 
@@ -123,6 +138,11 @@ def identify(
         Range of validity of the model (default: span of the data).
     pbar_decimals : int
         p̄ values are grouped after rounding to this many decimals [bar].
+    max_measure_periods : int, optional
+        Average at most the last this many periods of each segment (see
+        :func:`estimate_segment`).
+    model_error_rel : float, "auto" or None
+        Relative model-error floor on the variances (see :func:`fit_with_model_error`).
 
     Returns
     -------
@@ -138,22 +158,99 @@ def identify(
             pt = estimate_segment(
                 seg, ax, min_discard_periods=min_discard_periods,
                 min_measure_periods=min_measure_periods, zoh_rate_hz=zoh_rate_hz, delay_s=delay_s,
+                max_measure_periods=max_measure_periods,
             )  # fmt: skip
             points[ax].setdefault(pb, []).append(pt)
     fits: dict[Axis, dict[float, AxisFit]] = {ax: {} for ax in AXES}
+    model_err: dict[Axis, dict[float, float]] = {ax: {} for ax in AXES}
     for ax in AXES:
         for pb in sorted(points[ax]):
             pts = sorted(points[ax][pb], key=lambda p: p.freq_hz)
             points[ax][pb] = pts
             if len(pts) >= 3:
-                fits[ax][pb] = fit_axis(pts, jj, prior_T=prior_T)
+                fits[ax][pb], model_err[ax][pb] = fit_with_model_error(
+                    pts, jj, prior_T=prior_T, model_error_rel=model_error_rel
+                )
     model: LPVModel | None = None
     polys: dict[Axis, dict[str, PolyFit]] = {}
     if all(fits[ax] for ax in AXES):
         model, polys = fit_lpv(
             fits, link_mass_kg, radius_m, pbar_range_bar=pbar_range_bar, max_degree=max_degree,
         )  # fmt: skip
-    return IdentificationResult(points, fits, model, polys, jj, _summary(points, fits, polys))
+    summary = _summary(points, fits, polys)
+    for ax in AXES:
+        for entry in summary[ax]["levels"]:
+            entry["model_error_rel"] = model_err[ax].get(entry["pbar_bar"], math.nan)
+    return IdentificationResult(points, fits, model, polys, jj, summary)
+
+
+def fit_with_model_error(
+    points: Sequence[FrequencyPoint],
+    inertia_kg_m2: float,
+    *,
+    prior_T: float | None = None,
+    model_error_rel: float | str | None = "auto",
+    p_accept: float = 0.999,
+    p_outlier: float = 0.01,
+    min_keep_fraction: float = 0.6,
+) -> tuple[AxisFit, float]:
+    r"""Fit with a relative model-error floor on the point variances, trimming outliers.
+
+    The estimator's variances describe measurement noise only. When the structure cannot follow
+    the data to that precision (unmodelled dynamics: flexible modes, pneumatics, viscoelasticity)
+    the noise-only weights make χ²/ν ≫ 1 and let a few very precise points dominate. The floor
+    :math:`\operatorname{var}_k \leftarrow \max(\operatorname{var}_k, (\varepsilon |\hat G_k|)^2)`
+    (``fit_axis``'s ``var_floor_rel``) turns the fit into a relative-error fit where the noise is
+    small. ``model_error_rel``: a number ε; ``None`` (noise weights only); or ``"auto"``: ε = 0
+    when χ²/ν is within the ``p_accept`` quantile of the χ² distribution, else the ε that makes
+    χ²/ν = 1 (bisection in log ε on [1e-4, 1]), so the reported covariances include the model
+    error. With ``"auto"`` a point whose normalised residual
+    :math:`z_k^2 = 2|\hat G_k - G_k|^2 / \operatorname{var}_k` (χ² with 2 degrees of freedom)
+    exceeds the Bonferroni quantile :math:`1 - p_{outlier}/K` is outside what the structure can
+    describe (e.g. a flexible mode): the worst is dropped and the fit repeated, keeping at least
+    ``min_keep_fraction`` of the points. The dropped frequencies are those missing from
+    ``AxisFit.freq_hz``. Returns the fit and ε.
+    """
+    pts = list(points)
+    if model_error_rel is None:
+        return fit_axis(pts, inertia_kg_m2, prior_T=prior_T), 0.0
+    if not isinstance(model_error_rel, str):
+        eps = float(model_error_rel)
+        return fit_axis(pts, inertia_kg_m2, prior_T=prior_T, var_floor_rel=eps), eps
+    if model_error_rel != "auto":
+        raise ValueError(
+            f"model_error_rel must be a number, None or 'auto', got {model_error_rel!r}"
+        )
+    from scipy.stats import chi2
+
+    n_min = max(4, math.ceil(min_keep_fraction * len(pts)))
+    while True:
+        fit, eps = _auto_floor(pts, inertia_kg_m2, prior_T, p_accept)
+        z2 = 2.0 * np.abs(fit.G - fit.frf(fit.freq_hz)) ** 2 / fit.var
+        worst = int(np.argmax(z2))
+        if len(pts) <= n_min or z2[worst] <= chi2.ppf(1.0 - p_outlier / len(pts), 2):
+            return fit, eps
+        pts.pop(worst)
+
+
+def _auto_floor(
+    pts: Sequence[FrequencyPoint], jj: float, prior_T: float | None, p_accept: float
+) -> tuple[AxisFit, float]:
+    from scipy.stats import chi2
+
+    base = fit_axis(pts, jj, prior_T=prior_T)
+    if base.dof <= 0 or base.gof <= chi2.ppf(p_accept, base.dof) / base.dof:
+        return base, 0.0
+    lo, hi = math.log(1e-4), 0.0
+    best = fit_axis(pts, jj, prior_T=prior_T, var_floor_rel=1.0)
+    for _ in range(16):
+        mid = 0.5 * (lo + hi)
+        f = fit_axis(pts, jj, prior_T=prior_T, var_floor_rel=math.exp(mid))
+        if f.gof > 1.0:
+            lo = mid
+        else:
+            hi, best = mid, f
+    return best, math.exp(hi)
 
 
 def _summary(

@@ -36,11 +36,16 @@ def bode_figure(result: IdentificationResult, axis: Axis, n_curve: int = 400) ->
         hi = 20 * np.log10(mag + 2 * sd)
         mdb = 20 * np.log10(mag)
         ph = np.unwrap(np.angle(g))
-        ax_m.errorbar(f, mdb, yerr=[mdb - lo, hi - mdb], fmt="o", ms=4, color=col, capsize=2,
-                      label=f"p̄ = {pb:g} bar")  # fmt: skip
-        ax_p.errorbar(f, np.rad2deg(ph), yerr=np.rad2deg(2 * sd / mag), fmt="o", ms=4, color=col,
-                      capsize=2)  # fmt: skip
         fit = result.fits[axis].get(pb)
+        # Points left out of the fit (outside the model structure) are drawn hollow.
+        used = np.isin(f, fit.freq_hz) if fit is not None else np.ones(f.size, dtype=bool)
+        for sel, face, lab in ((used, col, f"p̄ = {pb:g} bar"), (~used, "none", None)):
+            if not np.any(sel):
+                continue
+            ax_m.errorbar(f[sel], mdb[sel], yerr=[(mdb - lo)[sel], (hi - mdb)[sel]], fmt="o",
+                          ms=4, color=col, mfc=face, capsize=2, label=lab)  # fmt: skip
+            ax_p.errorbar(f[sel], np.rad2deg(ph[sel]), yerr=np.rad2deg(2 * sd / mag)[sel], fmt="o",
+                          ms=4, color=col, mfc=face, capsize=2)  # fmt: skip
         if fit is not None:
             fc = np.geomspace(f.min() / 1.2, f.max() * 1.2, n_curve)
             gc = fit.frf(fc)
@@ -53,7 +58,7 @@ def bode_figure(result: IdentificationResult, axis: Axis, n_curve: int = 400) ->
     ax_m.set_ylabel("|G| [dB rad/bar]")
     ax_p.set_ylabel("phase [deg]")
     ax_p.set_xlabel("frequency [Hz]")
-    ax_m.set_title(f"G_{axis}: measured (±2σ) and fitted")
+    ax_m.set_title(f"G_{axis}: measured (±2σ; hollow: not fitted) and fitted")
     for a in (ax_m, ax_p):
         a.grid(True, which="both", alpha=0.3)
     if levels:

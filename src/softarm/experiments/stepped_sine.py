@@ -1,0 +1,384 @@
+r"""Stepped-sine identification experiment (paper Sec. IV) on any backend.
+
+At each stiffness level p̄ (m = 0) and for each axis in turn, one sinusoid at a time is applied in
+the Delta Representation, the other Δp being zero:
+
+.. math::
+
+    \Delta p_i(t_k) = A_f \sin(2\pi f t_k), \quad t_k = k / f_s, \qquad
+    (p_A, p_B, p_C) = \xi(\bar p, \Delta p_\alpha, \Delta p_\beta),
+
+held by the runner's zero-order hold at the outer rate :math:`f_s` (50 Hz). Each segment is
+preceded by ``gap_s`` of rest at Δp = 0, and each p̄ level by a reset and ``settle_s`` of rest.
+The frequencies, settling periods and amplitudes come from
+:class:`softarm.sysid.design.SteppedSineSpec`:
+
+* with a prior model of the axis (the fit of the previous p̄ level, or an identified model for the
+  hold-out), the settling rule :math:`n_{settle} = \max(n_{discard}, \lceil n_{decay} f /
+  \sigma_{min}\rceil)` and the schedule :math:`A_f = \theta_{target}/|G_{prior}(i 2\pi f)|`;
+* without one (the first level), frequencies are stepped upwards and each amplitude follows the
+  gain just measured at the previous frequency,
+  :math:`A_{f_j} = \theta_{target} / (g\,|\hat G(f_{j-1})|)`, with ``gain_growth`` g the rise of
+  the gain allowed between adjacent frequencies (the first amplitude is ``dp_amp_start_bar``).
+
+Every amplitude is clipped to ``[dp_amp_min_bar, dp_amp_max_bar]`` and to the pressure limit:
+ξ is positively homogeneous, so :math:`\max_i p_i = \bar p + A\,c_{axis}` with
+:math:`c_{axis} = \max_\pm \max_i \xi_i(0, \pm e_{axis})` (:math:`2/\sqrt3` for α, 1 for β), and
+:math:`A \le (p_{max} - \text{margin} - \bar p) / c_{axis}`. A measured angle beyond
+``angle_limit_deg - angle_margin_deg`` aborts the experiment (the runner vents).
+
+The recorded :class:`~softarm.sysid.csvdata.Segment` holds only what the stack measures: the
+applied Δp and the measured angles (NaN where a motion-capture frame dropped out) on the outer
+time base. Gravity sags β (a DC offset), which the estimators ignore.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from softarm.allocation import max_pressure, xi
+from softarm.backends.base import Backend, Command, Measurement
+from softarm.config import Arm, Identification, Safety
+from softarm.model.params import AXES, Axis, AxisParams, inertia
+from softarm.runner import RunLog, run
+from softarm.sysid.csvdata import Segment
+from softarm.sysid.design import SineSegment, SteppedSineDesign, SteppedSineSpec
+from softarm.sysid.estimator import FrequencyPoint
+from softarm.sysid.pipeline import estimate_segment, fit_with_model_error
+
+Advance = Callable[[int], None]
+
+
+class ExperimentAbortedError(RuntimeError):
+    """The experiment stopped itself (angle beyond the protective limit)."""
+
+
+def pbar_levels(ident: Identification, arm: Arm) -> tuple[float, ...]:
+    """The p̄ levels [bar]: the configured list, else ``n_levels`` evenly across the range."""
+    if ident.pbar_levels_bar is not None:
+        levels = tuple(sorted(float(p) for p in ident.pbar_levels_bar))
+    else:
+        lo, hi = arm.pbar_range_bar
+        levels = tuple(float(p) for p in np.linspace(lo, hi, ident.n_levels))
+    lo, hi = arm.pbar_range_bar
+    bad = [p for p in levels if not lo <= p <= hi]
+    if bad:
+        raise ValueError(
+            f"experiments.identification.pbar_levels_bar: {bad[0]} outside arm.pbar_range_bar "
+            f"[{lo}, {hi}] bar"
+        )
+    return levels
+
+
+def amplitude_limit_bar(axis: Axis, pbar_bar: float, max_pressure_bar: float) -> float:
+    """Largest Δp amplitude [bar] on ``axis`` keeping every bellows at or below the limit."""
+    e = np.array([1.0, 0.0]) if axis == "alpha" else np.array([0.0, 1.0])
+    c = max(float(max_pressure(0.0, *(sgn * e))) for sgn in (1.0, -1.0))
+    return (max_pressure_bar - pbar_bar) / c
+
+
+@dataclass
+class SinePolicy:
+    """Runner policy: ``gap_steps`` of rest, then ``A sin(2π f k / f_s)`` on one axis."""
+
+    pbar_bar: float
+    axis: Axis
+    seg: SineSegment
+    fs_hz: float
+    gap_steps: int
+    angle_limit_rad: float
+
+    def dp(self, step: int) -> float:
+        """Δp [bar] of the excited axis at outer step ``step``."""
+        k = step - self.gap_steps
+        if k < 0:
+            return 0.0
+        return self.seg.amplitude_bar * math.sin(2 * math.pi * self.seg.freq_hz * k / self.fs_hz)
+
+    def command(
+        self, step: int, time_s: float, meas: Measurement
+    ) -> tuple[Command, dict[str, float]]:
+        """Setpoints ξ(p̄, Δp_α, Δp_β) with the other axis at zero."""
+        if meas.valid and max(abs(meas.alpha_rad), abs(meas.beta_rad)) > self.angle_limit_rad:
+            raise ExperimentAbortedError(
+                f"measured angle beyond {math.degrees(self.angle_limit_rad):.1f} deg at "
+                f"p̄={self.pbar_bar} bar, {self.seg.freq_hz:.3g} Hz on {self.axis}; lower "
+                "experiments.identification.target_amp_deg or dp_amp_max_bar"
+            )
+        d = self.dp(step)
+        dpa, dpb = (d, 0.0) if self.axis == "alpha" else (0.0, d)
+        p = np.array(xi(self.pbar_bar, dpa, dpb), dtype=float).reshape(3)
+        return Command(p), {"dp_alpha_bar": dpa, "dp_beta_bar": dpb, "pbar_bar": self.pbar_bar,
+                            "freq_hz": self.seg.freq_hz}  # fmt: skip
+
+
+class _Tap:
+    """Backend proxy keeping the last measurement (to continue without a reset) and frame ages."""
+
+    def __init__(self, backend: Backend) -> None:
+        self.backend = backend
+        self.clock = backend.clock
+        self.last: Measurement | None = None
+        self.ages: list[float] = []
+
+    def _keep(self, m: Measurement) -> Measurement:
+        self.last = m
+        if m.valid:
+            self.ages.append(m.time_s - m.capture_time_s)
+        return m
+
+    def reset(self, setpoints_bar: NDArray[np.float64], settle_s: float = 2.0) -> Measurement:
+        return self._keep(self.backend.reset(setpoints_bar, settle_s))
+
+    def step(self, command: Command) -> Measurement:
+        return self._keep(self.backend.step(command))
+
+    def close(self) -> None:
+        self.backend.close()
+
+
+@dataclass
+class Recording:
+    """What an experiment recorded.
+
+    Attributes
+    ----------
+    segments : list of Segment
+        The excitation parts (gaps left out), on one time base [s].
+    points : dict
+        ``points[axis][pbar]``: quick frequency-point estimates made during the experiment.
+    logs : list of RunLog
+        One runner log per segment (gap included), time shifted to the common base.
+    simulated_s : float
+        Experiment duration on the arm [s] (rests, settling and excitation).
+    frame_ages_s : list of float
+        Age of each valid measurement's frame at its sampling instant [s] (backend-reported).
+    """
+
+    segments: list[Segment] = field(default_factory=list)
+    points: dict[Axis, dict[float, list[FrequencyPoint]]] = field(
+        default_factory=lambda: {ax: {} for ax in AXES}
+    )
+    logs: list[RunLog] = field(default_factory=list)
+    simulated_s: float = 0.0
+    frame_ages_s: list[float] = field(default_factory=list)
+
+    def combined_log(self) -> RunLog:
+        """All runner logs concatenated on the common time base."""
+        out = RunLog(time_s=np.concatenate([lg.time_s for lg in self.logs]))
+        for name in ("measured", "command", "info", "truth"):
+            keys = getattr(self.logs[0], name).keys()
+            setattr(out, name, {k: np.concatenate([getattr(lg, name)[k] for lg in self.logs])
+                                for k in keys})  # fmt: skip
+        return out
+
+
+def design_for(
+    ident: Identification, fs_hz: float, amp_max_bar: float, prior: AxisParams | None, jj: float
+) -> SteppedSineDesign:
+    """Stepped-sine design of one axis at one level (prior: settling rule and amplitudes)."""
+    if ident.f_max_hz > fs_hz / 4:
+        raise ValueError(
+            f"experiments.identification.f_max_hz={ident.f_max_hz} must be <= outer rate / 4 = "
+            f"{fs_hz / 4:g} Hz (at least 4 samples per period)"
+        )
+    amp_max = min(ident.dp_amp_max_bar, amp_max_bar)
+    if amp_max < ident.dp_amp_min_bar:
+        raise ValueError(
+            f"pressure limit leaves a Δp amplitude of {amp_max:.3g} bar, below "
+            f"experiments.identification.dp_amp_min_bar={ident.dp_amp_min_bar}"
+        )
+    return SteppedSineSpec(
+        fs_hz=fs_hz, f_min_hz=ident.f_min_hz, f_max_hz=ident.f_max_hz, n_freq=ident.n_freq,
+        n_periods=ident.n_periods, n_discard_min=ident.n_discard_min, n_decay=ident.n_decay,
+        dp_amp_min_bar=ident.dp_amp_min_bar, dp_amp_max_bar=amp_max, prior=prior,
+        inertia_kg_m2=jj if prior is not None else None,
+        target_amp_rad=math.radians(ident.target_amp_deg) if prior is not None else None,
+    ).build()  # fmt: skip
+
+
+def estimate_kwargs(ident: Identification, fs_hz: float) -> dict[str, Any]:
+    """Estimator options shared by the experiment, the pipeline and the hold-out."""
+    return {
+        "min_discard_periods": ident.n_discard_min,
+        "zoh_rate_hz": fs_hz if ident.zoh_correction else None,
+        "delay_s": ident.delay_s,
+        "max_measure_periods": ident.measure_periods,
+    }
+
+
+def planned_steps(ident: Identification, fs_hz: float, n_levels: int) -> int:
+    """Outer steps of an experiment without priors (for the progress bar)."""
+    d = design_for(ident, fs_hz, math.inf, None, 1.0)
+    per_axis = sum(s.n_samples for s in d.segments) + len(d.segments) * round(ident.gap_s * fs_hz)
+    return 2 * n_levels * per_axis
+
+
+def run_stepped_sine(
+    backend: Backend,
+    ident: Identification,
+    arm: Arm,
+    safety: Safety,
+    levels: Sequence[float],
+    *,
+    priors: Callable[[Axis, float], AxisParams | None] | None = None,
+    observer: Callable[[], dict[str, float]] | None = None,
+    advance: Advance | None = None,
+    t0_s: float = 0.0,
+) -> Recording:
+    """Run the experiment at each p̄ of ``levels`` (both axes) and return the recording.
+
+    Parameters
+    ----------
+    backend : Backend
+        Any backend (twin, fake, hardware) driven through :func:`softarm.runner.run`.
+    ident, arm, safety : config sections
+        Design and estimator options; M, R0 for J = M R0²/4; the pressure and angle limits.
+    levels : sequence of float
+        p̄ levels [bar], run in the given order.
+    priors : callable, optional
+        ``priors(axis, pbar)`` → prior model (e.g. an identified LPV model for a hold-out). Without
+        it the first level uses the gain-following amplitudes and each later level the fit of the
+        level before.
+    observer : callable, optional
+        Ground-truth observer logged by the runner (simulation only).
+    advance : callable, optional
+        Progress callback, called with the number of outer steps done.
+    t0_s : float
+        Start of the common time base [s].
+    """
+    tap = _Tap(backend)
+    fs = backend.clock.outer_rate_hz
+    jj = inertia(0.0, arm.link_mass_kg, arm.radius_m)
+    gap = round(ident.gap_s * fs)
+    lim = math.radians(safety.angle_limit_deg - safety.angle_margin_deg)
+    est_kw = estimate_kwargs(ident, fs)
+    rec = Recording()
+    t = t0_s
+    last_fit: dict[Axis, AxisParams | None] = {ax: None for ax in AXES}
+    for pb in levels:
+        p0 = np.array(xi(pb, 0.0, 0.0), dtype=float).reshape(3)
+        first = True
+        t += ident.settle_s
+        rec.simulated_s += ident.settle_s
+        for ax in AXES:
+            prior = priors(ax, pb) if priors is not None else last_fit[ax]
+            a_lim = amplitude_limit_bar(ax, pb, safety.max_pressure_bar - ident.pressure_margin_bar)
+            design = design_for(ident, fs, a_lim, prior, jj)
+            pts: list[FrequencyPoint] = []
+            for seg in design.segments:
+                if prior is None:
+                    amp = _follow_gain(ident, pts[-1].G if pts else None)
+                    seg = replace(
+                        seg,
+                        amplitude_bar=float(
+                            np.clip(amp, ident.dp_amp_min_bar, min(ident.dp_amp_max_bar, a_lim))
+                        ),
+                    )
+                pol = SinePolicy(pb, ax, seg, fs, gap, lim)
+                reset = None if first else (lambda: _last(tap))
+                log = run(tap, pol, gap + seg.n_samples, p0, settle_s=ident.settle_s,
+                          observer=observer, reset=reset)  # fmt: skip
+                first = False
+                log.time_s = log.time_s + t
+                t += (gap + seg.n_samples) / fs
+                rec.simulated_s += (gap + seg.n_samples) / fs
+                rec.logs.append(log)
+                sl = slice(gap, None)
+                s = Segment(pb, seg.freq_hz, ax, log.time_s[sl].copy(),
+                            log.info["dp_alpha_bar"][sl].copy(), log.info["dp_beta_bar"][sl].copy(),
+                            log.measured["alpha_rad"][sl].copy(),
+                            log.measured["beta_rad"][sl].copy())  # fmt: skip
+                rec.segments.append(s)
+                pts.append(estimate_segment(s, ax, **est_kw))
+                if advance is not None:
+                    advance(gap + seg.n_samples)
+            rec.points[ax][pb] = pts
+            if len(pts) >= 4:
+                last_fit[ax] = fit_with_model_error(pts, jj)[0].params
+    rec.frame_ages_s = tap.ages
+    return rec
+
+
+def _follow_gain(ident: Identification, g_prev: complex | None) -> float:
+    """Amplitude [bar] from the gain at the previous frequency (module docstring)."""
+    if g_prev is None:
+        return ident.dp_amp_start_bar
+    gain = abs(g_prev)
+    if not (math.isfinite(gain) and gain > 0):
+        return ident.dp_amp_start_bar
+    return math.radians(ident.target_amp_deg) / (ident.gain_growth * gain)
+
+
+def _last(tap: _Tap) -> Measurement:
+    assert tap.last is not None
+    return tap.last
+
+
+@contextmanager
+def progress_bar(total: int, description: str, enabled: bool | None = None) -> Iterator[Advance]:
+    """A rich progress bar on stderr (off when stderr is not a TTY); yields ``advance(n)``."""
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    on = sys.stderr.isatty() if enabled is None else enabled
+    cols = (TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"))
+    with Progress(*cols, TimeElapsedColumn(), console=Console(stderr=True), disable=not on) as prog:
+        task = prog.add_task(description, total=total)
+        state = {"done": 0}
+
+        def advance(n: int) -> None:
+            state["done"] += n
+            if state["done"] > total:
+                prog.update(task, total=state["done"])
+            prog.update(task, completed=state["done"])
+
+        yield advance
+
+
+def holdout_comparison(
+    points: dict[Axis, list[FrequencyPoint]],
+    frf: Callable[[Axis, NDArray[np.float64]], NDArray[np.complex128]],
+    frf_samples: Callable[[Axis, NDArray[np.float64]], NDArray[np.complex128]] | None = None,
+) -> dict[str, Any]:
+    r"""Compare measured points with a model's prediction, per axis.
+
+    Relative error :math:`e_k = |\hat G_k - G(i\omega_k)| / |G(i\omega_k)|`; the measurement's
+    own relative uncertainty :math:`2\sigma_k / |\hat G_k|` (σ the complex standard deviation);
+    with ``frf_samples`` (Monte-Carlo draws of the model, shape (n_draws, n_freq)) the model's
+    2σ relative spread :math:`2\,\mathrm{std}_{draws}|G - \bar G| / |G|` as well.
+    """
+    out: dict[str, Any] = {"axes": {}}
+    worst = 0.0
+    for ax, pts in points.items():
+        f = np.array([p.freq_hz for p in pts])
+        g = np.array([p.G for p in pts])
+        sd = np.sqrt(np.array([p.var for p in pts]))
+        gm = frf(ax, f)
+        rel = np.abs(g - gm) / np.abs(gm)
+        entry: dict[str, Any] = {
+            "freq_hz": f.tolist(),
+            "rel_error": rel.tolist(),
+            "meas_2sigma_rel": (2 * sd / np.abs(g)).tolist(),
+            "max_rel_error": float(np.max(rel)),
+            "median_rel_error": float(np.median(rel)),
+            "max_phase_error_deg": float(np.max(np.abs(np.degrees(np.angle(g / gm))))),
+        }
+        if frf_samples is not None:
+            draws = frf_samples(ax, f)
+            spread = np.sqrt(np.mean(np.abs(draws - gm) ** 2, axis=0))
+            entry["model_2sigma_rel"] = (2 * spread / np.abs(gm)).tolist()
+            tot = np.hypot(2 * sd / np.abs(g), 2 * spread / np.abs(gm))
+            entry["fraction_within_2sigma"] = float(np.mean(rel <= tot))
+        worst = max(worst, entry["max_rel_error"])
+        out["axes"][ax] = entry
+    out["max_rel_error"] = worst
+    return out
