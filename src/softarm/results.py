@@ -200,4 +200,10 @@ def load_signals(path: Path) -> RunLog:
         groups: dict[str, dict[str, np.ndarray]] = {}
         for group in ("measured", "command", "info", "truth"):
             groups[group] = {k: f[group][k][()] for k in f[group]} if group in f else {}
-        return RunLog(time_s=f["time_s"][()], **groups)
+        return RunLog(
+            time_s=f["time_s"][()],
+            measured=groups["measured"],
+            command=groups["command"],
+            info=groups["info"],
+            truth=groups["truth"],
+        )

@@ -8,6 +8,12 @@ period and returns the measurement at its end (timing contract: :mod:`softarm.ti
 Policies see only :class:`~softarm.backends.base.Measurement`; an optional ``observer`` (the
 simulated backend's ground truth) is logged in separate ``truth`` channels and never reaches the
 policy.
+
+With a :class:`~softarm.supervisor.Supervisor`, every measurement is validated before the policy
+sees it and every command is filtered (clamped, held while degraded, vented when stopped). All
+ways a run can end early (an exception in the policy, Ctrl-C, SIGTERM turned into SystemExit by
+the CLI, a protective stop) go through the same stop sequence: the setpoints ramp to zero over
+the supervisor's vent time, then the exception, if any, is re-raised.
 """
 
 from __future__ import annotations
@@ -20,6 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from softarm.backends.base import Backend, Command, Measurement
+from softarm.supervisor import State, Supervisor
 
 
 class Policy(Protocol):
@@ -50,6 +57,8 @@ class RunLog:
     command: dict[str, NDArray[np.float64]] = field(default_factory=dict)
     info: dict[str, NDArray[np.float64]] = field(default_factory=dict)
     truth: dict[str, NDArray[np.float64]] = field(default_factory=dict)
+    events: list[dict[str, Any]] = field(default_factory=list)
+    stopped: bool = False
 
 
 class _Columns:
@@ -86,6 +95,18 @@ def check_command(cmd: Command) -> NDArray[np.float64]:
     return sp
 
 
+def _stop_sequence(
+    backend: Backend, supervisor: Supervisor | None, t: float, reason: str
+) -> list[dict[str, Any]]:
+    """Vent: ramp the setpoints to zero (over the supervisor's vent time) and record it."""
+    sup = supervisor if supervisor is not None else Supervisor()
+    sup.protective_stop(t, reason)
+    n = max(1, round(sup.config.vent_ramp_s / backend.clock.outer_dt)) + 1
+    for k in range(n):
+        backend.step(sup.vent_command(t + k * backend.clock.outer_dt))
+    return [{"time_s": t, "kind": "stop_sequence", "detail": reason, "steps": n}]
+
+
 def run(
     backend: Backend,
     policy: Policy,
@@ -95,27 +116,39 @@ def run(
     observer: Callable[[], dict[str, float]] | None = None,
     on_step: Callable[[int], None] | None = None,
     reset: Callable[[], Measurement] | None = None,
+    supervisor: Supervisor | None = None,
 ) -> RunLog:
     """Run ``n_steps`` outer steps of ``policy`` on ``backend`` and return the log.
 
-    The log has ``n_steps`` rows: row n holds the measurement the policy saw at t_n and the
-    command it sent. On any exception the backend is vented (setpoints 0) before re-raising.
-    ``reset`` replaces the default ``backend.reset(initial_setpoints_bar, settle_s)``.
+    The log has ``n_steps`` rows: row n holds the measurement the policy saw at t_n (after the
+    supervisor's validation) and the command sent. ``reset`` replaces the default
+    ``backend.reset(initial_setpoints_bar, settle_s)``. On any exception the stop sequence runs
+    before the exception propagates.
     """
     if n_steps < 1:
         raise ValueError(f"n_steps must be >= 1, got {n_steps}")
     meas = reset() if reset is not None else backend.reset(initial_setpoints_bar, settle_s)
     mcols, ccols, icols, tcols = _Columns(), _Columns(), _Columns(), _Columns()
-    times = []
+    times: list[float] = []
+    events: list[dict[str, Any]] = []
+    t = 0.0
     try:
         for n in range(n_steps):
             t = backend.clock.outer_time(n)
-            cmd, info = policy.command(n, t, meas)
+            seen = supervisor.observe(meas) if supervisor is not None else meas
+            info: dict[str, float] = {}
+            if supervisor is not None and supervisor.state is State.STOPPED:
+                cmd = supervisor.command(t, None)
+            else:
+                cmd, info = policy.command(n, t, seen)
+                cmd = supervisor.command(t, cmd) if supervisor is not None else cmd
             sp = check_command(cmd)
             times.append(t)
-            _measured_row(mcols, meas)
+            _measured_row(mcols, seen)
             ccols.add("p_sp_bar", sp)
             ccols.add("vacuum", float(int(cmd.vacuum)))
+            if supervisor is not None:
+                icols.add("supervisor_state", float(list(State).index(supervisor.state)))
             for k, v in info.items():
                 icols.add(k, v)
             if observer is not None:
@@ -124,16 +157,34 @@ def run(
             meas = backend.step(cmd)
             if on_step is not None:
                 on_step(n)
-    except BaseException:
-        backend.step(Command(np.zeros(3)))
+    except BaseException as exc:
+        events += _stop_sequence(backend, supervisor, t, f"{type(exc).__name__}: {exc}")
         raise
+    if supervisor is not None:
+        events = [
+            {"time_s": e.time_s, "kind": e.kind, "detail": e.detail} for e in supervisor.events
+        ] + events
     return RunLog(
         time_s=np.asarray(times),
         measured=mcols.arrays(),
         command=ccols.arrays(),
-        info=icols.arrays(),
+        info=_pad(icols, len(times)),
         truth=tcols.arrays(),
+        events=events,
+        stopped=supervisor is not None and supervisor.state is State.STOPPED,
     )
+
+
+def _pad(cols: _Columns, n: int) -> dict[str, NDArray[np.float64]]:
+    """Policy values as arrays; rows where a stopped supervisor skipped the policy are NaN."""
+    out = {}
+    for k, v in cols.cols.items():
+        arr = np.asarray(v, dtype=float)
+        if k != "supervisor_state" and arr.shape[0] < n:
+            pad = np.full((n - arr.shape[0], *arr.shape[1:]), np.nan)
+            arr = np.concatenate([arr, pad])
+        out[k] = arr
+    return out
 
 
 def sim_observer(backend: Any) -> Callable[[], dict[str, float]]:

@@ -2,7 +2,8 @@
 
 Mechanics (extrinsic Euler angles α about the vertical axis, β elevation; link direction
 n = (sin β, −cos β sin α, cos β cos α), e_x up). With J = (m + M/4) R², R = R0 + r and the
-rigid part J_r = (1 − μ) J when the flexible mode carries the fraction μ:
+rigid part J_r = J − μ (M/4) R² when the flexible mode carries the fraction μ of the link's
+inertia:
 
 .. math::
 
@@ -17,8 +18,8 @@ rigid part J_r = (1 − μ) J when the flexible mode carries the fraction μ:
 τ_i collects the bellows torque η_g(q)·Δp_i (eqs. 6-7 of the paper in gauge pressure), the joint
 spring −k(p_mean)(1 + c₃ (θ/θ_lim)²) θ, damping −d θ̇, the Prony branches −Σ z_j
 (ż_j = k_j θ̇ − z_j/τ_j), the joint-limit spring, the flexible-mode reaction k_f φ + c_f φ̇
-and band-limited torque noise. The flexible mode (distal inertia μJ at θ + φ) obeys
-μJ(θ̈ + φ̈) = −k_f φ − c_f φ̇. The rest length r_rest grows with the mean bellows pressure.
+and band-limited torque noise. The flexible mode (distal inertia J_f = μ (M/4) R² at θ + φ)
+obeys J_f(θ̈ + φ̈) = −k_f φ − c_f φ̇. The rest length r_rest grows with the mean bellows pressure.
 Bellows volumes V_i = V0 + η(c_i·q) + A_ax r follow from virtual work (τ·dq = Σ p_i dV_i).
 """
 
@@ -91,10 +92,13 @@ def rhs(
     big_m = p[P.M]
     rad = p[P.R0] + r
     jc_coef = load + big_m / 4.0
+    # the flexible mode carries a fraction μ of the link's inertia; the load is rigid with the
+    # rest, so the mode stays near its unloaded frequency (12 Hz → ~11 Hz with 0.2 kg)
     mu = p[P.FLEX_MU] * p[P.E_FLEX]
-    jr = (1.0 - mu) * jc_coef * rad * rad
-    jf = mu * jc_coef * rad * rad
-    djr = 2.0 * (1.0 - mu) * jc_coef * rad * dr
+    jf_coef = mu * big_m / 4.0
+    jr = (jc_coef - jf_coef) * rad * rad
+    jf = jf_coef * rad * rad
+    djr = 2.0 * (jc_coef - jf_coef) * rad * dr
     grav = (big_m / 2.0 + load) * p[P.G] * p[P.E_GRAV]
     cb, sb = math.cos(b), math.sin(b)
 

@@ -79,7 +79,7 @@ class Joint(_Frozen):
     )
     flex_zeta: float = Field(0.03, ge=0, le=1, description="flexible mode damping; estimate")
     flex_inertia_fraction: float = Field(
-        0.15, gt=0, lt=0.9, description="fraction of the link inertia in the distal mode; estimate"
+        0.15, gt=0, lt=0.9, description="fraction of the link inertia (not the load's) in the distal mode; estimate"
     )
 
     @model_validator(mode="after")
