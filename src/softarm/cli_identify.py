@@ -286,7 +286,8 @@ def holdout_figure(pts: dict[Axis, Any], model: LPVModel, pbar: float) -> Any:
         axs[1, j].set_ylabel("phase [deg]")
         axs[2, j].plot(f, 100 * np.abs(g - gm) / np.abs(gm), "o-", label="|Ĝ − G| / |G|")
         axs[2, j].plot(f, 100 * 2 * sd / np.abs(g), "k--", lw=1, label="measurement 2σ")
-        axs[2, j].set_ylabel("relative error [%]")
+        axs[2, j].set_yscale("log")
+        axs[2, j].set_ylabel("relative error [%] (log)")
         axs[2, j].set_xlabel("frequency [Hz]")
         axs[2, j].legend(fontsize=8)
         for a in axs[:, j]:
