@@ -154,9 +154,10 @@ def _identify(
             )
             band = []
             for ax in AXES:
-                fitted = np.concatenate([fit.freq_hz for fit in result.fits[ax].values()])
                 e = cmp["axes"][ax]
-                sel = np.isin(np.round(e["freq_hz"], 9), np.round(fitted, 9))
+                sel = np.ones(len(e["freq_hz"]), dtype=bool)
+                for fit in result.fits[ax].values():  # frequencies every level's fit used
+                    sel &= np.isin(np.round(e["freq_hz"], 9), np.round(fit.freq_hz, 9))
                 e["in_fitted_band"] = sel.tolist()
                 band += list(np.array(e["rel_error"])[sel])
             # Frequencies no level's fit used (trimmed: outside the model structure) excluded.

@@ -263,7 +263,8 @@ def sine_fit(
     zoh_rate_hz, delay_s, drift_rtol, drift_z
         As in :func:`correlate`.
     min_samples_per_period : int
-        Minimum samples in each used period (≥ 4: three regressors plus one).
+        Minimum samples in a used period (≥ 4: three regressors plus one); periods with fewer
+        (e.g. after dropped samples) are skipped.
 
     Returns
     -------
@@ -295,9 +296,8 @@ def sine_fit(
     for p in range(n_discard_periods, n_total):
         m = pw == p
         if np.count_nonzero(m) < max(min_samples_per_period, 4):
-            raise ValueError(
-                f"period {p} has {np.count_nonzero(m)} samples, need {min_samples_per_period}"
-            )
+            # a period thinned by dropped samples is skipped; at least two must remain
+            continue
         basis = _basis(tw[m] - tt[0], w, 1)
         coef_u = np.linalg.lstsq(basis, uw[m], rcond=None)[0]
         coef_y = np.linalg.lstsq(basis, yw[m], rcond=None)[0]
@@ -305,6 +305,10 @@ def sine_fit(
         g_list.append(complex(coef_y[1] - 1j * coef_y[2]) / u_phasor)
         u_amp2.append(abs(u_phasor) ** 2)
         counts.append(np.count_nonzero(m))
+    if len(g_list) < 2:
+        raise ValueError(
+            f"fewer than 2 periods with at least {max(min_samples_per_period, 4)} samples remain"
+        )
     g_p = np.array(g_list)
     # Whole-window regression with harmonics for the diagnostics; harmonics only below Nyquist.
     mean_rate = (tw.size - 1) / (tw[-1] - tw[0])
