@@ -75,11 +75,19 @@ class Joint(_Frozen):
         (0.2, 5.0), description="Prony branch relaxation times τ_j [s]; estimate"
     )
     flex_freq_hz: float = Field(
-        12.0, gt=0, le=200, description="first flexible link mode, unloaded [Hz]; estimate"
+        16.0,
+        gt=0,
+        le=200,
+        description="first flexible link mode, unloaded [Hz]; estimate (8-20 Hz). The motion "
+        "capture sees the tip, i.e. the link angle times the mode's transmissibility "
+        "1/(1 - r² + 2iζr), r = f/f_mode: ×1.2 at 6.5 Hz, ×2.5 at 12.5 Hz for 16 Hz",
     )
-    flex_zeta: float = Field(0.03, ge=0, le=1, description="flexible mode damping; estimate")
+    flex_zeta: float = Field(0.05, ge=0, le=1, description="flexible mode damping; estimate")
     flex_inertia_fraction: float = Field(
-        0.15, gt=0, lt=0.9, description="fraction of the link inertia (not the load's) in the distal mode; estimate"
+        0.06,
+        gt=0,
+        lt=0.9,
+        description="fraction of the link inertia (not the load's) in the distal mode; estimate",
     )
 
     @model_validator(mode="after")
