@@ -22,6 +22,7 @@ from softarm.cli_common import (
     setup_run,
 )
 from softarm.cli_identify import register as _register_identify
+from softarm.cli_learn import register as _register_learn
 from softarm.cli_track import register as _register_track
 from softarm.results import write_json
 
@@ -113,6 +114,7 @@ def bench(
 # --- commands defined in their own modules register here ---------------------------------------
 _register_identify(app)
 _register_track(app)
+_register_learn(app)
 
 
 def main() -> None:  # pragma: no cover - console entry

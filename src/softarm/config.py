@@ -204,10 +204,13 @@ class Learning(_Frozen):
     iterations: int = Field(10, ge=1, le=500, description="learning updates (trials − 1)")
     w_e: float = Field(1.0, ge=0, le=1e6, description="W_e, error weight [1/rad²]")
     w_du: float = Field(0.01, gt=0, le=1e6, description="W_Δu, change weight [1/rad²]")
-    w_udot: float = Field(1e-4, ge=0, le=1e6, description="W_u̇, rate weight [s²/rad²]")
+    w_udot: float = Field(3e-5, ge=0, le=1e6, description="W_u̇, rate weight [s²/rad²]")
     solver: str = Field("dense", pattern="^(dense|structured)$", description="update solver")
-    correction_bound_deg: float = Field(25.0, gt=0, le=90, description="clamp |δr| [deg]")
-    settle_s: float = Field(1.0, ge=0, le=30, description="rest before each trial [s]")
+    correction_bound_deg: float = Field(60.0, gt=0, le=90, description="clamp |δr| [deg]")
+    settle_s: float = Field(2.0, ge=0, le=30, description="rest before each trial [s]")
+    preroll_s: float = Field(
+        1.0, ge=0, le=30, description="feedback hold at the start pose before the task [s]"
+    )
     repeats: int = Field(5, ge=2, le=100, description="repeats of the final command (floor)")
     uncertainty_sigmas: float = Field(2.0, ge=0, le=10, description="parameter ±kσ corners")
     mass_max_kg: float = Field(0.3, ge=0, le=5, description="certified load range [0, m]")

@@ -122,7 +122,10 @@ class Certificate:
                     "label": p.label,
                     "rho": p.rho,
                     "sigma_max": p.sigma_max,
-                    "sigma_max_error": p.sigma_max_error,
+                    # inf (singular P_t, e.g. a delayed plant with CB = 0) is not valid JSON
+                    "sigma_max_error": (
+                        p.sigma_max_error if np.isfinite(p.sigma_max_error) else None
+                    ),
                 }
                 for p in self.plants
             ],

@@ -1,0 +1,447 @@
+r"""Serial norm-optimal ILC on the tracking loop (paper Sec. V-B, VI-A): model, certificate, trials.
+
+Lifted model
+------------
+The learning sees the closed loop from the reference :math:`r = SP + \delta r` to the measured
+angle. Its nominal model per axis is the realised closed loop
+(:func:`softarm.control.closed_loop.realised_closed_loop`) of the *identified* LPV model at
+:math:`\bar p = 1.10` bar, m = 0, exactly (ZOH) discretised at the outer rate (50 Hz), α and β
+decoupled. It is lifted with the one-sample shift of :mod:`softarm.ilc.lifted`: the correction
+samples :math:`\delta r_0..\delta r_{N-1}` of an N-sample trajectory act on the measured
+:math:`y_1..y_N`, so a trial runs N + 1 outer steps (the last set point is held).
+
+Certificate
+-----------
+:math:`\rho` and :math:`\sigma_{\max}` of :math:`Q - L P_t` (:mod:`softarm.ilc.certificate`) for
+true plants :math:`P_t` over (i) the LPV grid: p̄ at 5 points of the identified range × m ∈
+{0, m_max/3, 2 m_max/3, m_max}, each with the controller scheduled on (p̄, m), with a measurement
+delay of 0 and 1 sample; (ii) the identified model's uncertainty: every corner of
+(η, T, d, k) ± kσ (polynomial prediction std, :meth:`LPVModel.param_std`) at p̄ ∈ {lo, 1.10, hi}
+and m ∈ {0, m_max} with the controller on the *nominal* parameters. The predicted converged
+error is :math:`e^* = y_{SP} - d - P_t u^*` with :math:`d = P_t [SP_0..SP_{N-1}]`.
+
+This module never sees the twin: trials run on any backend through ``reset`` (the CLI passes the
+simulated arm's ``reset(..., trial=j, keep_state=True)``).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from softarm.backends.base import Backend, Measurement
+from softarm.config import Learning, SoftarmConfig
+from softarm.control import trajectories as tr
+from softarm.control.closed_loop import (
+    NOMINAL_PBAR_BAR,
+    DiscreteClosedLoop,
+    plant_matrices,
+    realised_closed_loop,
+    zoh,
+)
+from softarm.control.feedback import (
+    FeedbackConfig,
+    LPVModelLike,
+    controller_matrices,
+    scheduled_gains,
+)
+from softarm.ilc import (
+    Certificate,
+    DiscreteSISO,
+    ILCSolver,
+    ILCWeights,
+    NormOptimalILC,
+    PlantCertificate,
+    StructuredNormOptimalILC,
+    TrialOutcome,
+    certify_plant,
+    input_window,
+    lifted_matrix,
+    output_window,
+)
+from softarm.model.params import AXES, AxisParams
+from softarm.runner import RunLog, run
+from softarm.tasks.tracking import TrackingPolicy, start_setpoints
+
+Array = NDArray[np.float64]
+TASKS = ("carry", "return", "pick")
+# Paper Sec. V-B / VI-A, experimental values on the real arm.
+PAPER = {
+    "carry": {
+        "iteration": 24,
+        "rms_error_deg": {"alpha": [3.3, 0.32]},
+        "max_error_deg": {"alpha": [18.9, 1.4]},
+    },
+    "pick": {"iteration": 25, "max_error_deg": {"alpha": [5.5, 1.4], "beta": [4.2, 0.9]}},
+    "return": {"note": "paper: similar improvements without load (no numbers given)"},
+}
+ResetFn = Callable[[Array, float, int], Measurement]
+PARAMS = ("eta", "T", "d", "k")
+
+
+# --- task and lifted model ----------------------------------------------------------------------
+def task_trajectory(
+    task: str, model: LPVModelLike, cfg: SoftarmConfig
+) -> tuple[tr.Trajectory, float]:
+    """Trajectory of ``task`` and the load [kg] mounted during it.
+
+    ``carry``: the paper's phase II with ``arm.load_mass_kg`` mounted and scheduled; ``return``:
+    phase III without load; ``pick``: phase I, the axial approach — p̄ ramps 1.0 → 1.2 bar (R
+    347.9 → 353.9 mm) at held angles, dwell, ramp back, then ``learning.pick_hold_after_s`` of
+    hold; no object, so the scheduled load stays 0. Every task starts with a *pre-roll* of
+    ``learning.preroll_s`` holding the start pose under feedback, so the task begins from the
+    pose the controller holds (as on the arm between repetitions); the pre-roll samples are
+    masked (no error weight, not in the metrics) — see :func:`preroll_samples`.
+    """
+    hold_after = cfg.experiments.tracking.hold_after_s
+    lo, hi = model.pbar_range_bar
+    if task == "carry":
+        m = cfg.arm.load_mass_kg
+        traj = tr.carry(load_kg=m, hold_after_s=hold_after, pbar_bar=lo)
+    elif task == "return":
+        m = 0.0
+        traj = tr.return_move(hold_after_s=hold_after, pbar_bar=lo)
+    elif task == "pick":
+        m = 0.0
+        p = tr.pick(pbar_low_bar=lo, pbar_high_bar=hi, load_kg=0.0)
+        a0, b0 = math.degrees(p.alpha_rad[-1]), math.degrees(p.beta_rad[-1])
+        tail = tr.hold(cfg.learning.pick_hold_after_s, a0, b0, lo, 0.0, name="hold_after")
+        traj = tr.concatenate([p, tail])
+    else:
+        raise ValueError(f"task must be one of {TASKS}, got {task!r}")
+    pre = cfg.learning.preroll_s
+    if pre > 0:
+        a0, b0 = math.degrees(traj.alpha_rad[0]), math.degrees(traj.beta_rad[0])
+        head = tr.hold(pre, a0, b0, float(traj.pbar_bar[0]), float(traj.mass_kg[0]), name="preroll")
+        traj = tr.concatenate([head, traj])
+    return traj, m
+
+
+def preroll_samples(traj: tr.Trajectory) -> int:
+    """Samples of the ``preroll`` phase (0 without one): excluded from learning and metrics."""
+    try:
+        return traj.phase("preroll").stop
+    except KeyError:
+        return 0
+
+
+def to_siso(cl: DiscreteClosedLoop, label: str = "") -> DiscreteSISO:
+    """The closed loop (r → y) as a :class:`DiscreteSISO` for lifting."""
+    return DiscreteSISO(cl.A, cl.B, cl.C, float(cl.D[0, 0]), cl.dt_s, label)
+
+
+def nominal_systems(model: LPVModelLike, fb: FeedbackConfig) -> dict[str, DiscreteSISO]:
+    """Nominal closed loop per axis: realised, p̄ = 1.10 bar, m = 0, no delay, 50 Hz ZOH."""
+    return {
+        a: to_siso(realised_closed_loop(model, fb, a, NOMINAL_PBAR_BAR, 0.0, 0), f"{a} nominal")
+        for a in AXES
+    }
+
+
+def lifted_reference(traj: tr.Trajectory, axis: str) -> tuple[Array, Array]:
+    """(output window SP_1..SP_N, input window SP_0..SP_{N-1}) [rad] of ``axis``."""
+    sp = np.asarray(getattr(traj, f"{axis}_rad"), dtype=float)
+    n = sp.size
+    ext = np.append(sp, sp[-1])  # the last set point is held for the extra step
+    return output_window(ext, n), input_window(ext, n)
+
+
+def make_weights(
+    n: int,
+    dt_s: float,
+    settings: Learning,
+    w_e: Array | float | None = None,
+    w_du: Array | float | None = None,
+    w_udot: Array | float | None = None,
+) -> ILCWeights:
+    r"""Weights for horizon ``n``: the config's scalars unless arrays/matrices are given.
+
+    Units: :math:`W_e, W_{\Delta u}` [1/rad²], :math:`W_{\dot u}` [s²/rad²]. Any of them may be a
+    length-n diagonal (time-varying) or an n × n symmetric matrix.
+    """
+    return ILCWeights.create(
+        n,
+        dt_s,
+        settings.w_e if w_e is None else w_e,
+        settings.w_du if w_du is None else w_du,
+        settings.w_udot if w_udot is None else w_udot,
+    )
+
+
+def make_solver(sys: DiscreteSISO, weights: ILCWeights, kind: str = "dense") -> ILCSolver:
+    """Dense (Cholesky once) or structured (banded KKT, LU once) solver; both are equal."""
+    if kind == "dense":
+        return NormOptimalILC.from_system(sys, weights)
+    if kind == "structured":
+        return StructuredNormOptimalILC(sys, weights)
+    raise ValueError(f"solver must be 'dense' or 'structured', got {kind!r}")
+
+
+# --- certificate --------------------------------------------------------------------------------
+class _PerturbedModel:
+    """The identified model with (η, T, d, k) of every axis scaled by fixed factors."""
+
+    def __init__(self, model: LPVModelLike, factors: Mapping[str, float]) -> None:
+        self._m = model
+        self._f = dict(factors)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._m, name)
+
+    def axis_params(self, axis: str, pbar_bar: float) -> AxisParams:
+        p = self._m.axis_params(axis, pbar_bar)  # type: ignore[arg-type]
+        return AxisParams(**{k: getattr(p, k) * self._f.get(k, 1.0) for k in PARAMS})
+
+
+def true_closed_loop(
+    plant_model: LPVModelLike,
+    ctrl_model: LPVModelLike,
+    fb: FeedbackConfig,
+    axis: str,
+    pbar_bar: float,
+    mass_kg: float,
+    delay: int = 0,
+    label: str = "",
+) -> DiscreteSISO:
+    r"""Closed loop of the plant ``plant_model`` with the controller designed on ``ctrl_model``.
+
+    Same composition as :func:`~softarm.control.closed_loop.realised_closed_loop` (ZOH plant,
+    ``delay`` unit delays on the measurement, controller scheduled on (p̄, m)):
+    :math:`x^+ = (A_p - B_p D_c C_p) x + B_p C_c c + B_p D_c r`,
+    :math:`c^+ = -B_c C_p x + A_c c + B_c r`.
+    """
+    Ac, Bc, Cc = plant_matrices(plant_model, axis, pbar_bar, mass_kg)  # type: ignore[arg-type]
+    Phi, Gam = zoh(Ac, Bc, fb.dt_s)
+    n = Phi.shape[0]
+    N = n + delay
+    Ap = np.zeros((N, N))
+    Ap[:n, :n] = Phi
+    Bp = np.zeros((N, 1))
+    Bp[:n] = Gam
+    Cp = np.zeros((1, N))
+    if delay == 0:
+        Cp[0, :n] = Cc[0]
+    else:
+        Ap[n, :n] = Cc[0]
+        for i in range(1, delay):
+            Ap[n + i, n + i - 1] = 1.0
+        Cp[0, N - 1] = 1.0
+    gains = scheduled_gains(ctrl_model, fb, axis, pbar_bar, mass_kg)  # type: ignore[arg-type]
+    Ak, Bk, Ck, Dk = controller_matrices(gains, fb)
+    A = np.block([[Ap - Bp @ Dk @ Cp, Bp @ Ck], [-Bk @ Cp, Ak]])
+    B = np.vstack([Bp @ Dk, Bk])
+    C = np.hstack([Cp, np.zeros((1, Ak.shape[0]))])
+    return DiscreteSISO(A, B, C, 0.0, fb.dt_s, label)
+
+
+def certificate_plants(
+    model: LPVModelLike, fb: FeedbackConfig, axis: str, settings: Learning
+) -> dict[str, DiscreteSISO]:
+    """The set of true closed loops the certificate covers (see module docstring)."""
+    lo, hi = model.pbar_range_bar
+    mmax = settings.mass_max_kg
+    masses = sorted({0.0, mmax / 3, 2 * mmax / 3, mmax})
+    out: dict[str, DiscreteSISO] = {}
+    for p in np.linspace(lo, hi, 5):
+        for m in masses:
+            for d in (0, 1):
+                lab = f"grid p={p:.3f}bar m={m:.2f}kg delay={d}"
+                out[lab] = true_closed_loop(model, model, fb, axis, float(p), m, d, lab)
+    k = settings.uncertainty_sigmas
+    std = getattr(model, "param_std", None)
+    if k <= 0 or std is None:
+        return out
+    for p in sorted({lo, NOMINAL_PBAR_BAR, hi}):
+        nom, sd = model.axis_params(axis, p), std(axis, p)  # type: ignore[arg-type]
+        rel = {n: getattr(sd, n) / getattr(nom, n) for n in PARAMS}
+        rel = {n: (v if math.isfinite(v) else 0.0) for n, v in rel.items()}
+        if not any(rel.values()):
+            continue
+        for signs in itertools.product((-1.0, 1.0), repeat=len(PARAMS)):
+            f = {n: max(1.0 + s * k * rel[n], 0.05) for n, s in zip(PARAMS, signs, strict=True)}
+            tag = "".join("+" if s > 0 else "-" for s in signs)
+            for m in (0.0, mmax):
+                lab = f"uncertainty p={p:.3f}bar m={m:.2f}kg {k:g}sigma {tag}"
+                out[lab] = true_closed_loop(
+                    _PerturbedModel(model, f), model, fb, axis, p, m, 0, lab
+                )
+    return out
+
+
+def certify_axis(
+    solver: NormOptimalILC,
+    plants: Mapping[str, DiscreteSISO],
+    reference: tuple[Array, Array],
+) -> Certificate:
+    """Certificate of one axis' law over ``plants`` with the predicted converged errors."""
+    Q, L = solver.learning_matrices()
+    r_out, r_in = reference
+    n = solver.n
+    certs: list[PlantCertificate] = []
+    for label, sys in plants.items():
+        P = lifted_matrix(sys, n)
+        # The loop starts at rest at SP_0 and has unit DC gain (integral action): in deviations
+        # from SP_0 the free response is zero, so d = SP_0 + P (SP_in - SP_0).
+        d = r_in[0] + P @ (r_in - r_in[0])
+        certs.append(certify_plant(Q, L, P, label, r_out, d))
+    return Certificate(tuple(certs))
+
+
+def certificate_summary(certs: Mapping[str, Certificate], nominal: str) -> dict[str, Any]:
+    """Worst ρ, σ_max and predicted converged RMS/max error [deg] per axis (JSON-ready)."""
+
+    def err(p: PlantCertificate) -> dict[str, float | None]:
+        if p.e_star is None:
+            return {"rms_deg": None, "max_deg": None}
+        e = np.degrees(p.e_star)
+        return {"rms_deg": float(np.sqrt(np.mean(e**2))), "max_deg": float(np.max(np.abs(e)))}
+
+    out: dict[str, Any] = {"spectral_radius": {}, "sigma_max": {}, "predicted_converged_error": {}}
+    for axis, c in certs.items():
+        nom = next(p for p in c.plants if p.label.startswith(nominal))
+        worst = [err(p) for p in c.plants if p.e_star is not None]
+        out["spectral_radius"][axis] = c.rho_max
+        out["sigma_max"][axis] = c.sigma_max
+        out["predicted_converged_error"][axis] = {
+            "nominal_plant": err(nom),
+            "worst_rms_deg": max((w["rms_deg"] or 0.0) for w in worst) if worst else None,
+            "worst_max_deg": max((w["max_deg"] or 0.0) for w in worst) if worst else None,
+        }
+        out.setdefault("worst_plant", {})[axis] = c.worst.label
+        out.setdefault("n_plants", {})[axis] = len(c.plants)
+    out["converges"] = all(c.converges for c in certs.values())
+    out["monotone"] = all(c.monotone for c in certs.values())
+    return out
+
+
+# --- trials -------------------------------------------------------------------------------------
+@dataclass
+class TrialRecord:
+    """Signals of one trial on the lifted grid (k = 1..N) [rad, bar, s]."""
+
+    index: int
+    time_s: list[float]
+    setpoint: dict[str, list[float]]
+    measured: dict[str, list[float]]
+    pbar_bar: list[float]
+    truth_radius_m: list[float] | None
+
+
+class TrackingTrial:
+    """Trial function for :class:`softarm.ilc.LearningDriver`: one closed-loop run per call.
+
+    Each call resets the backend with ``reset(setpoints, settle_s, index)`` (trial index
+    ``self.index``, set by the caller before the driver's step), runs N + 1 outer steps of
+    :class:`~softarm.tasks.tracking.TrackingPolicy` with the correction and returns the measured
+    angles y_1..y_N. Samples with an invalid or non-finite frame, and the pre-roll, are masked
+    (give the driver ``max_masked_fraction`` above the pre-roll fraction); the trial is invalid
+    when the backend tripped (protective stop) or a non-finite command was replaced.
+    """
+
+    def __init__(
+        self,
+        backend: Backend,
+        model: LPVModelLike,
+        feedback: FeedbackConfig,
+        trajectory: tr.Trajectory,
+        *,
+        settle_s: float,
+        p_max_bar: float,
+        reset: ResetFn | None = None,
+        observer: Callable[[], dict[str, float]] | None = None,
+        on_trial: Callable[[TrialRecord], None] | None = None,
+    ) -> None:
+        self.backend = backend
+        self.model = model
+        self.fb = feedback
+        self.traj = trajectory
+        self.settle_s = settle_s
+        self.p_max_bar = p_max_bar
+        self._reset = reset
+        self.observer = observer
+        self.on_trial = on_trial
+        self.index = 0
+        self.last_log: RunLog | None = None
+
+    def __call__(self, correction: Mapping[str, Array]) -> TrialOutcome:
+        n = self.traj.n_samples
+        policy = TrackingPolicy(self.model, self.fb, self.traj, correction, None, self.p_max_bar)
+        sp0 = start_setpoints(self.model, self.traj)
+        if self._reset is None:
+            reset = None
+        else:
+            fn, idx = self._reset, self.index
+
+            def reset() -> Measurement:
+                return fn(sp0, self.settle_s, idx)
+
+        log = run(self.backend, policy, n + 1, sp0, self.settle_s, self.observer, reset=reset)
+        self.last_log = log
+        ok = log.measured["valid"] > 0.5
+        ok[: preroll_samples(self.traj)] = False  # pre-roll: no learning signal, no metrics
+        outputs, mask = {}, {}
+        for a in AXES:
+            y = log.measured[f"{a}_rad"]
+            good = ok & np.isfinite(y)
+            outputs[a] = output_window(np.where(good, y, 0.0), n)
+            mask[a] = output_window(good.astype(float), n) > 0.5
+        tripped = bool(np.any(log.measured["tripped"] > 0.5))
+        valid = not tripped and policy.n_nonfinite == 0
+        info = {
+            "trial_index": self.index,
+            "tripped": tripped,
+            "nonfinite_commands": policy.n_nonfinite,
+            "invalid_frames": policy.n_invalid,
+        }
+        if self.on_trial is not None:
+            truth = log.truth.get("radius_m")
+            self.on_trial(
+                TrialRecord(
+                    self.index,
+                    output_window(log.time_s, n).tolist(),
+                    {a: lifted_reference(self.traj, a)[0].tolist() for a in AXES},
+                    {a: np.where(mask[a], outputs[a], np.nan).tolist() for a in AXES},
+                    output_window(log.info["pbar_bar"], n).tolist(),
+                    None if truth is None else output_window(truth, n).tolist(),
+                )
+            )
+        return TrialOutcome(outputs, valid, mask, info)
+
+
+def repeat_floor(
+    trial: TrackingTrial, correction: Mapping[str, Array], repeats: int, first_index: int
+) -> dict[str, Any]:
+    r"""Non-repetitive floor: the same command ``repeats`` times (trial indices from
+    ``first_index``, each with its own disturbances).
+
+    Floor per axis :math:`= \sqrt{\tfrac1N \sum_k s_k^2}`, :math:`s_k` the sample standard
+    deviation (ddof = 1) of :math:`y_k` across the repeats (masked samples excluded) [deg]: the RMS
+    over time of the trial-to-trial spread. Also returns the RMS/max error of each repeat [deg].
+    """
+    ys: dict[str, list[Array]] = {a: [] for a in AXES}
+    per: dict[str, dict[str, list[float]]] = {"rms_error_deg": {}, "max_error_deg": {}}
+    refs = {a: lifted_reference(trial.traj, a)[0] for a in AXES}
+    for j in range(repeats):
+        trial.index = first_index + j
+        out = trial(correction)
+        for a in AXES:
+            assert out.mask is not None
+            y = np.where(np.asarray(out.mask[a]), np.asarray(out.outputs[a], dtype=float), np.nan)
+            ys[a].append(y)
+            e = np.degrees(refs[a] - y)
+            e = e[np.isfinite(e)]
+            per["rms_error_deg"].setdefault(a, []).append(float(np.sqrt(np.mean(e**2))))
+            per["max_error_deg"].setdefault(a, []).append(float(np.max(np.abs(e))))
+    floor = {}
+    for a in AXES:
+        Y = np.degrees(np.vstack(ys[a]))
+        cols = np.sum(np.isfinite(Y), axis=0) >= 2  # masked (pre-roll, dropouts) excluded
+        s = np.nanstd(Y[:, cols], axis=0, ddof=1)
+        floor[a] = float(np.sqrt(np.mean(s**2)))
+    return {"floor_deg": floor, "repeats": per, "first_trial_index": first_index}
