@@ -73,7 +73,6 @@ def learn(
     """Norm-optimal serial ILC on the twin (carry with load, return, pick = axial approach)."""
 
     def go() -> None:
-        import numpy as np
 
         from softarm.backends.sim import SimBackend
         from softarm.cli_track import _identify
@@ -107,7 +106,8 @@ def learn(
         traj, load = lt.task_trajectory(task, lpv, cfg)
         n = traj.n_samples
         nominal = lt.nominal_systems(lpv, fb)
-        axes, certs = {}, {}
+        axes: dict[str, AxisProblem] = {}
+        certs: dict[str, Any] = {}
         for a in AXES:
             w = lt.make_weights(n, fb.dt_s, ls)
             ref = lt.lifted_reference(traj, a)
@@ -198,7 +198,6 @@ def learn(
                 f"  {a}: RMS {r[0]:.3g}° → {r[-1]:.3g}°, max {m[0]:.3g}° → {m[-1]:.3g}°, "
                 f"floor {floor['floor_deg'][a]:.3g}°"
             )
-        _ = np
 
     guarded(go)
 

@@ -94,7 +94,7 @@ def convergence_figure(
             if ref is not None:
                 it = paper.get("iteration", v.size - 1) if paper else v.size - 1
                 ax.semilogy(
-                    [0, it], ref, f"C{i}x--", ms=8, alpha=0.6, label=f"{_LABEL[axis]} paper"
+                    [0, it], ref, f"C{i}x", ms=9, mew=2, ls="none", label=f"{_LABEL[axis]} paper"
                 )
         ax.set_title(name)
         ax.set_xlabel("iteration")

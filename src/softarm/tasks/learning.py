@@ -385,7 +385,8 @@ class TrackingTrial:
         self.last_log = log
         ok = log.measured["valid"] > 0.5
         ok[: preroll_samples(self.traj)] = False  # pre-roll: no learning signal, no metrics
-        outputs, mask = {}, {}
+        outputs: dict[str, Array] = {}
+        mask: dict[str, NDArray[np.bool_]] = {}
         for a in AXES:
             y = log.measured[f"{a}_rad"]
             good = ok & np.isfinite(y)
