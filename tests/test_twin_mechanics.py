@@ -141,7 +141,7 @@ def test_joint_limits_stop_the_link() -> None:
 
 def test_flexible_mode_rings_near_its_frequency() -> None:
     """Free response of the tip relative to the link after a kick: about the configured mode
-    (16 Hz unloaded; the two-inertia mode with the joint spring is slightly above)."""
+    (20 Hz unloaded; the two-inertia mode with the joint spring is slightly above)."""
     cfg = load_config(overrides=[*quiet_overrides(), "twin.effects.pneumatics=false"])
     sim = SimBackend(cfg)
     sim.reset(np.array([1.0, 1.0, 1.0]), settle_s=0.0)
@@ -171,7 +171,7 @@ def test_flexible_mode_rings_near_its_frequency() -> None:
     spec = np.abs(np.fft.rfft(np.array(phi) - np.mean(phi)))
     freqs = np.fft.rfftfreq(n, 1e-3)
     f_peak = freqs[np.argmax(spec)]
-    assert 14.0 < f_peak < 20.0
+    assert 18.0 < f_peak < 24.0
 
 
 @pytest.mark.parametrize("substeps", [1])

@@ -124,7 +124,12 @@ class Identification(_Frozen):
         1.07, description="p̄ of the hold-out measurement [bar]; None: no hold-out"
     )
     f_min_hz: float = Field(0.3, gt=0, le=100, description="lowest frequency [Hz]")
-    f_max_hz: float = Field(12.0, gt=0, le=500, description="highest frequency [Hz]")
+    f_max_hz: float = Field(
+        10.0,
+        gt=0,
+        le=500,
+        description="highest frequency [Hz]; below the first flexible link mode",
+    )
     n_freq: int = Field(20, ge=3, le=200, description="log-spaced frequencies before snapping")
     n_periods: int = Field(10, ge=4, le=200, description="periods per frequency; paper: 10")
     n_discard_min: int = Field(4, ge=0, le=100, description="periods discarded; paper: 4")

@@ -75,12 +75,12 @@ class Joint(_Frozen):
         (0.2, 5.0), description="Prony branch relaxation times τ_j [s]; estimate"
     )
     flex_freq_hz: float = Field(
-        16.0,
+        20.0,
         gt=0,
         le=200,
         description="first flexible link mode, unloaded [Hz]; estimate (8-20 Hz). The motion "
         "capture sees the tip, i.e. the link angle times the mode's transmissibility "
-        "1/(1 - r² + 2iζr), r = f/f_mode: ×1.2 at 6.5 Hz, ×2.5 at 12.5 Hz for 16 Hz",
+        "1/(1 - r² + 2iζr), r = f/f_mode: ×1.12 at 6.5 Hz, ×1.33 at 10 Hz for 20 Hz",
     )
     flex_zeta: float = Field(0.05, ge=0, le=1, description="flexible mode damping; estimate")
     flex_inertia_fraction: float = Field(
