@@ -81,7 +81,7 @@ def _energy(x: np.ndarray, p: np.ndarray, load: float) -> float:
     for th in (a, b):
         pot += 0.5 * k * th**2 + k * p[P.C3] * th**4 / (4 * q**2)
     pot += (big_m / 2 + load) * p[P.G] * rad * math.sin(b)
-    r_rest = p[P.AX_GAIN] * (pg.mean() - p[P.AX_PREF])
+    r_rest = p[P.AX_GAIN] * (pg.min() - p[P.AX_PREF])
     pot += 0.5 * p[P.AX_K] * (r - r_rest) ** 2
     return kin + pot
 

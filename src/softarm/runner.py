@@ -60,6 +60,23 @@ class RunLog:
     events: list[dict[str, Any]] = field(default_factory=list)
     stopped: bool = False
 
+    def tail(self, start: int) -> RunLog:
+        """The rows from ``start`` on, with the time base shifted so row ``start`` is t = 0."""
+
+        def cut(d: dict[str, NDArray[np.float64]]) -> dict[str, NDArray[np.float64]]:
+            return {k: v[start:] for k, v in d.items()}
+
+        t0 = self.time_s[start] if self.time_s.size > start else 0.0
+        return RunLog(
+            time_s=self.time_s[start:] - t0,
+            measured=cut(self.measured),
+            command=cut(self.command),
+            info=cut(self.info),
+            truth=cut(self.truth),
+            events=[{**e, "time_s": e["time_s"] - t0} for e in self.events],
+            stopped=self.stopped,
+        )
+
 
 class _Columns:
     def __init__(self) -> None:

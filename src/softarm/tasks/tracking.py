@@ -226,17 +226,42 @@ def run_tracking(
     p_max_bar: float = 3.0,
     observer: Any = None,
     initial_setpoints_bar: Array | None = None,
+    preroll_s: float = 1.0,
 ) -> TrackingResult:
     """Track ``trajectory`` on ``backend`` (one sample per outer step) and return the result.
 
     The backend is reset to the setpoints that hold the first pose on the identified static
-    model (:func:`start_setpoints`) and settles ``settle_s`` [s] before step 0.
+    model (:func:`start_setpoints`) and settles ``settle_s`` [s] open loop. Then the controller
+    holds the first pose for ``preroll_s`` [s] in closed loop (removing the static model error
+    and part of the viscoelastic drift, as an operator would before a move) before step 0 of the
+    trajectory. The returned log and errors start at step 0 (the pre-roll is cut off).
     """
-    policy = TrackingPolicy(model, feedback, trajectory, correction, vacuum, p_max_bar)
-    sp0 = (
-        start_setpoints(model, trajectory)
-        if initial_setpoints_bar is None
-        else initial_setpoints_bar
-    )
-    log = run(backend, policy, trajectory.n_samples, sp0, settle_s=settle_s, observer=observer)
+    n_pre = round(preroll_s / trajectory.dt_s)
+    full, corr, vac = trajectory, correction, vacuum
+    if n_pre > 0:
+        full = prepend_hold(trajectory, n_pre)
+        if correction is not None:
+            corr = {
+                k: np.concatenate([np.zeros(n_pre), np.asarray(v, float)])
+                for k, v in correction.items()
+            }
+        if vacuum is not None:
+            vac = [vacuum[0]] * n_pre + list(vacuum)
+    policy = TrackingPolicy(model, feedback, full, corr, vac, p_max_bar)
+    sp0 = start_setpoints(model, full) if initial_setpoints_bar is None else initial_setpoints_bar
+    log = run(backend, policy, full.n_samples, sp0, settle_s=settle_s, observer=observer)
+    log = log.tail(n_pre)
     return TrackingResult(log, tracking_errors(log), policy.n_invalid, policy.n_nonfinite)
+
+
+def prepend_hold(trajectory: Trajectory, n: int) -> Trajectory:
+    """``trajectory`` preceded by ``n`` samples holding its first sample (phases shifted)."""
+    t = trajectory
+
+    def pre(x: Array) -> Array:
+        return np.concatenate([np.full(n, float(x[0])), np.asarray(x, dtype=float)])
+
+    phases = tuple(replace(p, start=p.start + n, stop=p.stop + n) for p in t.phases)
+    return Trajectory(
+        t.dt_s, pre(t.alpha_rad), pre(t.beta_rad), pre(t.pbar_bar), pre(t.mass_kg), phases
+    )

@@ -19,7 +19,9 @@ inertia:
 spring −k(p_mean)(1 + c₃ (θ/θ_lim)²) θ, damping −d θ̇, the Prony branches −Σ z_j
 (ż_j = k_j θ̇ − z_j/τ_j), the joint-limit spring, the flexible-mode reaction k_f φ + c_f φ̇
 and band-limited torque noise. The flexible mode (distal inertia J_f = μ (M/4) R² at θ + φ)
-obeys J_f(θ̈ + φ̈) = −k_f φ − c_f φ̇. The rest length r_rest grows with the mean bellows pressure.
+obeys J_f(θ̈ + φ̈) = −k_f φ − c_f φ̇. The rest length r_rest grows with the lower pressure
+bound p̄ = min(p_A, p_B, p_C), the parametrisation of the paper's Fig. 9 (R0 = 347.9 mm at
+p̄ = 1.0 bar to 353.9 mm at 1.2 bar at any pose), while the joint stiffness follows the mean.
 Bellows volumes V_i = V0 + η(c_i·q) + A_ax r follow from virtual work (τ·dq = Σ p_i dV_i).
 """
 
@@ -152,7 +154,8 @@ def rhs(
 
     # axial slide
     if p[P.E_AXIAL] > 0.0:
-        r_rest = p[P.AX_GAIN] * (p_mean - p[P.AX_PREF])
+        p_low = min(pg_a, min(pg_b, pg_c))
+        r_rest = p[P.AX_GAIN] * (p_low - p[P.AX_PREF])
         contact = 0.0
         if on_tray > 0.0:
             contact = contact_force(a, b, rad, p)

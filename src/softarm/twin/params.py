@@ -31,11 +31,11 @@ class Mechanics(_Frozen):
         0.030,
         ge=0,
         le=0.2,
-        description="rest-length growth with mean pressure [m/bar]; paper Fig. 9 "
+        description="rest-length growth with the lower pressure bound p̄ [m/bar]; paper Fig. 9 "
         "(347.9 mm -> 353.9 mm for p̄ 1.0 -> 1.2 bar)",
     )
     axial_ref_pressure_bar: float = Field(
-        1.0, ge=0, le=3, description="mean pressure at which R = R0 [bar]; paper Fig. 9"
+        1.0, ge=0, le=3, description="p̄ at which R = R0 [bar]; paper Fig. 9"
     )
     axial_freq_hz: float = Field(
         15.0, gt=0, le=200, description="axial slide natural frequency [Hz]; estimate"
