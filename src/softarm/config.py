@@ -182,7 +182,7 @@ class Control(_Frozen):
     """Gain-scheduled angle controller (paper Sec. V-A); see :mod:`softarm.control.tuning`."""
 
     crossover_rad_s: float = Field(
-        5.0, gt=0, le=60, description="loop crossover ω_c = κ_i η_i(p̄_nom) [rad/s]"
+        10.0, gt=0, le=60, description="loop crossover ω_c = κ_i η_i(p̄_nom) [rad/s]"
     )
     kappa_alpha: float | None = Field(None, gt=0, le=1000, description="κ_α; else ω_c/η_α")
     kappa_beta: float | None = Field(None, gt=0, le=1000, description="κ_β; else ω_c/η_β")
