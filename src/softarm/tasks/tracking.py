@@ -251,7 +251,8 @@ def run_tracking(
     sp0 = start_setpoints(model, full) if initial_setpoints_bar is None else initial_setpoints_bar
     log = run(backend, policy, full.n_samples, sp0, settle_s=settle_s, observer=observer)
     log = log.tail(n_pre)
-    return TrackingResult(log, tracking_errors(log), policy.n_invalid, policy.n_nonfinite)
+    n_invalid = int(np.sum(log.measured["valid"] < 0.5))  # after the pre-roll
+    return TrackingResult(log, tracking_errors(log), n_invalid, policy.n_nonfinite)
 
 
 def prepend_hold(trajectory: Trajectory, n: int) -> Trajectory:
