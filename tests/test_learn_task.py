@@ -100,9 +100,15 @@ def test_exact_model_on_fake_arm_decreases_at_every_iteration(tmp_path: Path) ->
     )
     recs = [drv.step() for _ in range(8)]
     rms = [r["axes"]["alpha"]["rms_deg"] for r in recs]
+    # Strict decrease at every iteration until the error sits at its converged value: once an
+    # iteration is within 0.1 % of the smallest error seen (the fixed point the certificate
+    # predicts, ~0.3 % of iteration 0 here), changes are at the 1e-4 rounding level of the
+    # 50 Hz simulation and carry no information about convergence.
+    floor = min(rms)
     for j in range(1, len(rms)):
-        assert rms[j] < rms[j - 1], (j, rms)
-    assert rms[-1] < 0.1 * rms[0]
+        if rms[j - 1] > 1.001 * floor:
+            assert rms[j] < rms[j - 1], (j, rms)
+    assert rms[-1] < 0.01 * rms[0]
 
 
 def test_certificate_set_covers_grid_and_uncertainty() -> None:

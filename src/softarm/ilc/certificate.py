@@ -173,7 +173,11 @@ def certify_plant(
         Repetitive disturbance :math:`d`; defaults to :math:`P_t y_{SP}` (the paper's serial loop).
     """
     n = Q.shape[0]
-    T = Q - L @ P_true
+    with np.errstate(over="ignore", invalid="ignore"):
+        T = Q - L @ P_true
+    if not (np.all(np.isfinite(T)) and np.all(np.isfinite(P_true))):
+        # an unstable true plant overflows its lifted matrix: certainly not certified
+        return PlantCertificate(label, float("inf"), float("inf"), float("inf"), None, None)
     rho = float(np.max(np.abs(np.linalg.eigvals(T))))
     sigma = float(np.linalg.norm(T, 2))
     try:
@@ -185,8 +189,11 @@ def certify_plant(
     if reference is not None and rho < 1.0:
         r = np.asarray(reference, dtype=float)
         d = P_true @ r if disturbance is None else np.asarray(disturbance, dtype=float)
-        u_star = np.linalg.solve(np.eye(n) - T, L @ (r - d))
-        e_star = r - d - P_true @ u_star
+        try:
+            u_star = np.linalg.solve(np.eye(n) - T, L @ (r - d))
+            e_star = r - d - P_true @ u_star
+        except np.linalg.LinAlgError:
+            u_star = e_star = None
     return PlantCertificate(label, rho, sigma, sigma_e, u_star, e_star)
 
 

@@ -67,6 +67,7 @@ from softarm.ilc import (
 )
 from softarm.model.params import AXES, AxisParams
 from softarm.runner import RunLog, run
+from softarm.supervisor import Supervisor, SupervisorConfig
 from softarm.tasks.tracking import TrackingPolicy, start_setpoints
 
 Array = NDArray[np.float64]
@@ -381,7 +382,19 @@ class TrackingTrial:
             def reset() -> Measurement:
                 return fn(sp0, self.settle_s, idx)
 
-        log = run(self.backend, policy, n + 1, sp0, self.settle_s, self.observer, reset=reset)
+        sup = Supervisor(
+            SupervisorConfig(max_pressure_bar=self.p_max_bar, outer_dt_s=self.traj.dt_s)
+        )
+        log = run(
+            self.backend,
+            policy,
+            n + 1,
+            sp0,
+            self.settle_s,
+            self.observer,
+            reset=reset,
+            supervisor=sup,
+        )
         self.last_log = log
         ok = log.measured["valid"] > 0.5
         ok[: preroll_samples(self.traj)] = False  # pre-roll: no learning signal, no metrics
@@ -392,7 +405,7 @@ class TrackingTrial:
             good = ok & np.isfinite(y)
             outputs[a] = output_window(np.where(good, y, 0.0), n)
             mask[a] = output_window(good.astype(float), n) > 0.5
-        tripped = bool(np.any(log.measured["tripped"] > 0.5))
+        tripped = bool(np.any(log.measured["tripped"] > 0.5)) or log.stopped
         valid = not tripped and policy.n_nonfinite == 0
         info = {
             "trial_index": self.index,

@@ -39,6 +39,7 @@ from softarm.control.feedforward import feedforward_pair, static_hold_dp
 from softarm.control.trajectories import Trajectory
 from softarm.model.params import AXES
 from softarm.runner import RunLog, run
+from softarm.supervisor import Supervisor, SupervisorConfig
 
 Array = NDArray[np.float64]
 
@@ -227,6 +228,7 @@ def run_tracking(
     observer: Any = None,
     initial_setpoints_bar: Array | None = None,
     preroll_s: float = 1.0,
+    supervisor: Supervisor | None = None,
 ) -> TrackingResult:
     """Track ``trajectory`` on ``backend`` (one sample per outer step) and return the result.
 
@@ -235,6 +237,9 @@ def run_tracking(
     holds the first pose for ``preroll_s`` [s] in closed loop (removing the static model error
     and part of the viscoelastic drift, as an operator would before a move) before step 0 of the
     trajectory. The returned log and errors start at step 0 (the pre-roll is cut off).
+
+    Every run is supervised (:mod:`softarm.supervisor`): without ``supervisor`` a default one
+    with ``p_max_bar`` as the pressure limit watches the motion capture and the limits.
     """
     n_pre = round(preroll_s / trajectory.dt_s)
     full, corr, vac = trajectory, correction, vacuum
@@ -249,7 +254,12 @@ def run_tracking(
             vac = [vacuum[0]] * n_pre + list(vacuum)
     policy = TrackingPolicy(model, feedback, full, corr, vac, p_max_bar)
     sp0 = start_setpoints(model, full) if initial_setpoints_bar is None else initial_setpoints_bar
-    log = run(backend, policy, full.n_samples, sp0, settle_s=settle_s, observer=observer)
+    sup = supervisor or Supervisor(
+        SupervisorConfig(max_pressure_bar=p_max_bar, outer_dt_s=trajectory.dt_s)
+    )
+    log = run(
+        backend, policy, full.n_samples, sp0, settle_s=settle_s, observer=observer, supervisor=sup
+    )
     log = log.tail(n_pre)
     n_invalid = int(np.sum(log.measured["valid"] < 0.5))  # after the pre-roll
     return TrackingResult(log, tracking_errors(log), n_invalid, policy.n_nonfinite)
