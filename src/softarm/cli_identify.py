@@ -33,6 +33,7 @@ from softarm.cli_common import (
 )
 from softarm.model.lpv import PARAM_UNITS, LPVModel, ModelFileError
 from softarm.model.params import AXES, Axis, AxisParams
+from softarm.sysid.holdout import holdout_comparison
 from softarm.sysid.pipeline import IdentificationResult
 
 DataOpt = Annotated[
@@ -135,13 +136,14 @@ def _identify(
                 raise UserError(f"experiments.identification.holdout_pbar_bar={hp} is outside the "
                                 f"identified range [{lo}, {hi}] bar")  # fmt: skip
             t_h = time.perf_counter()
-            with ss.progress_bar(ss.planned_steps(ident, fs, 1), "identify: hold-out") as adv:
+            n_hold = ss.planned_steps(ident, fs, 1, pilot=False)
+            with ss.progress_bar(n_hold, "identify: hold-out") as adv:
                 hold = _guard_run(lambda: ss.run_stepped_sine(
                     backend, ident, arm, cfg.safety, [hp], t0_s=0.0, advance=adv,
                     priors=lambda ax, pb: model.axis_params(ax, pb)))  # fmt: skip
             write_csv(run_dir / "holdout.csv", hold.segments)
             pts = {ax: hold.points[ax][hp] for ax in AXES}
-            cmp = ss.holdout_comparison(
+            cmp = holdout_comparison(
                 pts,
                 lambda ax, f: model.frf(ax, f, hp),
                 lambda ax, f: frf_draws(model, ax, f, hp, seed),

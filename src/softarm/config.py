@@ -138,6 +138,9 @@ class Identification(_Frozen):
         6, ge=2, le=1000, description="average at most the last N periods; None: all settled"
     )
     target_amp_deg: float = Field(4.0, gt=0, le=30, description="scheduled angle amplitude")
+    pilot_pass: bool = Field(
+        True, description="first level: gain-following pilot, then re-measured with its schedule"
+    )
     dp_amp_min_bar: float = Field(0.03, gt=0, le=2, description="smallest Δp amplitude [bar]")
     dp_amp_max_bar: float = Field(0.4, gt=0, le=2, description="largest Δp amplitude [bar]")
     dp_amp_start_bar: float = Field(

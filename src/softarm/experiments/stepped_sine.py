@@ -20,6 +20,10 @@ The frequencies, settling periods and amplitudes come from
   gain just measured at the previous frequency,
   :math:`A_{f_j} = \theta_{target} / (g\,|\hat G(f_{j-1})|)`, with ``gain_growth`` g the rise of
   the gain allowed between adjacent frequencies (the first amplitude is ``dp_amp_start_bar``).
+  With ``pilot_pass`` (default) this gain-following pass is only a pilot: its fit becomes the
+  prior and the level is measured again with the scheduled amplitudes, so that every level is
+  measured at the same angle amplitude. The arm is not linear: on the twin the fitted k at
+  1.0 bar moved by 10 % between 2° and 4° amplitude, enough to bend k(p̄) when one level differs.
 
 Every amplitude is clipped to ``[dp_amp_min_bar, dp_amp_max_bar]`` and to the pressure limit:
 ξ is positively homogeneous, so :math:`\max_i p_i = \bar p + A\,c_{axis}` with
@@ -153,6 +157,8 @@ class Recording:
     ----------
     segments : list of Segment
         The excitation parts (gaps left out), on one time base [s].
+    pilot_segments : list of Segment
+        The pilot pass of the first level (amplitude schedule only; not identified from).
     points : dict
         ``points[axis][pbar]``: quick frequency-point estimates made during the experiment.
     logs : list of RunLog
@@ -164,6 +170,7 @@ class Recording:
     """
 
     segments: list[Segment] = field(default_factory=list)
+    pilot_segments: list[Segment] = field(default_factory=list)
     points: dict[Axis, dict[float, list[FrequencyPoint]]] = field(
         default_factory=lambda: {ax: {} for ax in AXES}
     )
@@ -215,11 +222,17 @@ def estimate_kwargs(ident: Identification, fs_hz: float) -> dict[str, Any]:
     }
 
 
-def planned_steps(ident: Identification, fs_hz: float, n_levels: int) -> int:
-    """Outer steps of an experiment without priors (for the progress bar)."""
+def planned_steps(
+    ident: Identification, fs_hz: float, n_levels: int, *, pilot: bool | None = None
+) -> int:
+    """Outer steps of an experiment without priors (for the progress bar).
+
+    ``pilot``: count the first level's pilot pass (default: ``ident.pilot_pass``).
+    """
     d = design_for(ident, fs_hz, math.inf, None, 1.0)
     per_axis = sum(s.n_samples for s in d.segments) + len(d.segments) * round(ident.gap_s * fs_hz)
-    return 2 * n_levels * per_axis
+    extra = int(ident.pilot_pass if pilot is None else pilot)
+    return 2 * (n_levels + extra) * per_axis
 
 
 def run_stepped_sine(
@@ -246,8 +259,9 @@ def run_stepped_sine(
         p̄ levels [bar], run in the given order.
     priors : callable, optional
         ``priors(axis, pbar)`` → prior model (e.g. an identified LPV model for a hold-out). Without
-        it the first level uses the gain-following amplitudes and each later level the fit of the
-        level before.
+        it the first level uses the fit of a gain-following pilot pass (``ident.pilot_pass``; else
+        the gain-following amplitudes themselves) and each later level the fit of the level
+        before.
     observer : callable, optional
         Ground-truth observer logged by the runner (simulation only).
     advance : callable, optional
@@ -262,45 +276,50 @@ def run_stepped_sine(
     lim = math.radians(safety.angle_limit_deg - safety.angle_margin_deg)
     est_kw = estimate_kwargs(ident, fs)
     rec = Recording()
-    t = t0_s
+    state = {"t": t0_s, "first": True}
+
+    def measure(pb: float, ax: Axis, prior: AxisParams | None, keep: bool) -> list[FrequencyPoint]:
+        """One axis at one level: every frequency of the design (``keep``: record segments)."""
+        p0 = np.array(xi(pb, 0.0, 0.0), dtype=float).reshape(3)
+        a_lim = amplitude_limit_bar(ax, pb, safety.max_pressure_bar - ident.pressure_margin_bar)
+        design = design_for(ident, fs, a_lim, prior, jj)
+        pts: list[FrequencyPoint] = []
+        for seg in design.segments:
+            if prior is None:
+                amp = _follow_gain(ident, pts[-1].G if pts else None)
+                hi = min(ident.dp_amp_max_bar, a_lim)
+                seg = replace(seg, amplitude_bar=float(np.clip(amp, ident.dp_amp_min_bar, hi)))
+            pol = SinePolicy(pb, ax, seg, fs, gap, lim)
+            reset = None if state["first"] else (lambda: _last(tap))
+            log = run(tap, pol, gap + seg.n_samples, p0, settle_s=ident.settle_s,
+                      observer=observer, reset=reset)  # fmt: skip
+            state["first"] = False
+            log.time_s = log.time_s + state["t"]
+            state["t"] += (gap + seg.n_samples) / fs
+            rec.simulated_s += (gap + seg.n_samples) / fs
+            rec.logs.append(log)
+            sl = slice(gap, None)
+            s = Segment(pb, seg.freq_hz, ax, log.time_s[sl].copy(),
+                        log.info["dp_alpha_bar"][sl].copy(), log.info["dp_beta_bar"][sl].copy(),
+                        log.measured["alpha_rad"][sl].copy(),
+                        log.measured["beta_rad"][sl].copy())  # fmt: skip
+            (rec.segments if keep else rec.pilot_segments).append(s)
+            pts.append(estimate_segment(s, ax, **est_kw))
+            if advance is not None:
+                advance(gap + seg.n_samples)
+        return pts
+
     last_fit: dict[Axis, AxisParams | None] = {ax: None for ax in AXES}
     for pb in levels:
-        p0 = np.array(xi(pb, 0.0, 0.0), dtype=float).reshape(3)
-        first = True
-        t += ident.settle_s
+        state["first"] = True  # a reset (and settle_s of rest) at each level
+        state["t"] += ident.settle_s
         rec.simulated_s += ident.settle_s
         for ax in AXES:
             prior = priors(ax, pb) if priors is not None else last_fit[ax]
-            a_lim = amplitude_limit_bar(ax, pb, safety.max_pressure_bar - ident.pressure_margin_bar)
-            design = design_for(ident, fs, a_lim, prior, jj)
-            pts: list[FrequencyPoint] = []
-            for seg in design.segments:
-                if prior is None:
-                    amp = _follow_gain(ident, pts[-1].G if pts else None)
-                    seg = replace(
-                        seg,
-                        amplitude_bar=float(
-                            np.clip(amp, ident.dp_amp_min_bar, min(ident.dp_amp_max_bar, a_lim))
-                        ),
-                    )
-                pol = SinePolicy(pb, ax, seg, fs, gap, lim)
-                reset = None if first else (lambda: _last(tap))
-                log = run(tap, pol, gap + seg.n_samples, p0, settle_s=ident.settle_s,
-                          observer=observer, reset=reset)  # fmt: skip
-                first = False
-                log.time_s = log.time_s + t
-                t += (gap + seg.n_samples) / fs
-                rec.simulated_s += (gap + seg.n_samples) / fs
-                rec.logs.append(log)
-                sl = slice(gap, None)
-                s = Segment(pb, seg.freq_hz, ax, log.time_s[sl].copy(),
-                            log.info["dp_alpha_bar"][sl].copy(), log.info["dp_beta_bar"][sl].copy(),
-                            log.measured["alpha_rad"][sl].copy(),
-                            log.measured["beta_rad"][sl].copy())  # fmt: skip
-                rec.segments.append(s)
-                pts.append(estimate_segment(s, ax, **est_kw))
-                if advance is not None:
-                    advance(gap + seg.n_samples)
+            if prior is None and ident.pilot_pass:
+                pilot = measure(pb, ax, None, keep=False)
+                prior = fit_with_model_error(pilot, jj)[0].params if len(pilot) >= 4 else None
+            pts = measure(pb, ax, prior, keep=True)
             rec.points[ax][pb] = pts
             if len(pts) >= 4:
                 last_fit[ax] = fit_with_model_error(pts, jj)[0].params
@@ -342,43 +361,3 @@ def progress_bar(total: int, description: str, enabled: bool | None = None) -> I
             prog.update(task, completed=state["done"])
 
         yield advance
-
-
-def holdout_comparison(
-    points: dict[Axis, list[FrequencyPoint]],
-    frf: Callable[[Axis, NDArray[np.float64]], NDArray[np.complex128]],
-    frf_samples: Callable[[Axis, NDArray[np.float64]], NDArray[np.complex128]] | None = None,
-) -> dict[str, Any]:
-    r"""Compare measured points with a model's prediction, per axis.
-
-    Relative error :math:`e_k = |\hat G_k - G(i\omega_k)| / |G(i\omega_k)|`; the measurement's
-    own relative uncertainty :math:`2\sigma_k / |\hat G_k|` (σ the complex standard deviation);
-    with ``frf_samples`` (Monte-Carlo draws of the model, shape (n_draws, n_freq)) the model's
-    2σ relative spread :math:`2\,\mathrm{std}_{draws}|G - \bar G| / |G|` as well.
-    """
-    out: dict[str, Any] = {"axes": {}}
-    worst = 0.0
-    for ax, pts in points.items():
-        f = np.array([p.freq_hz for p in pts])
-        g = np.array([p.G for p in pts])
-        sd = np.sqrt(np.array([p.var for p in pts]))
-        gm = frf(ax, f)
-        rel = np.abs(g - gm) / np.abs(gm)
-        entry: dict[str, Any] = {
-            "freq_hz": f.tolist(),
-            "rel_error": rel.tolist(),
-            "meas_2sigma_rel": (2 * sd / np.abs(g)).tolist(),
-            "max_rel_error": float(np.max(rel)),
-            "median_rel_error": float(np.median(rel)),
-            "max_phase_error_deg": float(np.max(np.abs(np.degrees(np.angle(g / gm))))),
-        }
-        if frf_samples is not None:
-            draws = frf_samples(ax, f)
-            spread = np.sqrt(np.mean(np.abs(draws - gm) ** 2, axis=0))
-            entry["model_2sigma_rel"] = (2 * spread / np.abs(gm)).tolist()
-            tot = np.hypot(2 * sd / np.abs(g), 2 * spread / np.abs(gm))
-            entry["fraction_within_2sigma"] = float(np.mean(rel <= tot))
-        worst = max(worst, entry["max_rel_error"])
-        out["axes"][ax] = entry
-    out["max_rel_error"] = worst
-    return out

@@ -114,6 +114,7 @@ def fit_axis(
     n_sk: int = 20,
     bounds: tuple[float, float] = DEFAULT_BOUNDS,
     var_floor_rel: float = 1e-12,
+    start: AxisParams | None = None,
 ) -> AxisFit:
     """Fit (η, T, d, k) to frequency points with J fixed (see module docstring).
 
@@ -131,6 +132,9 @@ def fit_axis(
         Common bounds on every parameter in its unit (applied in log space).
     var_floor_rel : float
         Variances below ``(var_floor_rel |G|)^2`` are raised to it (noise-free data).
+    start : AxisParams, optional
+        Start of the output-error stage (e.g. a fit of the same data with other weights); the
+        linear stages are then skipped.
 
     Returns
     -------
@@ -151,7 +155,7 @@ def fit_axis(
     def cost(p: AxisParams) -> float:
         return float(np.sum((w * np.abs(g - lti.frf(p, jj, s))) ** 2))
 
-    candidates = _linear_candidates(s, g, w, jj, prior_T, n_sk)
+    candidates = [start] if start is not None else _linear_candidates(s, g, w, jj, prior_T, n_sk)
     if not candidates:
         candidates = [_heuristic_start(f, g, jj)]
     start = min(candidates, key=cost)

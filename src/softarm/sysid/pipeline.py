@@ -22,6 +22,7 @@ from softarm.model.params import AXES, Axis, inertia
 from softarm.sysid.csvdata import Segment
 from softarm.sysid.estimator import FrequencyPoint, correlate, samples_per_period, sine_fit
 from softarm.sysid.fit import AxisFit, fit_axis
+from softarm.sysid.levels import fit_levels
 from softarm.sysid.lpv_fit import PolyFit, fit_lpv
 
 
@@ -162,15 +163,14 @@ def identify(
             )  # fmt: skip
             points[ax].setdefault(pb, []).append(pt)
     fits: dict[Axis, dict[float, AxisFit]] = {ax: {} for ax in AXES}
-    model_err: dict[Axis, dict[float, float]] = {ax: {} for ax in AXES}
+    model_err: dict[Axis, float] = {}
+    dropped: dict[Axis, list[float]] = {}
     for ax in AXES:
-        for pb in sorted(points[ax]):
-            pts = sorted(points[ax][pb], key=lambda p: p.freq_hz)
-            points[ax][pb] = pts
-            if len(pts) >= 3:
-                fits[ax][pb], model_err[ax][pb] = fit_with_model_error(
-                    pts, jj, prior_T=prior_T, model_error_rel=model_error_rel
-                )
+        for pb in points[ax]:
+            points[ax][pb] = sorted(points[ax][pb], key=lambda p: p.freq_hz)
+        fits[ax], model_err[ax], dropped[ax] = fit_levels(
+            points[ax], jj, prior_T=prior_T, model_error_rel=model_error_rel
+        )
     model: LPVModel | None = None
     polys: dict[Axis, dict[str, PolyFit]] = {}
     if all(fits[ax] for ax in AXES):
@@ -179,8 +179,10 @@ def identify(
         )  # fmt: skip
     summary = _summary(points, fits, polys)
     for ax in AXES:
+        summary[ax]["model_error_rel"] = model_err[ax]
+        summary[ax]["dropped_freq_hz"] = dropped[ax]
         for entry in summary[ax]["levels"]:
-            entry["model_error_rel"] = model_err[ax].get(entry["pbar_bar"], math.nan)
+            entry["model_error_rel"] = model_err[ax] if entry["pbar_bar"] in fits[ax] else math.nan
     return IdentificationResult(points, fits, model, polys, jj, summary)
 
 
