@@ -18,6 +18,7 @@ from softarm.cli_common import (
     SeedOpt,
     SetOpt,
     echo_metrics,
+    finish_run,
     guarded,
     setup_run,
 )
@@ -67,6 +68,7 @@ def lissajous(
         )
         metrics = {k: v for k, v in metrics.items() if k != "paths_deg"}
         write_json(run_dir / "metrics.json", metrics)
+        finish_run(run_dir)
         typer.echo(f"lissajous: wrote {run_dir}")
         echo_metrics(metrics, ["cross_coupling", "repeatability_deg", "gain_deg_per_bar"])
 
@@ -96,6 +98,7 @@ def bench(
         cfg, run_dir = setup_run(out, force, seed, config, set_)
         metrics = run_benchmarks(cfg, seed, duration_s, batch_size, repeats, peer)
         write_json(run_dir / "metrics.json", metrics)
+        finish_run(run_dir)
         typer.echo(f"bench: wrote {run_dir}")
         echo_metrics(
             metrics,

@@ -16,7 +16,14 @@ from typing import Annotated, Any, TypeVar
 import typer
 
 from softarm.config import ConfigError, SoftarmConfig, config_to_dict, load_config
-from softarm.results import RunDirError, prepare_run_dir, provenance, write_config, write_json
+from softarm.results import (
+    RunDirError,
+    append_manifest,
+    prepare_run_dir,
+    provenance,
+    write_config,
+    write_json,
+)
 
 OutOpt = Annotated[Path, typer.Option("--out", help="Run directory to create.")]
 ForceOpt = Annotated[bool, typer.Option("--force", help="Overwrite an existing run directory.")]
@@ -49,13 +56,29 @@ def _fail(msg: str, code: int) -> None:
     raise typer.Exit(code)
 
 
+def _on_sigterm(signum: int, frame: Any) -> None:
+    raise SystemExit(143)
+
+
 def guarded(fn: Callable[[], T]) -> T:
-    """Run ``fn`` turning user errors into one clear line and an exit code."""
+    """Run ``fn`` turning user errors into one clear line and an exit code.
+
+    SIGTERM is turned into ``SystemExit`` so that it ends a run through the same stop sequence
+    as Ctrl-C and exceptions (the runner vents on any exception).
+    """
+    import signal
+
+    from softarm.runner import UnsafeCommandError
+
+    try:
+        signal.signal(signal.SIGTERM, _on_sigterm)
+    except ValueError:  # not the main thread (e.g. inside a test runner thread)
+        pass
     try:
         return fn()
     except (ConfigError, RunDirError, UserError) as exc:
         _fail(str(exc), 2)
-    except RunFailedError as exc:
+    except (RunFailedError, UnsafeCommandError) as exc:
         _fail(str(exc), 3)
     except KeyboardInterrupt:
         _fail("interrupted", 130)
@@ -70,7 +93,13 @@ def setup_run(
     run_dir = prepare_run_dir(out, force=force)
     write_config(run_dir / "config.yaml", config_to_dict(cfg))
     write_json(run_dir / "provenance.json", provenance(seed, sys.argv))
+    append_manifest(run_dir / "manifest.jsonl", {"event": "started", "command": sys.argv[1:2]})
     return cfg, run_dir
+
+
+def finish_run(run_dir: Path, **info: Any) -> None:
+    """Record in the run's manifest that the command completed."""
+    append_manifest(run_dir / "manifest.jsonl", {"event": "completed", **info})
 
 
 def echo_metrics(metrics: dict[str, Any], keys: list[str]) -> None:

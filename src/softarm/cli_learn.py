@@ -28,6 +28,7 @@ from softarm.cli_common import (
     SeedOpt,
     SetOpt,
     UserError,
+    finish_run,
     guarded,
 )
 
@@ -190,6 +191,7 @@ def learn(
         floor = lt.repeat_floor(trial, driver.corrections, ls.repeats, FLOOR_INDEX)
         metrics = _metrics(driver.state.history, floor, cert, task, lpv, n, traj)
         write_json(run_dir / "metrics.json", metrics)
+        finish_run(run_dir)
         _figures(run_dir, task, traj, metrics)
         typer.echo(f"learn: wrote {run_dir}")
         for a in AXES:

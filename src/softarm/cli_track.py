@@ -21,6 +21,7 @@ from softarm.cli_common import (
     SetOpt,
     UserError,
     echo_metrics,
+    finish_run,
     guarded,
 )
 
@@ -148,6 +149,7 @@ def track(
             )
             save_figure(fig, run_dir / "figures" / "closed_loop_model.png")
         write_json(run_dir / "metrics.json", metrics)
+        finish_run(run_dir)
         typer.echo(f"track: wrote {run_dir}")
         echo_metrics(
             metrics,
