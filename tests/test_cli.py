@@ -81,3 +81,17 @@ def test_bench_small(tmp_path: Path) -> None:
     for key in ("single_trial_real_time_factor", "batch_real_time_factor", "batch_size"):
         assert key in m
     assert m["single_trial_real_time_factor"] > 1.0 and m["batch_size"] == 2
+
+
+def test_faults_command_runs_the_matrix(tmp_path: Path) -> None:
+    out = tmp_path / "f"
+    res = runner.invoke(app, ["faults", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["faults_injected"] >= 13
+    assert m["faults_handled"] == m["faults_injected"]
+    assert m["non_finite_commands"] == 0 and m["trials_lost"] == 0
+    cfg_limit = 3.0 + 0.3  # default safety.max_pressure_bar + safety.trip_margin_bar
+    assert m["max_pressure_bar"] < cfg_limit
+    rows = {r["fault"] for r in m["rows"]}
+    assert {"leak", "SIGKILL mid-learning", "gap longer than the hold time"} <= rows

@@ -59,8 +59,9 @@ def test_valve_saturation_and_trip() -> None:
     cfg = sim.cfg
     limit = cfg.safety.max_pressure_bar + cfg.safety.trip_margin_bar
     assert ms[-1].tripped  # stuck-open valve: the board vented on over-pressure
-    # the trip fires on the first sample above the limit; one tick of flow adds < 0.05 bar
-    assert sim.max_pressure_bar < limit + 0.05
+    # the board trips at max + margin/2; the spool closes within a few ms of full flow
+    # (~0.03 bar/ms), so the peak stays below max + margin
+    assert sim.max_pressure_bar < limit
 
 
 def test_setpoint_scale_is_clamped_to_the_maximum() -> None:

@@ -15,6 +15,7 @@ from softarm.cli_common import (
     ConfigOpt,
     ForceOpt,
     OutOpt,
+    RunFailedError,
     SeedOpt,
     SetOpt,
     echo_metrics,
@@ -110,6 +111,42 @@ def bench(
                 "peer_status",
             ],
         )
+
+    guarded(go)
+
+
+@app.command()
+def faults(
+    out: OutOpt = Path("runs/faults"),
+    force: ForceOpt = False,
+    seed: SeedOpt = 0,
+    config: ConfigOpt = None,
+    set_: SetOpt = None,
+) -> None:
+    """Run the fault matrix on the simulated arm: per fault the expected and the observed
+    reaction and the time to it (dropouts, frozen frames, NaN, flips, angle limit, stuck valve,
+    leak, wrong gain, controller exception, SIGKILL during learning)."""
+
+    def go() -> None:
+        from softarm.backends.fault_matrix import run_matrix, summarise
+
+        cfg, run_dir = setup_run(out, force, seed, config, set_)
+
+        def show(r: object) -> None:
+            row = r.__dict__
+            mark = "ok  " if row["handled"] else "FAIL"
+            typer.echo(f"  {mark} {row['fault']} ({row['target']}): {row['observed']}")
+
+        metrics = summarise(run_matrix(cfg, seed, on_row=show))
+        write_json(run_dir / "metrics.json", metrics)
+        finish_run(run_dir)
+        typer.echo(f"faults: wrote {run_dir}")
+        echo_metrics(
+            metrics,
+            ["faults_injected", "faults_handled", "max_pressure_bar", "non_finite_commands"],
+        )
+        if metrics["faults_handled"] != metrics["faults_injected"]:
+            raise RunFailedError("some faults were not handled as expected (see above)")
 
     guarded(go)
 

@@ -99,6 +99,7 @@ def _measured_row(cols: _Columns, m: Measurement) -> None:
     cols.add("vacuum_bar", m.vacuum_bar)
     cols.add("tripped", float(m.tripped))
     cols.add("saturated_ticks", float(m.saturated_ticks))
+    cols.add("valve_command", np.asarray(m.valve_command, dtype=float))
 
 
 def check_command(cmd: Command) -> NDArray[np.float64]:

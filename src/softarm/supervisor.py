@@ -18,6 +18,11 @@ STOPPED
     or malformed command, an exception. The setpoints ramp linearly to zero (vent) over
     ``vent_ramp_s``; the gripper command is kept, so a held load is not dropped by the stop.
 
+Leaks
+    At a steady pressure (within 0.05 bar of its setpoint) a sealed chamber needs no flow, so a
+    valve command that stays open toward the supply (its mean over ``leak_time_s`` above
+    ``leak_command``) means air escapes: a ``leak_suspected`` event per chamber (no stop).
+
 Invalid samples
     Non-finite angles, a frame number that did not advance (frozen stream), and impossible jumps
     (angular rate above ``max_rate_deg_s`` between good frames) are rejected and count as
@@ -54,6 +59,8 @@ class SupervisorConfig:
     max_rate_deg_s: float = 1500.0
     vent_ramp_s: float = 0.2
     outer_dt_s: float = 0.02
+    leak_command: float = 0.08
+    leak_time_s: float = 0.5
 
     def __post_init__(self) -> None:
         checks = [
@@ -95,6 +102,8 @@ class Supervisor:
     _stop_sp: NDArray[np.float64] | None = None
     _stop_time: float = 0.0
     stop_reason: str = ""
+    _leak_mean: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+    leaks: set[int] = field(default_factory=set)
 
     def _count(self, key: str) -> None:
         self.counts[key] = self.counts.get(key, 0) + 1
@@ -127,6 +136,7 @@ class Supervisor:
         t = m.time_s
         if m.tripped:
             self.protective_stop(t, "valve board tripped on over-pressure")
+        self._watch_leaks(m)
         reason = ""
         finite = math.isfinite(m.alpha_rad) and math.isfinite(m.beta_rad)
         if not m.valid or not finite:
@@ -162,6 +172,19 @@ class Supervisor:
                 self.state = State.DEGRADED
                 self._event(t, "degraded", reason)
         return replace(m, valid=False, alpha_rad=math.nan, beta_rad=math.nan)
+
+    def _watch_leaks(self, m: Measurement) -> None:
+        if self._last_sp is None or self.state is State.STOPPED:
+            return
+        a = min(1.0, self.config.outer_dt_s / self.config.leak_time_s)
+        u = np.asarray(m.valve_command, dtype=float)
+        steady = np.abs(np.asarray(m.p_bar, dtype=float) - self._last_sp) < 0.05
+        self._leak_mean = np.where(steady, self._leak_mean + a * (u - self._leak_mean), 0.0)
+        for i in np.flatnonzero(self._leak_mean > self.config.leak_command):
+            if int(i) not in self.leaks:
+                self.leaks.add(int(i))
+                self._count("leak_suspected")
+                self._event(m.time_s, "leak_suspected", f"bellows {'ABC'[int(i)]}")
 
     # --- commands -------------------------------------------------------------------------
     def vent_command(self, t: float, vacuum: Command | None = None) -> Command:

@@ -68,6 +68,9 @@ class Measurement:
         The valve board vented on over-pressure (latched until reset).
     saturated_ticks : int
         Inner ticks of the last step in which a valve command saturated.
+    valve_command : ndarray, shape (3,)
+        Mean valve command of each pressure loop over the last step, in [-1, 1] (valve-board
+        telemetry; a persistent opening at a steady pressure means a leak).
     """
 
     tick: int
@@ -81,6 +84,7 @@ class Measurement:
     vacuum_bar: float = 0.0
     tripped: bool = False
     saturated_ticks: int = 0
+    valve_command: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
 
 
 class Backend(Protocol):

@@ -73,6 +73,7 @@ def _measurement(m: NDArray[np.float64], clock: Clock) -> Measurement:
         vacuum_bar=float(m[Ly.M_PVAC]),
         tripped=bool(m[Ly.M_TRIPPED]),
         saturated_ticks=int(m[Ly.M_SAT]),
+        valve_command=m[Ly.M_U : Ly.M_U + 3].copy(),
     )
 
 
@@ -111,7 +112,9 @@ class SimBackend:
             cfg.twin,
             cfg.timing.inner_rate_hz,
             cfg.safety.max_pressure_bar,
-            cfg.safety.max_pressure_bar + cfg.safety.trip_margin_bar,
+            # the board vents at half the margin, so that the spool's closing time (a few ms
+            # of full flow) keeps the peak below max + margin (fault matrix: stuck valve)
+            cfg.safety.max_pressure_bar + 0.5 * cfg.safety.trip_margin_bar,
         )
         self._gains = _gains(cfg)
         self.x = np.zeros(Ly.NX)

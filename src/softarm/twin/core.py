@@ -249,6 +249,7 @@ def advance(
     d[Ly.D_VAC_CMD] = vac_cmd
     every = int(p[P.MOCAP_EVERY])
     sat_count = 0
+    u_sum = np.zeros(3)
     for j in range(n_ticks):
         tick = tick0 + j
         # 1. pressure sensors
@@ -280,6 +281,7 @@ def advance(
                     u[i] = p[P.SAT_U]  # injected valve fault (stuck spool command)
             if abs(u[i]) >= gains[4]:
                 sat_count += 1
+            u_sum[i] += u[i]
             if p[P.E_PNEU] == 0.0:
                 x[Ly.X_P + i] = spc[i] * BAR + p[P.PATM]
         # 3. torque noise (first-order band-limited)
@@ -313,6 +315,8 @@ def advance(
     d[Ly.D_SAT] += sat_count
     now = tick0 + n_ticks
     fill_outputs(x, d, ring, p, rng, now, sat_count, meas, truth)
+    for i in range(3):
+        meas[Ly.M_U + i] = u_sum[i] / max(n_ticks, 1)
 
 
 @nb.njit(cache=True, error_model="numpy")

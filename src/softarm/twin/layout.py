@@ -54,7 +54,8 @@ M_P = 6  # 6, 7, 8: measured pressures [bar gauge]
 M_PVAC = 9  # measured cup pressure [bar gauge]
 M_TRIPPED = 10
 M_SAT = 11  # valve-saturation ticks in the last step
-NM = 12
+M_U = 12  # 12, 13, 14: mean valve command over the last step (valve-board telemetry)
+NM = 15
 
 # --- truth vector (ground truth; never fed to the controller) ----------------------------------
 T_ALPHA, T_BETA, T_DALPHA, T_DBETA, T_R = 0, 1, 2, 3, 4
