@@ -231,6 +231,8 @@ def identification_metrics(result: IdentificationResult) -> dict[str, Any]:
             "levels": summ["levels"],
             "degrees": summ.get("degrees"),
             "warnings": summ.get("warnings", []),
+            "model_error_rel": summ.get("model_error_rel"),
+            "dropped_freq_hz": summ.get("dropped_freq_hz", []),
             "pbar_bar": levels,
             "resonance_hz": res,
             "resonance_increasing": bool(np.all(np.diff(res) > 0)),
@@ -302,15 +304,15 @@ def holdout_figure(pts: dict[Axis, Any], model: LPVModel, pbar: float) -> Any:
 def model_frf(
     model_file: Annotated[Path, typer.Argument(help="model.json written by softarm identify.")],
     axis: Annotated[str, typer.Option("--axis", help="alpha or beta.")] = "alpha",
-    pbar: Annotated[float, typer.Option("--pbar", help="Stiffness level p̄ [bar].")] = 1.1,
-    mass: Annotated[float, typer.Option("--mass", help="Load mass m [kg], >= 0.")] = 0.0,
+    pbar: Annotated[float, typer.Option("--pbar", help="Stiffness level p̄ in bar.")] = 1.1,
+    mass: Annotated[float, typer.Option("--mass", help="Load mass m in kg, >= 0.")] = 0.0,
     freq_hz: Annotated[
-        str, typer.Option("--freq-hz", help="Comma-separated frequencies [Hz], each > 0.")
+        str, typer.Option("--freq-hz", help="Comma-separated frequencies in Hz, each > 0.")
     ] = "1,2,5",
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ) -> None:
-    """Frequency response of an identified model from Δp [bar] to angle [rad]: magnitude [rad/bar]
-    and phase [deg] (continuous, 0 at DC)."""
+    """Frequency response of an identified model from Δp in bar to angle in rad: magnitude in
+    rad/bar and phase in degrees (continuous, 0 at DC)."""
 
     def go() -> None:
         try:

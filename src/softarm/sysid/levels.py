@@ -12,8 +12,7 @@ all levels of an axis together (deciding them level by level let one level keep 
 frequency set and give an outlying k):
 
 * **one floor ε per axis** — ε = 0 when the pooled :math:`\sum_j \chi^2_j / \sum_j \nu_j` is
-  within the ``p_accept`` quantile of the χ² distribution, else the ε that makes it 1 (bisection
-  in log ε on [1e-4, 1]);
+  within the ``p_accept`` quantile of the χ² distribution, else the ε that makes it 1 (to 1 %);
 * **one frequency set per axis** — a frequency whose pooled normalised residual
   :math:`Z_f = \sum_j z_{jf}^2`, :math:`z_{jf}^2 = 2|\hat G_{jf} - G_j|^2/\operatorname{var}_{jf}`
   (χ² with 2 degrees of freedom per level that measured it) exceeds the Bonferroni quantile
@@ -155,6 +154,16 @@ def _pooled_floor(
     base, c2, dof = fit_all(1e-12)
     if dof <= 0 or c2 <= chi2.ppf(p_accept, dof):
         return base, 0.0
+    # Fixed point ε ← ε √(χ²/ν): exact when every variance is floored and the optimum does not
+    # move; from the RMS relative residual it meets χ²/ν = 1 ± 1 % in a few steps. Bisection in
+    # log ε on [1e-4, 1] is the fall-back.
+    rel = np.concatenate([np.abs(f.G - f.frf(f.freq_hz)) / np.abs(f.G) for f in base.values()])
+    eps = float(np.clip(np.sqrt(np.mean(rel**2)), 1e-4, 1.0))
+    for _ in range(10):
+        fits, c2, dof = fit_all(eps)
+        if abs(c2 / dof - 1.0) <= 0.01:
+            return fits, eps
+        eps = float(np.clip(eps * math.sqrt(c2 / dof), 1e-4, 1.0))
     lo, hi = math.log(1e-4), 0.0
     best, _, _ = fit_all(1.0)
     for _ in range(12):  # log-width 9.2 / 2^12: ε to 0.2 %

@@ -54,6 +54,12 @@ def bode_figure(result: IdentificationResult, axis: Axis, n_curve: int = 400) ->
             phc += 2 * np.pi * np.round((ph[0] - np.interp(f[0], fc, phc)) / (2 * np.pi))
             ax_m.plot(fc, 20 * np.log10(np.abs(gc)), "-", color=col, lw=1.2)
             ax_p.plot(fc, np.rad2deg(phc), "-", color=col, lw=1.2)
+    dropped = result.summary.get(axis, {}).get("dropped_freq_hz", [])
+    if dropped:  # one frequency set per axis: shade what no level's fit used
+        lab = "not fitted (outside the model structure)"
+        for a in (ax_m, ax_p):
+            a.axvspan(min(dropped) / 1.08, max(dropped) * 1.08, color="0.85", zorder=0,
+                      label=lab if a is ax_m else None)  # fmt: skip
     ax_m.set_xscale("log")
     ax_m.set_ylabel("|G| [dB rad/bar]")
     ax_p.set_ylabel("phase [deg]")
