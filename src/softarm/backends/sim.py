@@ -125,6 +125,7 @@ class SimBackend:
         self.p = self._nominal.copy()
         self._meas = np.zeros(Ly.NM)
         self._truth = np.zeros(Ly.NT)
+        self._nolog = np.zeros((1, Ly.NL))
         self.tick = 0
         self.trial = -1
         self.mounted_load_kg = 0.0
@@ -196,24 +197,7 @@ class SimBackend:
         self.pid[:] = 0.0
         every = self.clock.inner_rate_hz // self.cfg.twin.mocap.rate_hz
         settle_ticks = round(settle_s * self.clock.inner_rate_hz / every) * every
-        log = np.zeros((max(settle_ticks, 1), Ly.NL))
-        advance(
-            self.x,
-            self.d,
-            self.pid,
-            self.ring,
-            self.rng,
-            self.p,
-            self._gains,
-            sp,
-            float(Vacuum.OFF),
-            settle_ticks,
-            -settle_ticks,
-            self._meas,
-            self._truth,
-            log,
-            False,
-        )
+        self._advance(sp, Vacuum.OFF, settle_ticks, -settle_ticks, None)
         self.d[Ly.D_PMAX] = 0.0
         self.tick = 0
         self.tick_log = []
@@ -226,7 +210,25 @@ class SimBackend:
         sp = np.asarray(command.p_sp_bar, dtype=float).reshape(3)
         if self.faults.faults:
             sp = self.faults.setpoints(sp, self.tick)
-        log = np.zeros((n if self.record_ticks else 1, Ly.NL))
+        log = np.zeros((n, Ly.NL)) if self.record_ticks else None
+        self._advance(sp, command.vacuum, n, self.tick, log)
+        self.tick += n
+        if log is not None:
+            self.tick_log.append(log)
+        m = _measurement(self._meas, self.clock)
+        if self.faults.faults:
+            m = self.faults.measurement(m, self._fault_rng)
+        return m
+
+    def _advance(
+        self,
+        sp: NDArray[np.float64],
+        vacuum: Vacuum,
+        n_ticks: int,
+        tick0: int,
+        log: NDArray[np.float64] | None,
+    ) -> None:
+        """Run the compiled 1 kHz loop for ``n_ticks`` from ``tick0`` (per-tick log if given)."""
         advance(
             self.x,
             self.d,
@@ -236,21 +238,14 @@ class SimBackend:
             self.p,
             self._gains,
             sp,
-            float(int(command.vacuum)),
-            n,
-            self.tick,
+            float(int(vacuum)),
+            n_ticks,
+            tick0,
             self._meas,
             self._truth,
-            log,
-            self.record_ticks,
+            log if log is not None else self._nolog,
+            log is not None,
         )
-        self.tick += n
-        if self.record_ticks:
-            self.tick_log.append(log)
-        m = _measurement(self._meas, self.clock)
-        if self.faults.faults:
-            m = self.faults.measurement(m, self._fault_rng)
-        return m
 
     def close(self) -> None:
         """Nothing to release in simulation."""
