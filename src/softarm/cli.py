@@ -152,6 +152,9 @@ def faults(
 
 
 # --- commands defined in their own modules register here ---------------------------------------
+from softarm.cli_report import register as _register_report  # noqa: E402
+
+_register_report(app)
 _register_identify(app)
 _register_track(app)
 _register_learn(app)
