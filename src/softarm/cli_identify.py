@@ -28,6 +28,7 @@ from softarm.cli_common import (
     SetOpt,
     UserError,
     echo_metrics,
+    finish_run,
     guarded,
     setup_run,
 )
@@ -67,13 +68,38 @@ def _identify(
     data: list[Path] | None, out: Path, force: bool, seed: int, config: Path | None,
     set_: list[str] | None,
 ) -> None:  # fmt: skip
+    cfg, run_dir = setup_run(out, force, seed, config, set_)
+    _, metrics = run_identification(cfg, seed, run_dir, data)
+    finish_run(run_dir)
+    typer.echo(f"identify: wrote {run_dir}")
+    keys = ["identification_seconds", "experiment_simulated_seconds", "holdout_frf_max_rel_error"]
+    echo_metrics(metrics, [*keys, "holdout_frf_max_rel_error_fitted_band"])
+    for ax in AXES:
+        a = metrics["axes"][ax]
+        typer.echo(f"  {ax}: resonance_hz {a['resonance_hz']} (increasing: "
+                   f"{a['resonance_increasing']}), k R² {a['k_linear_r2']:.4f}")  # fmt: skip
+
+
+def identify_on_twin(cfg: Any, seed: int, run_dir: Path) -> LPVModel:
+    """The default identification on the built-in twin into ``run_dir`` (created if needed);
+    used by the commands that identify first when no ``--model`` is given."""
+    from softarm.results import prepare_run_dir
+
+    model, _ = run_identification(cfg, seed, prepare_run_dir(run_dir, force=True))
+    return model
+
+
+def run_identification(
+    cfg: Any, seed: int, run_dir: Path, data: list[Path] | None = None
+) -> tuple[LPVModel, dict[str, Any]]:
+    """Identify the LPV model (twin experiment, or the CSV ``data`` files) into ``run_dir``:
+    model.json, metrics.json, data, figures. Returns the model and the metrics."""
     from softarm.experiments import stepped_sine as ss
     from softarm.plots import save_figure
     from softarm.sysid.csvdata import DataFileError, load_csv, write_csv
     from softarm.sysid.pipeline import identify as run_identify
     from softarm.sysid.plots import bode_figure, params_figure
 
-    cfg, run_dir = setup_run(out, force, seed, config, set_)
     ident, arm = cfg.experiments.identification, cfg.arm
     fs = float(cfg.timing.outer_rate_hz)
     t_start = time.perf_counter()
@@ -174,13 +200,7 @@ def _identify(
     from softarm.results import write_json
 
     write_json(run_dir / "metrics.json", metrics)
-    typer.echo(f"identify: wrote {run_dir}")
-    keys = ["identification_seconds", "experiment_simulated_seconds", "holdout_frf_max_rel_error"]
-    echo_metrics(metrics, [*keys, "holdout_frf_max_rel_error_fitted_band"])
-    for ax in AXES:
-        a = metrics["axes"][ax]
-        typer.echo(f"  {ax}: resonance_hz {a['resonance_hz']} (increasing: "
-                   f"{a['resonance_increasing']}), k R² {a['k_linear_r2']:.4f}")  # fmt: skip
+    return model, metrics
 
 
 def _guard_run(fn: Any) -> Any:

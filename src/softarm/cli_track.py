@@ -38,28 +38,13 @@ ModelOpt = Annotated[
 
 
 def _identify(cfg: Any, seed: int, run_dir: Path) -> Any:
-    """Default identification on the twin (open-loop stepped sine at 5 p̄ levels)."""
-    import numpy as np
+    """Default identification on the twin into ``run_dir/identify``; the model is also saved
+    as ``run_dir/model.json``."""
+    from softarm.cli_identify import identify_on_twin
 
-    from softarm.backends.sim import SimBackend
-    from softarm.sysid.pipeline import identify
-    from softarm.tasks.open_loop_sine import record_stepped_sine
-
-    lo, hi = cfg.arm.pbar_range_bar
-    levels = tuple(float(p) for p in np.linspace(lo, hi, 5))
-    segments = record_stepped_sine(SimBackend(cfg, seed=seed), levels)
-    res = identify(
-        segments,
-        cfg.arm.link_mass_kg,
-        cfg.arm.radius_m,
-        zoh_rate_hz=cfg.timing.outer_rate_hz,
-        delay_s=cfg.control.measurement_delay_s,
-        pbar_range_bar=(lo, hi),
-    )
-    if res.model is None:
-        raise UserError("default identification did not produce a model")
-    res.model.save(run_dir / "model.json")
-    return res.model
+    model = identify_on_twin(cfg, seed, run_dir / "identify")
+    model.save(run_dir / "model.json")
+    return model
 
 
 def track(

@@ -6,7 +6,6 @@ tracking        trajectory (+ serial ILC correction) → gain-scheduled feedback
                 feedforward → ξ → command; tracking errors and metrics
 closed_loop_sine  closed-loop stepped sine (reference sinusoids → measured angle), compared with
                 the nominal closed-loop model
-open_loop_sine  open-loop stepped sine recording for a quick identification (fallback)
 
 Tasks never import the twin: they drive any :class:`~softarm.backends.base.Backend`.
 """

@@ -27,7 +27,6 @@ from softarm.control.feedback import FeedbackConfig, LPVModelLike
 from softarm.control.trajectories import Trajectory
 from softarm.model.params import AXES, Axis
 from softarm.sysid.estimator import correlate
-from softarm.tasks.open_loop_sine import fill_invalid
 from softarm.tasks.tracking import run_tracking
 
 Array = NDArray[np.float64]
@@ -42,6 +41,17 @@ class ClosedLoopFRF:
     freq_hz: Array
     T: NDArray[np.complex128]
     std: Array
+
+
+def fill_invalid(y: Array, valid: Array) -> Array:
+    """Linear interpolation over invalid samples (NaN or ``valid`` false)."""
+    ok = (valid > 0.5) & np.isfinite(y)
+    if ok.all():
+        return y.copy()
+    if not ok.any():
+        raise ValueError("no valid sample to interpolate from")
+    idx = np.arange(y.size)
+    return np.interp(idx, idx[ok], y[ok])
 
 
 def model_response(cl: DiscreteClosedLoop, freq_hz: Array) -> NDArray[np.complex128]:
