@@ -244,10 +244,62 @@ def _object_centre(state: ArmState, scene: SceneGeometry | None) -> NDArray[np.f
     return c - np.array([2 * scene.box_halfwidth_m - OBJECT_HALF_M, 0.0, 0.0])
 
 
-def draw_state(
-    axes: Sequence[Axes], state: ArmState, scene: SceneGeometry | None, title: bool = True
-) -> None:
-    """Draw the arm, the object and the scene at ``state``, one axes per view of :data:`VIEWS`.
+def draw_scene(axes: Sequence[Axes], scene: SceneGeometry | None) -> None:
+    """Clear ``axes`` (one per view of :data:`VIEWS`) and draw the static parts: axes, tray,
+    box and the pivot."""
+    for ax, view in zip(axes, VIEWS, strict=True):
+        ax.cla()
+        _setup_axis(ax, view, None)
+        ax.plot([0], [0], "o", color="k", ms=4, zorder=4)
+        if scene is None:
+            continue
+        ring = _poly(ax, view, _tray_points(scene), color=SCENE_COLOR, alpha=0.35, lw=0)
+        ax.annotate(
+            "tray",
+            (ring[:, 0].mean(), ring[:, 1].max()),
+            fontsize=6,
+            color="0.3",
+            ha="center",
+            va="bottom",
+        )
+        ring = _poly(ax, view, _box_points(scene), facecolor="none", edgecolor=SCENE_COLOR, lw=1.3)
+        ax.annotate(
+            "box",
+            (ring[:, 0].mean(), ring[:, 1].min()),
+            fontsize=6,
+            color="0.3",
+            ha="center",
+            va="top",
+        )
+
+
+def draw_arm(axes: Sequence[Axes], state: ArmState, scene: SceneGeometry | None) -> list[Any]:
+    """Draw the moving parts at ``state`` (link, tip, object, time in the first title).
+
+    Returns the artists added, so that an animation can remove them for the next frame.
+    """
+    tip = state.radius_m * link_direction(state.alpha, state.beta)
+    obj = _object_centre(state, scene)
+    artists: list[Any] = []
+    for ax, view in zip(axes, VIEWS, strict=True):
+        artists += ax.plot(
+            [0, tip[view.h]],
+            [0, tip[view.v]],
+            color=LINK_COLOR,
+            lw=3,
+            solid_capstyle="round",
+            zorder=3,
+        )
+        if obj is not None:
+            ring = _hull(_cube(obj, OBJECT_HALF_M)[:, [view.h, view.v]])
+            artists += ax.fill(ring[:, 0], ring[:, 1], color=OBJECT_COLOR, lw=0, zorder=3)
+        artists += ax.plot([tip[view.h]], [tip[view.v]], "o", color=LINK_COLOR, ms=3, zorder=5)
+    axes[0].set_title(f"t = {state.time_s:.2f} s · {state.phase}", fontsize=9)
+    return artists
+
+
+def draw_state(axes: Sequence[Axes], state: ArmState, scene: SceneGeometry | None) -> None:
+    """Draw the scene and the arm at ``state``, one axes per view of :data:`VIEWS`.
 
     Parameters
     ----------
@@ -257,41 +309,9 @@ def draw_state(
         The instant to draw.
     scene : SceneGeometry or None
         Tray and box; ``None`` draws the arm alone (scene not in this run).
-    title : bool
-        Put the time and phase above the first view.
     """
-    tip = state.radius_m * link_direction(state.alpha, state.beta)
-    obj = _object_centre(state, scene)
-    head = f"t = {state.time_s:.2f} s · {state.phase}" if title else None
-    for k, (ax, view) in enumerate(zip(axes, VIEWS, strict=True)):
-        ax.cla()
-        _setup_axis(ax, view, head if k == 0 else None)
-        if scene is not None:
-            ring = _poly(ax, view, _tray_points(scene), color=SCENE_COLOR, alpha=0.35, lw=0)
-            ax.annotate(
-                "tray",
-                (ring[:, 0].mean(), ring[:, 1].max()),
-                fontsize=6,
-                color="0.3",
-                ha="center",
-                va="bottom",
-            )
-            ring = _poly(
-                ax, view, _box_points(scene), facecolor="none", edgecolor=SCENE_COLOR, lw=1.3
-            )
-            ax.annotate(
-                "box",
-                (ring[:, 0].mean(), ring[:, 1].min()),
-                fontsize=6,
-                color="0.3",
-                ha="center",
-                va="top",
-            )
-        ax.plot([0, tip[view.h]], [0, tip[view.v]], color=LINK_COLOR, lw=3, solid_capstyle="round")
-        ax.plot([0], [0], "o", color="k", ms=4)
-        if obj is not None:
-            _poly(ax, view, _cube(obj, OBJECT_HALF_M), color=OBJECT_COLOR, lw=0)
-        ax.plot([tip[view.h]], [tip[view.v]], "o", color=LINK_COLOR, ms=3)
+    draw_scene(axes, scene)
+    draw_arm(axes, state, scene)
 
 
 def sequence_figure(log: RunLog, scene: SceneGeometry | None, times_s: Sequence[float]) -> Figure:
@@ -319,7 +339,8 @@ def sequence_figure(log: RunLog, scene: SceneGeometry | None, times_s: Sequence[
 
 
 def _frame_axes() -> tuple[Figure, Sequence[Axes]]:
-    fig = Figure(figsize=(9.0, 3.4), dpi=80, layout="constrained")
+    fig = Figure(figsize=(9.0, 3.4), dpi=100)
+    fig.subplots_adjust(left=0.07, right=0.99, bottom=0.13, top=0.9, wspace=0.3)
     return fig, list(fig.subplots(1, len(VIEWS)))
 
 
@@ -340,15 +361,21 @@ def frame_times(log: RunLog, fps: float) -> NDArray[np.float64]:
 
 def animation_frames(log: RunLog, scene: SceneGeometry | None, fps: float = 12.5) -> Iterator[Any]:
     """PIL images of the cycle at ``fps`` (one figure redrawn, not one per frame)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
     from PIL import Image
 
     fig, axes = _frame_axes()
+    canvas = FigureCanvasAgg(fig)
+    draw_scene(axes, scene)
+    moving: list[Any] = []
     for t in frame_times(log, fps):
-        draw_state(axes, state_at(log, float(t)), scene)
-        buf = io.BytesIO()
-        fig.savefig(buf, format="png", dpi=80)
-        buf.seek(0)
-        yield Image.open(buf).convert("RGB").convert("P", palette=Image.Palette.ADAPTIVE)
+        for artist in moving:
+            artist.remove()
+        moving = draw_arm(axes, state_at(log, float(t)), scene)
+        canvas.draw()
+        rgba = np.asarray(canvas.buffer_rgba())
+        img = Image.fromarray(rgba[..., :3].copy())
+        yield img.convert("P", palette=Image.Palette.ADAPTIVE)
 
 
 def save_animation(log: RunLog, scene: SceneGeometry | None, path: Path, fps: float = 12.5) -> int:

@@ -11,7 +11,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from softarm.report.rundir import NOT_IN_RUN, RunData, dig
-from softarm.report.table import first_last, fmt, fmt_pair
+from softarm.report.table import first_last, fmt, fmt_pair, pct
 
 
 @dataclass(frozen=True)
@@ -47,7 +47,7 @@ def _lissajous(run: RunData) -> str:
     return (
         f"The same experiment on the twin at p̄ = {fmt(dig(m, 'pbar_bar'), 'bar')}: the commanded "
         "(Δp_α, Δp_β) path beside the measured (α, β) path. Cross-coupling "
-        f"{fmt_pair(dig(cc, 'alpha_from_beta'), dig(cc, 'beta_from_alpha'), '', 3)}; "
+        f"{fmt_pair(pct(dig(cc, 'alpha_from_beta')), pct(dig(cc, 'beta_from_alpha')), '%')}; "
         f"period-to-period repeatability {fmt(dig(rep, 'rms'), '°')} RMS, "
         f"{fmt(dig(rep, 'max'), '°')} max."
     )

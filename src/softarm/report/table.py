@@ -55,6 +55,15 @@ def fmt(value: Any, unit: str = "", digits: int = 2) -> str:
     return f"{v:.{digits}f}{sep}{unit}"
 
 
+def pfmt(value: Any, unit: str = "") -> str:
+    """A paper value as the paper prints it (no added decimals)."""
+    v = number(value)
+    if v is None:
+        return "not stated"
+    sep = "" if unit in ("°", "%", "") else " "
+    return f"{v:g}{sep}{unit}"
+
+
 def fmt_pair(a: Any, b: Any, unit: str = "°", digits: int = 2, names: str = "α, β") -> str:
     """Two values (α and β by default), or :data:`NOT_IN_RUN` if either is missing."""
     if number(a) is None or number(b) is None:
@@ -86,6 +95,11 @@ def _final(fl: tuple[float, float, int] | None) -> str:
     return NOT_IN_RUN if fl is None else f"{fmt(fl[1], '°')} (it. {fl[2]})"
 
 
+def pct(v: Any) -> float | None:
+    x = number(v)
+    return None if x is None else 100.0 * x
+
+
 def _lissajous_rows(run: RunData, paper: dict[str, Any]) -> list[Row]:
     m = run.part("lissajous")
     g = "Decoupling (Fig. 3)"
@@ -95,7 +109,7 @@ def _lissajous_rows(run: RunData, paper: dict[str, Any]) -> list[Row]:
         Row(
             g,
             "p̄ during the Lissajous run",
-            fmt(dig(paper, "lissajous", "pbar_bar", "value"), "bar"),
+            pfmt(dig(paper, "lissajous", "pbar_bar", "value"), "bar"),
             fmt(dig(m, "pbar_bar"), "bar"),
             "Fig. 3 caption",
         ),
@@ -103,7 +117,7 @@ def _lissajous_rows(run: RunData, paper: dict[str, Any]) -> list[Row]:
             g,
             "Cross-coupling (α from Δp_β, β from Δp_α)",
             f"small ({QUALITATIVE})",
-            fmt_pair(dig(cc, "alpha_from_beta"), dig(cc, "beta_from_alpha"), "", 3),
+            fmt_pair(pct(dig(cc, "alpha_from_beta")), pct(dig(cc, "beta_from_alpha")), "%", 2),
             "Sec. III",
         ),
         Row(
@@ -141,7 +155,7 @@ def _identify_rows(run: RunData, paper: dict[str, Any]) -> list[Row]:
         Row(
             g,
             "Number of p̄ levels identified",
-            fmt(dig(paper, "identification", "pbar_values", "value"), "", 0),
+            pfmt(dig(paper, "identification", "pbar_values", "value")),
             fmt(len(levels), "", 0) if isinstance(levels, list) else NOT_IN_RUN,
             "Sec. IV-B",
         ),
@@ -196,28 +210,28 @@ def _tracking_rows(run: RunData, paper: dict[str, Any]) -> list[Row]:
         Row(
             g7,
             "α RMS error, no learning",
-            fmt(dig(p, "rms_error_alpha_deg", "iteration_0"), "°"),
+            pfmt(dig(p, "rms_error_alpha_deg", "iteration_0"), "°"),
             fmt(rms0, "°"),
             "Sec. V-B",
         ),
         Row(
             g7,
             "α max error, no learning",
-            fmt(dig(p, "max_error_alpha_deg", "iteration_0"), "°"),
+            pfmt(dig(p, "max_error_alpha_deg", "iteration_0"), "°"),
             fmt(max0, "°"),
             "Sec. V-B",
         ),
         Row(
             g8,
             "α RMS error after learning",
-            f"{fmt(dig(p, 'rms_error_alpha_deg', 'final'), '°')} (it. {it})",
+            f"{pfmt(dig(p, 'rms_error_alpha_deg', 'final'), '°')} (it. {it})",
             _final(rms),
             "Sec. V-B",
         ),
         Row(
             g8,
             "α max error after learning",
-            f"{fmt(dig(p, 'max_error_alpha_deg', 'final'), '°')} (it. {it})",
+            f"{pfmt(dig(p, 'max_error_alpha_deg', 'final'), '°')} (it. {it})",
             _final(mx),
             "Sec. V-B",
         ),
@@ -237,7 +251,7 @@ def _pick_rows(run: RunData, paper: dict[str, Any]) -> list[Row]:
     rows = []
     for axis, sym in (("alpha", "α"), ("beta", "β")):
         p = dig(paper, "picking_ilc", f"max_error_{axis}_deg")
-        pv = f"{fmt(dig(p, 'iteration_0'), '°')} → {fmt(dig(p, 'final'), '°')} "
+        pv = f"{pfmt(dig(p, 'iteration_0'), '°')} → {pfmt(dig(p, 'final'), '°')} "
         pv += f"(it. {dig(p, 'final_iteration')})"
         rows.append(
             Row(
@@ -254,7 +268,7 @@ def _pick_rows(run: RunData, paper: dict[str, Any]) -> list[Row]:
         Row(
             g,
             "Radius R before → after the axial approach",
-            f"{fmt(r0, 'mm', 1)} → {fmt(r1, 'mm', 1)}",
+            f"{pfmt(r0, 'mm')} → {pfmt(r1, 'mm')}",
             run_radius(run),
             "Fig. 9 caption",
         )
@@ -317,21 +331,21 @@ def _pnp_rows(run: RunData, paper: dict[str, Any]) -> list[Row]:
         Row(
             g,
             "Cycle time",
-            fmt(dig(p, "cycle_s", "value"), "s"),
+            pfmt(dig(p, "cycle_s", "value"), "s"),
             fmt(dig(m, "cycle_time_s"), "s"),
             "Sec. VI-B",
         ),
         Row(
             g,
             "Joint learning iterations after the warm start",
-            fmt(dig(p, "joint_learning_iterations_after_warm_start", "value"), "", 0),
+            pfmt(dig(p, "joint_learning_iterations_after_warm_start", "value")),
             fmt(_joint_iterations(run), "", 0),
             "Fig. 10 caption",
         ),
         Row(
             g,
             "Max error during the ejection phase (E)",
-            "≈ " + fmt_pair(dig(pe, "alpha"), dig(pe, "beta"), "°", 1),
+            f"≈ α {pfmt(dig(pe, 'alpha'), '°')}, β {pfmt(dig(pe, 'beta'), '°')}",
             fmt_pair(dig(m, "eject_max_error_deg", "alpha"), dig(m, "eject_max_error_deg", "beta")),
             "Fig. 10 caption",
         ),
