@@ -119,7 +119,7 @@ def test_report_of_a_complete_run_embeds_every_figure(
     seq = Image.open(root / "figures" / "sequence.png")
     assert seq.width > seq.height  # four instants side by side
     srcs = re.findall(r'<img src="([^"]+)"', page)
-    assert len(srcs) == 15 and all(s.startswith("data:image/") for s in srcs)
+    assert len(srcs) == 16 and all(s.startswith("data:image/") for s in srcs)
     order = [page.index(f'id="fig{n}"') for n in ("3", "4", "5", "7", "8", "9", "10", "11")]
     assert page.index('id="headline"') < order[0] and order == sorted(order)
     assert str(root.parent) not in page  # no absolute path of this machine in the page
@@ -191,5 +191,5 @@ def test_report_renders_in_headless_chromium(
     ).stdout
     body = re.search(r"<body[^>]*>", dom)
     assert body is not None, dom[:500]
-    assert 'data-images-total="15"' in body.group(0), body.group(0)
+    assert 'data-images-total="16"' in body.group(0), body.group(0)
     assert 'data-images-failed="0"' in body.group(0) and 'data-images-ok="true"' in body.group(0)

@@ -38,7 +38,7 @@ FIGURE_FILES = {
     "learn_carry": ["iterations.png", "convergence.png"],
     "learn_return": ["iterations.png", "convergence.png"],
     "learn_pick": ["iterations.png", "convergence.png"],
-    "joint": ["cycle.png"],
+    "joint": ["cycle.png", "convergence.png"],
 }
 
 

@@ -146,13 +146,15 @@ def _cycle(run: RunData) -> str:
 
 
 def _sequence(run: RunData) -> str:
+    scene = "" if run.scene() is not None else f" (the scene is {NOT_IN_RUN}: arm only)"
     return (
         "Drawn from the twin's truth signals of the final cycle (joint/final_cycle.h5) at the "
-        "paper's instants: side view (x up) above top view, the link from the pivot to the tip "
-        "at radius R, the object (orange) at the cup while attached, the tray at the pick and the "
-        "box at the place location (grey, from the run's scene). Off the cup the object is "
-        "drawn schematically (in the tray before the pick, in the box after the release). "
-        "The animation plays the whole cycle in real time."
+        "paper's instants, counted from the start of the saved cycle. Each column shows the arm "
+        "from ahead (x up), from the side (x up) and from above: the link from the pivot to the "
+        "tip at radius R, the object (orange) at the cup while attached, the tray at the pick "
+        f"and the box at the place location (grey, from the run's twin.scene){scene}. Off the "
+        "cup the object is drawn schematically (in the tray before the pick, in the box after "
+        "the release). The animation plays the whole cycle in real time."
     )
 
 
@@ -223,7 +225,10 @@ FIGURES: tuple[FigureSpec, ...] = (
     FigureSpec(
         "10",
         "The learnt pick-and-place cycle",
-        (("joint/figures/cycle.png", "cycle"),),
+        (
+            ("joint/figures/cycle.png", "cycle"),
+            ("joint/figures/convergence.png", "joint learning: error per iteration"),
+        ),
         "The full cycle with the warm start (iteration 0) and after 33 joint iterations, (E) "
         "marking the ejection impulse. Before joint learning β oscillates when the object "
         "leaves the cup; the non-causal learning removes this, leaving about 0.5° max error in "
