@@ -25,6 +25,7 @@ from softarm.cli_common import (
 )
 from softarm.cli_identify import register as _register_identify
 from softarm.cli_learn import register as _register_learn
+from softarm.cli_pick_place import register as _register_pick_place
 from softarm.cli_track import register as _register_track
 from softarm.results import write_json
 
@@ -158,6 +159,7 @@ _register_report(app)
 _register_identify(app)
 _register_track(app)
 _register_learn(app)
+_register_pick_place(app)
 
 
 def main() -> None:  # pragma: no cover - console entry

@@ -225,6 +225,57 @@ class Learning(_Frozen):
     pick_hold_after_s: float = Field(1.0, ge=0, le=30, description="hold after the pick [s]")
 
 
+class PickAndPlace(_Frozen):
+    """``softarm pick-and-place``: the cycle of paper Sec. VI-B, its learning and the trials.
+
+    Durations [s] are multiples of the outer period (after ``time_scale``, which multiplies every
+    motion and dwell duration, not the ejection pulse). The cycle is (I) pick: ``pick_hold_s``,
+    p̄ ramp up ``pick_ramp_s`` (vacuum on, the assumed load ramps 0 → m with it), ``pick_dwell_s``,
+    p̄ ramp down ``pick_ramp_s``; (II) carry ``carry_s`` with the β lift; ``place_dwell_s``;
+    (E) ejection ``eject_s`` (load m → 0); ``release_hold_s``; (III) return ``return_s``; a hold
+    up to ``cycle_s``. The defaults give the paper's 2.78 s.
+    """
+
+    pick_alpha_deg: float = Field(-30.0, ge=-60, le=60, description="pick location α")
+    pick_beta_deg: float = Field(0.0, ge=-60, le=60, description="pick location β")
+    place_alpha_deg: float = Field(30.0, ge=-60, le=60, description="box location α")
+    place_beta_deg: float = Field(0.0, ge=-60, le=60, description="box location β")
+    object_mass_kg: float | None = Field(
+        None, ge=0, le=1, description="weighed object mass [kg]; None: arm.load_mass_kg"
+    )
+    pick_hold_s: float = Field(0.1, ge=0, le=5, description="hold before the approach")
+    pick_ramp_s: float = Field(0.4, gt=0, le=5, description="p̄ ramp up (and down) time")
+    pick_dwell_s: float = Field(0.12, ge=0, le=5, description="dwell at the top of the ramp")
+    carry_s: float = Field(0.6, gt=0, le=5, description="phase II transition; paper 0.6 s")
+    lift_deg: float = Field(10.0, ge=0, le=30, description="β lift clearing the tray")
+    lift_peak: float = Field(0.35, ge=0.2, le=0.8, description="where the lift peaks (τ)")
+    place_dwell_s: float = Field(0.14, ge=0, le=5, description="settle at the box before (E)")
+    eject_s: float = Field(0.06, gt=0, le=0.2, description="ejection pulse (capped) [s]")
+    release_hold_s: float = Field(0.14, ge=0, le=5, description="hold after (E)")
+    return_s: float = Field(0.3, gt=0, le=5, description="phase III transition; paper 0.3 s")
+    cycle_s: float = Field(2.78, gt=0, le=60, description="cycle period; paper 2.78 s")
+    time_scale: float = Field(1.0, gt=0.2, le=3, description="scales every duration but (E)")
+    seam_blend_samples: int = Field(5, ge=0, le=50, description="raised-cosine seam width")
+    joint_iterations: int = Field(33, ge=0, le=500, description="joint learning; paper 33")
+    converged_rel: float = Field(
+        0.0, ge=0, le=0.5, description="stop joint learning when RMS improves less (0: never)"
+    )
+    trials: int = Field(50, ge=0, le=100000, description="consecutive trials after learning")
+    iteration0_trials: int = Field(20, ge=0, le=10000, description="trials without learning")
+    settle_s: float = Field(0.5, ge=0, le=30, description="open-loop rest between cycles")
+    preroll_s: float = Field(1.0, ge=0, le=30, description="feedback hold before each cycle")
+    mass_schedule: str = Field(
+        "measured", pattern="^(measured|planned)$", description="grip from vacuum, or the plan"
+    )
+    grip_on_bar: float = Field(-0.2, ge=-1, le=0, description="vacuum below which: gripped")
+    grip_off_bar: float = Field(-0.1, ge=-1, le=0, description="vacuum above which: released")
+    grip_ramp_s: float = Field(0.1, gt=0, le=2, description="scheduled m ramps 0 → m over this")
+    correction_bound_deg: float = Field(90.0, gt=0, le=120, description="joint clamp |δr|")
+    seal_weight: float = Field(
+        10.0, ge=1, le=1e4, description="W_e, W_Δu factor over approach + adhere (the seal)"
+    )
+
+
 class Experiments(_Frozen):
     lissajous: Lissajous = Lissajous()
     identification: Identification = Identification()
@@ -242,6 +293,7 @@ class SoftarmConfig(_Frozen):
     control: Control = Control()
     experiments: Experiments = Experiments()
     learning: Learning = Learning()
+    pick_and_place: PickAndPlace = PickAndPlace()
 
     @model_validator(mode="after")
     def _cross(self) -> SoftarmConfig:

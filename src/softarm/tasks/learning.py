@@ -28,14 +28,14 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from softarm.backends.base import Backend, Measurement
+from softarm.backends.base import Backend, Measurement, Vacuum
 from softarm.config import Learning, SoftarmConfig
 from softarm.control import trajectories as tr
 from softarm.control.closed_loop import (
@@ -68,6 +68,7 @@ from softarm.ilc import (
 from softarm.model.params import AXES, AxisParams
 from softarm.runner import RunLog, run
 from softarm.supervisor import Supervisor, SupervisorConfig
+from softarm.tasks.cycle import cycle_timing, object_mass_kg
 from softarm.tasks.tracking import TrackingPolicy, start_setpoints
 
 Array = NDArray[np.float64]
@@ -92,8 +93,10 @@ def task_trajectory(
 ) -> tuple[tr.Trajectory, float]:
     """Trajectory of ``task`` and the load [kg] mounted during it.
 
-    ``carry``: the paper's phase II with ``arm.load_mass_kg`` mounted and scheduled; ``return``:
-    phase III without load; ``pick``: phase I, the axial approach — p̄ ramps 1.0 → 1.2 bar (R
+    The phases are those of the pick-and-place cycle (:mod:`softarm.tasks.cycle`, config
+    ``pick_and_place``: locations, durations × ``time_scale``, lift). ``carry``: the paper's phase
+    II with the object mass mounted and scheduled; ``return``: phase III without load; ``pick``:
+    phase I, the axial approach — p̄ ramps 1.0 → 1.2 bar (R
     347.9 → 353.9 mm) at held angles, dwell, ramp back, then ``learning.pick_hold_after_s`` of
     hold; no object, so the scheduled load stays 0. Every task starts with a *pre-roll* of
     ``learning.preroll_s`` holding the start pose under feedback, so the task begins from the
@@ -102,15 +105,45 @@ def task_trajectory(
     """
     hold_after = cfg.experiments.tracking.hold_after_s
     lo, hi = model.pbar_range_bar
+    pp, tm = cfg.pick_and_place, cycle_timing(cfg.pick_and_place)
+    ends = {
+        "alpha_start_deg": pp.pick_alpha_deg,
+        "alpha_end_deg": pp.place_alpha_deg,
+        "beta_start_deg": pp.pick_beta_deg,
+        "beta_end_deg": pp.place_beta_deg,
+    }
     if task == "carry":
-        m = cfg.arm.load_mass_kg
-        traj = tr.carry(load_kg=m, hold_after_s=hold_after, pbar_bar=lo)
+        m = object_mass_kg(cfg)
+        traj = tr.carry(
+            **ends,
+            duration_s=tm.carry_s,
+            lift_deg=pp.lift_deg,
+            lift_peak=pp.lift_peak,
+            load_kg=m,
+            hold_after_s=hold_after,
+            pbar_bar=lo,
+        )
     elif task == "return":
         m = 0.0
-        traj = tr.return_move(hold_after_s=hold_after, pbar_bar=lo)
+        back = {
+            "alpha_start_deg": pp.place_alpha_deg,
+            "alpha_end_deg": pp.pick_alpha_deg,
+            "beta_start_deg": pp.place_beta_deg,
+            "beta_end_deg": pp.pick_beta_deg,
+        }
+        traj = tr.return_move(**back, duration_s=tm.return_s, hold_after_s=hold_after, pbar_bar=lo)
     elif task == "pick":
         m = 0.0
-        p = tr.pick(pbar_low_bar=lo, pbar_high_bar=hi, load_kg=0.0)
+        p = tr.pick(
+            pp.pick_alpha_deg,
+            pp.pick_beta_deg,
+            lo,
+            hi,
+            ramp_s=tm.pick_ramp_s,
+            dwell_s=tm.pick_dwell_s,
+            load_kg=0.0,
+            hold_before_s=tm.pick_hold_s,
+        )
         a0, b0 = math.degrees(p.alpha_rad[-1]), math.degrees(p.beta_rad[-1])
         tail = tr.hold(cfg.learning.pick_hold_after_s, a0, b0, lo, 0.0, name="hold_after")
         traj = tr.concatenate([p, tail])
@@ -340,7 +373,10 @@ class TrackingTrial:
     Each call resets the backend with ``reset(setpoints, settle_s, index)`` (trial index
     ``self.index``, set by the caller before the driver's step), runs N + 1 outer steps of
     :class:`~softarm.tasks.tracking.TrackingPolicy` with the correction and returns the measured
-    angles y_1..y_N. Samples with an invalid or non-finite frame, and the pre-roll, are masked
+    angles y_1..y_N; ``vacuum`` is the gripper command per trajectory sample (default OFF);
+    ``make_policy(correction)`` replaces the default :class:`TrackingPolicy` (e.g. a policy that
+    schedules the load from the measured grip).
+    Samples with an invalid or non-finite frame, and the pre-roll, are masked
     (give the driver ``max_masked_fraction`` above the pre-roll fraction); the trial is invalid
     when the backend tripped (protective stop) or a non-finite command was replaced.
     """
@@ -357,8 +393,12 @@ class TrackingTrial:
         reset: ResetFn | None = None,
         observer: Callable[[], dict[str, float]] | None = None,
         on_trial: Callable[[TrialRecord], None] | None = None,
+        vacuum: Sequence[Vacuum] | None = None,
+        make_policy: Callable[[Mapping[str, Array]], TrackingPolicy] | None = None,
     ) -> None:
         self.backend = backend
+        self.vacuum = vacuum
+        self.make_policy = make_policy
         self.model = model
         self.fb = feedback
         self.traj = trajectory
@@ -372,7 +412,12 @@ class TrackingTrial:
 
     def __call__(self, correction: Mapping[str, Array]) -> TrialOutcome:
         n = self.traj.n_samples
-        policy = TrackingPolicy(self.model, self.fb, self.traj, correction, None, self.p_max_bar)
+        if self.make_policy is not None:
+            policy = self.make_policy(correction)
+        else:
+            policy = TrackingPolicy(
+                self.model, self.fb, self.traj, correction, self.vacuum, self.p_max_bar
+            )
         sp0 = start_setpoints(self.model, self.traj)
         if self._reset is None:
             reset = None

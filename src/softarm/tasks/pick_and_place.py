@@ -1,0 +1,328 @@
+r"""Pick-and-place trials and joint learning over the whole cycle (paper Sec. VI-B).
+
+A *cycle trial* is one learning trial (:class:`softarm.tasks.learning.TrackingTrial`: reset with
+the trial's own disturbances, pre-roll, the cycle with its gripper commands and the current
+serial correction) followed by a physical judgement. The judgement is a callable handed in by
+the caller (on the twin it reads the twin's ground truth; this module never sees the twin) and
+returns ``(success, cause, landing_offset_m)``.
+
+For learning, a trial whose load history differs from the plan (``no_seal``: nothing picked;
+``lost_load``: dropped in transit; ``not_released``) is a *bad trial*: its errors do not belong to
+the planned mass schedule, so the driver skips its update. A trial that carried and released the
+object but collided with the tray or missed the box is a valid learning trial: its tracking
+errors are exactly what the learning must remove.
+
+Errors are :math:`e_n = SP_n - y_n` of the measured angles [deg]; the (E) errors are
+:math:`\max_{n \in E} |e_n|` over the ejection phase and, "during and after" (paper Fig. 10),
+over (E) plus the release hold.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from softarm.backends.base import Command, Measurement
+from softarm.ilc import TrialOutcome
+from softarm.model.params import AXES
+from softarm.results import append_manifest, read_manifest
+from softarm.runner import RunLog
+from softarm.tasks.cycle import Cycle
+from softarm.tasks.learning import TrackingTrial, preroll_samples
+from softarm.tasks.tracking import TrackingPolicy
+
+Array = NDArray[np.float64]
+BAD_FOR_LEARNING = ("no_seal", "lost_load", "not_released")
+# Paper Sec. VI-B (real arm): 50 of 50 consecutive successes, (E) max errors ≈ 0.5°, 2.78 s.
+PAPER = {
+    "successes": 50,
+    "trials": 50,
+    "eject_max_error_deg": {"alpha": 0.5, "beta": 0.5},
+    "cycle_time_s": 2.78,
+    "joint_iterations": 33,
+    "iteration0": "uncontrolled deposition without learning (no rate given)",
+}
+
+
+class GripScheduledPolicy(TrackingPolicy):
+    r"""Tracking policy whose load schedule follows the *measured* grip (not the twin's truth).
+
+    Grip detection with hysteresis on the measured cup pressure :math:`p_v` [bar gauge]: gripped
+    once :math:`p_v < p_{on}`, released once :math:`p_v > p_{off}` (:math:`p_{on} < p_{off}`).
+    From the step the grip is detected, the grip level rises as the min-jerk
+    :math:`g = s(\min(1, (t - t_g)/T_g))`, and it drops to 0 at once when the grip is lost. The
+    scheduled load at sample n is :math:`m_n = g_n\,m` before the release phase starts and
+    :math:`m_n = g_n\,m^{plan}_n` from then on (the planned ramp m → 0 over (E)): continuous
+    except when an object is lost, which the plan cannot know.
+    """
+
+    def __init__(
+        self,
+        *args: Any,
+        load_kg: float,
+        release_start: int,
+        grip_on_bar: float,
+        grip_off_bar: float,
+        ramp_steps: int,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(*args, **kwargs)
+        if not grip_on_bar < grip_off_bar:
+            raise ValueError("grip_on_bar must be below grip_off_bar")
+        self.load_kg = load_kg
+        self.release_start = release_start
+        self.on, self.off = grip_on_bar, grip_off_bar
+        self.ramp = max(1, ramp_steps)
+        self.gripped_at: int | None = None
+        self.grip = 0.0
+        self._step = 0
+
+    def command(
+        self, step: int, time_s: float, meas: Measurement
+    ) -> tuple[Command, dict[str, float]]:
+        """Update the grip from ``meas.vacuum_bar``, then the tracking command."""
+        pv = float(meas.vacuum_bar)
+        if self.gripped_at is None and math.isfinite(pv) and pv < self.on:
+            self.gripped_at = step
+        elif self.gripped_at is not None and math.isfinite(pv) and pv > self.off:
+            self.gripped_at = None
+        if self.gripped_at is None:
+            self.grip = 0.0
+        else:
+            tau = min(1.0, (step - self.gripped_at) / self.ramp)
+            self.grip = tau**3 * (10.0 - 15.0 * tau + 6.0 * tau**2)
+        self._step = step
+        cmd, info = super().command(step, time_s, meas)
+        info["grip"] = self.grip
+        return cmd, info
+
+    def _reference(self, n: int) -> tuple[float, float, float, float, float, float]:
+        ref = super()._reference(n)
+        k = min(n, self.traj.n_samples - 1)
+        plan = float(self.traj.mass_kg[k]) if k >= self.release_start else self.load_kg
+        return (*ref[:5], self.grip * plan)
+
+
+@dataclass(frozen=True)
+class Judgement:
+    """Physical outcome of a trial (from the judge callable)."""
+
+    success: bool
+    cause: str | None
+    landing_offset_m: tuple[float, float] | None = None
+
+
+JudgeFn = Callable[[], Judgement]
+
+
+def cycle_errors(log: RunLog, cycle: Cycle) -> dict[str, Array]:
+    """SP − measured [deg] per axis on the cycle samples (pre-roll cut; NaN on invalid frames).
+
+    ``log`` row n is trajectory sample n (the trial runs N + 1 rows; the extra one is dropped).
+    """
+    n = cycle.trajectory.n_samples
+    pre = preroll_samples(cycle.trajectory)
+    valid = log.measured["valid"][:n] > 0.5
+    out: dict[str, Array] = {}
+    for a in AXES:
+        sp = np.asarray(getattr(cycle.trajectory, f"{a}_rad"), dtype=float)
+        y = np.where(valid, log.measured[f"{a}_rad"][:n], np.nan)
+        out[a] = np.degrees(sp - y)[max(pre - 1, 0) :]
+    return out
+
+
+def window_max(err: Mapping[str, Array], cycle: Cycle, window: slice) -> dict[str, float]:
+    """max |e| [deg] per axis over ``window`` (indices of the pre-rolled trajectory)."""
+    pre = max(preroll_samples(cycle.trajectory) - 1, 0)
+    out: dict[str, float] = {}
+    for a in AXES:
+        e = err[a][window.start - pre : window.stop - pre]
+        e = e[np.isfinite(e)]
+        out[a] = float(np.max(np.abs(e))) if e.size else math.nan
+    return out
+
+
+def trial_summary(log: RunLog, cycle: Cycle, judged: Judgement) -> dict[str, Any]:
+    """Manifest record of one trial: outcome, (E) errors, cycle RMS/max errors, landing."""
+    err = cycle_errors(log, cycle)
+    t = cycle.trajectory
+    e_win = t.phase("E")
+    post = slice(e_win.start, t.phase("release").stop)
+    rms, mx = {}, {}
+    for a in AXES:
+        e = err[a][np.isfinite(err[a])]
+        rms[a] = float(np.sqrt(np.mean(e**2))) if e.size else math.nan
+        mx[a] = float(np.max(np.abs(e))) if e.size else math.nan
+    return {
+        "success": judged.success,
+        "cause": judged.cause,
+        "eject_max_error_deg": window_max(err, cycle, e_win),
+        "post_eject_max_error_deg": window_max(err, cycle, post),
+        "rms_error_deg": rms,
+        "max_error_deg": mx,
+        "landing_offset_m": judged.landing_offset_m,
+    }
+
+
+class CycleTrial:
+    """Learning-driver trial function: a :class:`TrackingTrial` of the cycle plus a judgement.
+
+    After each call :attr:`last` holds the manifest record and :attr:`last_log` the run log.
+    """
+
+    def __init__(self, tracking: TrackingTrial, cycle: Cycle, judge: JudgeFn) -> None:
+        self.tracking = tracking
+        self.cycle = cycle
+        self.judge = judge
+        self.last: dict[str, Any] | None = None
+        self.last_log: RunLog | None = None
+
+    @property
+    def index(self) -> int:
+        """Trial index handed to the backend's reset (its disturbances)."""
+        return self.tracking.index
+
+    @index.setter
+    def index(self, value: int) -> None:
+        self.tracking.index = value
+
+    def run(self, correction: Mapping[str, Array]) -> tuple[TrialOutcome, dict[str, Any]]:
+        """One cycle with ``correction`` [rad]: the learning outcome and the trial record."""
+        out = self.tracking(dict(correction))
+        log = self.tracking.last_log
+        assert log is not None
+        judged = self.judge()
+        rec = {"index": self.index, **trial_summary(log, self.cycle, judged)}
+        rec["tripped"] = bool(out.info.get("tripped", False))
+        self.last, self.last_log = rec, log
+        valid = out.valid and judged.cause not in BAD_FOR_LEARNING
+        info = {**out.info, "success": judged.success, "cause": judged.cause}
+        return TrialOutcome(out.outputs, valid, out.mask, info), rec
+
+    def __call__(self, correction: Mapping[str, Array]) -> TrialOutcome:
+        return self.run(correction)[0]
+
+
+def run_trials(
+    trial: CycleTrial,
+    correction: Mapping[str, Array],
+    n_trials: int,
+    first_index: int,
+    manifest: Path,
+    on_trial: Callable[[dict[str, Any]], None] | None = None,
+) -> list[dict[str, Any]]:
+    """``n_trials`` consecutive cycles with a fixed correction, one manifest line each.
+
+    Trial i (0-based) resets the backend with index ``first_index + i``. Trials already in
+    ``manifest`` (complete lines, a torn last line is ignored) are not run again, so a killed run
+    continues where it stopped without duplicates. Returns all records in order.
+    """
+    done = [r for r in read_manifest(manifest) if "trial" in r]
+    for i, r in enumerate(done):
+        if r["trial"] != i:
+            raise ValueError(f"{manifest}: line {i + 1} is trial {r['trial']}, expected {i}")
+    records = list(done[:n_trials])
+    for i in range(len(records), n_trials):
+        trial.index = first_index + i
+        _, rec = trial.run(correction)
+        rec = {"trial": i, **rec}
+        append_manifest(manifest, rec)
+        records.append(rec)
+        if on_trial is not None:
+            on_trial(rec)
+    return records
+
+
+def summarize(records: list[dict[str, Any]]) -> dict[str, Any]:
+    """Successes, failures by cause, longest run of consecutive successes, worst (E) errors."""
+    causes: dict[str, int] = {}
+    run = best = 0
+    for r in records:
+        if r["success"]:
+            run += 1
+            best = max(best, run)
+        else:
+            run = 0
+            causes[r["cause"] or "unknown"] = causes.get(r["cause"] or "unknown", 0) + 1
+    ok = [r for r in records if r["success"]]
+
+    def worst(key: str) -> dict[str, float | None]:
+        vals = {a: [r[key][a] for r in records if r[key][a] is not None] for a in AXES}
+        return {a: (float(np.nanmax(v)) if v else None) for a, v in vals.items()}
+
+    def mean(key: str) -> dict[str, float | None]:
+        vals = {a: [r[key][a] for r in records if r[key][a] is not None] for a in AXES}
+        return {a: (float(np.nanmean(v)) if v else None) for a, v in vals.items()}
+
+    return {
+        "trials": len(records),
+        "successes": len(ok),
+        "success_rate": len(ok) / len(records) if records else None,
+        "failures": causes,
+        "max_consecutive_successes": best,
+        "eject_max_error_deg_worst": worst("eject_max_error_deg") if records else None,
+        "eject_max_error_deg_mean": mean("eject_max_error_deg") if records else None,
+        "post_eject_max_error_deg_worst": worst("post_eject_max_error_deg") if records else None,
+    }
+
+
+def learning_curves(history: list[dict[str, Any]]) -> dict[str, Any]:
+    """Per-iteration RMS and max error [deg] per axis of the driver's history (None if skipped)."""
+    rms = {a: [h["axes"][a]["rms_deg"] if h["valid"] else None for h in history] for a in AXES}
+    mx = {a: [h["axes"][a]["max_deg"] if h["valid"] else None for h in history] for a in AXES}
+    return {
+        "rms_error_deg": rms,
+        "max_error_deg": mx,
+        "valid": [bool(h["valid"]) for h in history],
+        "success": [h.get("info", {}).get("success") for h in history],
+        "cause": [h.get("info", {}).get("cause") for h in history],
+        "actions": [h.get("action") for h in history],
+    }
+
+
+def converged(history: list[dict[str, Any]], rel: float, window: int = 3) -> bool:
+    """True when over the last ``window`` valid iterations the summed RMS error improved by less
+    than ``rel`` (relative) per iteration; never when ``rel`` is 0."""
+    if rel <= 0:
+        return False
+    v = [sum(h["axes"][a]["rms_deg"] for a in AXES) for h in history if h["valid"]]
+    if len(v) < window + 1:
+        return False
+    tail = v[-window - 1 :]
+    return all(b > a * (1.0 - rel) for a, b in itertools.pairwise(tail))
+
+
+def policy_factory(
+    cfg: Any, model: Any, fb: Any, cycle: Cycle
+) -> Callable[[Mapping[str, Array]], TrackingPolicy] | None:
+    """``make_policy`` for :class:`TrackingTrial`: the grip-scheduled policy with
+    ``mass_schedule = "measured"``, None (the planned schedule) otherwise."""
+    ppc = cfg.pick_and_place
+    if ppc.mass_schedule != "measured":
+        return None
+    t = cycle.trajectory
+    ramp = round(ppc.grip_ramp_s / t.dt_s)
+
+    def make(correction: Mapping[str, Array]) -> TrackingPolicy:
+        return GripScheduledPolicy(
+            model,
+            fb,
+            t,
+            correction,
+            cycle.vacuum,
+            cfg.safety.max_pressure_bar,
+            load_kg=cycle.mass_kg,
+            release_start=t.phase("E").start,
+            grip_on_bar=ppc.grip_on_bar,
+            grip_off_bar=ppc.grip_off_bar,
+            ramp_steps=ramp,
+        )
+
+    return make

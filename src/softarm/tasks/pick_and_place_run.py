@@ -1,0 +1,278 @@
+r"""Stages of the pick-and-place pipeline after the phases are learnt: joint learning, trials,
+metrics (the command ``softarm pick-and-place`` wires them to the twin).
+
+Joint learning
+--------------
+The serial norm-optimal ILC of :mod:`softarm.tasks.learning` on the whole pre-rolled cycle
+(horizon N = pre-roll + 140 samples by default), started from the warm start
+:func:`softarm.tasks.cycle.warm_start`, with the same nominal closed loop, weights and
+certificate set as the phases learnt alone. Iteration j runs the correction :math:`u^j` on the
+backend with the object in place (trial index j); the driver skips the update of a bad trial
+(:data:`softarm.tasks.pick_and_place.BAD_FOR_LEARNING`). Learning stops after the configured
+iterations or, with ``pick_and_place.converged_rel`` > 0, once converged. The correction used
+afterwards is the driver's best (lowest error norm among the valid trials).
+
+Files in ``RUN/joint/``: ``learning/`` (driver state), ``certificate.json``,
+``warm_start_correction.json``, ``learnt_correction.json``, ``iterations.jsonl`` (one trial
+record per iteration), ``warm_start_cycle.h5`` and ``final_cycle.h5`` (signals with the truth
+channels, pre-roll cut so t = 0 is the start of the cycle), ``metrics.json``, ``figures/``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from softarm.ilc import AxisProblem, DriverConfig, LearningAborted, LearningDriver
+from softarm.ilc.storage import read_json
+from softarm.model.params import AXES
+from softarm.results import append_manifest, load_signals, read_manifest, save_signals, write_json
+from softarm.tasks import cycle as cy
+from softarm.tasks import learning as lt
+from softarm.tasks import pick_and_place as pp
+
+Progress = Callable[[int, int], None]
+JOINT_INDEX = 0
+ITER0_INDEX = 1_000_000
+TRIAL_INDEX = 2_000_000
+
+
+class CertificateRefused(ValueError):
+    """The joint learning law is not certified and no override was given."""
+
+
+def _save_log(path: Path, trial: pp.CycleTrial, attrs: dict[str, Any]) -> None:
+    log = trial.last_log
+    assert log is not None
+    cut = max(lt.preroll_samples(trial.cycle.trajectory) - 1, 0)
+    save_signals(path, log.tail(cut), {**attrs, "preroll_samples_cut": cut})
+
+
+def joint_error_weight(cycle: cy.Cycle, w_e: float, seal_factor: float) -> np.ndarray:
+    r"""Diagonal :math:`W_e` [1/rad²] of the joint learning: ``w_e`` everywhere, ×
+    ``seal_factor`` on the outputs of the phases ``approach`` and ``adhere``.
+
+    The cup seals only if the angles are within about 1° of the object when it touches it
+    (8 mm lateral at 351 mm): the learning must not trade accuracy there for less sag after the
+    seal. :math:`W_{\Delta u}` is scaled by the same factor (``w_du · W_e / w_e``) so the
+    local learning gain, and with it the certificate's robustness, stays that of the phases
+    (factor 10: worst ρ 0.89 over the certified plants instead of 0.63; factor 10 on W_e alone:
+    0.97). Output k of the lifted window is trajectory sample k + 1.
+    """
+    t = cycle.trajectory
+    w = np.full(t.n_samples, float(w_e))
+    lo, hi = t.phase("approach").start, t.phase("adhere").stop
+    w[max(lo - 1, 0) : max(hi - 1, 0)] *= seal_factor
+    return w
+
+
+def joint_learning(
+    run_dir: Path,
+    cfg: Any,
+    model: Any,
+    trial: pp.CycleTrial,
+    sources: Mapping[str, cy.PhaseSource],
+    n_iter: int,
+    override_certificate: bool,
+    progress: Progress | None = None,
+) -> dict[str, Any]:
+    """Warm start + joint learning in ``run_dir`` (``RUN/joint``); returns its metrics."""
+    cycle, ls, ppc = trial.cycle, cfg.learning, cfg.pick_and_place
+    traj = cycle.trajectory
+    n = traj.n_samples
+    fb = trial.tracking.fb
+    warm = cy.warm_start(cycle, sources, ppc.seam_blend_samples, AXES)
+    write_json(run_dir / "warm_start_correction.json", {a: warm[a] for a in AXES})
+    nominal = lt.nominal_systems(model, fb)
+    axes: dict[str, AxisProblem] = {}
+    certs: dict[str, Any] = {}
+    w_e = joint_error_weight(cycle, ls.w_e, ppc.seal_weight)
+    w_du = ls.w_du * w_e / ls.w_e if ls.w_e > 0 else None
+    for a in AXES:
+        w = lt.make_weights(n, fb.dt_s, ls, w_e=w_e, w_du=w_du)
+        ref = lt.lifted_reference(traj, a)
+        dense = lt.make_solver(nominal[a], w, "dense")
+        plants = {"nominal": nominal[a], **lt.certificate_plants(model, fb, a, ls)}
+        certs[a] = lt.certify_axis(dense, plants, ref)  # type: ignore[arg-type]
+        solver = dense if ls.solver == "dense" else lt.make_solver(nominal[a], w, ls.solver)
+        axes[a] = AxisProblem(ref[0], solver)
+    cert = lt.certificate_summary(certs, "nominal")
+    write_json(run_dir / "certificate.json", cert)
+    if not cert["converges"] and not override_certificate:
+        raise CertificateRefused(
+            f"joint learning refused: certificate failed (spectral radius "
+            f"{cert['spectral_radius']}); pass --override-certificate"
+        )
+    dcfg = DriverConfig(
+        n_trials=n_iter + 1,
+        correction_bound=math.radians(ppc.correction_bound_deg),
+        max_masked_fraction=min(0.95, lt.preroll_samples(traj) / n + 0.2),
+    )
+    driver = LearningDriver(
+        axes,
+        trial,
+        run_dir / "learning",
+        dcfg,
+        certs,
+        override_certificate=override_certificate,
+        resume=True,
+        initial_correction=warm,
+    )
+    it_file = run_dir / "iterations.jsonl"
+    done_iters = {r["iteration"] for r in read_manifest(it_file)}
+    ran = False
+    while driver.state.trial < dcfg.n_trials:
+        j = driver.state.trial
+        trial.index = JOINT_INDEX + j
+        try:
+            driver.step()
+        except LearningAborted as exc:
+            raise RuntimeError(f"joint learning aborted: {exc}") from None
+        ran = True
+        assert trial.last is not None
+        if j not in done_iters:
+            append_manifest(it_file, {"iteration": j, **trial.last})
+        if j == 0:
+            _save_log(run_dir / "warm_start_cycle.h5", trial, {"iteration": 0, "kind": "warm"})
+        if progress is not None:
+            progress(j + 1, dcfg.n_trials)
+        if pp.converged(driver.state.history, ppc.converged_rel):
+            break
+    if ran:
+        last = driver.state.trial - 1
+        _save_log(run_dir / "final_cycle.h5", trial, {"iteration": last, "kind": "final"})
+    st = driver.state
+    write_json(
+        run_dir / "learnt_correction.json",
+        {"trial": st.best_trial, **{a: driver.best_correction[a] for a in AXES}},
+    )
+    curves = pp.learning_curves(st.history)
+    records = read_manifest(it_file)
+    metrics = {
+        "iterations": len(st.history) - 1,
+        "horizon_samples": n,
+        "preroll_samples": lt.preroll_samples(traj),
+        **curves,
+        "eject_max_error_deg": [r["eject_max_error_deg"] for r in records],
+        "best_trial": st.best_trial,
+        "skipped_trials": st.n_invalid,
+        "reverts": st.n_reverts,
+        "certificate": cert,
+        "paper": {"iterations": 33, "eject_max_error_deg": {"alpha": 0.5, "beta": 0.5}},
+    }
+    write_json(run_dir / "metrics.json", metrics)
+    return metrics
+
+
+def learnt_correction(run_dir: Path) -> dict[str, np.ndarray]:
+    """The correction saved by :func:`joint_learning` [rad]."""
+    data = read_json(run_dir / "learnt_correction.json")
+    return {a: np.asarray(data[a], dtype=float) for a in AXES}
+
+
+def cycle_spans(cycle: cy.Cycle) -> dict[str, tuple[float, float]]:
+    """(t_start, t_end) [s] of the groups I, II, E, III from the start of the cycle."""
+    t = cycle.trajectory
+    cut = max(lt.preroll_samples(t) - 1, 0)
+    return {
+        g: ((t.phase(g).start - 1 - cut) * t.dt_s, (t.phase(g).stop - 1 - cut) * t.dt_s)
+        for g in cy.GROUPS
+    }
+
+
+def joint_figures(run_dir: Path, cycle: cy.Cycle, metrics: Mapping[str, Any]) -> None:
+    """``figures/cycle.png`` (paper Fig. 10) and ``figures/convergence.png``."""
+    from softarm.plots import save_figure
+    from softarm.tasks import pick_place_plots as pl
+
+    warm_p, final_p = run_dir / "warm_start_cycle.h5", run_dir / "final_cycle.h5"
+    if warm_p.is_file() and final_p.is_file():
+        final_it = metrics["iterations"]
+        fig = pl.cycle_figure(
+            load_signals(warm_p),
+            load_signals(final_p),
+            cycle_spans(cycle),
+            ("iteration 0 (warm start)", f"iteration {final_it} (joint learning)"),
+            "Pick-and-place cycle on the twin: warm start vs joint learning (cf. paper Fig. 10)",
+        )
+        save_figure(fig, run_dir / "figures" / "cycle.png")
+    fig = pl.convergence_figure(
+        metrics["rms_error_deg"], metrics["max_error_deg"], "Joint learning over the cycle"
+    )
+    save_figure(fig, run_dir / "figures" / "convergence.png")
+
+
+def trials_stage(
+    manifest: Path,
+    trial: pp.CycleTrial,
+    correction: Mapping[str, np.ndarray] | None,
+    n_trials: int,
+    first_index: int,
+    progress: Progress | None = None,
+) -> list[dict[str, Any]]:
+    """N consecutive trials (resumable, one manifest line each); zero correction if None."""
+    n = trial.cycle.trajectory.n_samples
+    corr: dict[str, np.ndarray] = (
+        {a: np.zeros(n) for a in AXES} if correction is None else dict(correction)
+    )
+    count = [len([r for r in read_manifest(manifest) if "trial" in r])]
+
+    def tick(_: dict[str, Any]) -> None:
+        count[0] += 1
+        if progress is not None:
+            progress(count[0], n_trials)
+
+    manifest.parent.mkdir(parents=True, exist_ok=True)
+    return pp.run_trials(trial, corr, n_trials, first_index, manifest, tick)
+
+
+def run_metrics(
+    run_dir: Path, cycle: cy.Cycle, n_trials: int, stage_seconds: Mapping[str, float]
+) -> dict[str, Any]:
+    """``RUN/metrics.json`` from the stage outputs (keys listed in the module of the command)."""
+    joint = read_json(run_dir / "joint" / "metrics.json")
+    rec = [r for r in read_manifest(run_dir / "trials" / "manifest.jsonl") if "trial" in r]
+    rec0 = [r for r in read_manifest(run_dir / "iteration0" / "manifest.jsonl") if "trial" in r]
+    s, s0 = pp.summarize(rec[:n_trials]), pp.summarize(rec0)
+    worst = s["eject_max_error_deg_worst"] or {a: None for a in AXES}
+    return {
+        "trials": s["trials"],
+        "successes": s["successes"],
+        "failures": s["failures"],
+        "max_consecutive_successes": s["max_consecutive_successes"],
+        "cycle_time_s": cycle.timing.cycle_s,
+        "pipeline_seconds": float(sum(stage_seconds.values())),
+        "stage_seconds": dict(stage_seconds),
+        "learning": {
+            "iterations": joint["iterations"],
+            "rms_error_deg": joint["rms_error_deg"],
+            "max_error_deg": joint["max_error_deg"],
+            "success": joint["success"],
+        },
+        "eject_max_error_deg": worst,
+        "eject_max_error_deg_definition": (
+            "worst over the trials of max |SP - measured| over the (E) phase samples"
+        ),
+        "eject_max_error_deg_mean": s["eject_max_error_deg_mean"],
+        "post_eject_max_error_deg": s["post_eject_max_error_deg_worst"],
+        "iteration0_success_rate": s0["success_rate"],
+        "iteration0": {k: s0[k] for k in ("trials", "successes", "failures")},
+        "warm_start": {
+            "success": joint["success"][0] if joint["success"] else None,
+            "eject_max_error_deg": (
+                joint["eject_max_error_deg"][0] if joint["eject_max_error_deg"] else None
+            ),
+        },
+        "paper": pp.PAPER,
+        "paper_vs_measured": {
+            "consecutive_successes": [pp.PAPER["successes"], s["max_consecutive_successes"]],
+            "eject_max_error_deg_alpha": [0.5, worst.get("alpha")],
+            "eject_max_error_deg_beta": [0.5, worst.get("beta")],
+            "cycle_time_s": [2.78, cycle.timing.cycle_s],
+            "joint_iterations": [33, joint["iterations"]],
+        },
+    }
