@@ -193,3 +193,12 @@ def test_report_renders_in_headless_chromium(
     assert body is not None, dom[:500]
     assert 'data-images-total="16"' in body.group(0), body.group(0)
     assert 'data-images-failed="0"' in body.group(0) and 'data-images-ok="true"' in body.group(0)
+
+
+def test_linked_images_are_relative_to_the_page(tmp_path: Path) -> None:
+    root = make_run(tmp_path / "run", complete=False)
+    res = build_report(root, out=root / "sub" / "page.html", embed=False)
+    srcs = re.findall(r'<img src="([^"]+)"', res.html.read_text(encoding="utf-8"))
+    assert "../lissajous/figures/lissajous.png" in srcs
+    assert all(not s.startswith(("/", "data:")) for s in srcs)
+    assert all((res.html.parent / s).is_file() for s in srcs)
