@@ -18,7 +18,7 @@ II     place_dwell settle over the box (0.14 s)
 E      eject       ejection pulse, assumed load m → 0 (min-jerk) (0.06 s)
 III    release     hold after the release (0.14 s)
 III    return      α place → pick without load (0.30 s)
-III    return_hold hold until the period ``cycle_s`` (0.62 s)
+III    return_hold hold until the period ``cycle_s`` (0.52 s)
 ====== =========== ===============================================================================
 
 Every transition is the min-jerk :math:`s(\tau) = 10\tau^3 - 15\tau^4 + 6\tau^5` of

@@ -1,0 +1,154 @@
+"""Cycle construction, gripper commands, mass schedule, warm-start seams and resampling."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from softarm.backends.base import Vacuum
+from softarm.config import PickAndPlace, load_config
+from softarm.control import trajectories as tr
+from softarm.tasks import cycle as cy
+
+DT = 0.02
+
+
+def _cycle(**kw: float) -> cy.Cycle:
+    return cy.build_cycle(PickAndPlace(**kw), 0.2, (1.0, 1.2))
+
+
+def test_default_cycle_timing_matches_the_paper() -> None:
+    c = _cycle()
+    t = c.trajectory
+    assert t.n_samples == 140  # samples 0 … 139: the period is 139 · 20 ms = 2.78 s
+    assert c.timing.cycle_s == pytest.approx(2.78, abs=1e-12)
+    assert t.duration_s == pytest.approx(2.78, abs=1e-12)
+    # a transition phase starts at the pose of sample start − 1
+    assert (t.phase("carry").start - 1) * DT == pytest.approx(1.02)  # paper Fig. 11: 1.02 s
+    assert (t.phase("carry").stop - t.phase("carry").start) * DT == pytest.approx(0.6)
+    assert (t.phase("return").stop - t.phase("return").start) * DT == pytest.approx(0.3)
+    groups = [t.phase(g) for g in ("I", "II", "E", "III")]
+    assert groups[0].start == 1 and groups[-1].stop == t.n_samples
+    for a, b in itertools.pairwise(groups):
+        assert a.stop == b.start  # the groups tile the cycle
+
+
+def test_cycle_poses_pbar_and_closure() -> None:
+    c = _cycle()
+    t = c.trajectory
+    a = np.degrees(t.alpha_rad)
+    assert a[0] == pytest.approx(-30.0) and a[-1] == pytest.approx(-30.0)
+    assert a[t.phase("carry").stop - 1] == pytest.approx(30.0)
+    assert float(np.max(t.pbar_bar)) == pytest.approx(1.2)
+    assert np.all(t.pbar_bar[t.phase("carry")] == 1.0)  # p̄ constant in II and III (paper)
+    assert np.all(t.pbar_bar[t.phase("III")] == 1.0)
+    cy.check_cycle(c, None, tr.TrajectoryLimits())
+
+
+def test_lift_clears_the_tray_rim_before_leaving_the_pocket() -> None:
+    """β must be 5° above the pick elevation while |α − α_pick| ∈ (4°, 12°) (twin scene)."""
+    t = _cycle().trajectory
+    w = t.phase("carry")
+    da = np.degrees(t.alpha_rad[w]) + 30.0
+    b = np.degrees(t.beta_rad[w])
+    over_tray = (np.abs(da) > 4.0) & (np.abs(da) < 12.0)
+    assert over_tray.any()
+    assert float(np.min(b[over_tray])) > 5.0
+
+
+def test_vacuum_commands_follow_the_phases() -> None:
+    c = _cycle()
+    t = c.trajectory
+    v = np.array([int(x) for x in c.vacuum])
+    assert len(c.vacuum) == t.n_samples
+    assert np.all(v[: t.phase("approach").start] == Vacuum.OFF)
+    assert np.all(v[t.phase("approach").start : t.phase("E").start] == Vacuum.ON)
+    assert np.all(v[t.phase("E")] == Vacuum.EJECT)
+    assert np.sum(v == Vacuum.EJECT) == 3  # capped pulse 60 ms
+    assert np.all(v[t.phase("E").stop :] == Vacuum.OFF)
+
+
+def test_mass_schedule_is_continuous_and_bounded() -> None:
+    """0 → m after the seal (adhere), m → 0 over (E); min-jerk steps bounded by the rate."""
+    c = _cycle()
+    m = c.trajectory.mass_kg
+    t = c.trajectory
+    assert m[0] == 0.0 and m[-1] == 0.0
+    assert np.all(m[t.phase("carry")] == pytest.approx(0.2))
+    assert np.all(m[: t.phase("adhere").start] == 0.0)
+    # min-jerk over n steps: largest step = m (s(k/n) − s((k−1)/n)) ≤ 1.875 m / n
+    for name in ("adhere", "eject"):
+        w = t.phase(name)
+        n = w.stop - w.start
+        steps = np.abs(np.diff(m[w.start - 1 : w.stop]))
+        assert float(np.max(steps)) <= 1.875 * 0.2 / n + 1e-12
+    assert np.all((m >= 0) & (m <= 0.2 + 1e-12))
+
+
+def test_time_scale_and_bad_timing() -> None:
+    c = _cycle(time_scale=0.8)
+    assert c.timing.cycle_s == pytest.approx(round(2.78 * 0.8 / DT) * DT)
+    assert c.timing.eject_s == pytest.approx(0.06)  # the pulse is not scaled
+    with pytest.raises(tr.TrajectoryError, match="cycle_s"):
+        _cycle(cycle_s=2.0)
+    cfg = load_config(None, ["pick_and_place.carry_s=0.5"])
+    assert cy.cycle_timing(cfg.pick_and_place).return_hold_s == pytest.approx(
+        0.62
+    )  # 0.52 s + 0.1 s
+
+
+def test_raised_cosine_blend_is_smooth() -> None:
+    n, seam, width = 40, 20, 6
+    left, right = np.zeros(n), np.ones(n)
+    out = cy.blend([left, right], [seam], width)
+    k0 = seam - width // 2
+    assert np.all(out[:k0] == 0.0) and np.all(out[k0 + width :] == 1.0)
+    steps = np.diff(out)
+    assert np.all(steps >= 0)
+    # w_i = (1 − cos(π(i + ½)/B))/2: steps ≤ sin(π/(2B)), against a jump of 1 without blending
+    assert float(np.max(steps)) <= math.sin(math.pi / (2 * width)) + 1e-12
+    w = cy.raised_cosine(width)
+    assert np.allclose(w + w[::-1], 1.0)  # symmetric cross-fade
+    same = cy.blend([np.full(n, 0.3), np.full(n, 0.3)], [seam], width)
+    assert np.allclose(same, 0.3)
+    hard = cy.blend([left, right], [seam], 0)
+    assert hard[seam - 1] == 0.0 and hard[seam] == 1.0
+
+
+def _source(task: tr.Trajectory, anchor: str, value: float) -> cy.PhaseSource:
+    u = np.full(task.n_samples, value)
+    u[task.phase(anchor).start] = 10 * value  # a marker on the anchor sample
+    return cy.PhaseSource(task, {"alpha": u, "beta": -u}, anchor, 5)
+
+
+def test_warm_start_aligns_each_phase_on_its_anchor() -> None:
+    c = _cycle().with_preroll(1.0)
+    t = c.trajectory
+    srcs = {
+        "pick": _source(tr.pick(ramp_s=0.4, dwell_s=0.12, load_kg=0.0), "approach", 1.0),
+        "carry": _source(tr.carry(), "carry", 2.0),
+        "return": _source(tr.return_move(), "return", 3.0),
+    }
+    u = cy.warm_start(c, srcs, 0, ("alpha", "beta"))
+    assert u["alpha"].shape == (t.n_samples,)
+    assert u["alpha"][t.phase("approach").start] == 10.0
+    assert u["alpha"][t.phase("carry").start] == 20.0
+    assert u["alpha"][t.phase("return").start] == 30.0
+    assert np.allclose(u["beta"], -u["alpha"])
+    assert u["alpha"][t.phase("carry").start - 6] == 1.0  # before the seam: the pick's
+    assert u["alpha"][t.phase("carry").start - 5] == 2.0  # from the seam: the carry's
+
+
+def test_resample_maps_phase_boundaries() -> None:
+    old = _cycle().with_preroll(1.0).trajectory
+    new = _cycle(time_scale=0.7).with_preroll(1.0).trajectory
+    u = np.arange(old.n_samples, dtype=float)
+    v = cy.resample(u, old, new)
+    assert v.shape == (new.n_samples,)
+    for name in ("preroll", "carry", "eject", "return"):
+        assert v[new.phase(name).stop - 1] == pytest.approx(old.phase(name).stop - 1)
+    assert np.all(np.diff(v) >= 0)
+    assert np.allclose(cy.resample(u, old, old), u)
