@@ -136,7 +136,9 @@ def trials_html(run: RunData) -> str:
     causes: dict[str, list[Any]] = {}
     for t in run.trials:
         if not t.get("success"):
-            causes.setdefault(str(t.get("cause") or "unknown"), []).append(t.get("index"))
+            causes.setdefault(str(t.get("cause") or "unknown"), []).append(
+                t.get("trial", t.get("index"))
+            )
     streak = best = 0
     for t in run.trials:
         streak = streak + 1 if t.get("success") else 0
