@@ -247,8 +247,10 @@ class PickAndPlace(_Frozen):
     pick_ramp_s: float = Field(0.4, gt=0, le=5, description="p̄ ramp up (and down) time")
     pick_dwell_s: float = Field(0.12, ge=0, le=5, description="dwell at the top of the ramp")
     carry_s: float = Field(0.6, gt=0, le=5, description="phase II transition; paper 0.6 s")
-    lift_deg: float = Field(10.0, ge=0, le=30, description="β lift clearing the tray")
-    lift_peak: float = Field(0.35, ge=0.2, le=0.8, description="where the lift peaks (τ)")
+    lift_deg: float = Field(
+        12.0, ge=0, le=30, description="β lift clearing the tray (rim 5° within ±4°…12° in α)"
+    )
+    lift_peak: float = Field(0.3, ge=0.2, le=0.8, description="where the lift peaks (τ)")
     place_dwell_s: float = Field(0.14, ge=0, le=5, description="settle at the box before (E)")
     eject_s: float = Field(0.06, gt=0, le=0.2, description="ejection pulse (capped) [s]")
     release_hold_s: float = Field(0.14, ge=0, le=5, description="hold after (E)")
