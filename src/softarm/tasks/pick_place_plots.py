@@ -55,7 +55,7 @@ def cycle_figure(
         ax.set_ylabel(f"{_LABEL[a]} [deg]")
         _shade(ax, spans, 0.98 if i == 0 else None)
         ax.grid(alpha=0.3)
-    axs[0].legend(loc="lower right", fontsize=9, ncol=3)
+    axs[0].legend(loc="center left", fontsize=9, ncol=1)  # free area before the carry
     ax = axs[2]
     for a, ls in zip(AXES, ("-", "--"), strict=True):
         for log, lab, c in zip((warm, final), labels, colors, strict=True):
