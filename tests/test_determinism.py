@@ -41,3 +41,18 @@ def test_batch_equals_single_trials(cfg: SoftarmConfig) -> None:
             m = sim.step(Command(sched[k]))
         np.testing.assert_array_equal(batch.meas[i, Ly.M_ALPHA], m.alpha_rad)
         np.testing.assert_array_equal(batch.meas[i, Ly.M_P : Ly.M_P + 3], m.p_bar)
+
+
+def test_schedule_run_equals_stepping(cfg: SoftarmConfig) -> None:
+    """The one-call open-loop schedule gives exactly the signals of stepping the batch."""
+    n, steps = 3, 40
+    sched = _setpoint_schedule(cfg, steps, 4)
+    a = SimBatch(cfg, n, seed=5)
+    a.reset(sched[0], settle_s=0.2)
+    for k in range(steps):
+        a.step(np.tile(sched[k], (n, 1)), np.zeros(n))
+    b = SimBatch(cfg, n, seed=5)
+    b.reset(sched[0], settle_s=0.2)
+    meas, _ = b.run_schedule(np.repeat(sched[:, None, :], n, axis=1))
+    np.testing.assert_array_equal(meas[-1], a.meas)
+    assert meas.shape == (steps, n, Ly.NM)

@@ -54,17 +54,19 @@ def time_single(cfg: SoftarmConfig, seed: int, duration_s: float) -> float:
 
 
 def time_batch(cfg: SoftarmConfig, seed: int, duration_s: float, batch: int) -> float:
-    """Aggregate real-time factor of ``batch`` arms for ``duration_s`` simulated seconds."""
+    """Aggregate real-time factor of ``batch`` arms for ``duration_s`` simulated seconds.
+
+    The batch runs the same kind of setpoint schedule as the single trial, each arm its own
+    disturbances and noise, in one compiled call parallel over the arms
+    (:meth:`SimBatch.run_schedule`).
+    """
     sim = SimBatch(cfg, batch, seed=seed)
     n = round(duration_s * cfg.timing.outer_rate_hz)
     sched = _setpoint_schedule(cfg, n, seed)
     sim.reset(sched[0], settle_s=0.5)
-    vac = np.zeros(batch)
-    sp = np.empty((batch, 3))
+    sp = np.repeat(sched[:, None, :], batch, axis=1)
     t0 = time.perf_counter()
-    for k in range(n):
-        sp[:] = sched[k]
-        sim.step(sp, vac)
+    sim.run_schedule(sp)
     return batch * n / cfg.timing.outer_rate_hz / (time.perf_counter() - t0)
 
 

@@ -19,7 +19,7 @@ from softarm.control.pressure_pid import STATE_SIZE, make_gains
 from softarm.timing import Clock
 from softarm.twin import disturbances as dist
 from softarm.twin import layout as Ly
-from softarm.twin.core import advance, advance_batch
+from softarm.twin.core import advance, advance_batch, advance_batch_schedule
 from softarm.twin.packing import BAR, pack
 
 
@@ -331,3 +331,36 @@ class SimBatch:
             self.truth,
         )
         self.tick += self.clock.ratio
+
+    def run_schedule(
+        self, setpoints_bar: NDArray[np.float64], vacuum: NDArray[np.float64] | None = None
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Run an open-loop schedule, setpoints (steps, arms, 3) [bar gauge], in one call.
+
+        Returns the measurement and truth vectors of every outer step, shapes (steps, arms, NM)
+        and (steps, arms, NT) (layout: :mod:`softarm.twin.layout`).
+        """
+        sp = np.ascontiguousarray(setpoints_bar, dtype=float)
+        if sp.ndim != 3 or sp.shape[1:] != (self.n, 3):
+            raise ValueError(f"setpoints_bar must have shape (steps, {self.n}, 3), got {sp.shape}")
+        vac = np.zeros(sp.shape[:2]) if vacuum is None else np.ascontiguousarray(vacuum, float)
+        meas = np.zeros((sp.shape[0], self.n, Ly.NM))
+        truth = np.zeros((sp.shape[0], self.n, Ly.NT))
+        advance_batch_schedule(
+            self.x,
+            self.d,
+            self.pid,
+            self.ring,
+            self.rng,
+            self.p,
+            self._gains,
+            sp,
+            vac,
+            self.clock.ratio,
+            self.tick,
+            meas,
+            truth,
+        )
+        self.tick += self.clock.ratio * sp.shape[0]
+        self.meas, self.truth = meas[-1].copy(), truth[-1].copy()
+        return meas, truth

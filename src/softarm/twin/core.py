@@ -414,3 +414,50 @@ def advance_batch(
             log,
             False,
         )
+
+
+@nb.njit(cache=True, parallel=True, error_model="numpy")
+def advance_batch_schedule(
+    x: F64,
+    d: F64,
+    pid: F64,
+    ring: F64,
+    rng: NDArray[np.uint64],
+    p: F64,
+    gains: F64,
+    sp: F64,
+    vac_cmd: F64,
+    ratio: int,
+    tick0: int,
+    meas: F64,
+    truth: F64,
+) -> None:
+    """A whole open-loop schedule for a batch: ``sp`` (steps, arms, 3), ``vac_cmd`` (steps,
+    arms); ``meas`` (steps, arms, NM) and ``truth`` (steps, arms, NT) receive every outer step.
+
+    Each thread runs its arms through all steps, so there is no synchronisation per step (the
+    Monte-Carlo campaigns and the batch benchmark use this; closed-loop batches step with
+    :func:`advance_batch`).
+    """
+    n_arms = x.shape[0]
+    n_steps = sp.shape[0]
+    for i in nb.prange(n_arms):
+        log = np.zeros((1, Ly.NL))
+        for k in range(n_steps):
+            advance(
+                x[i],
+                d[i],
+                pid[i],
+                ring[i],
+                rng[i],
+                p[i],
+                gains,
+                sp[k, i],
+                vac_cmd[k, i],
+                ratio,
+                tick0 + k * ratio,
+                meas[k, i],
+                truth[k, i],
+                log,
+                False,
+            )
