@@ -18,8 +18,9 @@ $(STAMP): pyproject.toml
 	@touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/softarm lissajous --out runs/demo --force
-	@echo "results in runs/demo (metrics.json, figures/*.png, signals.h5)"
+	$(BIN)/softarm pick-and-place --trials 50 --out runs/demo --force
+	$(BIN)/softarm report runs/demo
+	@echo "results in runs/demo: report.html (open it in a browser), metrics.json, figures/"
 
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks
