@@ -211,7 +211,13 @@ class Learning(_Frozen):
 
     iterations: int = Field(10, ge=1, le=500, description="learning updates (trials − 1)")
     w_e: float = Field(1.0, ge=0, le=1e6, description="W_e, error weight [1/rad²]")
-    w_du: float = Field(0.01, gt=0, le=1e6, description="W_Δu, change weight [1/rad²]")
+    w_du: float = Field(
+        0.05,
+        gt=0,
+        le=1e6,
+        description="W_Δu, change weight [1/rad²]; 0.05 keeps the β of carry converging "
+        "(0.01 diverged slowly from iteration 4 on the twin)",
+    )
     w_udot: float = Field(3e-5, ge=0, le=1e6, description="W_u̇, rate weight [s²/rad²]")
     solver: str = Field("dense", pattern="^(dense|structured)$", description="update solver")
     correction_bound_deg: float = Field(60.0, gt=0, le=90, description="clamp |δr| [deg]")
