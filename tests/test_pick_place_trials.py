@@ -187,3 +187,40 @@ def test_pipeline_end_to_end_on_the_twin(tmp_path: Path) -> None:
     assert res.exit_code == 0, res.output
     lines = [json.loads(x) for x in (out / "trials" / "manifest.jsonl").read_text().splitlines()]
     assert [r["trial"] for r in lines] == [0, 1, 2]  # the trials stage was complete: skipped
+
+
+def test_warm_start_from_resamples_the_learnt_correction(tmp_path: Path) -> None:
+    from softarm.cli_common import UserError
+    from softarm.cli_pick_place import resampled_correction
+    from softarm.config import config_to_dict, load_config
+    from softarm.results import write_config, write_json
+
+    src = tmp_path / "src"
+    old_cfg = load_config()
+    old = cy.build_cycle(old_cfg.pick_and_place, 0.2, (1.0, 1.2)).with_preroll(1.0)
+    n = old.trajectory.n_samples
+    u = np.sin(np.linspace(0.0, 3.0, n))
+    write_config(src / "config.yaml", config_to_dict(old_cfg))
+    write_json(src / "joint" / "learnt_correction.json", {"trial": 3, "alpha": u, "beta": -u})
+    new_cfg = load_config(overrides=["pick_and_place.time_scale=0.8"])
+    new = cy.build_cycle(new_cfg.pick_and_place, 0.2, (1.0, 1.2)).with_preroll(1.0)
+    got = resampled_correction(src, new)
+    assert new.trajectory.n_samples < n and got["alpha"].size == new.trajectory.n_samples
+    for name in ("carry", "eject", "return"):  # phase ends map onto phase ends
+        k_old, k_new = old.trajectory.phase(name).stop - 1, new.trajectory.phase(name).stop - 1
+        assert (
+            got["alpha"][k_new] == pytest.approx(u[k_old])
+            and got["beta"][k_new] == -got["alpha"][k_new]
+        )
+    write_json(src / "joint" / "learnt_correction.json", {"alpha": u[:-1], "beta": u[:-1]})
+    with pytest.raises(UserError, match="length"):
+        resampled_correction(src, new)
+    with pytest.raises(UserError, match="no learnt"):
+        resampled_correction(tmp_path / "none", new)
+
+
+def test_cli_warm_start_from_without_joint_exits_2(tmp_path: Path) -> None:
+    res = runner.invoke(
+        app, ["pick-and-place", "--out", str(tmp_path / "r"), "--warm-start-from", str(tmp_path)]
+    )
+    assert res.exit_code == 2 and "--warm-start-from" in res.output

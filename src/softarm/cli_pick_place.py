@@ -8,6 +8,13 @@ iteration is a real trial, failed picks are bad trials), ``iteration0`` (trials 
 learning), ``trials`` (N consecutive cycles with the learnt correction; one manifest line each in
 ``RUN/trials/manifest.jsonl``), then ``metrics.json``.
 
+A changed cycle is relearnt from the nearest learnt one: ``--warm-start-from RUN`` takes RUN's
+joint correction (``RUN/joint/learnt_correction.json``, on RUN's cycle rebuilt from
+``RUN/config.yaml``), resamples it phase by phase onto this cycle
+(:func:`softarm.tasks.cycle.resample`) and starts the joint learning there instead of the warm
+start from the phases; ``track`` and ``learn_*`` are then skipped. ``--cycle-s X`` time-scales
+the cycle to a period of X s (``pick_and_place.time_scale = X / cycle_s``).
+
 The twin's tray and box are placed where ``pick_and_place`` says (``twin.scene`` follows the
 task's locations and object mass); success is judged from the twin's ground truth here, in the
 simulation layer, never in :mod:`softarm.tasks`.
@@ -46,6 +53,14 @@ ModelOpt = Annotated[
 ItersOpt = Annotated[
     int | None,
     typer.Option("--iterations", min=0, max=500, help="Joint iterations (default: config, 33)."),
+]
+CycleOpt = Annotated[
+    float | None,
+    typer.Option("--cycle-s", min=0.5, max=60.0, help="Time-scale the cycle to this period [s]."),
+]
+FromOpt = Annotated[
+    Path | None,
+    typer.Option("--warm-start-from", help="Relearn from this run's joint correction, resampled."),
 ]
 
 
@@ -151,6 +166,64 @@ def _phase_source(pipe: Pipeline, task: str, lpv: Any) -> Any:
     return cy.PhaseSource(traj, corr, anchor, lead)
 
 
+def _scaled_overrides(config: Path | None, set_: list[str] | None, cycle_s: float | None) -> Any:
+    """``set_`` plus ``pick_and_place.time_scale`` giving the period ``cycle_s`` (if given)."""
+    from softarm.config import load_config
+
+    if cycle_s is None:
+        return set_
+    base = load_config(config, set_ or []).pick_and_place.cycle_s
+    return [*(set_ or []), f"pick_and_place.time_scale={cycle_s / base!r}"]
+
+
+def _learn_phases(
+    pipe: Pipeline, model_path: Path, lpv: Any, override_certificate: bool
+) -> dict[str, Any]:
+    """Stages ``track`` and ``learn_*``; the phases learnt alone as warm-start sources."""
+    from softarm.cli_learn import learn
+    from softarm.cli_track import track
+
+    pipe.stage("track", lambda: _sub("track", pipe, track, model=model_path, force=True, both=True))
+    for task in TASKS:
+        name = f"learn_{task}"
+        again = (pipe.dir / name / "learning" / "manifest.jsonl").is_file()
+        pipe.stage(
+            name,
+            lambda task=task, name=name, again=again: _sub(
+                name, pipe, learn, task=task, model=model_path, resume=again,
+                force=not again, override_certificate=override_certificate, iterations=None,
+            ),
+        )  # fmt: skip
+    return {t: _phase_source(pipe, t, lpv) for t in TASKS}
+
+
+def resampled_correction(source: Path, cycle: Any) -> dict[str, Any]:
+    """The joint correction learnt in run ``source`` mapped onto ``cycle`` (pre-rolled).
+
+    Raises
+    ------
+    UserError
+        If ``source`` holds no learnt joint correction or its length is not its cycle's.
+    """
+    from softarm.config import ConfigError, load_config
+    from softarm.tasks import cycle as cy
+    from softarm.tasks import pick_and_place_run as pr
+
+    try:
+        old_cfg = load_config(source / "config.yaml")
+        corr = pr.learnt_correction(source / "joint")
+    except (OSError, ValueError, KeyError, ConfigError) as exc:
+        msg = f"--warm-start-from: {source}: no learnt joint correction ({exc})"
+        raise UserError(msg) from None
+    old = cy.build_cycle(
+        old_cfg.pick_and_place, cy.object_mass_kg(old_cfg), old_cfg.arm.pbar_range_bar
+    ).with_preroll(old_cfg.pick_and_place.preroll_s)
+    if any(len(u) != old.trajectory.n_samples for u in corr.values()):
+        raise UserError(f"--warm-start-from: {source}: correction length differs from its cycle")
+    new = cycle.trajectory
+    return {a: cy.resample(u, old.trajectory, new) for a, u in corr.items()}
+
+
 class Twin:
     """The simulated cell: one backend with the object on the tray, a judge, trial factory."""
 
@@ -200,6 +273,8 @@ def pick_and_place(
     out: OutOpt = Path("runs/pick_and_place"),
     model: ModelOpt = None,
     iterations: ItersOpt = None,
+    cycle_s: CycleOpt = None,
+    warm_start_from: FromOpt = None,
     resume: Annotated[bool, typer.Option("--resume", help="Continue the run in --out.")] = False,
     override_certificate: Annotated[
         bool, typer.Option("--override-certificate", help="Learn even if not certified.")
@@ -214,7 +289,7 @@ def pick_and_place(
     guarded(
         lambda: run_pipeline(
             trials, out, model, iterations, resume, override_certificate, force, seed, config,
-            set_,
+            _scaled_overrides(config, set_, cycle_s), warm_start_from,
         )
     )  # fmt: skip
 
@@ -230,13 +305,12 @@ def run_pipeline(
     seed: int,
     config: Path | None,
     set_: list[str] | None,
+    warm_start_from: Path | None = None,
 ) -> dict[str, Any]:
     """The whole pipeline (see the module docstring); returns the metrics written."""
     from softarm.cli import lissajous
     from softarm.cli_common import setup_run
     from softarm.cli_identify import identify
-    from softarm.cli_learn import learn
-    from softarm.cli_track import track
     from softarm.config import config_to_dict, load_config
     from softarm.control.trajectories import TrajectoryError, TrajectoryLimits
     from softarm.model.lpv import LPVModel, ModelFileError
@@ -246,6 +320,8 @@ def run_pipeline(
     t_session = time.perf_counter()
     if model is not None and not model.is_file():
         raise UserError(f"--model: {model} does not exist")
+    if warm_start_from is not None and not (warm_start_from / "joint").is_dir():
+        raise UserError(f"--warm-start-from: {warm_start_from} holds no joint learning")
     if resume and not (out / "manifest.jsonl").is_file():
         raise UserError(f"--resume: {out} holds no pick-and-place run")
     if resume:
@@ -280,21 +356,14 @@ def run_pipeline(
         cy.check_cycle(cycle0, lpv, limits)
     except TrajectoryError as exc:
         raise UserError(f"pick_and_place: cycle fails the trajectory checks: {exc}") from None
-    pipe.stage("track", lambda: _sub("track", pipe, track, model=model_path, force=True, both=True))
-    for task in TASKS:
-        name = f"learn_{task}"
-        again = (run_dir / name / "learning" / "manifest.jsonl").is_file()
-        pipe.stage(
-            name,
-            lambda task=task, name=name, again=again: _sub(
-                name, pipe, learn, task=task, model=model_path, resume=again,
-                force=not again, override_certificate=override_certificate, iterations=None,
-            ),
-        )  # fmt: skip
     from softarm.tasks import pick_and_place_run as pr
 
     cycle = cycle0.with_preroll(pp_cfg.preroll_s)
-    sources = {t: _phase_source(pipe, t, lpv) for t in TASKS}
+    initial, sources = None, None
+    if warm_start_from is not None:
+        initial = resampled_correction(warm_start_from, cycle)
+    else:
+        sources = _learn_phases(pipe, model_path, lpv, override_certificate)
     jdir = run_dir / "joint"
 
     def joint() -> None:
@@ -302,8 +371,9 @@ def run_pipeline(
         with _Bar("joint learning", n_iter + 1) as bar:
             try:
                 m = pr.joint_learning(
-                    jdir, cfg, lpv, twin.trial, sources, n_iter, override_certificate, bar
-                )
+                    jdir, cfg, lpv, twin.trial, sources, n_iter, override_certificate, bar,
+                    initial=initial,
+                )  # fmt: skip
             except pr.CertificateRefused as exc:
                 raise UserError(str(exc)) from None
             except RuntimeError as exc:

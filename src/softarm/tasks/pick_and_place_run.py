@@ -75,17 +75,29 @@ def joint_learning(
     cfg: Any,
     model: Any,
     trial: pp.CycleTrial,
-    sources: Mapping[str, cy.PhaseSource],
+    sources: Mapping[str, cy.PhaseSource] | None,
     n_iter: int,
     override_certificate: bool,
     progress: Progress | None = None,
+    initial: Mapping[str, np.ndarray] | None = None,
 ) -> dict[str, Any]:
-    """Warm start + joint learning in ``run_dir`` (``RUN/joint``); returns its metrics."""
+    """Warm start + joint learning in ``run_dir`` (``RUN/joint``); returns its metrics.
+
+    The learning starts from ``initial`` [rad per axis, on the pre-rolled cycle] when given
+    (a correction learnt on another cycle, resampled), else from the warm start of ``sources``.
+    """
     cycle, ls, ppc = trial.cycle, cfg.learning, cfg.pick_and_place
     traj = cycle.trajectory
     n = traj.n_samples
     fb = trial.tracking.fb
-    warm = cy.warm_start(cycle, sources, ppc.seam_blend_samples, AXES)
+    if initial is not None:
+        warm: dict[str, np.ndarray] = {a: np.asarray(initial[a], dtype=float) for a in AXES}
+        if any(warm[a].size != n for a in AXES):
+            raise ValueError(f"initial correction: expected {n} samples per axis")
+    elif sources is not None:
+        warm = cy.warm_start(cycle, sources, ppc.seam_blend_samples, AXES)
+    else:
+        raise ValueError("joint_learning: give the phase sources or an initial correction")
     write_json(run_dir / "warm_start_correction.json", {a: warm[a] for a in AXES})
     nominal = lt.nominal_systems(model, fb)
     axes: dict[str, AxisProblem] = {}
@@ -161,6 +173,7 @@ def joint_learning(
         "best_trial": st.best_trial,
         "skipped_trials": st.n_invalid,
         "reverts": st.n_reverts,
+        "initial": "phases warm start" if initial is None else "given correction (resampled)",
         "certificate": cert,
         "paper": {"iterations": 33, "eject_max_error_deg": {"alpha": 0.5, "beta": 0.5}},
     }
