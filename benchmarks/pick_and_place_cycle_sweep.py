@@ -66,12 +66,14 @@ def summary(run: Path, src: Path | None) -> dict[str, Any]:
     m = json.loads((run / "metrics.json").read_text())
     j = json.loads((run / "joint" / "metrics.json").read_text())
     lr = m["learning"]
+    recs = [json.loads(x) for x in (run / "trials" / "manifest.jsonl").read_text().splitlines()]
     return {
         "cycle_time_s": m["cycle_time_s"],
         "trials": m["trials"],
         "successes": m["successes"],
         "success_rate": m["successes"] / m["trials"] if m["trials"] else None,
         "failures": m["failures"],
+        "failed_trials": [r["trial"] for r in recs if "trial" in r and not r["success"]],
         "eject_max_error_deg_worst": m["eject_max_error_deg"],
         "eject_max_error_deg_mean": m["eject_max_error_deg_mean"],
         "post_eject_max_error_deg_worst": m["post_eject_max_error_deg"],
