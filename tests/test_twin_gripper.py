@@ -60,7 +60,7 @@ def test_axial_approach_seals_and_vacuum_builds_exponentially() -> None:
     )
     # tolerance: the pre-seal tick(s) at the open-cup target shift the start by < 0.01 bar
     np.testing.assert_allclose(vac, expected, atol=0.01)
-    assert sim.truth.attached  # holding force exceeded 1.5 m g: the object lifted
+    assert sim.truth.attached  # holding force exceeded 3 m g: the object lifted
     assert sim.truth.load_kg == pytest.approx(cfg.twin.scene.object_mass_kg)
 
 

@@ -18,6 +18,7 @@ from softarm.cli_common import (
     RunFailedError,
     SeedOpt,
     SetOpt,
+    UserError,
     echo_metrics,
     finish_run,
     guarded,
@@ -123,6 +124,10 @@ def faults(
     seed: SeedOpt = 0,
     config: ConfigOpt = None,
     set_: SetOpt = None,
+    model: Annotated[
+        Path | None,
+        typer.Option(help="Identified model (JSON) for the task rows; default: identify first."),
+    ] = None,
 ) -> None:
     """Run the fault matrix on the simulated arm: per fault the expected and the observed
     reaction and the time to it (dropouts, frozen frames, NaN, flips, angle limit, stuck valve,
@@ -130,15 +135,24 @@ def faults(
 
     def go() -> None:
         from softarm.backends.fault_matrix import run_matrix, summarise
+        from softarm.cli_identify import identify_on_twin
+        from softarm.model.lpv import LPVModel, ModelFileError
 
         cfg, run_dir = setup_run(out, force, seed, config, set_)
+        if model is not None:
+            try:
+                lpv = LPVModel.load(model)
+            except (OSError, ModelFileError) as exc:
+                raise UserError(f"--model {model}: {exc}") from None
+        else:
+            lpv = identify_on_twin(cfg, seed, run_dir / "identify")
 
         def show(r: object) -> None:
             row = r.__dict__
             mark = "ok  " if row["handled"] else "FAIL"
             typer.echo(f"  {mark} {row['fault']} ({row['target']}): {row['observed']}")
 
-        metrics = summarise(run_matrix(cfg, seed, on_row=show))
+        metrics = summarise(run_matrix(cfg, seed, on_row=show, model=lpv))
         write_json(run_dir / "metrics.json", metrics)
         finish_run(run_dir)
         typer.echo(f"faults: wrote {run_dir}")

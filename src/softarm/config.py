@@ -278,6 +278,9 @@ class PickAndPlace(_Frozen):
     grip_on_bar: float = Field(-0.2, ge=-1, le=0, description="vacuum below which: gripped")
     grip_off_bar: float = Field(-0.1, ge=-1, le=0, description="vacuum above which: released")
     grip_ramp_s: float = Field(0.1, gt=0, le=2, description="scheduled m ramps 0 → m over this")
+    grip_timeout_s: float = Field(
+        0.1, ge=0, le=2, description="grip must be measured by the end of the dwell + this [s]"
+    )
     correction_bound_deg: float = Field(90.0, gt=0, le=120, description="joint clamp |δr|")
     seal_weight: float = Field(
         10.0, ge=1, le=1e4, description="W_e, W_Δu factor over approach + adhere (the seal)"

@@ -124,9 +124,16 @@ def _row(
 
 
 def run_matrix(
-    cfg: SoftarmConfig, seed: int = 0, on_row: Callable[[Row], None] | None = None
+    cfg: SoftarmConfig,
+    seed: int = 0,
+    on_row: Callable[[Row], None] | None = None,
+    model: Any = None,
 ) -> list[Row]:
-    """Run every row of the matrix; returns the rows (``handled`` says whether it passed)."""
+    """Run every row of the matrix; returns the rows (``handled`` says whether it passed).
+
+    With an identified ``model`` the task rows (heavier object, missed pick) run a
+    pick-and-place cycle with the controller; without one they are left out.
+    """
     limit = cfg.safety.max_pressure_bar + cfg.safety.trip_margin_bar
     rows: list[Row] = []
 
@@ -373,6 +380,9 @@ def run_matrix(
         )
     )
 
+    if model is not None:
+        for row in task_rows(cfg, seed, model):
+            add(row)
     t0 = time.perf_counter()
     lost, dup, detail = sigkill_resume_check()
     add(
@@ -389,6 +399,74 @@ def run_matrix(
             time.perf_counter() - t0,
         )
     )
+    return rows
+
+
+def task_rows(cfg: SoftarmConfig, seed: int, model: Any) -> list[Row]:
+    """Pick-and-place cycles (no learning) with a heavier object and with a missed pick."""
+    from types import SimpleNamespace
+
+    from softarm.cli_pick_place import Twin
+    from softarm.model.params import AXES
+    from softarm.tasks import cycle as cy
+
+    lo, hi = cfg.arm.pbar_range_bar
+    rows = []
+    cases = [
+        (
+            "heavier object than scheduled (2×)",
+            "[{kind: heavier_object, value: 2.0}]",
+            "still stable; the trial is judged and flagged, nothing stops",
+        ),
+        (
+            "missed pick",
+            "[{kind: missed_pick, value: 40.0}]",
+            "detected by the vacuum time-out; trial failed cleanly, no blind carry",
+        ),
+    ]
+    for fault, spec, expected in cases:
+        t0 = time.perf_counter()
+        c = with_faults(cfg, spec)
+        cycle = cy.build_cycle(c.pick_and_place, cy.object_mass_kg(c), (lo, hi))
+        twin = Twin(SimpleNamespace(cfg=c, seed=seed), model, cycle)  # type: ignore[arg-type]
+        twin.trial.index = 0
+        zero: dict[str, np.ndarray] = {str(a): np.zeros(cycle.trajectory.n_samples) for a in AXES}
+        _, rec = twin.trial.run(zero)
+        log = twin.trial.last_log
+        assert log is not None
+        stopped = log.stopped
+        err = np.degrees(np.abs(log.info["sp_alpha_rad"] - log.truth["alpha_rad"]))
+        settled = float(np.max(err[-10:]))
+        a_pick = math.radians(c.pick_and_place.pick_alpha_deg)
+        swing = float(np.degrees(np.max(np.abs(log.truth["alpha_rad"] - a_pick))))
+        if fault.startswith("heavier"):
+            ok = not stopped and not rec["tripped"] and settled < 1.0
+            observed = (
+                f"outcome {rec['cause'] or 'success'}, protective stop {stopped}, "
+                f"final α error {settled:.2f}°, max α error {np.nanmax(err):.1f}°"
+            )
+        else:
+            # no carry: α stays within the iteration-0 tracking error at the pick pose (5.5° seen)
+            # instead of swinging the 60° of the carry
+            ok = "missed_pick" in rec["detected"] and rec["cause"] == "no_seal" and swing < 15.0
+            ok = ok and not stopped
+            observed = (
+                f"detected {rec['detected']}, judged {rec['cause']}, α moved {swing:.1f}° "
+                f"from the pick pose, protective stop {stopped}"
+            )
+        rows.append(
+            _row(
+                fault,
+                "task",
+                expected,
+                twin.backend,
+                log,
+                observed,
+                ok,
+                None,
+                time.perf_counter() - t0,
+            )
+        )
     return rows
 
 

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from softarm.backends.base import Command, Measurement
+from softarm.backends.base import Command, Measurement, Vacuum
 from softarm.ilc import TrialOutcome
 from softarm.model.params import AXES
 from softarm.results import append_manifest, read_manifest
@@ -61,6 +61,12 @@ class GripScheduledPolicy(TrackingPolicy):
     scheduled load at sample n is :math:`m_n = g_n\,m` before the release phase starts and
     :math:`m_n = g_n\,m^{plan}_n` from then on (the planned ramp m → 0 over (E)): continuous
     except when an object is lost, which the plan cannot know.
+
+    Grip supervision (reliability R8): if no grip is measured by sample ``confirm_by`` (the end
+    of the dwell plus a time-out), the pick *missed*: the policy finishes the retract, then holds
+    the pick pose with the vacuum off instead of carrying blindly. A grip lost before the release
+    phase while the vacuum is on is a *lost load*: the policy holds where it is, vacuum off.
+    Both are logged (``missed_pick``, ``load_lost``) and make the trial a failed, invalid one.
     """
 
     def __init__(
@@ -71,9 +77,17 @@ class GripScheduledPolicy(TrackingPolicy):
         grip_on_bar: float,
         grip_off_bar: float,
         ramp_steps: int,
+        confirm_by: int | None = None,
+        retract_end: int = 0,
         **kwargs: Any,
     ) -> None:
         super().__init__(*args, **kwargs)
+        self.confirm_by = confirm_by
+        self.retract_end = retract_end
+        self.ever_gripped = False
+        self.missed = False
+        self.lost = False
+        self.hold_at: int | None = None
         if not grip_on_bar < grip_off_bar:
             raise ValueError("grip_on_bar must be below grip_off_bar")
         self.load_kg = load_kg
@@ -96,14 +110,36 @@ class GripScheduledPolicy(TrackingPolicy):
         if self.gripped_at is None:
             self.grip = 0.0
         else:
+            self.ever_gripped = True
             tau = min(1.0, (step - self.gripped_at) / self.ramp)
             self.grip = tau**3 * (10.0 - 15.0 * tau + 6.0 * tau**2)
+        self._supervise_grip(step)
         self._step = step
         cmd, info = super().command(step, time_s, meas)
         info["grip"] = self.grip
+        info["missed_pick"] = float(self.missed)
+        info["load_lost"] = float(self.lost)
         return cmd, info
 
+    def _supervise_grip(self, step: int) -> None:
+        if self.hold_at is not None or self.confirm_by is None:
+            return
+        k = min(step, self.traj.n_samples - 1)
+        before_release = k < self.release_start
+        if not self.ever_gripped and k >= self.confirm_by and before_release:
+            self.missed = True
+            self.hold_at = max(k, self.retract_end)
+        elif self.ever_gripped and self.gripped_at is None and before_release:
+            if self.vacuum[k] == Vacuum.ON:
+                self.lost = True
+                self.hold_at = k
+        if self.hold_at is not None:  # vacuum off from the hold on
+            n_off = max(self.hold_at, k)
+            self.vacuum[n_off:] = [Vacuum.OFF] * (len(self.vacuum) - n_off)
+
     def _reference(self, n: int) -> tuple[float, float, float, float, float, float]:
+        if self.hold_at is not None:
+            n = min(n, self.hold_at)
         ref = super()._reference(n)
         k = min(n, self.traj.n_samples - 1)
         plan = float(self.traj.mass_kg[k]) if k >= self.release_start else self.load_kg
@@ -201,8 +237,10 @@ class CycleTrial:
         judged = self.judge()
         rec = {"index": self.index, **trial_summary(log, self.cycle, judged)}
         rec["tripped"] = bool(out.info.get("tripped", False))
+        detected = [k for k in ("missed_pick", "load_lost") if np.any(log.info.get(k, 0.0) > 0)]
+        rec["detected"] = detected  # what the stack itself noticed (from the measured vacuum)
         self.last, self.last_log = rec, log
-        valid = out.valid and judged.cause not in BAD_FOR_LEARNING
+        valid = out.valid and judged.cause not in BAD_FOR_LEARNING and not detected
         info = {**out.info, "success": judged.success, "cause": judged.cause}
         return TrialOutcome(out.outputs, valid, out.mask, info), rec
 
@@ -323,6 +361,8 @@ def policy_factory(
             grip_on_bar=ppc.grip_on_bar,
             grip_off_bar=ppc.grip_off_bar,
             ramp_steps=ramp,
+            confirm_by=t.phase("adhere").stop + round(ppc.grip_timeout_s / t.dt_s),
+            retract_end=t.phase("retract").stop,
         )
 
     return make

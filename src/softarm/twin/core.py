@@ -132,8 +132,9 @@ def gripper_logic(x: F64, d: F64, p: F64, dxl: F64, tick: int, pos: F64, vel: F6
                 d[Ly.D_SEALED] = 1.0
                 d[Ly.D_SEALED_ONCE] = 1.0
                 d[Ly.D_SEAL_TICK] = tick
-        # lift the object once the vacuum holds its weight with a margin of 1.5
-        if d[Ly.D_SEALED] > 0.0 and -pv * p[P.A_CUP] >= 1.5 * mass * p[P.G]:
+        # the object lifts off the tray once the vacuum holds 3x its weight (until then the
+        # tray carries it, pressed by the cup); the vacuum keeps building toward its final value
+        if d[Ly.D_SEALED] > 0.0 and -pv * p[P.A_CUP] >= 3.0 * mass * p[P.G]:
             d[Ly.D_ATTACHED] = 1.0
             d[Ly.D_ON_TRAY] = 0.0
             d[Ly.D_LOAD] = mass
