@@ -509,40 +509,48 @@ def _child(run_dir: str, n_trials: int, delay_s: float) -> None:
     drv.run()
 
 
-def sigkill_resume_check(n_trials: int = 12, kill_after: int = 4) -> tuple[int, int, str]:
-    """Kill a learning process with SIGKILL mid-run, resume it, count lost/duplicated trials."""
+def sigkill_resume_check(
+    n_trials: int = 16, kill_points: tuple[int, ...] = (2, 5, 9, 13)
+) -> tuple[int, int, str]:
+    """Kill a learning process with SIGKILL at several points (each after at least that many
+    complete manifest lines, plus a random delay of up to one trial), resume after each kill,
+    and count the trials lost or duplicated at the end."""
     import json
     import os
+    import random
     import signal
     import subprocess
     import sys
     import tempfile
     from pathlib import Path
 
+    rnd = random.Random(1)
     with tempfile.TemporaryDirectory() as tmp:
         run_dir = Path(tmp) / "learn"
         cmd = [sys.executable, "-m", "softarm.backends.fault_matrix", str(run_dir), str(n_trials)]
-        proc = subprocess.Popen([*cmd, "0.05"], env={**os.environ})
         manifest = run_dir / "manifest.jsonl"
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            if manifest.exists() and len(manifest.read_text().splitlines()) >= kill_after:
-                break
-            time.sleep(0.01)
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait()
-        killed_at = len(manifest.read_text().splitlines()) if manifest.exists() else 0
+        kills = []
+        for point in kill_points:
+            proc = subprocess.Popen([*cmd, "0.05"], env={**os.environ})
+            deadline = time.monotonic() + 60
+            while time.monotonic() < deadline:
+                if manifest.exists() and len(manifest.read_text().splitlines()) >= point:
+                    break
+                time.sleep(0.005)
+            time.sleep(rnd.uniform(0.0, 0.05))  # anywhere within the next trial
+            os.kill(proc.pid, signal.SIGKILL)
+            proc.wait()
+            kills.append(len(manifest.read_text().splitlines()) if manifest.exists() else 0)
         subprocess.run([*cmd, "0.0"], check=True, timeout=120)
         lines = [json.loads(x) for x in manifest.read_text().splitlines()]
         idx = [int(rec.get("trial", rec.get("index", -1))) for rec in lines]
         lost = len(set(range(1, n_trials + 1)) - set(idx))
         dup = len(idx) - len(set(idx))
-        return (
-            lost,
-            dup,
-            f"killed after {killed_at} trials; manifest {len(idx)} lines, "
-            f"{lost} lost, {dup} duplicated",
+        detail = (
+            f"killed {len(kills)} times (after {kills} complete trials); manifest {len(idx)} "
+            f"lines, {lost} lost, {dup} duplicated"
         )
+        return lost, dup, detail
 
 
 def summarise(rows: list[Row]) -> dict[str, Any]:
