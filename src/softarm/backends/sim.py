@@ -19,7 +19,7 @@ from softarm.control.pressure_pid import STATE_SIZE, make_gains
 from softarm.timing import Clock
 from softarm.twin import disturbances as dist
 from softarm.twin import layout as Ly
-from softarm.twin.core import advance, advance_batch, advance_batch_schedule
+from softarm.twin.core import advance, advance_batch_schedule
 from softarm.twin.packing import BAR, pack
 
 
@@ -315,22 +315,8 @@ class SimBatch:
 
     def step(self, setpoints_bar: NDArray[np.float64], vacuum: NDArray[np.float64]) -> None:
         """One outer period for all arms; setpoints (n, 3) [bar gauge], vacuum (n,)."""
-        advance_batch(
-            self.x,
-            self.d,
-            self.pid,
-            self.ring,
-            self.rng,
-            self.p,
-            self._gains,
-            np.ascontiguousarray(setpoints_bar, dtype=float),
-            np.ascontiguousarray(vacuum, dtype=float),
-            self.clock.ratio,
-            self.tick,
-            self.meas,
-            self.truth,
-        )
-        self.tick += self.clock.ratio
+        sp = np.asarray(setpoints_bar, dtype=float).reshape(1, self.n, 3)
+        self.run_schedule(sp, np.asarray(vacuum, dtype=float).reshape(1, self.n))
 
     def run_schedule(
         self, setpoints_bar: NDArray[np.float64], vacuum: NDArray[np.float64] | None = None

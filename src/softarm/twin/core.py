@@ -379,45 +379,6 @@ def fill_outputs(
 
 
 @nb.njit(cache=True, parallel=True, error_model="numpy")
-def advance_batch(
-    x: F64,
-    d: F64,
-    pid: F64,
-    ring: F64,
-    rng: NDArray[np.uint64],
-    p: F64,
-    gains: F64,
-    sp: F64,
-    vac_cmd: F64,
-    n_ticks: int,
-    tick0: int,
-    meas: F64,
-    truth: F64,
-) -> None:
-    """:func:`advance` for a batch of independent arms (leading axis), in parallel."""
-    n = x.shape[0]
-    for i in nb.prange(n):
-        log = np.zeros((1, Ly.NL))
-        advance(
-            x[i],
-            d[i],
-            pid[i],
-            ring[i],
-            rng[i],
-            p[i],
-            gains,
-            sp[i],
-            vac_cmd[i],
-            n_ticks,
-            tick0,
-            meas[i],
-            truth[i],
-            log,
-            False,
-        )
-
-
-@nb.njit(cache=True, parallel=True, error_model="numpy")
 def advance_batch_schedule(
     x: F64,
     d: F64,
@@ -437,8 +398,8 @@ def advance_batch_schedule(
     arms); ``meas`` (steps, arms, NM) and ``truth`` (steps, arms, NT) receive every outer step.
 
     Each thread runs its arms through all steps, so there is no synchronisation per step (the
-    Monte-Carlo campaigns and the batch benchmark use this; closed-loop batches step with
-    :func:`advance_batch`).
+    Monte-Carlo campaigns and the batch benchmark use this; a closed-loop batch runs schedules
+    of one step).
     """
     n_arms = x.shape[0]
     n_steps = sp.shape[0]
