@@ -240,9 +240,23 @@ class CycleTrial:
         detected = [k for k in ("missed_pick", "load_lost") if np.any(log.info.get(k, 0.0) > 0)]
         rec["detected"] = detected  # what the stack itself noticed (from the measured vacuum)
         self.last, self.last_log = rec, log
-        valid = out.valid and judged.cause not in BAD_FOR_LEARNING and not detected
+        mask = out.mask
+        missed = judged.cause == "no_seal" or "missed_pick" in detected
+        if missed and out.valid and mask is not None:
+            # A missed pick is the pick's own tracking error: learn from phase I (up to the end
+            # of the retract) and mask the rest of the cycle, which ran without the object.
+            stop = self.tracking.traj.phase("I").stop
+            cut: dict[str, NDArray[np.bool_]] = {}
+            for a, m in mask.items():
+                arr = np.array(m, dtype=bool)
+                arr[max(stop - 1, 0) :] = False  # lifted output j is sample j + 1
+                cut[a] = arr
+            mask = cut
+            valid = True
+        else:
+            valid = out.valid and judged.cause not in BAD_FOR_LEARNING and not detected
         info = {**out.info, "success": judged.success, "cause": judged.cause}
-        return TrialOutcome(out.outputs, valid, out.mask, info), rec
+        return TrialOutcome(out.outputs, valid, mask, info), rec
 
     def __call__(self, correction: Mapping[str, Array]) -> TrialOutcome:
         return self.run(correction)[0]

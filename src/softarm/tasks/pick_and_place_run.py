@@ -122,7 +122,8 @@ def joint_learning(
     dcfg = DriverConfig(
         n_trials=n_iter + 1,
         correction_bound=math.radians(ppc.correction_bound_deg),
-        max_masked_fraction=min(0.95, lt.preroll_samples(traj) / n + 0.2),
+        # a missed pick masks everything after phase I (it still teaches the pick)
+        max_masked_fraction=0.95,
     )
     driver = LearningDriver(
         axes,
