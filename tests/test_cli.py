@@ -91,7 +91,9 @@ def test_faults_command_runs_the_matrix(tmp_path: Path) -> None:
     assert m["faults_injected"] >= 13
     assert m["faults_handled"] == m["faults_injected"]
     assert m["non_finite_commands"] == 0 and m["trials_lost"] == 0
-    cfg_limit = 3.0 + 0.3  # default safety.max_pressure_bar + safety.trip_margin_bar
-    assert m["max_pressure_bar"] < cfg_limit
+    from softarm.config import load_config
+
+    safety = load_config().safety
+    assert m["max_pressure_bar"] < safety.max_pressure_bar + safety.trip_margin_bar
     rows = {r["fault"] for r in m["rows"]}
     assert {"leak", "SIGKILL mid-learning", "gap longer than the hold time"} <= rows

@@ -30,6 +30,7 @@ from typing import Annotated, Any
 
 import typer
 
+from softarm.cell import SimCell, cell_config
 from softarm.cli_common import (
     ConfigOpt,
     ForceOpt,
@@ -124,23 +125,6 @@ class Pipeline:
         return {k: float(v["seconds"]) for k, v in self.done.items()}
 
 
-def _twin_config(cfg: Any) -> Any:
-    """The config with the twin's scene moved to the task's pick/place locations and mass."""
-    from softarm.tasks.cycle import object_mass_kg
-
-    pp = cfg.pick_and_place
-    scene = cfg.twin.scene.model_copy(
-        update={
-            "pick_alpha_deg": pp.pick_alpha_deg,
-            "pick_beta_deg": pp.pick_beta_deg,
-            "place_alpha_deg": pp.place_alpha_deg,
-            "place_beta_deg": pp.place_beta_deg,
-            "object_mass_kg": object_mass_kg(cfg),
-        }
-    )
-    return cfg.model_copy(update={"twin": cfg.twin.model_copy(update={"scene": scene})})
-
-
 def _sub(name: str, pipe: Pipeline, fn: Any, **kw: Any) -> None:
     """Run an existing command function into ``RUN/name`` (fresh, or resumed for learn)."""
     out = pipe.dir / name
@@ -224,50 +208,6 @@ def resampled_correction(source: Path, cycle: Any) -> dict[str, Any]:
     return {a: cy.resample(u, old.trajectory, new) for a, u in corr.items()}
 
 
-class Twin:
-    """The simulated cell: one backend with the object on the tray, a judge, trial factory."""
-
-    def __init__(self, pipe: Pipeline, lpv: Any, cycle: Any) -> None:
-        from softarm.backends.sim import SimBackend
-        from softarm.runner import sim_observer
-        from softarm.tasks import learning as lt
-        from softarm.tasks import pick_and_place as pp
-        from softarm.tasks import track_experiment as te
-        from softarm.twin.scene import judge
-
-        cfg = pipe.cfg
-        tcfg = _twin_config(cfg)
-        self.backend = SimBackend(tcfg, seed=pipe.seed)
-        self.backend.place_object(True)
-        first_settle = max(cfg.pick_and_place.settle_s, cfg.learning.settle_s)
-        started = [False]
-
-        def reset(sp: Any, settle: float, index: int) -> Any:
-            s = settle if started[0] else first_settle
-            started[0] = True
-            return self.backend.reset(sp, s, trial=index, keep_state=True)
-
-        def judged() -> pp.Judgement:
-            o = judge(self.backend.d, tcfg.twin, self.backend.sealed_once)
-            return pp.Judgement(o.success, o.cause, o.landing_offset_m)
-
-        fb = te.feedback_config(cfg, lpv)
-        tracking = lt.TrackingTrial(
-            self.backend,
-            lpv,
-            fb,
-            cycle.trajectory,
-            settle_s=cfg.pick_and_place.settle_s,
-            p_max_bar=cfg.safety.max_pressure_bar,
-            reset=reset,
-            observer=sim_observer(self.backend),
-            vacuum=cycle.vacuum,
-            make_policy=pp.policy_factory(cfg, lpv, fb, cycle),
-        )
-        self.trial = pp.CycleTrial(tracking, cycle, judged)
-        self.fb = fb
-
-
 def pick_and_place(
     trials: TrialsOpt = None,
     out: OutOpt = Path("runs/pick_and_place"),
@@ -330,7 +270,7 @@ def run_pipeline(
         run_dir = out
     else:
         cfg, run_dir = setup_run(out, force, seed, config, set_)
-    write_config(run_dir / "config.yaml", config_to_dict(_twin_config(cfg)))
+    write_config(run_dir / "config.yaml", config_to_dict(cell_config(cfg)))
     pp_cfg = cfg.pick_and_place
     n_trials = pp_cfg.trials if trials is None else trials
     n_iter = pp_cfg.joint_iterations if iterations is None else iterations
@@ -367,7 +307,7 @@ def run_pipeline(
     jdir = run_dir / "joint"
 
     def joint() -> None:
-        twin = Twin(pipe, lpv, cycle)
+        twin = SimCell(pipe.cfg, pipe.seed, lpv, cycle)
         with _Bar("joint learning", n_iter + 1) as bar:
             try:
                 m = pr.joint_learning(
@@ -381,7 +321,7 @@ def run_pipeline(
         pr.joint_figures(jdir, cycle, m)
 
     def trials_of(kind: str, n: int, first: int, corr: Any) -> None:
-        twin = Twin(pipe, lpv, cycle)
+        twin = SimCell(pipe.cfg, pipe.seed, lpv, cycle)
         with _Bar(kind, n) as bar:
             pr.trials_stage(run_dir / kind / "manifest.jsonl", twin.trial, corr, n, first, bar)
 

@@ -43,6 +43,7 @@ class Row:
     max_angle_deg: float
     non_finite_commands: int
     wall_s: float
+    trials_lost: int = 0  # completed trials lost or duplicated (process rows)
 
 
 class _Hold:
@@ -397,6 +398,7 @@ def run_matrix(
             0.0,
             0,
             time.perf_counter() - t0,
+            lost + dup,
         )
     )
     return rows
@@ -404,9 +406,7 @@ def run_matrix(
 
 def task_rows(cfg: SoftarmConfig, seed: int, model: Any) -> list[Row]:
     """Pick-and-place cycles (no learning) with a heavier object and with a missed pick."""
-    from types import SimpleNamespace
-
-    from softarm.cli_pick_place import Twin
+    from softarm.cell import SimCell
     from softarm.model.params import AXES
     from softarm.tasks import cycle as cy
 
@@ -428,7 +428,7 @@ def task_rows(cfg: SoftarmConfig, seed: int, model: Any) -> list[Row]:
         t0 = time.perf_counter()
         c = with_faults(cfg, spec)
         cycle = cy.build_cycle(c.pick_and_place, cy.object_mass_kg(c), (lo, hi))
-        twin = Twin(SimpleNamespace(cfg=c, seed=seed), model, cycle)  # type: ignore[arg-type]
+        twin = SimCell(c, seed, model, cycle)
         twin.trial.index = 0
         zero: dict[str, np.ndarray] = {str(a): np.zeros(cycle.trajectory.n_samples) for a in AXES}
         _, rec = twin.trial.run(zero)
@@ -561,9 +561,7 @@ def summarise(rows: list[Row]) -> dict[str, Any]:
         "max_pressure_bar": max(r.max_pressure_bar for r in rows),
         "max_angle_deg": max(r.max_angle_deg for r in rows),
         "non_finite_commands": sum(r.non_finite_commands for r in rows),
-        "trials_lost": sum(
-            0 if r.handled else 1 for r in rows if r.fault == "SIGKILL mid-learning"
-        ),
+        "trials_lost": sum(r.trials_lost for r in rows),
         "rows": [r.__dict__ for r in rows],
     }
 
