@@ -186,12 +186,12 @@ def test_pipeline_end_to_end_on_the_twin(tmp_path: Path) -> None:
     res = runner.invoke(app, [*args[:4], "5", *args[5:], "--resume"])
     assert res.exit_code == 0, res.output
     lines = [json.loads(x) for x in (out / "trials" / "manifest.jsonl").read_text().splitlines()]
-    assert [r["trial"] for r in lines] == [0, 1, 2]  # the trials stage was complete: skipped
+    assert [r["trial"] for r in lines] == [0, 1, 2, 3, 4]  # a finished run is extended
 
 
 def test_warm_start_from_resamples_the_learnt_correction(tmp_path: Path) -> None:
     from softarm.cli_common import UserError
-    from softarm.cli_pick_place import resampled_correction
+    from softarm.pipeline import resampled_correction
     from softarm.config import config_to_dict, load_config
     from softarm.results import write_config, write_json
 

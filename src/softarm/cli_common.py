@@ -43,12 +43,9 @@ SetOpt = Annotated[
 T = TypeVar("T")
 
 
-class UserError(Exception):
-    """Bad input from the user; printed without a traceback, exit code 2."""
+from softarm.pipeline.errors import RunFailedError, UserError  # noqa: E402
 
-
-class RunFailedError(Exception):
-    """The run itself failed (unsafe command, backend fault); exit code 3."""
+__all__ = ["RunFailedError", "UserError"]
 
 
 def _fail(msg: str, code: int) -> None:
@@ -86,10 +83,20 @@ def guarded(fn: Callable[[], T]) -> T:
 
 
 def setup_run(
-    out: Path, force: bool, seed: int, config: Path | None, overrides: list[str] | None
+    out: Path,
+    force: bool,
+    seed: int,
+    config: Path | None,
+    overrides: list[str] | None,
+    resume: bool = False,
 ) -> tuple[SoftarmConfig, Path]:
-    """Validate the config and create the run directory with config.yaml and provenance.json."""
+    """Validate the config and create the run directory with config.yaml and provenance.json
+    (``resume``: continue the run in ``out``)."""
     cfg = load_config(config, overrides or [])
+    if resume:
+        if not (out / "manifest.jsonl").is_file():
+            raise UserError(f"--resume: {out} holds no softarm run")
+        return cfg, prepare_run_dir(out, resume=True)
     run_dir = prepare_run_dir(out, force=force)
     write_config(run_dir / "config.yaml", config_to_dict(cfg))
     write_json(run_dir / "provenance.json", provenance(seed, sys.argv))

@@ -10,6 +10,8 @@ check identification and control against known truth.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import expm
@@ -111,3 +113,58 @@ class FakeBackend:
 
     def close(self) -> None:
         """Nothing to release."""
+
+
+class FakeCell:
+    """A pipeline cell of :class:`FakeBackend` s (no gripper, so no pick-and-place score).
+
+    Parameters
+    ----------
+    alpha, beta : AxisParams
+        The fake arm's true parameters per axis.
+    link_mass_kg, radius_m, gravity_m_s2 : float
+        Link mass M [kg], radius R0 [m], gravity on β [m/s²].
+    clock : Clock, optional
+        Rates (default: 1 kHz inner, 50 Hz outer).
+    """
+
+    kind = "fake"
+
+    def __init__(
+        self,
+        alpha: AxisParams,
+        beta: AxisParams,
+        link_mass_kg: float = 0.2,
+        radius_m: float = 0.3479,
+        gravity_m_s2: float = 0.0,
+        clock: Clock | None = None,
+    ) -> None:
+        self.alpha, self.beta = alpha, beta
+        self.link_mass_kg, self.radius_m, self.gravity_m_s2 = link_mass_kg, radius_m, gravity_m_s2
+        self.clock = clock or Clock()
+
+    def backend(self, load_kg: float = 0.0, with_object: bool = False) -> FakeBackend:
+        """A fake arm with ``load_kg`` fixed at the tip (``with_object`` is not modelled)."""
+        return FakeBackend(
+            self.alpha,
+            self.beta,
+            self.link_mass_kg,
+            self.radius_m,
+            load_kg,
+            self.gravity_m_s2,
+            self.clock,
+        )
+
+    def reset(
+        self, backend: Any, setpoints_bar: NDArray[np.float64], settle_s: float, trial: int
+    ) -> Measurement:
+        """Start at rest (the fake has no slow state and no per-trial disturbance)."""
+        return backend.reset(setpoints_bar, settle_s)  # type: ignore[no-any-return]
+
+    def observer(self, backend: Any) -> None:
+        """No ground-truth channels beyond the (exact) measurements."""
+        return None
+
+    def score(self, backend: Any) -> None:
+        """No judge: the fake has no gripper or scene."""
+        return None

@@ -138,6 +138,7 @@ def realised_closed_loop(
     mass_kg: float = 0.0,
     delay_samples: int = 0,
     controller_mass_kg: float | None = None,
+    controller_model: LPVModelLike | None = None,
 ) -> DiscreteClosedLoop:
     """The implemented discrete controller in feedback with the exactly discretised plant.
 
@@ -150,14 +151,19 @@ def realised_closed_loop(
         c^+ &= -B_c C_p x_p + A_c c + B_c r, \\qquad y = C_p x_p.
 
     ``mass_kg`` is the load on the plant; ``controller_mass_kg`` (default: the same) the load the
-    controller is scheduled on, to study a wrong mass schedule.
+    controller is scheduled on, to study a wrong mass schedule; ``controller_model`` (default:
+    ``model``) the model the controller is designed and scheduled on, so that ``model`` can be
+    a perturbed "true" plant (the learning certificate's uncertainty set).
     """
     _check_delay(delay_samples)
     dt = config.dt_s
     m_ctrl = mass_kg if controller_mass_kg is None else controller_mass_kg
     Ap, Bp, Cp = _plant_with_delay(model, axis, pbar_bar, mass_kg, dt, delay_samples)
     Ak, Bk, Ck, Dk = controller_matrices(
-        scheduled_gains(model, config, axis, pbar_bar, m_ctrl), config
+        scheduled_gains(
+            model if controller_model is None else controller_model, config, axis, pbar_bar, m_ctrl
+        ),
+        config,
     )
     A = np.block([[Ap - Bp @ Dk @ Cp, Bp @ Ck], [-Bk @ Cp, Ak]])
     B = np.vstack([Bp @ Dk, Bk])

@@ -41,17 +41,14 @@ from softarm.control import trajectories as tr
 from softarm.control.closed_loop import (
     NOMINAL_PBAR_BAR,
     DiscreteClosedLoop,
-    plant_matrices,
     realised_closed_loop,
-    zoh,
 )
 from softarm.control.feedback import (
     FeedbackConfig,
     LPVModelLike,
-    controller_matrices,
-    scheduled_gains,
 )
 from softarm.ilc import (
+    AxisProblem,
     Certificate,
     DiscreteSISO,
     ILCSolver,
@@ -243,35 +240,19 @@ def true_closed_loop(
     delay: int = 0,
     label: str = "",
 ) -> DiscreteSISO:
-    r"""Closed loop of the plant ``plant_model`` with the controller designed on ``ctrl_model``.
-
-    Same composition as :func:`~softarm.control.closed_loop.realised_closed_loop` (ZOH plant,
-    ``delay`` unit delays on the measurement, controller scheduled on (p̄, m)):
-    :math:`x^+ = (A_p - B_p D_c C_p) x + B_p C_c c + B_p D_c r`,
-    :math:`c^+ = -B_c C_p x + A_c c + B_c r`.
+    """Closed loop of the plant ``plant_model`` with the controller designed on ``ctrl_model``
+    (:func:`~softarm.control.closed_loop.realised_closed_loop` with a separate controller model).
     """
-    Ac, Bc, Cc = plant_matrices(plant_model, axis, pbar_bar, mass_kg)  # type: ignore[arg-type]
-    Phi, Gam = zoh(Ac, Bc, fb.dt_s)
-    n = Phi.shape[0]
-    N = n + delay
-    Ap = np.zeros((N, N))
-    Ap[:n, :n] = Phi
-    Bp = np.zeros((N, 1))
-    Bp[:n] = Gam
-    Cp = np.zeros((1, N))
-    if delay == 0:
-        Cp[0, :n] = Cc[0]
-    else:
-        Ap[n, :n] = Cc[0]
-        for i in range(1, delay):
-            Ap[n + i, n + i - 1] = 1.0
-        Cp[0, N - 1] = 1.0
-    gains = scheduled_gains(ctrl_model, fb, axis, pbar_bar, mass_kg)  # type: ignore[arg-type]
-    Ak, Bk, Ck, Dk = controller_matrices(gains, fb)
-    A = np.block([[Ap - Bp @ Dk @ Cp, Bp @ Ck], [-Bk @ Cp, Ak]])
-    B = np.vstack([Bp @ Dk, Bk])
-    C = np.hstack([Cp, np.zeros((1, Ak.shape[0]))])
-    return DiscreteSISO(A, B, C, 0.0, fb.dt_s, label)
+    cl = realised_closed_loop(
+        plant_model,
+        fb,
+        axis,  # type: ignore[arg-type]
+        pbar_bar,
+        mass_kg,
+        delay,
+        controller_model=ctrl_model,  # type: ignore[arg-type]
+    )
+    return to_siso(cl, label)
 
 
 def certificate_plants(
@@ -504,3 +485,54 @@ def repeat_floor(
         s = np.nanstd(Y[:, cols], axis=0, ddof=1)
         floor[a] = float(np.sqrt(np.mean(s**2)))
     return {"floor_deg": floor, "repeats": per, "first_trial_index": first_index}
+
+
+# --- the learning problem -----------------------------------------------------------------------
+@dataclass
+class ILCProblem:
+    """Per-axis lifted problems of a trajectory and their certificate.
+
+    Attributes
+    ----------
+    axes : dict
+        :class:`~softarm.ilc.AxisProblem` per axis (reference SP_1..SP_N [rad], solver).
+    certificates : dict
+        :class:`~softarm.ilc.Certificate` per axis over :func:`certificate_plants`.
+    summary : dict
+        :func:`certificate_summary` (JSON-ready; ``converges`` says whether learning may run).
+    """
+
+    axes: dict[str, AxisProblem]
+    certificates: dict[str, Certificate]
+    summary: dict[str, Any]
+
+
+def ilc_problem(
+    model: LPVModelLike,
+    fb: FeedbackConfig,
+    traj: tr.Trajectory,
+    settings: Learning,
+    w_e: Array | float | None = None,
+    w_du: Array | float | None = None,
+) -> ILCProblem:
+    """The norm-optimal learning problem of ``traj`` per axis, certified over the plant set.
+
+    The nominal lifted model is :func:`nominal_systems`; the weights are the config's unless
+    ``w_e``/``w_du`` are given (:func:`make_weights`); the certificate uses the dense law
+    (the structured solver gives the same update and is used when ``settings.solver`` says so).
+    """
+    n = traj.n_samples
+    nominal = nominal_systems(model, fb)
+    axes: dict[str, AxisProblem] = {}
+    certs: dict[str, Certificate] = {}
+    for a in AXES:
+        w = make_weights(n, fb.dt_s, settings, w_e=w_e, w_du=w_du)
+        ref = lifted_reference(traj, a)
+        dense = make_solver(nominal[a], w, "dense")
+        plants = {"nominal": nominal[a], **certificate_plants(model, fb, a, settings)}
+        certs[a] = certify_axis(dense, plants, ref)  # type: ignore[arg-type]
+        solver = (
+            dense if settings.solver == "dense" else make_solver(nominal[a], w, settings.solver)
+        )
+        axes[a] = AxisProblem(ref[0], solver)
+    return ILCProblem(axes, certs, certificate_summary(certs, "nominal"))

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from softarm.ilc import AxisProblem, DriverConfig, LearningAborted, LearningDriver
+from softarm.ilc import DriverConfig, LearningAborted, LearningDriver
 from softarm.ilc.storage import read_json
 from softarm.model.params import AXES
 from softarm.results import append_manifest, load_signals, read_manifest, save_signals, write_json
@@ -99,20 +99,10 @@ def joint_learning(
     else:
         raise ValueError("joint_learning: give the phase sources or an initial correction")
     write_json(run_dir / "warm_start_correction.json", {a: warm[a] for a in AXES})
-    nominal = lt.nominal_systems(model, fb)
-    axes: dict[str, AxisProblem] = {}
-    certs: dict[str, Any] = {}
     w_e = joint_error_weight(cycle, ls.w_e, ppc.seal_weight)
     w_du = ls.w_du * w_e / ls.w_e if ls.w_e > 0 else None
-    for a in AXES:
-        w = lt.make_weights(n, fb.dt_s, ls, w_e=w_e, w_du=w_du)
-        ref = lt.lifted_reference(traj, a)
-        dense = lt.make_solver(nominal[a], w, "dense")
-        plants = {"nominal": nominal[a], **lt.certificate_plants(model, fb, a, ls)}
-        certs[a] = lt.certify_axis(dense, plants, ref)  # type: ignore[arg-type]
-        solver = dense if ls.solver == "dense" else lt.make_solver(nominal[a], w, ls.solver)
-        axes[a] = AxisProblem(ref[0], solver)
-    cert = lt.certificate_summary(certs, "nominal")
+    problem = lt.ilc_problem(model, fb, traj, ls, w_e=w_e, w_du=w_du)
+    axes, certs, cert = problem.axes, problem.certificates, problem.summary
     write_json(run_dir / "certificate.json", cert)
     if not cert["converges"] and not override_certificate:
         raise CertificateRefused(

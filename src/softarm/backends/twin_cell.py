@@ -1,0 +1,71 @@
+"""The built-in simulated arm as a pipeline cell (simulation side).
+
+:class:`TwinCell` builds :class:`~softarm.backends.sim.SimBackend` s from the simulation config
+(the twin's true parameters live only there), logs the twin's ground truth into the separate
+``truth/`` channels and gives the twin's physical verdict on a pick-and-place trial as the
+experiment's *score*. The stack (:mod:`softarm.pipeline`) never reads either to decide anything.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+from numpy.typing import NDArray
+
+from softarm.backends.base import Backend, Measurement
+from softarm.backends.sim import SimBackend
+
+
+class TwinCell:
+    """Simulated cell: the twin, its tray and box, seeded by ``seed``.
+
+    Parameters
+    ----------
+    cfg : SoftarmConfig
+        The simulation config (``twin.*`` plus the stack's timing and pressure loops).
+    seed : int
+        Seed of the twin's noise and per-trial disturbances.
+    """
+
+    kind = "twin"
+
+    def __init__(self, cfg: Any, seed: int = 0) -> None:
+        self.cfg = cfg
+        self.seed = seed
+
+    def backend(self, load_kg: float = 0.0, with_object: bool = False) -> SimBackend:
+        """A fresh twin with ``load_kg`` mounted or the object on the tray."""
+        if with_object:
+            from softarm.cell import cell_config
+
+            b = SimBackend(cell_config(self.cfg), seed=self.seed)
+            b.place_object(True)
+        else:
+            b = SimBackend(self.cfg, seed=self.seed)
+        if load_kg:
+            b.mount_load(load_kg)
+        return b
+
+    def reset(
+        self, backend: Backend, setpoints_bar: NDArray[Any], settle_s: float, trial: int
+    ) -> Measurement:
+        """Trial ``trial``: its own disturbances, viscoelastic state carried over."""
+        assert isinstance(backend, SimBackend)
+        return backend.reset(setpoints_bar, settle_s, trial=trial, keep_state=True)
+
+    def observer(self, backend: Backend) -> Callable[[], dict[str, float]] | None:
+        """The twin's ground truth for the ``truth/`` channels."""
+        from softarm.runner import sim_observer
+
+        return sim_observer(backend)
+
+    def score(self, backend: Backend) -> Any | None:
+        """The twin's physical verdict on the last cycle (seal, tray, landing): a score."""
+        from softarm.cell import cell_config
+        from softarm.tasks.pick_and_place import Judgement
+        from softarm.twin.scene import judge
+
+        assert isinstance(backend, SimBackend)
+        o = judge(backend.d, cell_config(self.cfg).twin, backend.sealed_once)
+        return Judgement(o.success, o.cause, o.landing_offset_m)

@@ -1,0 +1,44 @@
+"""The pick-and-place cycle as a trial of the learning driver, on any cell."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from softarm.pipeline.cell import Cell
+
+
+def cycle_trial(cfg: Any, cell: Cell, model: Any, cycle: Any) -> Any:
+    """A :class:`~softarm.tasks.pick_and_place.CycleTrial` on a backend of ``cell`` with the
+    object on the tray: the grip-scheduled tracking policy, the cycle's vacuum commands, and the
+    cell's score attached to each record (the stack decides from measurements only).
+
+    The first trial settles ``max(pick_and_place.settle_s, learning.settle_s)``, the later ones
+    ``pick_and_place.settle_s`` (the arm rests between cycles as on the real cell).
+    """
+    from softarm.tasks import learning as lt
+    from softarm.tasks import pick_and_place as pp
+    from softarm.tasks import track_experiment as te
+
+    backend = cell.backend(with_object=True)
+    first_settle = max(cfg.pick_and_place.settle_s, cfg.learning.settle_s)
+    started = [False]
+
+    def reset(sp: Any, settle: float, index: int) -> Any:
+        s = settle if started[0] else first_settle
+        started[0] = True
+        return cell.reset(backend, sp, s, index)
+
+    fb = te.feedback_config(cfg, model)
+    tracking = lt.TrackingTrial(
+        backend,
+        model,
+        fb,
+        cycle.trajectory,
+        settle_s=cfg.pick_and_place.settle_s,
+        p_max_bar=cfg.safety.max_pressure_bar,
+        reset=reset,
+        observer=cell.observer(backend),
+        vacuum=cycle.vacuum,
+        make_policy=pp.policy_factory(cfg, model, fb, cycle),
+    )
+    return pp.CycleTrial(tracking, cycle, lambda: cell.score(backend))  # type: ignore[arg-type,return-value]

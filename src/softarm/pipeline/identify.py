@@ -1,0 +1,251 @@
+"""Step: stepped-sine identification of the LPV model (paper Sec. IV, Figs. 4–5).
+
+On a cell the stepped-sine experiment runs first (:mod:`softarm.experiments.stepped_sine`);
+from recorded data the segments come from the user's CSV files. Either way the estimation,
+curve fitting and LPV fit are :mod:`softarm.sysid`'s. On a cell a fresh measurement at
+``experiments.identification.holdout_pbar_bar`` (not a fitted level) checks the model's
+prediction.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from softarm.model.lpv import LPVModel
+from softarm.model.params import AXES
+from softarm.pipeline.cell import Cell, StepResult
+from softarm.pipeline.errors import RunFailedError, UserError
+from softarm.pipeline.identify_report import (
+    delay_check,
+    frf_draws,
+    holdout_figure,
+    identification_metrics,
+)
+
+
+def identify(
+    cfg: Any, cell: Cell | None = None, seed: int = 0, data: list[Path] | None = None
+) -> StepResult:
+    """Identify the LPV model on ``cell`` or from the CSV files ``data``.
+
+    Returns a :class:`StepResult` whose ``value`` is the :class:`LPVModel`; its files are
+    ``model.json`` and the data (``data.csv``, ``holdout.csv``), its figures the Bode and
+    parameter plots per axis and the hold-out comparison.
+
+    Raises
+    ------
+    UserError
+        Bad data or a design that does not fit the arm description (exit 2).
+    RunFailedError
+        The experiment was aborted (protective stop, exit 3).
+    """
+    from softarm.experiments import stepped_sine as ss
+    from softarm.sysid.csvdata import write_csv
+
+    if not data and cell is None:
+        raise UserError("identify: give recorded data files or a cell to experiment on")
+    ident = cfg.experiments.identification
+    t0 = time.perf_counter()
+    res = StepResult("identify", {})
+    backend: Any = None
+    if data:
+        segments = _read_data(data)
+        source: dict[str, Any] = {"kind": "data", "files": [str(p) for p in data]}
+        experiment = None
+    else:
+        assert cell is not None
+        backend = cell.backend()
+        experiment = _experiment(cfg, cell, backend)
+        segments = experiment.segments
+        res.files["data.csv"] = partial(write_csv, segments=segments)
+        res.signals["signals"] = (experiment.combined_log(), {"experiment": "identify"})
+        source = {
+            "kind": cell.kind,
+            "seed": seed,
+            "pbar_levels_bar": list(ss.pbar_levels(ident, cfg.arm)),
+        }
+    t_exp = time.perf_counter()
+    model, result = _fit(cfg, segments, source)
+    res.value = model
+    res.files["model.json"] = model.save
+    m = identification_metrics(result)
+    m.update(source=source, identification_seconds=time.perf_counter() - t0)
+    m["wall_seconds"] = {"experiment": t_exp - t0, "estimate_and_fit": time.perf_counter() - t_exp}
+    if experiment is not None:
+        m["experiment_simulated_seconds"] = experiment.simulated_s
+        m["delay_check"] = delay_check(experiment.frame_ages_s, ident.delay_s)
+        if ident.holdout_pbar_bar is not None:
+            _holdout(cfg, backend, model, result, seed, m, res)
+    if backend is not None:
+        backend.close()
+    from softarm.sysid.plots import bode_figure, params_figure
+
+    for ax in AXES:
+        res.figures[f"bode_{ax}"] = bode_figure(result, ax)
+        res.figures[f"params_{ax}"] = params_figure(result, ax)
+    res.metrics = m
+    return res
+
+
+def _read_data(data: list[Path]) -> list[Any]:
+    from softarm.sysid.csvdata import DataFileError, load_csv
+
+    segments: list[Any] = []
+    for path in data:
+        try:
+            segments += load_csv(path)
+        except DataFileError as exc:
+            raise UserError(str(exc)) from None
+    return segments
+
+
+def _experiment(cfg: Any, cell: Cell, backend: Any) -> Any:
+    from softarm.experiments import stepped_sine as ss
+
+    ident, arm = cfg.experiments.identification, cfg.arm
+    try:
+        levels = ss.pbar_levels(ident, arm)
+        total = ss.planned_steps(ident, float(cfg.timing.outer_rate_hz), len(levels))
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    with ss.progress_bar(total, "identify: stepped sine") as adv:
+        return guard_run(
+            lambda: ss.run_stepped_sine(
+                backend,
+                ident,
+                arm,
+                cfg.safety,
+                levels,
+                observer=cell.observer(backend),
+                advance=adv,
+            )
+        )
+
+
+def _fit(cfg: Any, segments: list[Any], source: dict[str, Any]) -> tuple[LPVModel, Any]:
+    from softarm.experiments import stepped_sine as ss
+    from softarm.sysid.pipeline import identify as run_identify
+
+    ident, arm = cfg.experiments.identification, cfg.arm
+    kw = ss.estimate_kwargs(ident, float(cfg.timing.outer_rate_hz))
+    try:
+        result = run_identify(
+            segments, arm.link_mass_kg, arm.radius_m, max_degree=ident.max_degree, **kw
+        )
+    except ValueError as exc:
+        raise UserError(f"identification failed: {exc}") from None
+    if result.model is None:
+        raise UserError(
+            "identification needs both axes with >= 3 frequencies at >= 2 p̄ levels; the data has "
+            + ", ".join(f"{ax}: {len(result.fits[ax])} level(s)" for ax in AXES)
+        )
+    meta = {**result.model.metadata, "source": source, "estimator": dict(kw)}
+    return LPVModel(**{**result.model.__dict__, "metadata": meta}), result
+
+
+def _holdout(
+    cfg: Any,
+    backend: Any,
+    model: LPVModel,
+    result: Any,
+    seed: int,
+    m: dict[str, Any],
+    res: StepResult,
+) -> None:
+    """A fresh stepped sine at the hold-out p̄ against the model's prediction (into ``m``)."""
+    from softarm.experiments import stepped_sine as ss
+    from softarm.sysid.csvdata import write_csv
+    from softarm.sysid.holdout import holdout_comparison
+
+    ident = cfg.experiments.identification
+    hp = ident.holdout_pbar_bar
+    lo, hi = model.pbar_range_bar
+    if not lo <= hp <= hi:
+        raise UserError(
+            f"experiments.identification.holdout_pbar_bar={hp} is outside the "
+            f"identified range [{lo}, {hi}] bar"
+        )
+    t_h = time.perf_counter()
+    n_hold = ss.planned_steps(ident, float(cfg.timing.outer_rate_hz), 1, pilot=False)
+    with ss.progress_bar(n_hold, "identify: hold-out") as adv:
+        hold = guard_run(
+            lambda: ss.run_stepped_sine(
+                backend,
+                ident,
+                cfg.arm,
+                cfg.safety,
+                [hp],
+                t0_s=0.0,
+                advance=adv,
+                priors=lambda ax, pb: model.axis_params(ax, pb),
+            )
+        )
+    res.files["holdout.csv"] = partial(write_csv, segments=hold.segments)
+    pts = {ax: hold.points[ax][hp] for ax in AXES}
+    cmp = holdout_comparison(
+        pts, lambda ax, f: model.frf(ax, f, hp), lambda ax, f: frf_draws(model, ax, f, hp, seed)
+    )
+    cmp.update(
+        pbar_bar=hp,
+        pbar_in_fit=bool(hp in result.fits["alpha"]),
+        simulated_seconds=hold.simulated_s,
+        wall_seconds=time.perf_counter() - t_h,
+    )
+    band = []
+    for ax in AXES:
+        e = cmp["axes"][ax]
+        sel = np.ones(len(e["freq_hz"]), dtype=bool)
+        for fit in result.fits[ax].values():  # frequencies every level's fit used
+            sel &= np.isin(np.round(e["freq_hz"], 9), np.round(fit.freq_hz, 9))
+        e["in_fitted_band"] = sel.tolist()
+        band += list(np.array(e["rel_error"])[sel])
+    # Frequencies no level's fit used (trimmed: outside the model structure) excluded.
+    cmp["max_rel_error_fitted_band"] = float(max(band)) if band else math.nan
+    m["holdout_frf_max_rel_error"] = cmp["max_rel_error"]
+    m["holdout_frf_max_rel_error_fitted_band"] = cmp["max_rel_error_fitted_band"]
+    m["holdout"] = cmp
+    res.figures["holdout"] = holdout_figure(pts, model, hp)
+
+
+def guard_run(fn: Any) -> Any:
+    """Run an experiment: an abort (protective stop) is a failed run, a bad design bad input."""
+    from softarm.experiments.stepped_sine import ExperimentAbortedError
+    from softarm.runner import UnsafeCommandError
+
+    try:
+        return fn()
+    except (ExperimentAbortedError, UnsafeCommandError) as exc:
+        raise RunFailedError(str(exc)) from None
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+
+
+def model_or_identify(
+    cfg: Any, cell: Cell, model_path: Path | None, run_dir: Path, seed: int = 0
+) -> Any:
+    """The model in ``model_path``, or a default identification on ``cell`` saved into
+    ``run_dir/identify`` (and its model as ``run_dir/model.json``)."""
+    from softarm.pipeline.cell import save_result
+
+    if model_path is not None:
+        return load_model(model_path)
+    res = identify(cfg, cell, seed)
+    save_result(res, run_dir / "identify")
+    res.value.save(run_dir / "model.json")
+    return res.value
+
+
+def load_model(path: Path, label: str = "--model") -> Any:
+    """An identified model from ``path`` (:class:`UserError` naming the file if unusable)."""
+    from softarm.model.lpv import LPVModel, ModelFileError
+
+    try:
+        return LPVModel.load(path)
+    except (OSError, ModelFileError) as exc:
+        raise UserError(f"{label}: {path}: {exc}") from None

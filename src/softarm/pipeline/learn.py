@@ -1,0 +1,188 @@
+"""Step: serial norm-optimal ILC of one task (paper Sec. V-B, VI-A, Figs. 8–9).
+
+One trial is a reset of the cell's backend (trial index j, slow state kept) and the closed-loop
+tracking policy with the current correction. Before learning, the certificate (ρ, σ_max of
+Q − L·P over the LPV grid and the identified model's uncertainty) must pass, unless
+``override_certificate``. After learning the final correction is repeated
+``learning.repeats`` times to measure the non-repetitive floor.
+
+Files in ``workdir``: ``certificate.json``, ``learning/`` (the driver's durable state, so a
+killed run resumes), ``trials/iter_NNNNN.json`` (one per iteration).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from softarm.model.params import AXES
+from softarm.pipeline.cell import Cell, StepResult
+from softarm.pipeline.errors import RunFailedError, UserError
+
+Progress = Callable[[int, int], None]
+FLOOR_INDEX = 100_000  # trial indices of the floor repeats (distinct from every iteration)
+
+
+def learn_phase(
+    cfg: Any,
+    cell: Cell,
+    model: Any,
+    task: str,
+    workdir: Path,
+    iterations: int | None = None,
+    resume: bool = False,
+    override_certificate: bool = False,
+    progress: Progress | None = None,
+) -> StepResult:
+    """Learn ``task`` (``carry``, ``return`` or ``pick``) for ``iterations`` updates.
+
+    Returns the learning metrics (error per iteration, floor, certificate) with the figures
+    ``iterations`` and ``convergence``; ``value`` is the final correction [rad per axis].
+
+    Raises
+    ------
+    UserError
+        Unknown task, or the certificate fails without ``override_certificate``.
+    RunFailedError
+        The learning aborted (divergence guard, protective stop).
+    """
+    from softarm.ilc import DriverConfig, LearningAborted, LearningDriver
+    from softarm.results import write_json
+    from softarm.tasks import learning as lt
+    from softarm.tasks import track_experiment as te
+
+    if task not in lt.TASKS:
+        raise UserError(f"--task: {task!r} is not one of {', '.join(lt.TASKS)}")
+    ls = cfg.learning
+    n_iter = ls.iterations if iterations is None else iterations
+    fb = te.feedback_config(cfg, model)
+    traj, load = lt.task_trajectory(task, model, cfg)
+    problem = lt.ilc_problem(model, fb, traj, ls)
+    cert = problem.summary
+    write_json(
+        workdir / "certificate.json",
+        {**cert, "plants": {a: c.summary() for a, c in problem.certificates.items()}},
+    )
+    if not cert["converges"] and not override_certificate:
+        raise UserError(_refusal(cert, workdir))
+    backend = cell.backend(load_kg=load)
+    trial = lt.TrackingTrial(
+        backend,
+        model,
+        fb,
+        traj,
+        settle_s=ls.settle_s,
+        p_max_bar=cfg.safety.max_pressure_bar,
+        reset=lambda sp, settle, index: cell.reset(backend, sp, settle, index),
+        observer=cell.observer(backend),
+        on_trial=lambda rec: write_json(
+            workdir / "trials" / f"iter_{rec.index:05d}.json",
+            {**rec.__dict__, "iteration": rec.index},
+        ),
+    )
+    dcfg = DriverConfig(
+        n_trials=n_iter + 1,
+        correction_bound=math.radians(ls.correction_bound_deg),
+        max_masked_fraction=min(0.95, lt.preroll_samples(traj) / traj.n_samples + 0.2),
+    )
+    try:
+        driver = LearningDriver(
+            problem.axes,
+            trial,
+            workdir / "learning",
+            dcfg,
+            problem.certificates,
+            override_certificate=override_certificate,
+            resume=resume,
+            force=not resume,
+        )
+    except FileExistsError as exc:
+        raise UserError(f"--out: {exc}") from None
+    while driver.state.trial < dcfg.n_trials:
+        trial.index = driver.state.trial
+        try:
+            driver.step()
+        except LearningAborted as exc:
+            raise RunFailedError(f"learning aborted: {exc}") from None
+        if progress is not None:
+            progress(driver.state.trial, dcfg.n_trials)
+    trial.on_trial = None
+    floor = lt.repeat_floor(trial, driver.corrections, ls.repeats, FLOOR_INDEX)
+    backend.close()
+    metrics = learning_metrics(driver.state.history, floor, cert, task, model, traj)
+    res = StepResult(f"learn_{task}", metrics, value=driver.corrections)
+    res.figures.update(_figures(workdir, task, traj, metrics))
+    return res
+
+
+def _refusal(cert: dict[str, Any], workdir: Path) -> str:
+    bad = {a: (cert["spectral_radius"][a], cert["worst_plant"][a]) for a in AXES}
+    desc = "; ".join(f"{a}: rho={r:.3f} at {p}" for a, (r, p) in bad.items() if r >= 1)
+    return (
+        f"certificate failed, learning refused: the iteration cannot converge on every "
+        f"certified plant ({desc}); change the learning weights or pass "
+        f"--override-certificate (see {workdir / 'certificate.json'})"
+    )
+
+
+def learning_metrics(
+    history: list[dict[str, Any]],
+    floor: dict[str, Any],
+    cert: dict[str, Any],
+    task: str,
+    model: Any,
+    traj: Any,
+) -> dict[str, Any]:
+    """Error per iteration [deg] (None for a skipped trial), the floor and the certificate."""
+    from softarm.tasks import learning as lt
+
+    rms = {a: [h["axes"][a]["rms_deg"] if h["valid"] else None for h in history] for a in AXES}
+    mx = {a: [h["axes"][a]["max_deg"] if h["valid"] else None for h in history] for a in AXES}
+    conv = {k: {a: sum(v[a]) / len(v[a]) for a in AXES} for k, v in floor["repeats"].items()}
+    return {
+        "task": task,
+        "iterations": len(history) - 1,
+        "horizon_samples": traj.n_samples,
+        "preroll_samples": lt.preroll_samples(traj),
+        "rms_error_deg": rms,
+        "max_error_deg": mx,
+        "valid": [bool(h["valid"]) for h in history],
+        "actions": [h.get("action") for h in history],
+        "non_repetitive_floor_deg": floor["floor_deg"],
+        "non_repetitive_floor_definition": (
+            "final correction repeated K times (own disturbances each); per sample the std "
+            "(ddof=1) of the measured angle across the K trials; RMS over the task samples"
+        ),
+        "floor_repeats": floor["repeats"],
+        "converged_mean_over_repeats_deg": conv,
+        "converged_over_floor": {a: conv["rms_error_deg"][a] / floor["floor_deg"][a] for a in AXES},
+        "certificate": cert,
+        "paper": lt.PAPER[task],
+        "model_source": model.metadata.get("source", "identified") if model.metadata else None,
+    }
+
+
+def _figures(workdir: Path, task: str, traj: Any, metrics: dict[str, Any]) -> dict[str, Any]:
+    from softarm.ilc.storage import read_json
+    from softarm.tasks import learn_plots as lp
+    from softarm.tasks import learning as lt
+
+    valid = [i for i, v in enumerate(metrics["valid"]) if v]
+    if not valid:
+        return {}
+    first = read_json(workdir / "trials" / f"iter_{valid[0]:05d}.json")
+    last = read_json(workdir / "trials" / f"iter_{valid[-1]:05d}.json")
+    t0 = max(lt.preroll_samples(traj) - 1, 0) * traj.dt_s
+    title = f"softarm learn --task {task}: iteration {first['iteration']} vs {last['iteration']}"
+    return {
+        "iterations": lp.iterations_figure(first, last, t0, title, with_radius=task == "pick"),
+        "convergence": lp.convergence_figure(
+            metrics["rms_error_deg"],
+            metrics["max_error_deg"],
+            metrics["non_repetitive_floor_deg"],
+            metrics["paper"],
+            f"softarm learn --task {task}: error per iteration (log scale)",
+        ),
+    }

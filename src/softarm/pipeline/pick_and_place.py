@@ -1,0 +1,244 @@
+"""The pick-and-place application end to end (paper Sec. VI-B), on any cell.
+
+Stages, each in its own sub-directory of the run and recorded in ``RUN/manifest.jsonl``:
+``lissajous``, ``identify`` (skipped when a model is given), ``track``, ``learn_pick``,
+``learn_carry``, ``learn_return``, ``joint`` (warm start from the phases — or from a given
+correction — then joint learning over the cycle with the object; each iteration a real trial),
+``iteration0`` (trials without learning), ``trials`` (N consecutive cycles with the learnt
+correction, one line each in ``RUN/trials/manifest.jsonl``), then ``RUN/metrics.json``.
+
+Resume skips what the run already holds: a finished stage is not run again; the trial stages
+run only the trials not yet in their manifests, so a larger ``trials`` extends a finished run.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+from softarm.model.params import AXES
+from softarm.pipeline.cell import Cell, save_result
+from softarm.pipeline.errors import RunFailedError, UserError
+from softarm.pipeline.stages import ProgressFactory, Stages, no_progress
+
+TASKS = ("pick", "carry", "return")
+
+
+def build_cycle(cfg: Any, model: Any) -> Any:
+    """The pre-rolled cycle of ``pick_and_place``, checked against the model and the limits."""
+    from softarm.control.trajectories import TrajectoryError
+    from softarm.tasks import cycle as cy
+    from softarm.tasks import track_experiment as te
+
+    try:
+        cycle = cy.build_cycle(cfg.pick_and_place, cy.object_mass_kg(cfg), cfg.arm.pbar_range_bar)
+        cy.check_cycle(cycle, model, te.limits(cfg))
+    except TrajectoryError as exc:
+        raise UserError(f"pick_and_place: the cycle fails the trajectory checks: {exc}") from None
+    return cycle.with_preroll(cfg.pick_and_place.preroll_s)
+
+
+def pick_and_place(
+    cfg: Any,
+    cell: Cell,
+    run_dir: Path,
+    *,
+    trials: int | None = None,
+    iterations: int | None = None,
+    model: Any = None,
+    initial: dict[str, Any] | None = None,
+    override_certificate: bool = False,
+    seed: int = 0,
+    progress: ProgressFactory = no_progress,
+    echo: Any = print,
+) -> dict[str, Any]:
+    """Run (or resume) the whole application into ``run_dir``; returns ``RUN/metrics.json``.
+
+    ``model`` skips identification; ``initial`` (a correction on this cycle, e.g.
+    :func:`resampled_correction` of another run) starts the joint learning there instead of the
+    warm start from the phases, and ``track``/``learn_*`` are skipped.
+    """
+    from softarm.pipeline.decouple import decouple
+    from softarm.pipeline.identify import identify, load_model
+    from softarm.results import write_json
+
+    t_session = time.perf_counter()
+    pp_cfg = cfg.pick_and_place
+    n_trials = pp_cfg.trials if trials is None else trials
+    n_iter = pp_cfg.joint_iterations if iterations is None else iterations
+    build_cycle(cfg, model)  # refuse a bad cycle before any experiment runs
+    st = Stages(run_dir, lambda msg: echo(f"pick-and-place: {msg}"))
+    st.run("lissajous", lambda: save_result(decouple(cfg, cell, seed), run_dir / "lissajous"))
+    if model is None:
+        st.run("identify", lambda: save_result(identify(cfg, cell, seed), run_dir / "identify"))
+        model = load_model(run_dir / "identify" / "model.json")
+    cycle = build_cycle(cfg, model)
+    sources = None
+    if initial is None:
+        sources = _learn_phases(cfg, cell, model, st, override_certificate, seed, progress)
+    _joint(cfg, cell, model, cycle, st, sources, initial, n_iter, override_certificate, progress)
+    run_trials(cfg, cell, model, cycle, run_dir, "iteration0", pp_cfg.iteration0_trials, progress)
+    run_trials(cfg, cell, model, cycle, run_dir, "trials", n_trials, progress)
+    from softarm.tasks import pick_and_place_run as pr
+
+    metrics = pr.run_metrics(run_dir, cycle, n_trials, st.seconds)
+    metrics["session_seconds"] = time.perf_counter() - t_session
+    write_json(run_dir / "metrics.json", metrics)
+    return metrics
+
+
+def _learn_phases(
+    cfg: Any,
+    cell: Cell,
+    model: Any,
+    st: Stages,
+    override: bool,
+    seed: int,
+    progress: ProgressFactory,
+) -> dict[str, Any]:
+    """Stages ``track`` and ``learn_*``; the phases learnt alone as warm-start sources."""
+    from softarm.pipeline.learn import learn_phase
+    from softarm.pipeline.track import track
+
+    st.run("track", lambda: save_result(track(cfg, cell, model, seed=seed), st.dir / "track"))
+    for task in TASKS:
+        work = st.dir / f"learn_{task}"
+        again = (work / "learning" / "manifest.jsonl").is_file()
+
+        def go(task: str = task, work: Path = work, again: bool = again) -> None:
+            with progress(f"learn {task}", cfg.learning.iterations + 1) as bar:
+                res = learn_phase(
+                    cfg,
+                    cell,
+                    model,
+                    task,
+                    work,
+                    resume=again,
+                    override_certificate=override,
+                    progress=bar,
+                )
+            save_result(res, work)
+
+        st.run(f"learn_{task}", go)
+    return {t: phase_source(cfg, st.dir / f"learn_{t}", t, model) for t in TASKS}
+
+
+def phase_source(cfg: Any, work: Path, task: str, model: Any) -> Any:
+    """The correction learnt for ``task`` alone (its last driver state) as a warm-start source."""
+    from softarm.ilc.storage import read_json, read_records
+    from softarm.tasks import cycle as cy
+    from softarm.tasks import learning as lt
+
+    d = work / "learning"
+    recs = read_records(d / "manifest.jsonl")
+    if not recs:
+        raise RunFailedError(f"learn_{task}: no learning state in {d}")
+    state = read_json(d / recs[-1]["state"], expect_sha256=recs[-1]["sha256"])
+    traj, _ = lt.task_trajectory(task, model, cfg)
+    corr: dict[str, Any] = {a: state["correction"][a] for a in AXES}
+    if len(corr["alpha"]) != traj.n_samples:
+        raise RunFailedError(f"learn_{task}: correction length differs from the task (config?)")
+    anchor = cy.ANCHORS[task]
+    return cy.PhaseSource(
+        traj, corr, anchor, cy.lead_samples(traj, anchor, lt.preroll_samples(traj))
+    )
+
+
+def _joint(
+    cfg: Any,
+    cell: Cell,
+    model: Any,
+    cycle: Any,
+    st: Stages,
+    sources: Any,
+    initial: Any,
+    n_iter: int,
+    override: bool,
+    progress: ProgressFactory,
+) -> None:
+    """Stage ``joint``: resumes the driver; more ``n_iter`` than before continues learning."""
+    from softarm.pipeline.cycle_trial import cycle_trial
+    from softarm.tasks import pick_and_place_run as pr
+
+    jdir = st.dir / "joint"
+    if (st.dir / "trials" / "manifest.jsonl").is_file() and _joint_iterations(jdir) < n_iter:
+        raise UserError(
+            f"--iterations {n_iter}: the trials of this run used the correction of "
+            f"{_joint_iterations(jdir)} joint iterations; learn further in a new run with "
+            f"--warm-start-from {st.dir}"
+        )
+
+    def go() -> None:
+        trial = cycle_trial(cfg, cell, model, cycle)
+        with progress("joint learning", n_iter + 1) as bar:
+            try:
+                m = pr.joint_learning(
+                    jdir, cfg, model, trial, sources, n_iter, override, bar, initial=initial
+                )
+            except pr.CertificateRefused as exc:
+                raise UserError(str(exc)) from None
+            except RuntimeError as exc:
+                raise RunFailedError(str(exc)) from None
+        pr.joint_figures(jdir, cycle, m)
+
+    st.run("joint", go, mark=False)
+
+
+def _joint_iterations(jdir: Path) -> int:
+    from softarm.results import read_manifest
+
+    return len(read_manifest(jdir / "iterations.jsonl")) - 1
+
+
+def run_trials(
+    cfg: Any,
+    cell: Cell,
+    model: Any,
+    cycle: Any,
+    run_dir: Path,
+    kind: str,
+    n: int,
+    progress: ProgressFactory = no_progress,
+) -> list[dict[str, Any]]:
+    """``n`` consecutive cycles into ``run_dir/kind/manifest.jsonl`` (those there are kept).
+
+    ``kind`` ``iteration0`` runs without correction, ``trials`` with the learnt one
+    (``run_dir/joint/learnt_correction.json``).
+    """
+    from softarm.pipeline.cycle_trial import cycle_trial
+    from softarm.tasks import pick_and_place_run as pr
+
+    corr = None if kind == "iteration0" else pr.learnt_correction(run_dir / "joint")
+    first = pr.ITER0_INDEX if kind == "iteration0" else pr.TRIAL_INDEX
+    trial = cycle_trial(cfg, cell, model, cycle)
+    with progress(kind, n) as bar:
+        return pr.trials_stage(run_dir / kind / "manifest.jsonl", trial, corr, n, first, bar)
+
+
+def resampled_correction(source: Path, cycle: Any) -> dict[str, Any]:
+    """The joint correction learnt in run ``source`` mapped onto ``cycle`` phase by phase
+    (:func:`softarm.tasks.cycle.resample`); ``source``'s cycle is rebuilt from its
+    ``config.yaml``.
+
+    Raises
+    ------
+    UserError
+        If ``source`` holds no learnt joint correction or its length is not its cycle's.
+    """
+    from softarm.config import ConfigError, load_config
+    from softarm.tasks import cycle as cy
+    from softarm.tasks import pick_and_place_run as pr
+
+    try:
+        old_cfg = load_config(source / "config.yaml")
+        corr = pr.learnt_correction(source / "joint")
+    except (OSError, ValueError, KeyError, ConfigError) as exc:
+        msg = f"--warm-start-from: {source}: no learnt joint correction ({exc})"
+        raise UserError(msg) from None
+    pp_old = old_cfg.pick_and_place
+    old = cy.build_cycle(pp_old, cy.object_mass_kg(old_cfg), old_cfg.arm.pbar_range_bar)
+    old = old.with_preroll(pp_old.preroll_s)
+    if any(len(u) != old.trajectory.n_samples for u in corr.values()):
+        raise UserError(f"--warm-start-from: {source}: correction length differs from its cycle")
+    return {a: cy.resample(u, old.trajectory, cycle.trajectory) for a, u in corr.items()}
