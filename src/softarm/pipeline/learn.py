@@ -157,7 +157,11 @@ def learning_metrics(
         ),
         "floor_repeats": floor["repeats"],
         "converged_mean_over_repeats_deg": conv,
-        "converged_over_floor": {a: conv["rms_error_deg"][a] / floor["floor_deg"][a] for a in AXES},
+        # undefined (None) on an arm without trial-to-trial variation (floor 0)
+        "converged_over_floor": {
+            a: conv["rms_error_deg"][a] / f if (f := floor["floor_deg"][a]) > 0 else None
+            for a in AXES
+        },
         "certificate": cert,
         "paper": lt.PAPER[task],
         "model_source": model.metadata.get("source", "identified") if model.metadata else None,
