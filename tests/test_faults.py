@@ -3,14 +3,21 @@
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
+from dataclasses import replace
 
 import numpy as np
 import pytest
+import yaml
 
 from softarm.allocation import xi
 from softarm.backends.base import Command
+from softarm.backends.fault_matrix import SimFaultCell
+from softarm.backends.faults import FaultSpec
 from softarm.backends.sim import SimBackend
 from softarm.config import ConfigError, load_config
+from softarm.experiments import fault_matrix as fm
 from tests.conftest import quiet_overrides
 
 SP = np.array(xi(1.1, 0.2, 0.0)).reshape(3)
@@ -100,3 +107,67 @@ def test_random_dropouts_are_seeded() -> None:
     a = [m.valid for m in _run("[{kind: mocap_dropout, probability: 0.3}]")[1]]
     b = [m.valid for m in _run("[{kind: mocap_dropout, probability: 0.3}]")[1]]
     assert a == b and 5 < a.count(False) < 30
+
+
+# --- the fault matrix as data -------------------------------------------------------------------
+
+
+def _table_row(name: str) -> fm.FaultRow:
+    return next(r for r in fm.FAULT_TABLE if r.name == name)
+
+
+def test_every_table_row_is_complete_and_named_once_per_target() -> None:
+    keys = [(r.name, r.target) for r in fm.FAULT_TABLE]
+    assert len(keys) == len(set(keys)) == 16
+    for r in fm.FAULT_TABLE:
+        assert r.expected and r.limit_s > 0
+        # every row injects something, except the false-alarm row and the process row
+        injects = r.twin_faults != "[]" or r.stack_fault is not None
+        assert injects or r.name == "no fault (false alarms)" or r.kind == "process"
+        for spec in yaml.safe_load(r.twin_faults) or []:
+            FaultSpec.model_validate(spec)  # a valid twin.faults entry
+
+
+def test_run_row_reports_the_reaction_and_its_time() -> None:
+    cfg = load_config()
+    row = fm.run_row(_table_row("gap longer than the hold time"), SimFaultCell(cfg), cfg)
+    assert row.handled and row.target == "motion capture"
+    # the stop comes once frames are missing for the hold time (0.15 s), counted from the last
+    # good measurement (one outer step, 0.02 s, before the onset), within one outer step
+    t = row.time_to_reaction_s
+    assert t is not None and 0.15 - 0.02 - 1e-9 <= t <= 0.15 + 0.02
+    assert row.max_pressure_bar < cfg.safety.max_pressure_bar and row.non_finite_commands == 0
+
+
+def test_a_check_fails_when_the_fault_is_not_handled() -> None:
+    """The checks are not vacuous: a leak check on an arm without a leak, and the stop check
+    of the stuck valve on an arm without the fault, both fail."""
+    cfg = load_config()
+    cell = SimFaultCell(cfg)
+    for name in ("leak", "valve saturation (stuck open)"):
+        row = replace(_table_row(name), twin_faults="[]")
+        out = fm.run_row(row, cell, cfg)
+        assert not out.handled and out.time_to_reaction_s is None, out
+
+
+def test_stream_row_needs_no_arm_and_task_rows_need_a_model() -> None:
+    cfg = load_config()
+    row = fm.run_row(_table_row("angle past the range"), SimFaultCell(cfg), cfg)
+    assert row.handled and row.time_to_reaction_s == 0.0 and row.max_angle_deg == 81.0
+    with pytest.raises(ValueError, match="needs a model"):
+        fm.run_row(_table_row("missed pick"), SimFaultCell(cfg), cfg)
+    kinds = [r.kind for r in fm.FAULT_TABLE]
+    table = [r for r in fm.FAULT_TABLE if r.kind in ("stream", "task")]
+    assert kinds.count("task") == 2
+    assert [r.fault for r in fm.run_table(SimFaultCell(cfg), cfg, table=table)] == [
+        "angle past the range"
+    ]
+
+
+def test_the_matrix_runner_does_not_load_the_twin() -> None:
+    code = (
+        "import sys, softarm.experiments.fault_matrix\n"
+        "bad = [m for m in sys.modules if m.startswith(('softarm.twin', 'softarm.backends.sim'))]\n"
+        "assert not bad, bad\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
