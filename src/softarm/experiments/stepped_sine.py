@@ -269,62 +269,91 @@ def run_stepped_sine(
     t0_s : float
         Start of the common time base [s].
     """
-    tap = _Tap(backend)
     fs = backend.clock.outer_rate_hz
-    jj = inertia(0.0, arm.link_mass_kg, arm.radius_m)
-    gap = round(ident.gap_s * fs)
-    lim = math.radians(safety.angle_limit_deg - safety.angle_margin_deg)
-    est_kw = estimate_kwargs(ident, fs)
-    rec = Recording()
-    state = {"t": t0_s, "first": True}
+    exp = _Experiment(
+        _Tap(backend), ident, safety, observer, advance, fs,
+        jj=inertia(0.0, arm.link_mass_kg, arm.radius_m), gap=round(ident.gap_s * fs),
+        angle_limit_rad=math.radians(safety.angle_limit_deg - safety.angle_margin_deg),
+        est_kw=estimate_kwargs(ident, fs), t_s=t0_s,
+    )  # fmt: skip
+    last_fit: dict[Axis, AxisParams | None] = {ax: None for ax in AXES}
+    for pb in levels:
+        exp.first = True  # a reset (and settle_s of rest) at each level
+        exp.t_s += ident.settle_s
+        exp.rec.simulated_s += ident.settle_s
+        for ax in AXES:
+            prior = priors(ax, pb) if priors is not None else last_fit[ax]
+            if prior is None and ident.pilot_pass:
+                pilot = exp.measure(pb, ax, None, keep=False)
+                prior = fit_with_model_error(pilot, exp.jj)[0].params if len(pilot) >= 4 else None
+            pts = exp.measure(pb, ax, prior, keep=True)
+            exp.rec.points[ax][pb] = pts
+            if len(pts) >= 4:
+                last_fit[ax] = fit_with_model_error(pts, exp.jj)[0].params
+    exp.rec.frame_ages_s = exp.tap.ages
+    return exp.rec
 
-    def measure(pb: float, ax: Axis, prior: AxisParams | None, keep: bool) -> list[FrequencyPoint]:
+
+@dataclass
+class _Experiment:
+    """The running experiment: the backend tap, its options, the recording and the time base."""
+
+    tap: _Tap
+    ident: Identification
+    safety: Safety
+    observer: Callable[[], dict[str, float]] | None
+    advance: Advance | None
+    fs: float
+    jj: float
+    gap: int
+    angle_limit_rad: float
+    est_kw: dict[str, Any]
+    t_s: float
+    first: bool = True  # the next segment starts with a reset
+    rec: Recording = field(default_factory=Recording)
+
+    def measure(
+        self, pb: float, ax: Axis, prior: AxisParams | None, keep: bool
+    ) -> list[FrequencyPoint]:
         """One axis at one level: every frequency of the design (``keep``: record segments)."""
+        ident = self.ident
         p0 = np.array(xi(pb, 0.0, 0.0), dtype=float).reshape(3)
-        a_lim = amplitude_limit_bar(ax, pb, safety.max_pressure_bar - ident.pressure_margin_bar)
-        design = design_for(ident, fs, a_lim, prior, jj)
+        a_lim = amplitude_limit_bar(
+            ax, pb, self.safety.max_pressure_bar - ident.pressure_margin_bar
+        )
+        design = design_for(ident, self.fs, a_lim, prior, self.jj)
         pts: list[FrequencyPoint] = []
         for seg in design.segments:
             if prior is None:
                 amp = _follow_gain(ident, pts[-1].G if pts else None)
                 hi = min(ident.dp_amp_max_bar, a_lim)
                 seg = replace(seg, amplitude_bar=float(np.clip(amp, ident.dp_amp_min_bar, hi)))
-            pol = SinePolicy(pb, ax, seg, fs, gap, lim)
-            reset = None if state["first"] else (lambda: _last(tap))
-            log = run(tap, pol, gap + seg.n_samples, p0, settle_s=ident.settle_s,
-                      observer=observer, reset=reset)  # fmt: skip
-            state["first"] = False
-            log.time_s = log.time_s + state["t"]
-            state["t"] += (gap + seg.n_samples) / fs
-            rec.simulated_s += (gap + seg.n_samples) / fs
-            rec.logs.append(log)
-            sl = slice(gap, None)
-            s = Segment(pb, seg.freq_hz, ax, log.time_s[sl].copy(),
-                        log.info["dp_alpha_bar"][sl].copy(), log.info["dp_beta_bar"][sl].copy(),
-                        log.measured["alpha_rad"][sl].copy(),
-                        log.measured["beta_rad"][sl].copy())  # fmt: skip
-            (rec.segments if keep else rec.pilot_segments).append(s)
-            pts.append(estimate_segment(s, ax, **est_kw))
-            if advance is not None:
-                advance(gap + seg.n_samples)
+            s = self._run_segment(pb, ax, seg, p0)
+            (self.rec.segments if keep else self.rec.pilot_segments).append(s)
+            pts.append(estimate_segment(s, ax, **self.est_kw))
+            if self.advance is not None:
+                self.advance(self.gap + seg.n_samples)
         return pts
 
-    last_fit: dict[Axis, AxisParams | None] = {ax: None for ax in AXES}
-    for pb in levels:
-        state["first"] = True  # a reset (and settle_s of rest) at each level
-        state["t"] += ident.settle_s
-        rec.simulated_s += ident.settle_s
-        for ax in AXES:
-            prior = priors(ax, pb) if priors is not None else last_fit[ax]
-            if prior is None and ident.pilot_pass:
-                pilot = measure(pb, ax, None, keep=False)
-                prior = fit_with_model_error(pilot, jj)[0].params if len(pilot) >= 4 else None
-            pts = measure(pb, ax, prior, keep=True)
-            rec.points[ax][pb] = pts
-            if len(pts) >= 4:
-                last_fit[ax] = fit_with_model_error(pts, jj)[0].params
-    rec.frame_ages_s = tap.ages
-    return rec
+    def _run_segment(
+        self, pb: float, ax: Axis, seg: SineSegment, p0: NDArray[np.float64]
+    ) -> Segment:
+        """Run one sine (after its gap) and return its excitation part on the common time base."""
+        gap, fs, tap = self.gap, self.fs, self.tap
+        pol = SinePolicy(pb, ax, seg, fs, gap, self.angle_limit_rad)
+        reset = None if self.first else (lambda: _last(tap))
+        log = run(tap, pol, gap + seg.n_samples, p0, settle_s=self.ident.settle_s,
+                  observer=self.observer, reset=reset)  # fmt: skip
+        self.first = False
+        log.time_s = log.time_s + self.t_s
+        self.t_s += (gap + seg.n_samples) / fs
+        self.rec.simulated_s += (gap + seg.n_samples) / fs
+        self.rec.logs.append(log)
+        sl = slice(gap, None)
+        return Segment(pb, seg.freq_hz, ax, log.time_s[sl].copy(),
+                       log.info["dp_alpha_bar"][sl].copy(), log.info["dp_beta_bar"][sl].copy(),
+                       log.measured["alpha_rad"][sl].copy(),
+                       log.measured["beta_rad"][sl].copy())  # fmt: skip
 
 
 def _follow_gain(ident: Identification, g_prev: complex | None) -> float:
