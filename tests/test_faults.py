@@ -54,6 +54,17 @@ def test_flip_and_bias() -> None:
     assert np.allclose(d_bias, math.radians(3.0))
 
 
+def test_latency_delivers_frames_late_and_pressures_fresh() -> None:
+    _, clean = _run("[]")
+    _, late = _run("[{kind: mocap_latency, start_s: 0.0, value: 2}]")
+    for k in range(2, len(clean)):
+        assert late[k].frame == clean[k - 2].frame
+        assert late[k].capture_time_s == clean[k - 2].capture_time_s
+        assert late[k].alpha_rad == clean[k - 2].alpha_rad
+        assert late[k].beta_rad == clean[k - 2].beta_rad
+        assert np.array_equal(late[k].p_bar, clean[k].p_bar)  # only the frame is late
+
+
 def test_pressure_nan_is_rejected_by_the_valve_board() -> None:
     sim, ms = _run("[{kind: pressure_nan, channel: 1, start_s: 0.1, duration_s: 0.3}]")
     assert sim.rejected_pressure_samples == 300

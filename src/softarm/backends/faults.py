@@ -150,15 +150,7 @@ class FaultInjector:
                 self._delay.append(out)
                 while len(self._delay) > int(f.value) + 1:
                     self._delay.popleft()
-                old = self._delay[0]
-                out = replace(
-                    out,
-                    frame=old.frame,
-                    capture_time_s=old.capture_time_s,
-                    alpha_rad=old.alpha_rad,
-                    beta_rad=old.beta_rad,
-                    valid=old.valid,
-                )
+                out = _with_frame_of(out, self._delay[0])
                 self._count(f.kind)
         for f in self.faults:
             if f.kind not in MOCAP_KINDS:
@@ -172,15 +164,7 @@ class FaultInjector:
             if f.kind == "mocap_dropout":
                 out = replace(out, alpha_rad=math.nan, beta_rad=math.nan, valid=False)
             elif f.kind == "mocap_freeze" and self._last is not None:
-                last = self._last
-                out = replace(
-                    out,
-                    frame=last.frame,
-                    capture_time_s=last.capture_time_s,
-                    alpha_rad=last.alpha_rad,
-                    beta_rad=last.beta_rad,
-                    valid=last.valid,
-                )
+                out = _with_frame_of(out, self._last)
             elif f.kind == "mocap_nan":
                 out = replace(out, alpha_rad=math.nan, beta_rad=math.nan)
             elif f.kind == "mocap_flip":
@@ -190,3 +174,16 @@ class FaultInjector:
                 out = replace(out, alpha_rad=out.alpha_rad + math.radians(f.value))
         self._last = out
         return out
+
+
+def _with_frame_of(m: Measurement, frame: Measurement) -> Measurement:
+    """``m`` with the motion-capture frame (number, capture time, angles, validity) of
+    ``frame``; the pressures and the rest stay those of ``m``."""
+    return replace(
+        m,
+        frame=frame.frame,
+        capture_time_s=frame.capture_time_s,
+        alpha_rad=frame.alpha_rad,
+        beta_rad=frame.beta_rad,
+        valid=frame.valid,
+    )
