@@ -112,6 +112,9 @@ def test_bad_fault_specs_refused() -> None:
         load_config(overrides=["twin.faults=[{kind: valve_saturation, value: 3}]"])
     with pytest.raises(ConfigError, match="kind"):
         load_config(overrides=["twin.faults=[{kind: meteor}]"])
+    # a leak is packed into the arm at the reset: a window would be silently ignored
+    with pytest.raises(ConfigError, match="whole trial"):
+        load_config(overrides=["twin.faults=[{kind: leak, value: 1, start_s: 0.5}]"])
 
 
 def test_random_dropouts_are_seeded() -> None:
@@ -148,6 +151,10 @@ def test_run_row_reports_the_reaction_and_its_time() -> None:
     t = row.time_to_reaction_s
     assert t is not None and 0.15 - 0.02 - 1e-9 <= t <= 0.15 + 0.02
     assert row.max_pressure_bar < cfg.safety.max_pressure_bar and row.non_finite_commands == 0
+    # a leak is there from the reset: it is timed from the start of the run, never negative
+    leak = fm.run_row(_table_row("leak"), SimFaultCell(cfg), cfg)
+    assert leak.handled and leak.time_to_reaction_s is not None
+    assert 0.0 <= leak.time_to_reaction_s < _table_row("leak").limit_s
 
 
 def test_a_check_fails_when_the_fault_is_not_handled() -> None:

@@ -3,7 +3,9 @@
 Faults are configured under ``twin.faults`` (a list), so only the simulated arm can read them: a
 hardware backend has no twin section. Each fault acts in a time window [start_s, start_s +
 duration_s) of every trial (times from the trial's tick 0), deterministically; random dropouts
-draw from the trial's seeded generator.
+draw from the trial's seeded generator. The faults of :data:`WHOLE_TRIAL_KINDS` (a leak, a
+heavier object, a displaced object) change the arm or the scene itself and act for the whole
+trial, from the reset on; a window for them is refused.
 
 =================  =========================================================  ====================
 kind               effect                                                     ``value``
@@ -53,6 +55,8 @@ FaultKind = Literal[
     "missed_pick",
 ]
 MOCAP_KINDS = {"mocap_dropout", "mocap_freeze", "mocap_nan", "mocap_flip", "mocap_bias"}
+WHOLE_TRIAL_KINDS = {"leak", "heavier_object", "missed_pick"}
+"""Kinds packed into the arm's parameters at the reset: they have no time window."""
 
 
 class FaultSpec(BaseModel):
@@ -75,6 +79,11 @@ class FaultSpec(BaseModel):
             raise ValueError(f"twin.faults: {self.kind} value (a factor) must be > 0")
         if self.kind == "leak" and self.value <= 0:
             raise ValueError("twin.faults: leak value (conductance) must be > 0")
+        if self.kind in WHOLE_TRIAL_KINDS and (self.start_s != 0.0 or self.duration_s != 1e9):
+            raise ValueError(
+                f"twin.faults: {self.kind} acts for the whole trial; start_s and duration_s "
+                "cannot be set for it"
+            )
         if self.kind == "mocap_latency" and (self.value < 1 or self.value != int(self.value)):
             raise ValueError(
                 "twin.faults: mocap_latency value must be a whole number of steps >= 1"

@@ -583,7 +583,8 @@ FAULT_TABLE: tuple[FaultRow, ...] = (
     ),
     FaultRow(
         "leak", "actuator", "leak detected from the valve command at steady pressure", _leak,
-        twin_faults="[{kind: leak, channel: 2, value: 1.0, start_s: 0.5}]",
+        # present from the reset on (a leak has no window), timed from the start of the run
+        twin_faults="[{kind: leak, channel: 2, value: 1.0}]",
         reaction="leak_suspected", limit_s=2.0,
     ),
     FaultRow("no fault (false alarms)", "supervisor", "no event", _no_fault, limit_s=2.0),
