@@ -49,7 +49,6 @@ def learn_phase(
         The learning aborted (divergence guard, protective stop).
     """
     from softarm.ilc import DriverConfig, LearningAborted, LearningDriver
-    from softarm.results import write_json
     from softarm.tasks import learning as lt
     from softarm.tasks import track_experiment as te
 
@@ -59,29 +58,9 @@ def learn_phase(
     n_iter = ls.iterations if iterations is None else iterations
     fb = te.feedback_config(cfg, model)
     traj, load = lt.task_trajectory(task, model, cfg)
-    problem = lt.ilc_problem(model, fb, traj, ls)
+    problem = certified_problem(model, fb, traj, ls, workdir, override_certificate)
     cert = problem.summary
-    write_json(
-        workdir / "certificate.json",
-        {**cert, "plants": {a: c.summary() for a, c in problem.certificates.items()}},
-    )
-    if not cert["converges"] and not override_certificate:
-        raise UserError(_refusal(cert, workdir))
-    backend = cell.backend(load_kg=load)
-    trial = lt.TrackingTrial(
-        backend,
-        model,
-        fb,
-        traj,
-        settle_s=ls.settle_s,
-        p_max_bar=cfg.safety.max_pressure_bar,
-        reset=lambda sp, settle, index: cell.reset(backend, sp, settle, index),
-        observer=cell.observer(backend),
-        on_trial=lambda rec: write_json(
-            workdir / "trials" / f"iter_{rec.index:05d}.json",
-            {**rec.__dict__, "iteration": rec.index},
-        ),
-    )
+    backend, trial = _tracking_trial(cfg, cell, model, fb, traj, load, workdir)
     dcfg = DriverConfig(
         n_trials=n_iter + 1,
         correction_bound=math.radians(ls.correction_bound_deg),
@@ -115,6 +94,50 @@ def learn_phase(
     res = StepResult(f"learn_{task}", metrics, value=driver.corrections)
     res.figures.update(_figures(workdir, task, traj, metrics))
     return res
+
+
+def _tracking_trial(
+    cfg: Any, cell: Cell, model: Any, fb: Any, traj: Any, load: float, workdir: Path
+) -> tuple[Any, Any]:
+    """A backend of ``cell`` with ``load`` [kg] mounted and the tracking trial on it, which
+    stores each iteration in ``workdir/trials/iter_NNNNN.json``."""
+    from softarm.results import write_json
+    from softarm.tasks import learning as lt
+
+    ls = cfg.learning
+    backend = cell.backend(load_kg=load)
+    trial = lt.TrackingTrial(
+        backend,
+        model,
+        fb,
+        traj,
+        settle_s=ls.settle_s,
+        p_max_bar=cfg.safety.max_pressure_bar,
+        reset=lambda sp, settle, index: cell.reset(backend, sp, settle, index),
+        observer=cell.observer(backend),
+        on_trial=lambda rec: write_json(
+            workdir / "trials" / f"iter_{rec.index:05d}.json",
+            {**rec.__dict__, "iteration": rec.index},
+        ),
+    )
+    return backend, trial
+
+
+def certified_problem(
+    model: Any, fb: Any, traj: Any, settings: Any, workdir: Path, override: bool
+) -> Any:
+    """The learning problem of ``traj`` with its certificate saved in
+    ``workdir/certificate.json``; a failed certificate refuses learning unless ``override``."""
+    from softarm.results import write_json
+    from softarm.tasks import learning as lt
+
+    problem = lt.ilc_problem(model, fb, traj, settings)
+    cert = problem.summary
+    plants = {a: c.summary() for a, c in problem.certificates.items()}
+    write_json(workdir / "certificate.json", {**cert, "plants": plants})
+    if not cert["converges"] and not override:
+        raise UserError(_refusal(cert, workdir))
+    return problem
 
 
 def _refusal(cert: dict[str, Any], workdir: Path) -> str:
