@@ -88,16 +88,8 @@ def joint_learning(
     """
     cycle, ls, ppc = trial.cycle, cfg.learning, cfg.pick_and_place
     traj = cycle.trajectory
-    n = traj.n_samples
     fb = trial.tracking.fb
-    if initial is not None:
-        warm: dict[str, np.ndarray] = {a: np.asarray(initial[a], dtype=float) for a in AXES}
-        if any(warm[a].size != n for a in AXES):
-            raise ValueError(f"initial correction: expected {n} samples per axis")
-    elif sources is not None:
-        warm = cy.warm_start(cycle, sources, ppc.seam_blend_samples, AXES)
-    else:
-        raise ValueError("joint_learning: give the phase sources or an initial correction")
+    warm = _initial_correction(cycle, sources, initial, ppc.seam_blend_samples)
     write_json(run_dir / "warm_start_correction.json", {a: warm[a] for a in AXES})
     w_e = joint_error_weight(cycle, ls.w_e, ppc.seal_weight)
     w_du = ls.w_du * w_e / ls.w_e if ls.w_e > 0 else None
@@ -153,23 +145,46 @@ def joint_learning(
         run_dir / "learnt_correction.json",
         {"trial": st.best_trial, **{a: driver.best_correction[a] for a in AXES}},
     )
-    curves = pp.learning_curves(st.history)
-    records = read_manifest(it_file)
-    metrics = {
+    metrics = _joint_metrics(st, read_manifest(it_file), traj, initial is None, cert)
+    write_json(run_dir / "metrics.json", metrics)
+    return metrics
+
+
+def _initial_correction(
+    cycle: cy.Cycle,
+    sources: Mapping[str, cy.PhaseSource] | None,
+    initial: Mapping[str, np.ndarray] | None,
+    blend: int,
+) -> dict[str, np.ndarray]:
+    """``initial`` (checked against the cycle's length) or the warm start from ``sources``."""
+    n = cycle.trajectory.n_samples
+    if initial is not None:
+        warm = {a: np.asarray(initial[a], dtype=float) for a in AXES}
+        if any(warm[a].size != n for a in AXES):
+            raise ValueError(f"initial correction: expected {n} samples per axis")
+        return warm
+    if sources is None:
+        raise ValueError("joint_learning: give the phase sources or an initial correction")
+    return cy.warm_start(cycle, sources, blend, AXES)
+
+
+def _joint_metrics(
+    st: Any, records: list[dict[str, Any]], traj: Any, warm: bool, cert: dict[str, Any]
+) -> dict[str, Any]:
+    """``RUN/joint/metrics.json``: learning curves, (E) errors per iteration, certificate."""
+    return {
         "iterations": len(st.history) - 1,
-        "horizon_samples": n,
+        "horizon_samples": traj.n_samples,
         "preroll_samples": lt.preroll_samples(traj),
-        **curves,
+        **pp.learning_curves(st.history),
         "eject_max_error_deg": [r["eject_max_error_deg"] for r in records],
         "best_trial": st.best_trial,
         "skipped_trials": st.n_invalid,
         "reverts": st.n_reverts,
-        "initial": "phases warm start" if initial is None else "given correction (resampled)",
+        "initial": "phases warm start" if warm else "given correction (resampled)",
         "certificate": cert,
         "paper": {"iterations": 33, "eject_max_error_deg": {"alpha": 0.5, "beta": 0.5}},
     }
-    write_json(run_dir / "metrics.json", metrics)
-    return metrics
 
 
 def learnt_correction(run_dir: Path) -> dict[str, np.ndarray]:
