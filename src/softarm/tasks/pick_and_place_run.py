@@ -159,7 +159,7 @@ def _initial_correction(
     """``initial`` (checked against the cycle's length) or the warm start from ``sources``."""
     n = cycle.trajectory.n_samples
     if initial is not None:
-        warm = {a: np.asarray(initial[a], dtype=float) for a in AXES}
+        warm: dict[str, np.ndarray] = {a: np.asarray(initial[a], dtype=float) for a in AXES}
         if any(warm[a].size != n for a in AXES):
             raise ValueError(f"initial correction: expected {n} samples per axis")
         return warm
