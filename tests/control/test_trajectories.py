@@ -16,15 +16,14 @@ from softarm.control.trajectories import (
     _bellows_pressures,
     carry,
     concatenate,
-    from_waypoints,
     hold,
     lift_bump,
-    load_trajectory,
     min_jerk,
     pbar_ramp,
     pick,
     return_move,
 )
+from softarm.control.waypoints import from_waypoints, load_trajectory
 
 MODEL = StandInModel()
 

@@ -9,7 +9,8 @@ from _control_standin import StandInModel
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from softarm.control.trajectories import TrajectoryError, TrajectoryLimits, from_waypoints
+from softarm.control.trajectories import TrajectoryError, TrajectoryLimits
+from softarm.control.waypoints import from_waypoints
 
 MODEL = StandInModel()
 LIMITS = TrajectoryLimits(p_max_bar=100.0)  # pressure not the subject here; angles, times are

@@ -10,7 +10,7 @@ Built-ins follow the paper's pick-and-place (Sec. VI): :func:`pick` (p̄ ramp 1.
 angles, which extends the arm radially from R0 = 347.9 to 353.9 mm, the load attached at the top),
 :func:`carry` (≈ 60° in α in 0.6 s with the load, β lifted on the way), :func:`return_move`
 (≈ 60° back in 0.3 s without load), :func:`hold` and :func:`pbar_ramp`; :func:`concatenate` joins
-them. User trajectories come from waypoints (:func:`from_waypoints`, :func:`load_waypoints`).
+them. User trajectories come from waypoints (:mod:`softarm.control.waypoints`).
 """
 
 from __future__ import annotations
@@ -416,9 +416,6 @@ def _checked(traj: Trajectory) -> Trajectory:
     return traj
 
 
-# The waypoint file format lives in softarm.control.waypoints; re-exported here.
-from softarm.control.waypoints import from_waypoints, load_trajectory, load_waypoints  # noqa: E402
-
 __all__ = [
     "DT_S",
     "Phase",
@@ -428,11 +425,8 @@ __all__ = [
     "carry",
     "check_trajectory",
     "concatenate",
-    "from_waypoints",
     "hold",
     "lift_bump",
-    "load_trajectory",
-    "load_waypoints",
     "min_jerk",
     "pbar_ramp",
     "pick",

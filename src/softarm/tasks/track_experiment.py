@@ -83,7 +83,9 @@ def build_trajectory(
         path = Path(spec)
         if not path.is_file():
             raise tr.TrajectoryError(f"--trajectory: {spec!r} is neither carry, return nor a file")
-        traj = tr.load_trajectory(path, model=model, limits=limits(cfg))
+        from softarm.control.waypoints import load_trajectory
+
+        traj = load_trajectory(path, model=model, limits=limits(cfg))
     tr.check_trajectory(traj, model, limits(cfg))
     return traj
 
