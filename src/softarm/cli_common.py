@@ -114,3 +114,32 @@ def echo_metrics(metrics: dict[str, Any], keys: list[str]) -> None:
     for k in keys:
         if k in metrics:
             typer.echo(f"  {k}: {metrics[k]}")
+
+
+BackendOpt = Annotated[
+    str,
+    typer.Option(
+        "--backend",
+        help="The arm: sim (the twin), fake, an entry point of softarm.backends, "
+        "module.path:Name or path/to/file.py:Name (see docs/backends.md).",
+    ),
+]
+BackendOptionOpt = Annotated[
+    list[str] | None,
+    typer.Option("--backend-option", help="key=value passed to the backend (repeatable)."),
+]
+
+
+def open_cell(backend: str, options: list[str] | None, cfg: Any, seed: int) -> Any:
+    """The pipeline cell of ``--backend`` with its ``--backend-option`` values (YAML scalars)."""
+    from softarm.backends.registry import BackendSpecError, make_cell
+    from softarm.config import parse_overrides
+
+    try:
+        opts = parse_overrides(options or [])
+    except ConfigError as exc:
+        raise UserError(str(exc).replace("--set", "--backend-option")) from None
+    try:
+        return make_cell(backend, cfg, seed, opts)
+    except BackendSpecError as exc:
+        raise UserError(str(exc)) from None

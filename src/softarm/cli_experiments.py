@@ -8,6 +8,8 @@ from typing import Annotated
 import typer
 
 from softarm.cli_common import (
+    BackendOpt,
+    BackendOptionOpt,
     ConfigOpt,
     ForceOpt,
     OutOpt,
@@ -17,6 +19,7 @@ from softarm.cli_common import (
     echo_metrics,
     finish_run,
     guarded,
+    open_cell,
     setup_run,
 )
 
@@ -32,16 +35,17 @@ def lissajous(
     seed: SeedOpt = 0,
     config: ConfigOpt = None,
     set_: SetOpt = None,
+    backend: BackendOpt = "sim",
+    backend_option: BackendOptionOpt = None,
 ) -> None:
     """Decoupling validation (paper Fig. 3): open-loop Lissajous inputs in (Δp_α, Δp_β) at fixed
     p̄, the input path beside the measured angle path; cross-coupling and repeatability."""
 
     def go() -> None:
-        from softarm.backends.twin_cell import TwinCell
         from softarm.pipeline import decouple, save_result
 
         cfg, run_dir = setup_run(out, force, seed, config, set_)
-        res = decouple(cfg, TwinCell(cfg, seed), seed)
+        res = decouple(cfg, open_cell(backend, backend_option, cfg, seed), seed)
         save_result(res, run_dir)
         finish_run(run_dir)
         typer.echo(f"lissajous: wrote {run_dir}")

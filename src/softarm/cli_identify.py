@@ -17,6 +17,8 @@ import numpy as np
 import typer
 
 from softarm.cli_common import (
+    BackendOpt,
+    BackendOptionOpt,
     ConfigOpt,
     ForceOpt,
     OutOpt,
@@ -26,6 +28,7 @@ from softarm.cli_common import (
     echo_metrics,
     finish_run,
     guarded,
+    open_cell,
     setup_run,
 )
 from softarm.model.params import AXES
@@ -51,6 +54,8 @@ def identify(
     seed: SeedOpt = 0,
     config: ConfigOpt = None,
     set_: SetOpt = None,
+    backend: BackendOpt = "sim",
+    backend_option: BackendOptionOpt = None,
 ) -> None:
     """Stepped-sine identification of the LPV model (paper Sec. IV, Figs. 4-5): on the twin, or
     from recorded CSV files with --data; writes model.json, metrics.json, data and figures."""
@@ -59,11 +64,7 @@ def identify(
         from softarm import pipeline
 
         cfg, run_dir = setup_run(out, force, seed, config, set_)
-        cell = None
-        if not data:
-            from softarm.backends.twin_cell import TwinCell
-
-            cell = TwinCell(cfg, seed)
+        cell = None if data else open_cell(backend, backend_option, cfg, seed)
         res = pipeline.identify(cfg, cell, seed, data)
         pipeline.save_result(res, run_dir)
         finish_run(run_dir)

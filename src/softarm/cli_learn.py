@@ -14,6 +14,8 @@ from typing import Annotated
 import typer
 
 from softarm.cli_common import (
+    BackendOpt,
+    BackendOptionOpt,
     ConfigOpt,
     ForceOpt,
     OutOpt,
@@ -22,6 +24,7 @@ from softarm.cli_common import (
     UserError,
     finish_run,
     guarded,
+    open_cell,
     setup_run,
 )
 from softarm.model.params import AXES
@@ -51,18 +54,19 @@ def learn(
     seed: SeedOpt = 0,
     config: ConfigOpt = None,
     set_: SetOpt = None,
+    backend: BackendOpt = "sim",
+    backend_option: BackendOptionOpt = None,
 ) -> None:
     """Norm-optimal serial ILC on the twin (carry with load, return, pick = axial approach)."""
 
     def go() -> None:
         from softarm import pipeline
-        from softarm.backends.twin_cell import TwinCell
         from softarm.progress import bar
 
         if model is not None and not model.is_file():
             raise UserError(f"--model: {model} does not exist")
         cfg, run_dir = setup_run(out, force, seed, config, set_, resume=resume)
-        cell = TwinCell(cfg, seed)
+        cell = open_cell(backend, backend_option, cfg, seed)
         saved = run_dir / "model.json"
         path = model if model is not None or not (resume and saved.is_file()) else saved
         lpv = pipeline.model_or_identify(cfg, cell, path, run_dir, seed)

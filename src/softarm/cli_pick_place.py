@@ -14,6 +14,8 @@ from typing import Annotated, Any
 import typer
 
 from softarm.cli_common import (
+    BackendOpt,
+    BackendOptionOpt,
     ConfigOpt,
     ForceOpt,
     OutOpt,
@@ -22,6 +24,7 @@ from softarm.cli_common import (
     UserError,
     finish_run,
     guarded,
+    open_cell,
     setup_run,
 )
 
@@ -62,13 +65,14 @@ def pick_and_place(
     seed: SeedOpt = 0,
     config: ConfigOpt = None,
     set_: SetOpt = None,
+    backend: BackendOpt = "sim",
+    backend_option: BackendOptionOpt = None,
 ) -> None:
     """The pick-and-place application (paper Sec. VI-B): identify, design, learn the phases, warm
     start, learn the whole cycle jointly with the object, then N consecutive physical trials."""
 
     def go() -> None:
         from softarm import pipeline
-        from softarm.backends.twin_cell import TwinCell
         from softarm.progress import bar
 
         lpv = pipeline.load_model(model) if model is not None else None
@@ -82,7 +86,7 @@ def pick_and_place(
             initial = pipeline.resampled_correction(warm_start_from, cycle)
         m = pipeline.pick_and_place(
             cfg,
-            TwinCell(cfg, seed),
+            open_cell(backend, backend_option, cfg, seed),
             run_dir,
             trials=trials,
             iterations=iterations,

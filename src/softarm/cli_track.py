@@ -14,6 +14,8 @@ from typing import Annotated
 import typer
 
 from softarm.cli_common import (
+    BackendOpt,
+    BackendOptionOpt,
     ConfigOpt,
     ForceOpt,
     OutOpt,
@@ -23,6 +25,7 @@ from softarm.cli_common import (
     echo_metrics,
     finish_run,
     guarded,
+    open_cell,
     setup_run,
 )
 
@@ -47,6 +50,8 @@ def track(
     seed: SeedOpt = 0,
     config: ConfigOpt = None,
     set_: SetOpt = None,
+    backend: BackendOpt = "sim",
+    backend_option: BackendOptionOpt = None,
     both: Annotated[
         bool, typer.Option("--both/--load-only", help="Also run without load (paper Fig. 7).")
     ] = True,
@@ -59,12 +64,11 @@ def track(
 
     def go() -> None:
         from softarm import pipeline
-        from softarm.backends.twin_cell import TwinCell
 
         if model is not None and not model.is_file():
             raise UserError(f"--model: {model} does not exist")
         cfg, run_dir = setup_run(out, force, seed, config, set_)
-        cell = TwinCell(cfg, seed)
+        cell = open_cell(backend, backend_option, cfg, seed)
         lpv = pipeline.model_or_identify(cfg, cell, model, run_dir, seed)
         res = pipeline.track(cfg, cell, lpv, trajectory, mass, both, closed_loop_sine, seed)
         pipeline.save_result(res, run_dir)

@@ -168,3 +168,27 @@ class FakeCell:
     def score(self, backend: Any) -> None:
         """No judge: the fake has no gripper or scene."""
         return None
+
+
+def fake_cell(cfg: Any, **options: float) -> FakeCell:
+    """The ``fake`` backend of ``--backend fake``: both axes with the same true parameters.
+
+    Options (all optional): ``eta`` [N m/bar], ``T`` [s], ``d`` [N m s/rad], ``k`` [N m/rad]
+    (defaults about the built-in twin's at p̄ = 1.1 bar) and ``gravity_m_s2``; link mass and
+    radius come from ``cfg.arm``, the rates from ``cfg.timing``.
+    """
+    known = {"eta", "T", "d", "k", "gravity_m_s2"}
+    unknown = set(options) - known
+    if unknown:
+        raise ValueError(
+            f"backend.options: unknown key(s) {sorted(unknown)}; allowed {sorted(known)}"
+        )
+    p = AxisParams(
+        eta=float(options.get("eta", 8.0)),
+        T=float(options.get("T", 0.003)),
+        d=float(options.get("d", 0.135)),
+        k=float(options.get("k", 9.4)),
+    )
+    clock = Clock(cfg.timing.inner_rate_hz, cfg.timing.outer_rate_hz)
+    g = float(options.get("gravity_m_s2", 0.0))
+    return FakeCell(p, p, cfg.arm.link_mass_kg, cfg.arm.radius_m, g, clock)
