@@ -97,3 +97,10 @@ def test_faults_command_runs_the_matrix(tmp_path: Path) -> None:
     assert m["max_pressure_bar"] < safety.max_pressure_bar + safety.trip_margin_bar
     rows = {r["fault"] for r in m["rows"]}
     assert {"leak", "SIGKILL mid-learning", "gap longer than the hold time"} <= rows
+
+
+def test_version_prints_the_package_version() -> None:
+    from softarm import __version__
+
+    res = runner.invoke(app, ["--version"])
+    assert res.exit_code == 0 and res.output.strip() == f"softarm {__version__}"
