@@ -10,111 +10,85 @@ Layout of a run directory::
       figures/*.png      figures
       manifest.jsonl     append-only record of completed steps (a line counts once complete)
 
-Every file is written to a temporary name, flushed, fsynced and renamed, so a crash leaves
-either the old or the new file, never half of one. An existing run directory is never
-overwritten unless ``force`` is given.
+Every file goes through the run store (:mod:`softarm.store`): written to a temporary name,
+flushed, fsynced and renamed, so a crash leaves either the old or the new file, never half of
+one, and recorded in the run's ledger. An existing run directory is never overwritten unless
+``force`` is given, and then only the files softarm wrote are deleted.
 """
 
 from __future__ import annotations
 
 import json
-import os
 import platform
-import shutil
 import subprocess
 import sys
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import h5py
 import numpy as np
-import yaml
 
 from softarm import __version__
 from softarm.runner import RunLog
+from softarm.store import (
+    RunDirError,
+    append_jsonl,
+    atomic_path,
+    atomic_write_bytes,
+    open_run,
+    read_jsonl,
+    store_of,
+    write_json,
+    yaml_bytes,
+)
+from softarm.store import jsonable as _jsonable
 
-
-class RunDirError(RuntimeError):
-    """The run directory cannot be used (exists without --force, not writable…)."""
+__all__ = [
+    "RunDirError",
+    "append_manifest",
+    "atomic_write_bytes",
+    "load_signals",
+    "prepare_run_dir",
+    "provenance",
+    "read_manifest",
+    "save_signals",
+    "write_config",
+    "write_json",
+]
 
 
 def prepare_run_dir(out: Path, force: bool = False, resume: bool = False) -> Path:
-    """Create ``out``; refuse an existing non-empty directory unless ``force`` or ``resume``."""
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise RunDirError(f"--out {out}: exists and is not a directory")
-    if out.exists() and any(out.iterdir()) and not resume:
-        if not force:
-            raise RunDirError(
-                f"--out {out}: directory exists and is not empty; use --force to overwrite"
-            )
-        shutil.rmtree(out)
-    (out / "figures").mkdir(parents=True, exist_ok=True)
-    return out
+    """Open ``out`` as a run (see :func:`softarm.store.open_run`) and return its directory.
 
-
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically (temp file in the same directory, fsync, rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def _jsonable(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, float) and not np.isfinite(obj):
-        return None
-    return obj
-
-
-def write_json(path: Path, data: Any) -> None:
-    """Atomic JSON file (NaN/inf stored as null)."""
-    text = json.dumps(_jsonable(data), indent=2, sort_keys=False) + "\n"
-    atomic_write_bytes(path, text.encode("utf-8"))
+    Kept for callers that want a path: the store stays open (locked, recording what is
+    written) until the command ends (:func:`softarm.cli_common.guarded` closes it). Inside a
+    run already open in this process it opens a sub-run. ``force`` deletes only what softarm
+    wrote; ``resume`` requires an existing run.
+    """
+    return open_run(out, force=force, resume=resume).dir
 
 
 def write_config(path: Path, config: dict[str, Any]) -> None:
-    """Atomic YAML file of the resolved configuration."""
-    atomic_write_bytes(path, yaml.safe_dump(config, sort_keys=False).encode("utf-8"))
+    """Atomic YAML file of the resolved configuration.
+
+    In a resumed run ``config.yaml`` is never rewritten (see :meth:`RunStore.write_yaml`).
+    """
+    path = Path(path)
+    st = store_of(path)
+    if st is not None and path.parent == st.dir:
+        st.write_yaml(path.name, config)
+        return
+    atomic_write_bytes(path, yaml_bytes(config))
 
 
 def append_manifest(path: Path, record: dict[str, Any]) -> None:
-    """Append one complete JSON line to the manifest and fsync it."""
-    line = json.dumps(_jsonable(record)) + "\n"
-    with open(path, "a", encoding="utf-8") as f:
-        f.write(line)
-        f.flush()
-        os.fsync(f.fileno())
+    """Append one complete JSON line to the manifest and fsync it (torn tail repaired first)."""
+    append_jsonl(path, json.dumps(_jsonable(record)).encode("utf-8"))
 
 
 def read_manifest(path: Path) -> list[dict[str, Any]]:
-    """Complete lines of the manifest (a torn last line is ignored)."""
-    if not Path(path).exists():
-        return []
-    out = []
-    for line in Path(path).read_text(encoding="utf-8").splitlines():
-        try:
-            out.append(json.loads(line))
-        except json.JSONDecodeError:
-            break
-    return out
+    """Complete lines of the manifest (see :func:`softarm.store.read_jsonl`)."""
+    return read_jsonl(path)
 
 
 def _git_revision() -> str | None:
@@ -170,9 +144,7 @@ def save_signals(path: Path, log: RunLog, attrs: dict[str, Any] | None = None) -
     values such as references), ``truth`` (the twin's ground truth; absent on hardware). Each
     dataset has a ``unit`` attribute where known (names also end in their unit).
     """
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    with h5py.File(tmp, "w") as f:
+    with atomic_path(Path(path)) as tmp, h5py.File(tmp, "w") as f:
         f.attrs["format"] = "softarm.signals"
         f.attrs["version"] = 1
         for k, v in (attrs or {}).items():
@@ -189,9 +161,6 @@ def save_signals(path: Path, log: RunLog, attrs: dict[str, Any] | None = None) -
                 ds = g.create_dataset(name, data=arr, compression="gzip", compression_opts=4)
                 if name in UNITS:
                     ds.attrs["unit"] = UNITS[name]
-    with open(tmp, "rb") as fh:
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
 
 
 def load_signals(path: Path) -> RunLog:

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from softarm import store
 from softarm.results import load_signals
 from softarm.runner import RunLog
 
@@ -48,11 +49,7 @@ def load_paper_figures() -> dict[str, Any]:
 
 def read_json(path: Path) -> dict[str, Any] | None:
     """A JSON object from ``path``, or ``None`` if the file is missing or not a JSON object."""
-    try:
-        data = json.loads(Path(path).read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return None
-    return data if isinstance(data, dict) else None
+    return store.read_json_object(Path(path))
 
 
 def read_yaml(path: Path) -> dict[str, Any] | None:
@@ -65,20 +62,15 @@ def read_yaml(path: Path) -> dict[str, Any] | None:
 
 
 def read_jsonl(path: Path) -> list[dict[str, Any]] | None:
-    """The complete JSON-object lines of ``path`` (a torn last line is skipped), or ``None``."""
+    """The complete records of ``path`` (a torn last line is skipped), or ``None``.
+
+    The run store's torn-line policy (:func:`softarm.store.read_jsonl`); a file that is
+    missing, unreadable or has a corrupt complete line reads as ``None`` ("not in this run").
+    """
     try:
-        lines = Path(path).read_text(encoding="utf-8").splitlines()
-    except OSError:
+        return store.read_jsonl(Path(path)) if Path(path).is_file() else None
+    except (OSError, store.StorageError):
         return None
-    out = []
-    for line in lines:
-        try:
-            rec = json.loads(line)
-        except ValueError:
-            continue
-        if isinstance(rec, dict):
-            out.append(rec)
-    return out
 
 
 def dig(data: Any, *keys: str | int) -> Any:
@@ -117,6 +109,8 @@ class RunData:
         Top-level ``config.yaml`` (falls back to the first sub-run's config for the scene).
     provenance : dict or None
         Top-level ``provenance.json``.
+    marker : dict or None
+        The run store's marker (``None`` for a directory written before markers, or not a run).
     parts : dict
         ``metrics.json`` of each sub-directory in :data:`SUBDIRS` (``None`` where absent).
     trials : list or None
@@ -127,6 +121,7 @@ class RunData:
     metrics: dict[str, Any] | None = None
     config: dict[str, Any] | None = None
     provenance: dict[str, Any] | None = None
+    marker: dict[str, Any] | None = None
     parts: dict[str, dict[str, Any] | None] = field(default_factory=dict)
     trials: list[dict[str, Any]] | None = None
 
@@ -189,6 +184,7 @@ def load_run(root: Path) -> RunData:
         metrics=read_json(root / "metrics.json"),
         config=config,
         provenance=read_json(root / "provenance.json"),
+        marker=store.read_marker(root),
         parts=parts,
         trials=read_jsonl(root / "trials" / "manifest.jsonl"),
     )
