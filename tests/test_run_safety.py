@@ -19,6 +19,7 @@ import softarm
 from softarm.cli import app
 from softarm.results import read_manifest
 from softarm.store import RunDirError, open_run
+from tests.test_store import hold
 
 runner = CliRunner()
 SRC = str(Path(softarm.__file__).resolve().parents[1])
@@ -74,19 +75,8 @@ def test_bad_input_with_force_deletes_nothing(tmp_path: Path) -> None:
 
 def test_lissajous_refuses_a_run_held_by_another_process(tmp_path: Path) -> None:
     run = tmp_path / "run"
-    code = (
-        "import sys, time\n"
-        "from softarm.store import open_run\n"
-        "open_run(sys.argv[1], command=['lissajous'])\n"
-        "print('ready', flush=True)\n"
-        "time.sleep(60)\n"
-    )
-    env = {**os.environ, "PYTHONPATH": SRC}
-    proc = subprocess.Popen(
-        [sys.executable, "-c", code, str(run)], env=env, stdout=subprocess.PIPE, text=True
-    )
+    proc = hold(run, "lissajous")
     try:
-        assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
         res = runner.invoke(app, ["lissajous", "--out", str(run), "--force", *SHORT])
         assert res.exit_code == 2 and f"in use by pid {proc.pid}" in res.output
     finally:

@@ -228,22 +228,28 @@ def test_a_corrupt_complete_line_is_an_error_everywhere(tmp_path: Path) -> None:
 # -- lock ----------------------------------------------------------------------------------
 
 
-def test_a_second_writer_is_refused_naming_the_holder(tmp_path: Path) -> None:
-    run = tmp_path / "run"
-    make_run(run)
+def hold(run: Path, command: str = "holder") -> subprocess.Popen[str]:
+    """A process holding run `run` open (until killed), started and ready."""
     code = (
         "import sys, time\n"
         "from softarm.store import open_run\n"
-        "st = open_run(sys.argv[1], force=True, command=['holder'])\n"
+        "st = open_run(sys.argv[1], force=True, command=[sys.argv[2]])\n"
         "print('ready', flush=True)\n"
         "time.sleep(60)\n"
     )
     env = {**os.environ, "PYTHONPATH": SRC}
     proc = subprocess.Popen(
-        [sys.executable, "-c", code, str(run)], env=env, stdout=subprocess.PIPE, text=True
+        [sys.executable, "-c", code, str(run), command], env=env, stdout=subprocess.PIPE, text=True
     )
+    assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
+    return proc
+
+
+def test_a_second_writer_is_refused_naming_the_holder(tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    make_run(run)
+    proc = hold(run)
     try:
-        assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
         for kw in ({"force": True}, {"resume": True}):
             with pytest.raises(RunDirError, match=rf"in use by pid {proc.pid} \(softarm holder"):
                 open_run(run, command=["t"], **kw)  # type: ignore[arg-type]

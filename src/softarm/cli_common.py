@@ -146,22 +146,22 @@ def guarded(fn: Callable[[], T]) -> T:
     raise AssertionError("unreachable")  # pragma: no cover
 
 
-def open_command_run(
+def setup_run(
     out: Path,
     force: bool,
     seed: int,
     config: Path | None,
     overrides: list[str] | None,
-    *,
     resume: bool = False,
     allow_changed_config: bool = False,
-) -> tuple[SoftarmConfig, RunStore]:
+) -> tuple[SoftarmConfig, Path]:
     """Validate the config, then open the run (see :func:`softarm.store.open_run`).
 
     A fresh run gets its marker, ``config.yaml``, ``provenance.json`` and a ``started`` line; a
-    resumed one is compared with the stored settings and gets a ``resumed`` line. Call it after
-    every other input of the command was validated: ``force`` deletes at this point. The run
-    stays locked until the command's :func:`guarded` ends (or ``store.close()``).
+    resumed one (``resume``) is compared with the stored settings (refused if they differ,
+    unless ``allow_changed_config``) and gets a ``resumed`` line. Call it after every other
+    input of the command was validated: ``force`` deletes at this point. The run stays locked
+    until the command's :func:`guarded` ends. Returns the config and the run directory.
     """
     cfg = load_config(config, overrides or [])
     store = open_run(
@@ -175,25 +175,15 @@ def open_command_run(
             + ", ".join(store.kept[:3]) + more,
             err=True,
         )  # fmt: skip
-    return cfg, store
-
-
-def setup_run(
-    out: Path,
-    force: bool,
-    seed: int,
-    config: Path | None,
-    overrides: list[str] | None,
-    *,
-    resume: bool = False,
-    allow_changed_config: bool = False,
-) -> tuple[SoftarmConfig, Path]:
-    """:func:`open_command_run`, returning the run directory instead of the store."""
-    cfg, store = open_command_run(
-        out, force, seed, config, overrides, resume=resume,
-        allow_changed_config=allow_changed_config,
-    )  # fmt: skip
     return cfg, store.dir
+
+
+def open_command_run(*args: Any, **kwargs: Any) -> tuple[SoftarmConfig, RunStore]:
+    """:func:`setup_run` (same arguments), returning the open :class:`RunStore`."""
+    cfg, run_dir = setup_run(*args, **kwargs)
+    store = store_of(run_dir)
+    assert store is not None and store.dir == run_dir
+    return cfg, store
 
 
 def finish_run(run_dir: Path, **info: Any) -> None:
