@@ -531,8 +531,8 @@ class RunStore:
             )
         if not ours and self.dir.is_dir() and self._foreign():
             raise RunDirError(
-                f"--out {self.dir}: exists, is not empty and is not a softarm run directory; "
-                "choose another --out (nothing was deleted)"
+                f"--out {self.dir}: exists, is not empty and is not a softarm run directory "
+                "(--force replaces only softarm runs); choose another --out (nothing was deleted)"
             )
         if ours:
             self._replace()
@@ -760,8 +760,8 @@ def _open_alone(path: Path, force: bool, resume: bool, allow: bool, command: lis
         raise RunDirError(f"--resume: {path} holds no softarm run")
     if path.is_dir() and marker is None and not (path / LOCK).exists() and _entries(path):
         raise RunDirError(
-            f"--out {path}: exists, is not empty and is not a softarm run directory; "
-            "choose another --out (nothing was deleted)"
+            f"--out {path}: exists, is not empty and is not a softarm run directory "
+            "(--force replaces only softarm runs); choose another --out (nothing was deleted)"
         )
     st = _lock_root(path, command, allow)
     try:
