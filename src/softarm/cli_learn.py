@@ -14,6 +14,7 @@ from typing import Annotated
 import typer
 
 from softarm.cli_common import (
+    AllowChangedConfigOpt,
     BackendOpt,
     BackendOptionOpt,
     ConfigOpt,
@@ -56,6 +57,7 @@ def learn(
     set_: SetOpt = None,
     backend: BackendOpt = "sim",
     backend_option: BackendOptionOpt = None,
+    allow_changed_config: AllowChangedConfigOpt = False,
 ) -> None:
     """Norm-optimal serial ILC on the twin (carry with load, return, pick = axial approach)."""
 
@@ -65,7 +67,9 @@ def learn(
 
         if model is not None and not model.is_file():
             raise UserError(f"--model: {model} does not exist")
-        cfg, run_dir = setup_run(out, force, seed, config, set_, resume=resume)
+        cfg, run_dir = setup_run(
+            out, force, seed, config, set_, resume=resume, allow_changed_config=allow_changed_config
+        )
         cell = open_cell(backend, backend_option, cfg, seed)
         saved = run_dir / "model.json"
         path = model if model is not None or not (resume and saved.is_file()) else saved

@@ -14,6 +14,7 @@ from typing import Annotated, Any
 import typer
 
 from softarm.cli_common import (
+    AllowChangedConfigOpt,
     BackendOpt,
     BackendOptionOpt,
     ConfigOpt,
@@ -67,6 +68,7 @@ def pick_and_place(
     set_: SetOpt = None,
     backend: BackendOpt = "sim",
     backend_option: BackendOptionOpt = None,
+    allow_changed_config: AllowChangedConfigOpt = False,
 ) -> None:
     """The pick-and-place application (paper Sec. VI-B): identify, design, learn the phases, warm
     start, learn the whole cycle jointly with the object, then N consecutive physical trials."""
@@ -79,7 +81,9 @@ def pick_and_place(
         if warm_start_from is not None and not (warm_start_from / "joint").is_dir():
             raise UserError(f"--warm-start-from: {warm_start_from} holds no joint learning")
         sets = _scaled_overrides(config, set_, cycle_s)
-        cfg, run_dir = setup_run(out, force, seed, config, sets, resume=resume)
+        cfg, run_dir = setup_run(
+            out, force, seed, config, sets, resume=resume, allow_changed_config=allow_changed_config
+        )
         initial = None
         if warm_start_from is not None:
             cycle = pipeline.build_cycle(cfg, lpv)

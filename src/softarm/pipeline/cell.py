@@ -85,7 +85,6 @@ def save_result(result: StepResult, run_dir: Path) -> None:
     from softarm.plots import save_figure
     from softarm.results import save_signals, write_json
 
-    run_dir.mkdir(parents=True, exist_ok=True)
     for stem, (log, attrs) in result.signals.items():
         save_signals(run_dir / f"{stem}.h5", log, attrs)
     for stem, fig in result.figures.items():
