@@ -148,5 +148,5 @@ def test_yaml_loader_is_safe(tmp_path: Path) -> None:
     try:
         load_config(p)
     except ConfigError as exc:
-        assert "cannot parse" in str(exc)
+        assert "cannot parse YAML" in str(exc) and "python/object" in str(exc)
     assert yaml.safe_load("a: 1") == {"a": 1}

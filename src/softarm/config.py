@@ -8,13 +8,12 @@ allowed range; :class:`ConfigError` carries the message for the command line.
 
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 from typing import Any
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from softarm import fileload
 from softarm.twin.params import TwinParams
 
 
@@ -380,16 +379,22 @@ def _set_dotted(tree: dict[str, Any], key: str, value: Any) -> None:
 
 
 def parse_overrides(items: list[str]) -> dict[str, Any]:
-    """Parse ``key=value`` strings into a nested dict (values parsed as YAML scalars/lists)."""
+    """Parse ``key=value`` strings into a nested dict (values parsed as strict YAML scalars/lists).
+
+    The value is read by :func:`softarm.fileload.parse_yaml`: YAML 1.2 numbers, so ``1_0`` is an
+    error rather than 10, duplicate keys and deep nesting are errors.
+    """
     tree: dict[str, Any] = {}
     for item in items:
         if "=" not in item:
             raise ConfigError(f"--set {item!r}: expected key=value")
         key, raw = item.split("=", 1)
         try:
-            value = yaml.safe_load(raw) if raw.strip() else ""
-        except yaml.YAMLError as exc:
-            raise ConfigError(f"--set {key}: cannot parse value {raw!r}: {exc}") from None
+            value = fileload.parse_yaml(raw, "--set") if raw.strip() else ""
+        except fileload.FileLoadError as exc:
+            raise ConfigError(
+                f"--set {key}: cannot parse value {raw!r:.60}: {exc.detail}"
+            ) from None
         _set_dotted(tree, key.strip(), value)
     return tree
 
@@ -405,19 +410,17 @@ def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
 
 
 def read_config_file(path: Path) -> dict[str, Any]:
-    """Read a YAML or TOML file into a dict, with errors naming the file."""
+    """Read a YAML or TOML file into a dict, with one-line errors naming the file.
+
+    Strict reading by :func:`softarm.fileload.load_file` (UTF-8 with or without BOM, size and
+    nesting limits, duplicate YAML keys and YAML-1.1-only numbers such as ``1_0`` are errors).
+    """
     if not path.is_file():
         raise ConfigError(f"config file {path} does not exist")
-    text = path.read_bytes()
     try:
-        if path.suffix.lower() == ".toml":
-            data: Any = tomllib.loads(text.decode("utf-8"))
-        elif path.suffix.lower() in (".yaml", ".yml"):
-            data = yaml.safe_load(text.decode("utf-8"))
-        else:
-            raise ConfigError(f"config file {path}: use .yaml, .yml or .toml")
-    except (tomllib.TOMLDecodeError, yaml.YAMLError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"config file {path}: cannot parse: {exc}") from None
+        data = fileload.load_file(path, ("yaml", "toml"))
+    except fileload.FileLoadError as exc:
+        raise ConfigError(f"config file {exc.where}: cannot parse: {exc.detail}") from None
     if data is None:
         return {}
     if not isinstance(data, dict):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -26,12 +27,18 @@ def _truth(pbar: float) -> AxisParams:
     return AxisParams(eta=0.3 + 0.1 * pbar, T=0.03, d=0.03 + 0.01 * pbar, k=0.4 + 0.6 * pbar)
 
 
-def _segments(levels: tuple[float, ...], noise_rad: float, seed: int) -> list[Segment]:
+def _segments(
+    levels: tuple[float, ...],
+    noise_rad: float,
+    seed: int,
+    truth: Callable[[float], AxisParams] = _truth,
+) -> list[Segment]:
+    """Stepped sines on both axes of the plant ``truth(p̄)`` at each level (ZOH at FS)."""
     rng = np.random.default_rng(seed)
     segs: list[Segment] = []
     t0 = 0.0
     for pb in levels:
-        p = _truth(pb)
+        p = truth(pb)
         design = SteppedSineSpec(
             fs_hz=FS, f_min_hz=0.4, f_max_hz=10.0, n_freq=9, prior=p, inertia_kg_m2=J,
             target_amp_rad=0.05, dp_amp_max_bar=0.4, dp_amp_min_bar=0.02,

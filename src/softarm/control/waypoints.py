@@ -10,15 +10,12 @@ the allowed range.
 
 from __future__ import annotations
 
-import json
 import math
-import tomllib
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-import yaml
-
+from softarm import fileload
 from softarm.control.feedback import LPVModelLike
 from softarm.control.trajectories import (
     DT_S,
@@ -138,23 +135,24 @@ def from_waypoints(
 def load_waypoints(path: str | Path) -> Any:
     """Read a waypoint file (.yaml/.yml, .toml, .json) into plain data for :func:`from_waypoints`.
 
-    TOML needs the table form ``[[waypoints]]``; YAML and JSON may also hold a bare list.
+    TOML needs the table form ``[[waypoints]]``; YAML and JSON may also hold a bare list. Read
+    strictly by :func:`softarm.fileload.load_file`: UTF-8 (a BOM is accepted), at most 8 MiB, a
+    nesting limit, no duplicate keys, no NaN/Infinity in JSON and no YAML-1.1-only numbers such
+    as ``1_0``; every failure is a one-line :class:`TrajectoryError` naming the file.
     """
-    p = Path(path)
-    text = p.read_text(encoding="utf-8")
-    suffix = p.suffix.lower()
     try:
-        if suffix in (".yaml", ".yml"):
-            return yaml.safe_load(text)
-        if suffix == ".toml":
-            return tomllib.loads(text)
-        if suffix == ".json":
-            return json.loads(text)
-    except (yaml.YAMLError, tomllib.TOMLDecodeError, json.JSONDecodeError) as err:
-        raise TrajectoryError(f"{p.name}: cannot parse: {err}") from None
-    raise TrajectoryError(f"{p.name}: unknown format {suffix!r}; use .yaml, .yml, .toml or .json")
+        return fileload.load_file(path, ("yaml", "json", "toml"))
+    except fileload.FileLoadError as exc:
+        raise TrajectoryError(f"{exc.source}: cannot parse: {exc.detail}{exc.at}") from None
 
 
 def load_trajectory(path: str | Path, **kwargs: Any) -> Trajectory:
-    """:func:`load_waypoints` then :func:`from_waypoints` (keyword arguments passed on)."""
-    return from_waypoints(load_waypoints(path), **kwargs)
+    """:func:`load_waypoints` then :func:`from_waypoints` (keyword arguments passed on).
+
+    A waypoint error is prefixed with the file: ``FILE: waypoint 2: alpha_deg ...``.
+    """
+    data = load_waypoints(path)
+    try:
+        return from_waypoints(data, **kwargs)
+    except TrajectoryError as exc:
+        raise TrajectoryError(f"{path}: {exc}") from None

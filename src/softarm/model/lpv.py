@@ -35,6 +35,7 @@ import numpy as np
 import numpy.typing as npt
 
 import control
+from softarm import fileload
 from softarm.model.discretize import zoh
 from softarm.model.params import AXES, Axis, AxisParams, inertia
 
@@ -270,18 +271,22 @@ class LPVModel:
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> LPVModel:
-        """Read and validate a model file; raises :class:`ModelFileError` naming the field."""
+        """Read and validate a model file; raises :class:`ModelFileError` naming the field.
+
+        The text is read strictly by :func:`softarm.fileload.load_file` (UTF-8 with or without
+        BOM, at most 8 MiB, nesting limit, no duplicate keys, no NaN/Infinity), then the model is
+        checked by :func:`softarm.model.plausibility.check_model` (an ``ImplausibleModelError``,
+        a ``ModelFileError``, for a physically implausible model).
+        """
         try:
-            text = Path(path).read_text(encoding="utf-8")
-        except (OSError, UnicodeDecodeError) as exc:
-            raise ModelFileError(f"{path}: cannot read: {exc}") from exc
-        try:
-            doc = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise ModelFileError(
-                f"{path}:{exc.lineno}:{exc.colno}: invalid JSON: {exc.msg}"
-            ) from exc
-        return cls.from_dict(doc, source=str(path))
+            doc = fileload.parse_text(fileload.read_text(Path(path)), "json", str(path))
+        except fileload.FileLoadError as exc:
+            raise ModelFileError(str(exc)) from None
+        model = cls.from_dict(doc, source=str(path))
+        from softarm.model.plausibility import check_model  # imports this module
+
+        check_model(model, source=str(path))
+        return model
 
     @classmethod
     def from_dict(cls, doc: Any, source: str = "<dict>") -> LPVModel:

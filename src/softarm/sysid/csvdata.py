@@ -25,6 +25,7 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
+from softarm import fileload
 from softarm.model.params import Axis
 
 FloatArray = npt.NDArray[np.float64]
@@ -98,47 +99,60 @@ def _fields(line: str) -> list[tuple[int, str]]:
     return out
 
 
+#: Allowed range of each column (lo, hi, unit, reason). A value outside is a data error: it cannot
+#: be a measurement of this kind of arm, and it would overflow the estimator (1e300² = inf).
+LIMITS: dict[str, tuple[float, float, str, str]] = {
+    "time_s": (-1e10, 1e10, "s", "|t| <= 1e10 s holds Unix time stamps up to the year 2286"),
+    "freq_hz": (0.0, 1e4, "Hz", "the Nyquist frequency of the fastest pressure loop (20 kHz)"),
+    "dp_alpha_bar": (-10.0, 10.0, "bar", "|Δp| cannot exceed a 10 bar compressed-air supply"),
+    "dp_beta_bar": (-10.0, 10.0, "bar", "|Δp| cannot exceed a 10 bar compressed-air supply"),
+    "alpha_deg": (-180.0, 180.0, "deg", "a joint angle"),
+    "beta_deg": (-180.0, 180.0, "deg", "a joint angle"),
+}
+PBAR_PHYSICAL_BAR: tuple[float, float] = (0.0, 10.0)
+"""p̄ range [bar] used without an arm description: at most the pressure of a compressed-air
+supply (10 bar, the upper end of ISO 8573 factory networks); a bellows cannot hold more."""
+MAX_CSV_BYTES = 1 << 30
+"""Size limit of a data file [bytes]: a 2,570 s stepped sine logged at 1 kHz is about 200 MB."""
+_UNITS = ((1e3, "mbar"), (1e2, "kPa"), (1e5, "Pa"))
+
+
 def load_csv(
-    path: str | os.PathLike[str], *, min_periods: float = 6.0, gap_factor: float = 5.0
+    path: str | os.PathLike[str],
+    *,
+    min_periods: float = 6.0,
+    gap_factor: float = 5.0,
+    pbar_range_bar: tuple[float, float] | None = None,
 ) -> list[Segment]:
     """Read, validate and split a data file into segments.
 
     Parameters
     ----------
     path : path-like
-        The CSV file.
+        The CSV file (UTF-8, a byte-order mark is accepted).
     min_periods : float
         Minimum periods per segment (settling plus at least two measured).
     gap_factor : float
         A time step above ``gap_factor`` times the median step starts a new segment.
+    pbar_range_bar : (float, float), optional
+        Allowed p̄ [bar], e.g. ``arm.pbar_range_bar``; default :data:`PBAR_PHYSICAL_BAR`.
 
     Returns
     -------
     list of Segment
         In file order.
+
+    Raises
+    ------
+    DataFileError
+        ``file:line:column: message``; values outside :data:`LIMITS` (or the p̄ range) name the
+        allowed range, a p̄ column that looks like mbar/kPa/Pa or that varies within a segment
+        (a measured, noisy pressure) says so.
     """
     name = str(path)
-    try:
-        raw = Path(path).read_bytes()
-    except OSError as exc:
-        raise DataFileError(f"{name}:1:1: cannot read file: {exc}") from exc
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        bad_line = raw.count(b"\n", 0, exc.start) + 1
-        col = exc.start - (raw.rfind(b"\n", 0, exc.start) + 1) + 1
-        raise _err(name, bad_line, col, "file is not valid UTF-8 text") from exc
-    lines = text.split("\n")
-    if not lines or not lines[0].strip():
-        raise _err(name, 1, 1, f"missing header; expected: {','.join(HEADER)}")
-    header = _fields(lines[0].rstrip("\r"))
-    for i, want in enumerate(HEADER):
-        if i >= len(header):
-            raise _err(name, 1, len(lines[0]) + 1, f"missing column {want!r}")
-        if header[i][1] != want:
-            raise _err(name, 1, header[i][0], f"expected column {want!r}, got {header[i][1]!r}")
-    if len(header) > len(HEADER):
-        raise _err(name, 1, header[len(HEADER)][0], f"unexpected column {header[len(HEADER)][1]!r}")
+    lines = _read_lines(path, name)
+    _check_header(lines[0].rstrip("\r"), name)
+    prange = PBAR_PHYSICAL_BAR if pbar_range_bar is None else tuple(pbar_range_bar)
     rows: list[list[float]] = []
     line_no: list[int] = []
     for n, raw_line in enumerate(lines[1:], start=2):
@@ -149,27 +163,18 @@ def load_csv(
         if len(fields) != len(HEADER):
             col = fields[len(HEADER)][0] if len(fields) > len(HEADER) else len(line) + 1
             raise _err(name, n, col, f"expected {len(HEADER)} fields, got {len(fields)}")
-        vals = []
-        for (col, txt), colname in zip(fields, HEADER, strict=True):
-            try:
-                v = float(txt)
-            except ValueError:
-                raise _err(name, n, col, f"non-numeric value {txt!r} in column {colname}") from None
-            if not math.isfinite(v):
-                raise _err(name, n, col, f"{txt!r} in column {colname} is not a finite number")
-            vals.append(v)
+        vals = [_value(name, n, col, txt, colname, prange)
+                for (col, txt), colname in zip(fields, HEADER, strict=True)]  # fmt: skip
         if rows and vals[0] <= rows[-1][0]:
             raise _err(name, n, fields[0][0], f"time_s {vals[0]!r} is not increasing")
-        if vals[2] <= 0:
-            raise _err(name, n, fields[2][0], f"freq_hz must be > 0, got {vals[2]!r}")
-        if vals[1] < 0:
-            raise _err(name, n, fields[1][0], f"pbar_bar must be >= 0, got {vals[1]!r}")
         rows.append(vals)
         line_no.append(n)
     if not rows:
         raise _err(name, 2, 1, "no data rows")
     data = np.array(rows)
-    segs = _split(data, np.array(line_no), name, gap_factor)
+    lines_arr = np.array(line_no)
+    _check_pbar_constant(data, lines_arr, name, min_periods)
+    segs = _split(data, lines_arr, name, gap_factor)
     for s in segs:
         if s.n_periods < min_periods - 1e-9:
             raise _err(
@@ -178,6 +183,93 @@ def load_csv(
                 f"{s.n_periods:.3g} periods, need at least {min_periods:g}",
             )  # fmt: skip
     return segs
+
+
+def _read_lines(path: str | os.PathLike[str], name: str) -> list[str]:
+    try:
+        size = os.stat(path).st_size
+        if size > MAX_CSV_BYTES:
+            raise _err(name, 1, 1, f"file of {size} bytes exceeds the limit of {MAX_CSV_BYTES}")
+        raw = Path(path).read_bytes()
+    except OSError as exc:
+        raise DataFileError(f"{name}:1:1: cannot read file: {exc.strerror or exc}") from None
+    try:
+        text = fileload.decode_utf8(raw, name)
+    except fileload.FileLoadError as exc:
+        off = exc.offset or 0
+        bad_line = raw.count(b"\n", 0, off) + 1
+        col = off - (raw.rfind(b"\n", 0, off) + 1) + 1
+        raise _err(
+            name, bad_line, col, f"file is not valid UTF-8 text (byte offset {off})"
+        ) from None
+    lines = text.split("\n")
+    if not lines[0].strip():
+        raise _err(name, 1, 1, f"missing header; expected: {','.join(HEADER)}")
+    return lines
+
+
+def _check_header(line: str, name: str) -> None:
+    header = _fields(line)
+    for i, want in enumerate(HEADER):
+        if i >= len(header):
+            raise _err(name, 1, len(line) + 1, f"missing column {want!r}")
+        if header[i][1] != want:
+            raise _err(name, 1, header[i][0], f"expected column {want!r}, got {header[i][1]!r}")
+    if len(header) > len(HEADER):
+        raise _err(name, 1, header[len(HEADER)][0], f"unexpected column {header[len(HEADER)][1]!r}")
+
+
+def _value(name: str, n: int, col: int, txt: str, colname: str, prange: tuple[float, ...]) -> float:
+    """One field as a number inside its allowed range (``DataFileError`` otherwise)."""
+    try:
+        v = float(txt)
+    except ValueError:
+        raise _err(name, n, col, f"non-numeric value {txt!r} in column {colname}") from None
+    if not math.isfinite(v):
+        raise _err(name, n, col, f"{txt!r} in column {colname} is not a finite number")
+    if colname == "pbar_bar":
+        lo, hi = prange
+        if not lo <= v <= hi:
+            src = "arm.pbar_range_bar" if prange != PBAR_PHYSICAL_BAR else "a 10 bar air supply"
+            unit = next((u for f, u in _UNITS if lo <= v / f <= hi and v >= 10 * hi), None)
+            hint = f"; the value looks like {unit}: give p̄ in bar" if unit else ""
+            raise _err(name, n, col, f"pbar_bar {v:g} outside the allowed range [{lo:g}, {hi:g}] "
+                       f"bar ({src}){hint}")  # fmt: skip
+        return v
+    lo, hi, unit, why = LIMITS[colname]
+    if colname == "freq_hz" and not v > 0:
+        raise _err(name, n, col, f"freq_hz must be > 0, got {v!r}")
+    if not lo <= v <= hi:
+        msg = f"{colname} {v:g} outside the allowed range [{lo:g}, {hi:g}] {unit} ({why})"
+        raise _err(name, n, col, msg)
+    return v
+
+
+def _check_pbar_constant(
+    data: FloatArray, line_no: npt.NDArray[np.int_], name: str, min_periods: float
+) -> None:
+    """p̄ changing at the same frequency after less than ``min_periods``: a measured, noisy p̄."""
+    t, p, f = data[:, 0], data[:, 1], data[:, 2]
+    brk = np.flatnonzero((p[1:] != p[:-1]) | (f[1:] != f[:-1])) + 1
+    ends = [*brk.tolist(), len(t)]
+    for i, j in itertools.pairwise([0, *ends]):
+        same_f_change = (i > 0 and f[i - 1] == f[i]) or (j < len(t) and f[j] == f[i])
+        if not same_f_change or (t[j - 1] - t[i]) * f[i] >= min_periods - 1:
+            continue
+        lo, hi = i, j - 1
+        while lo > 0 and f[lo - 1] == f[i]:
+            lo -= 1
+        while hi + 1 < len(f) and f[hi + 1] == f[i]:
+            hi += 1
+        run = p[lo : hi + 1]
+        raise _err(
+            name, int(line_no[i]), 1,
+            f"pbar_bar varies within the segment at freq_hz={f[i]:g} (lines {line_no[lo]}-"
+            f"{line_no[hi]}: {np.unique(run).size} distinct values, {run.min():g} to "
+            f"{run.max():g} bar, std {run.std():.2g} bar): it looks like a measured, noisy "
+            "pressure; the column must hold the commanded stiffness level, one constant value "
+            "per segment",
+        )  # fmt: skip
 
 
 def _split(data: FloatArray, line_no: npt.NDArray[np.int_], name: str, gap: float) -> list[Segment]:

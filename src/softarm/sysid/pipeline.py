@@ -19,6 +19,7 @@ import numpy as np
 
 from softarm.model.lpv import PARAM_UNITS, LPVModel
 from softarm.model.params import AXES, Axis, inertia
+from softarm.model.plausibility import ImplausibleModelError, check_model
 from softarm.sysid.csvdata import Segment
 from softarm.sysid.estimator import FrequencyPoint, correlate, samples_per_period, sine_fit
 from softarm.sysid.fit import AxisFit, fit_axis
@@ -118,6 +119,7 @@ def identify(
     pbar_decimals: int = 6,
     max_measure_periods: int | None = None,
     model_error_rel: float | str | None = "auto",
+    check: bool = True,
 ) -> IdentificationResult:
     """Identify the LPV model from recorded segments.
 
@@ -144,10 +146,22 @@ def identify(
         :func:`estimate_segment`).
     model_error_rel : float, "auto" or None
         Relative model-error floor on the variances (see :func:`fit_with_model_error`).
+    check : bool
+        Run the plausibility gate of :func:`softarm.model.plausibility.check_model` on the model,
+        with the data checks (T resolvable from the lowest frequency, gain at the lowest
+        frequency of each level). Off only to inspect a rejected model.
 
     Returns
     -------
     IdentificationResult
+
+    Raises
+    ------
+    ImplausibleDataError
+        The low-frequency phase of an axis contradicts the model's sign (see :func:`check_sign`).
+    ImplausibleModelError
+        The identified model fails the plausibility gate; its ``model`` attribute holds the
+        rejected model (a caller may write it, e.g. as ``model_rejected.json``).
     """
     if not segments:
         raise ValueError("no segments to identify from")
@@ -162,6 +176,7 @@ def identify(
                 max_measure_periods=max_measure_periods,
             )  # fmt: skip
             points[ax].setdefault(pb, []).append(pt)
+    check_sign(points, segments, pbar_decimals)
     fits: dict[Axis, dict[float, AxisFit]] = {ax: {} for ax in AXES}
     model_err: dict[Axis, float] = {}
     dropped: dict[Axis, list[float]] = {}
@@ -177,6 +192,8 @@ def identify(
         model, polys = fit_lpv(
             fits, link_mass_kg, radius_m, pbar_range_bar=pbar_range_bar, max_degree=max_degree,
         )  # fmt: skip
+        if check:
+            _gate(model, points)
     summary = _summary(points, fits, polys)
     for ax in AXES:
         summary[ax]["model_error_rel"] = model_err[ax]
@@ -184,6 +201,57 @@ def identify(
         for entry in summary[ax]["levels"]:
             entry["model_error_rel"] = model_err[ax] if entry["pbar_bar"] in fits[ax] else math.nan
     return IdentificationResult(points, fits, model, polys, jj, summary)
+
+
+class ImplausibleDataError(ValueError):
+    """Recorded data contradict the model structure (e.g. an inverted sign); one-line message."""
+
+
+def check_sign(
+    points: dict[Axis, dict[float, list[FrequencyPoint]]],
+    segments: Sequence[Segment],
+    pbar_decimals: int = 6,
+) -> None:
+    r"""Refuse data whose low-frequency phase contradicts the model's sign.
+
+    The structure :math:`G = \eta / ((T s + 1)(J s^2 + d s + k))` with η, T, d, k > 0 has no zeros:
+    its phase falls monotonically from 0 at DC, and below the resonance it lies in (−180°, 0°)
+    (at most −90° from the lag and −90° from the spring-mass part). A Δp (or angle) column
+    recorded with the opposite sign adds 180°: at the lowest frequency of a level — which the
+    stepped sine places well below the resonance (the design starts a decade below it) — the
+    phase is then in (0°, 180°). A phase above +90° by more than two standard deviations cannot
+    come from the structure with positive gain, so it is an error naming the column.
+    """
+    for ax in AXES:
+        for pb, pts in points[ax].items():
+            p0 = min(pts, key=lambda p: p.freq_hz)
+            phase = math.degrees(np.angle(p0.G))
+            sd = math.degrees(p0.std / (math.sqrt(2.0) * abs(p0.G))) if abs(p0.G) > 0 else 0.0
+            if phase - 2 * sd <= 90.0:
+                continue
+            seg = next((s for s in segments if ax in s.axes and s.freq_hz == p0.freq_hz
+                        and round(s.pbar_bar, pbar_decimals) == pb), None)  # fmt: skip
+            where = f"line {seg.first_line}: " if seg is not None and seg.first_line else ""
+            raise ImplausibleDataError(
+                f"{where}dp_{ax}_bar: the sign looks inverted: {ax}_deg responds to dp_{ax}_bar at "
+                f"pbar = {pb:g} bar, {p0.freq_hz:g} Hz (the lowest frequency) with phase "
+                f"{phase:+.0f}° ± {2 * sd:.0f}°, but a positive Δp must tilt {ax} positive (phase "
+                f"within (-180°, 0°) below the resonance, about 180° away); flip the sign of "
+                f"dp_{ax}_bar (or of {ax}_deg)"
+            )
+
+
+def _gate(model: LPVModel, points: dict[Axis, dict[float, list[FrequencyPoint]]]) -> None:
+    """Plausibility gate with the data checks; the rejected model rides on the exception."""
+    lowest = {ax: {pb: (min(pts, key=lambda p: p.freq_hz).freq_hz,
+                        min(pts, key=lambda p: p.freq_hz).G) for pb, pts in points[ax].items()}
+              for ax in AXES}  # fmt: skip
+    f_min = {ax: min(f for f, _ in lowest[ax].values()) for ax in AXES}
+    try:
+        check_model(model, source="identification", lowest=lowest, f_min_hz=f_min)
+    except ImplausibleModelError as exc:
+        exc.model = model
+        raise
 
 
 def fit_with_model_error(
