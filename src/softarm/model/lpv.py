@@ -311,8 +311,12 @@ def _get(obj: Any, key: str, path: str, source: str) -> Any:
 
 
 def _number(v: Any, path: str, source: str) -> float:
-    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-        raise _fail(source, path, f"expected a finite number, got {v!r}")
+    try:
+        ok = not isinstance(v, bool) and isinstance(v, int | float) and math.isfinite(float(v))
+    except OverflowError:  # an integer beyond the float range
+        ok = False
+    if not ok:
+        raise _fail(source, path, f"expected a finite number, got {v!r:.40}")
     return float(v)
 
 

@@ -89,7 +89,11 @@ def _grid(model: LPVModel, axis: Axis) -> npt.NDArray[np.float64]:
     for name in ("eta", "T", "d", "k"):
         c = getattr(am, name).coeffs
         if len(c) > 1 and any(c[1:]):
-            r = np.polynomial.polynomial.polyroots(c)
+            try:
+                with np.errstate(all="ignore"):
+                    r = np.polynomial.polynomial.polyroots(c)
+            except np.linalg.LinAlgError:  # coefficients overflow: the grid values are inf
+                continue
             r = r.real[(np.abs(r.imag) < 1e-12) & (r.real >= lo) & (r.real <= hi)]
             pts.append(r)
     return np.unique(np.concatenate(pts))
@@ -135,8 +139,8 @@ def check_model(
     for ax in AXES:
         p = _grid(model, ax)
         am = model.axis(ax)
-        v = {n: np.asarray(getattr(am, n)(p), dtype=float) for n in ("eta", "T", "d", "k")}
         with np.errstate(all="ignore"):
+            v = {n: np.asarray(getattr(am, n)(p), dtype=float) for n in ("eta", "T", "d", "k")}
             dc = v["eta"] / v["k"]
             fn = np.sqrt(v["k"] / j0) / (2 * math.pi)
             zeta = v["d"] / (2 * np.sqrt(v["k"] * j0))
