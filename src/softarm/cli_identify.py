@@ -65,7 +65,7 @@ def identify(
 
         cfg, run_dir = setup_run(out, force, seed, config, set_)
         cell = None if data else open_cell(backend, backend_option, cfg, seed)
-        res = pipeline.identify(cfg, cell, seed, data)
+        res = pipeline.identify(cfg, cell, seed, data, rejected_dir=run_dir)
         pipeline.save_result(res, run_dir)
         finish_run(run_dir)
         m = res.metrics

@@ -25,7 +25,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -251,23 +250,14 @@ class LPVModel:
         return doc
 
     def save(self, path: str | os.PathLike[str]) -> None:
-        """Write the model atomically to ``path`` (temporary file, fsync, rename)."""
+        """Write the model atomically to ``path`` (:func:`softarm.store.atomic_write_bytes`)."""
         try:
             text = json.dumps(self.to_dict(), indent=2, allow_nan=False)
         except (TypeError, ValueError) as exc:
             raise ValueError(f"metadata is not JSON-serialisable: {exc}") from exc
-        target = Path(path)
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", dir=target.parent or Path("."))
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8") as fh:
-                fh.write(text + "\n")
-                fh.flush()
-                os.fsync(fh.fileno())
-            os.replace(tmp, target)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        from softarm.store import atomic_write_bytes
+
+        atomic_write_bytes(Path(path), (text + "\n").encode("utf-8"))
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> LPVModel:

@@ -30,13 +30,19 @@ from softarm.pipeline.identify_report import (
 
 
 def identify(
-    cfg: Any, cell: Cell | None = None, seed: int = 0, data: list[Path] | None = None
+    cfg: Any,
+    cell: Cell | None = None,
+    seed: int = 0,
+    data: list[Path] | None = None,
+    rejected_dir: Path | None = None,
 ) -> StepResult:
     """Identify the LPV model on ``cell`` or from the CSV files ``data``.
 
     Returns a :class:`StepResult` whose ``value`` is the :class:`LPVModel`; its files are
     ``model.json`` and the data (``data.csv``, ``holdout.csv``), its figures the Bode and
-    parameter plots per axis and the hold-out comparison.
+    parameter plots per axis and the hold-out comparison. A model that fails the plausibility
+    gate (:mod:`softarm.model.plausibility`) is refused; with ``rejected_dir`` it is written
+    there as ``model_rejected.json`` for inspection.
 
     Raises
     ------
@@ -55,7 +61,7 @@ def identify(
     res = StepResult("identify", {})
     backend: Any = None
     if data:
-        segments = _read_data(data)
+        segments = _read_data(data, cfg.arm.pbar_range_bar)
         source: dict[str, Any] = {"kind": "data", "files": [str(p) for p in data]}
         experiment = None
     else:
@@ -71,7 +77,7 @@ def identify(
             "pbar_levels_bar": list(ss.pbar_levels(ident, cfg.arm)),
         }
     t_exp = time.perf_counter()
-    model, result = _fit(cfg, segments, source)
+    model, result = _fit(cfg, segments, source, rejected_dir)
     res.value = model
     res.files["model.json"] = model.save
     m = identification_metrics(result)
@@ -93,13 +99,13 @@ def identify(
     return res
 
 
-def _read_data(data: list[Path]) -> list[Any]:
+def _read_data(data: list[Path], pbar_range: tuple[float, float]) -> list[Any]:
     from softarm.sysid.csvdata import DataFileError, load_csv
 
     segments: list[Any] = []
     for path in data:
         try:
-            segments += load_csv(path)
+            segments += load_csv(path, pbar_range_bar=pbar_range)
         except DataFileError as exc:
             raise UserError(str(exc)) from None
     return segments
@@ -128,16 +134,26 @@ def _experiment(cfg: Any, cell: Cell, backend: Any) -> Any:
         )
 
 
-def _fit(cfg: Any, segments: list[Any], source: dict[str, Any]) -> tuple[LPVModel, Any]:
+def _fit(
+    cfg: Any, segments: list[Any], source: dict[str, Any], rejected_dir: Path | None
+) -> tuple[LPVModel, Any]:
     from softarm.experiments import stepped_sine as ss
     from softarm.sysid.pipeline import identify as run_identify
 
     ident, arm = cfg.experiments.identification, cfg.arm
     kw = ss.estimate_kwargs(ident, float(cfg.timing.outer_rate_hz))
+    from softarm.model.plausibility import ImplausibleModelError
+
     try:
         result = run_identify(
             segments, arm.link_mass_kg, arm.radius_m, max_degree=ident.max_degree, **kw
         )
+    except ImplausibleModelError as exc:
+        note = ""
+        if exc.model is not None and rejected_dir is not None:
+            exc.model.save(rejected_dir / "model_rejected.json")
+            note = f" (the rejected model is in {rejected_dir / 'model_rejected.json'})"
+        raise UserError(f"identification failed: {exc}{note}") from None
     except ValueError as exc:
         raise UserError(f"identification failed: {exc}") from None
     if result.model is None:
@@ -248,4 +264,4 @@ def load_model(path: Path, label: str = "--model") -> Any:
     try:
         return LPVModel.load(path)
     except (OSError, ModelFileError) as exc:
-        raise UserError(f"{label}: {path}: {exc}") from None
+        raise UserError(f"{label}: {exc}") from None
