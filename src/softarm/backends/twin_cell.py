@@ -69,3 +69,29 @@ class TwinCell:
         assert isinstance(backend, SimBackend)
         o = judge(backend.d, cell_config(self.cfg).twin, backend.sealed_once)
         return Judgement(o.success, o.cause, o.landing_offset_m)
+
+    def snapshot(self, backend: Backend) -> dict[str, Any]:
+        """The twin's state between trials (what :meth:`reset` carries over), as plain data.
+
+        Restored by :meth:`restore` in a new process, the next trial runs bit for bit as it
+        would have without the interruption (a resumed run equals an uninterrupted one).
+        """
+        assert isinstance(backend, SimBackend)
+        return {
+            "x": backend.x.tolist(),
+            "d": backend.d.tolist(),
+            "ring": backend.ring.tolist(),
+            "tick": backend.tick,
+            "started": backend._started,
+        }
+
+    def restore(self, backend: Backend, state: dict[str, Any]) -> None:
+        """Put the twin back into a state taken by :meth:`snapshot`."""
+        import numpy as np
+
+        assert isinstance(backend, SimBackend)
+        backend.x[:] = np.asarray(state["x"], dtype=float)
+        backend.d[:] = np.asarray(state["d"], dtype=float)
+        backend.ring[:] = np.asarray(state["ring"], dtype=float)
+        backend.tick = int(state["tick"])
+        backend._started = bool(state["started"])

@@ -7,21 +7,26 @@ from typing import Any
 from softarm.pipeline.cell import Cell
 
 
-def cycle_trial(cfg: Any, cell: Cell, model: Any, cycle: Any) -> Any:
+def cycle_trial(
+    cfg: Any, cell: Cell, model: Any, cycle: Any, backend: Any = None, settled: bool = False
+) -> Any:
     """A :class:`~softarm.tasks.pick_and_place.CycleTrial` on a backend of ``cell`` with the
     object on the tray: the grip-scheduled tracking policy, the cycle's vacuum commands, and the
     cell's score attached to each record (the stack decides from measurements only).
 
     The first trial settles ``max(pick_and_place.settle_s, learning.settle_s)``, the later ones
-    ``pick_and_place.settle_s`` (the arm rests between cycles as on the real cell).
+    ``pick_and_place.settle_s`` (the arm rests between cycles as on the real cell); with
+    ``settled`` (the arm's state was restored from before an interruption) every trial settles
+    ``pick_and_place.settle_s``. ``backend`` defaults to a new one of ``cell`` with the object.
     """
     from softarm.tasks import learning as lt
     from softarm.tasks import pick_and_place as pp
     from softarm.tasks import track_experiment as te
 
-    backend = cell.backend(with_object=True)
+    if backend is None:
+        backend = cell.backend(with_object=True)
     first_settle = max(cfg.pick_and_place.settle_s, cfg.learning.settle_s)
-    started = [False]
+    started = [settled]
 
     def reset(sp: Any, settle: float, index: int) -> Any:
         s = settle if started[0] else first_settle

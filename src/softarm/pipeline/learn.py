@@ -19,6 +19,7 @@ from typing import Any
 
 from softarm.model.params import AXES
 from softarm.pipeline.cell import Cell, StepResult
+from softarm.pipeline.cell_state import CellState
 from softarm.pipeline.errors import RunFailedError, UserError
 
 Progress = Callable[[int, int], None]
@@ -79,12 +80,15 @@ def learn_phase(
         )
     except FileExistsError as exc:
         raise UserError(f"--out: {exc}") from None
+    arm = CellState(cell, backend, workdir / "learning" / "cell_state.json")
+    arm.restore(driver.state.trial)
     while driver.state.trial < dcfg.n_trials:
         trial.index = driver.state.trial
         try:
             driver.step()
         except LearningAborted as exc:
             raise RunFailedError(f"learning aborted: {exc}") from None
+        arm.save(driver.state.trial)
         if progress is not None:
             progress(driver.state.trial, dcfg.n_trials)
     trial.on_trial = None

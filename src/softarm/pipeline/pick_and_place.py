@@ -19,6 +19,7 @@ from typing import Any
 
 from softarm.model.params import AXES
 from softarm.pipeline.cell import Cell, save_result
+from softarm.pipeline.cell_state import CellState
 from softarm.pipeline.errors import RunFailedError, UserError
 from softarm.pipeline.stages import ProgressFactory, Stages, no_progress
 
@@ -211,9 +212,20 @@ def run_trials(
 
     corr = None if kind == "iteration0" else pr.learnt_correction(run_dir / "joint")
     first = pr.ITER0_INDEX if kind == "iteration0" else pr.TRIAL_INDEX
-    trial = cycle_trial(cfg, cell, model, cycle)
+    from softarm.results import read_manifest
+
+    manifest = run_dir / kind / "manifest.jsonl"
+    backend = cell.backend(with_object=True)
+    arm = CellState(cell, backend, run_dir / kind / "cell_state.json")
+    settled = arm.restore(len([r for r in read_manifest(manifest) if "trial" in r]))
+    trial = cycle_trial(cfg, cell, model, cycle, backend, settled)
     with progress(kind, n) as bar:
-        return pr.trials_stage(run_dir / kind / "manifest.jsonl", trial, corr, n, first, bar)
+
+        def done(k: int, total: int) -> None:
+            arm.save(k)
+            bar(k, total)
+
+        return pr.trials_stage(manifest, trial, corr, n, first, done)
 
 
 def resampled_correction(source: Path, cycle: Any) -> dict[str, Any]:
