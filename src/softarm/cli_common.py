@@ -3,50 +3,32 @@
 Every experiment command takes ``--out DIR``, ``--seed``, ``--config FILE`` (YAML or TOML) and
 ``--set key=value`` (dotted overrides).
 
-Run directories (see :mod:`softarm.store`):
+Run directories: :mod:`softarm.cli_run`. Exit codes, recorded stops: :mod:`softarm.cli_guard`.
 
-* ``--out`` is refused when it is empty, ``/``, the home directory, the current directory or
-  one of its parents, under a regular file, not writable, a non-empty directory that is not a
-  softarm run, or a run held by another softarm process (the holder is named).
-* An existing softarm run is refused unless ``--force`` (replace it) or ``--resume`` (continue
-  it) is given. ``--force`` deletes only the files softarm wrote (listed in the run's ledger)
-  and the directories it made that are then empty; any other file is kept and named.
-* A run whose last session *failed* (its manifest ends with ``stopped`` and an ``error:``
-  cause: bad input found late, a refused or failed run) is replaced by a plain rerun without
-  ``--force``, so that the corrected command just works. A run stopped by Ctrl-C, SIGTERM or a
-  kill is kept: it may be worth resuming, so replacing it needs ``--force``.
-* ``--resume`` refuses changed settings (``--seed``, ``--set``, ``--config``) with the list of
-  differing keys unless ``--allow-changed-config`` is given; then the new configuration is
-  stored beside the old one and the change is recorded in the manifest.
-
-Exit codes: 0 success, 2 bad input (config, option value, data file, run directory, corrupt
-run file), 3 the run failed (unsafe command, backend fault), 130 interrupted (Ctrl-C), 143
-terminated (SIGTERM, handled like Ctrl-C: the arm is vented). Each stop is recorded in the open
-run's manifest as ``stopped`` with its cause (``interrupted``, ``terminated``, ``error: …``).
+Commands declare only their own options and take the common ones as one
+:class:`RunOptions`, added to their signature by :func:`experiment`.
 """
 
 from __future__ import annotations
 
-import signal
-import sys
+import functools
+import inspect
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any, TypeVar
+from typing import Annotated, Any
 
 import typer
 
-from softarm.config import ConfigError, SoftarmConfig, config_to_dict, load_config
-from softarm.results import append_manifest, provenance
-from softarm.store import (
-    RunDirError,
-    RunStore,
-    StorageError,
-    Terminated,
-    open_run,
-    open_stores,
-    stop_cause,
-    store_of,
-)
+from softarm.cli_guard import guarded
+from softarm.cli_run import echo_metrics, finish_run, open_cell, open_command_run, setup_run
+from softarm.config import SoftarmConfig
+from softarm.pipeline.errors import RunFailedError, UserError
+
+__all__ = [
+    "RunFailedError", "UserError", "echo_metrics", "finish_run", "guarded", "open_cell",
+    "open_command_run", "setup_run",
+]  # fmt: skip
 
 OutOpt = Annotated[Path, typer.Option("--out", help="Run directory to create.")]
 ForceOpt = Annotated[
@@ -74,134 +56,6 @@ SetOpt = Annotated[
     ),
 ]
 
-T = TypeVar("T")
-
-
-from softarm.pipeline.errors import RunFailedError, UserError  # noqa: E402
-
-__all__ = ["RunFailedError", "UserError"]
-
-
-_last_cause: list[str] = []  # the cause of the last failure, for enclosing guarded() calls
-
-
-def _fail(msg: str, code: int, cause: str) -> None:
-    _last_cause[:] = [cause]
-    typer.echo(f"error: {msg}", err=True)
-    raise typer.Exit(code)
-
-
-def _on_sigterm(signum: int, frame: Any) -> None:
-    raise Terminated("terminated")
-
-
-def _stop_opened(before: set[int], cause: str) -> None:
-    """Record ``stopped`` in every run opened since ``before`` and not completed."""
-    for st in open_stores():
-        if id(st) not in before:
-            st.stop(cause)
-
-
-def guarded(fn: Callable[[], T]) -> T:
-    """Run command body ``fn``, turning errors into one clear line and an exit code.
-
-    SIGTERM raises :class:`softarm.store.Terminated` (a ``KeyboardInterrupt``), so it ends a run
-    through the same stop sequence as Ctrl-C (the runner vents on any exception). Every run
-    opened by ``fn`` and not completed gets a ``stopped`` record with the cause, and is closed
-    (its lock released) when ``fn`` ends.
-    """
-    from softarm.runner import UnsafeCommandError
-
-    before = {id(st) for st in open_stores()}
-    previous = None
-    try:
-        previous = signal.signal(signal.SIGTERM, _on_sigterm)
-    except ValueError:  # not the main thread (e.g. inside a test runner thread)
-        pass
-    try:
-        return fn()
-    except (ConfigError, RunDirError, UserError, StorageError) as exc:
-        _stop_opened(before, stop_cause(exc))
-        _fail(str(exc), 2, stop_cause(exc))
-    except (RunFailedError, UnsafeCommandError) as exc:
-        _stop_opened(before, stop_cause(exc))
-        _fail(str(exc), 3, stop_cause(exc))
-    except KeyboardInterrupt as exc:
-        cause = stop_cause(exc)
-        _stop_opened(before, cause)
-        _fail(cause, 143 if cause == "terminated" else 130, cause)
-    except typer.Exit as exc:  # a nested command failed and already said why
-        if exc.exit_code:
-            _stop_opened(before, _last_cause[0] if _last_cause else f"error: exit {exc.exit_code}")
-        raise
-    except Exception as exc:  # a bug: recorded, then the traceback
-        _stop_opened(before, f"error: {type(exc).__name__}: {exc}")
-        raise
-    finally:
-        for st in reversed(open_stores()):
-            if id(st) not in before:
-                st.close()
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
-    raise AssertionError("unreachable")  # pragma: no cover
-
-
-def setup_run(
-    out: Path,
-    force: bool,
-    seed: int,
-    config: Path | None,
-    overrides: list[str] | None,
-    resume: bool = False,
-    allow_changed_config: bool = False,
-) -> tuple[SoftarmConfig, Path]:
-    """Validate the config, then open the run (see :func:`softarm.store.open_run`).
-
-    A fresh run gets its marker, ``config.yaml``, ``provenance.json`` and a ``started`` line; a
-    resumed one (``resume``) is compared with the stored settings (refused if they differ,
-    unless ``allow_changed_config``) and gets a ``resumed`` line. Call it after every other
-    input of the command was validated: ``force`` deletes at this point. The run stays locked
-    until the command's :func:`guarded` ends. Returns the config and the run directory.
-    """
-    cfg = load_config(config, overrides or [])
-    store = open_run(
-        out, force=force, resume=resume, allow_changed_config=allow_changed_config,
-        config=config_to_dict(cfg), seed=seed, provenance=provenance(seed, sys.argv),
-    )  # fmt: skip
-    if store.kept:
-        more = f" and {len(store.kept) - 3} more" if len(store.kept) > 3 else ""
-        typer.echo(
-            f"kept {len(store.kept)} file(s) softarm did not write in {store.dir}: "
-            + ", ".join(store.kept[:3]) + more,
-            err=True,
-        )  # fmt: skip
-    return cfg, store.dir
-
-
-def open_command_run(*args: Any, **kwargs: Any) -> tuple[SoftarmConfig, RunStore]:
-    """:func:`setup_run` (same arguments), returning the open :class:`RunStore`."""
-    cfg, run_dir = setup_run(*args, **kwargs)
-    store = store_of(run_dir)
-    assert store is not None and store.dir == run_dir
-    return cfg, store
-
-
-def finish_run(run_dir: Path, **info: Any) -> None:
-    """Record in the run's manifest that the command completed."""
-    st = store_of(run_dir)
-    if st is not None and st.dir == Path(run_dir).resolve():
-        st.complete(**info)
-    else:
-        append_manifest(Path(run_dir) / "manifest.jsonl", {"event": "completed", **info})
-
-
-def echo_metrics(metrics: dict[str, Any], keys: list[str]) -> None:
-    """Print the headline metrics of a run."""
-    for k in keys:
-        if k in metrics:
-            typer.echo(f"  {k}: {metrics[k]}")
-
-
 BackendOpt = Annotated[
     str,
     typer.Option(
@@ -216,16 +70,72 @@ BackendOptionOpt = Annotated[
 ]
 
 
-def open_cell(backend: str, options: list[str] | None, cfg: Any, seed: int) -> Any:
-    """The pipeline cell of ``--backend`` with its ``--backend-option`` values (YAML scalars)."""
-    from softarm.backends.registry import BackendSpecError, make_cell
-    from softarm.config import parse_overrides
+@dataclass(frozen=True)
+class RunOptions:
+    """The options every experiment command takes (see the module docstring)."""
 
-    try:
-        opts = parse_overrides(options or [])
-    except ConfigError as exc:
-        raise UserError(str(exc).replace("--set", "--backend-option")) from None
-    try:
-        return make_cell(backend, cfg, seed, opts)
-    except BackendSpecError as exc:
-        raise UserError(str(exc)) from None
+    out: Path
+    force: bool
+    seed: int
+    config: Path | None
+    set_: list[str] | None
+    backend: str = "sim"
+    backend_option: list[str] | None = None
+    resume: bool = False
+    allow_changed_config: bool = False
+
+    def setup(self, overrides: list[str] | None = None) -> tuple[SoftarmConfig, Path]:
+        """:func:`setup_run` with these options (``overrides`` replace ``--set``)."""
+        sets = self.set_ if overrides is None else overrides
+        return setup_run(self.out, self.force, self.seed, self.config, sets, self.resume,
+                         self.allow_changed_config)  # fmt: skip
+
+    def cell(self, cfg: Any) -> Any:
+        """The pipeline cell of ``--backend`` (:func:`open_cell`)."""
+        return open_cell(self.backend, self.backend_option, cfg, self.seed)
+
+
+ResumeOpt = Annotated[bool, typer.Option("--resume", help="Continue the run in --out.")]
+_COMMON = {
+    "out": OutOpt, "force": ForceOpt, "seed": SeedOpt, "config": ConfigOpt, "set_": SetOpt,
+}  # fmt: skip
+_BACKEND = {"backend": BackendOpt, "backend_option": BackendOptionOpt}
+_RESUME = {"resume": ResumeOpt, "allow_changed_config": AllowChangedConfigOpt}
+_DEFAULTS = {"force": False, "seed": 0, "config": None, "set_": None, "backend": "sim",
+             "backend_option": None, "resume": False, "allow_changed_config": False}  # fmt: skip
+
+
+def experiment(
+    default_out: str, *, backend: bool = True, resume: bool = False
+) -> Callable[[Callable[..., None]], Callable[..., None]]:
+    """Give a command ``fn(run: RunOptions, **own)`` the common options; run it
+    :func:`~softarm.cli_guard.guarded` (one-line errors, exit codes, stops recorded).
+
+    The options ``--out`` (default ``default_out``), ``--force``, ``--seed``, ``--config``,
+    ``--set``, with ``backend`` also ``--backend``/``--backend-option``, with ``resume`` also
+    ``--resume``/``--allow-changed-config``, are appended to ``fn``'s own options and handed to
+    it as one :class:`RunOptions`.
+    """
+    extra = {**_COMMON, **(_BACKEND if backend else {}), **(_RESUME if resume else {})}
+
+    def deco(fn: Callable[..., None]) -> Callable[..., None]:
+        own = [
+            p for p in inspect.signature(fn, eval_str=True).parameters.values() if p.name != "run"
+        ]
+        added = [
+            inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, annotation=ann,
+                              default=Path(default_out) if name == "out" else _DEFAULTS[name])
+            for name, ann in extra.items()
+        ]  # fmt: skip
+
+        @functools.wraps(fn)
+        def wrapper(**kwargs: Any) -> None:
+            run = RunOptions(**{k: kwargs.pop(k) for k in extra})
+            guarded(lambda: fn(run, **kwargs))
+
+        params = [p.replace(kind=inspect.Parameter.KEYWORD_ONLY) for p in own] + added
+        wrapper.__signature__ = inspect.Signature(params)  # type: ignore[attr-defined]
+        wrapper.__annotations__ = {p.name: p.annotation for p in params}
+        return wrapper
+
+    return deco

@@ -7,21 +7,7 @@ from typing import Annotated
 
 import typer
 
-from softarm.cli_common import (
-    BackendOpt,
-    BackendOptionOpt,
-    ConfigOpt,
-    ForceOpt,
-    OutOpt,
-    RunFailedError,
-    SeedOpt,
-    SetOpt,
-    echo_metrics,
-    finish_run,
-    guarded,
-    open_cell,
-    setup_run,
-)
+from softarm.cli_common import RunFailedError, RunOptions, echo_metrics, experiment, finish_run
 
 ModelOpt = Annotated[
     Path | None,
@@ -29,37 +15,23 @@ ModelOpt = Annotated[
 ]
 
 
-def lissajous(
-    out: OutOpt = Path("runs/lissajous"),
-    force: ForceOpt = False,
-    seed: SeedOpt = 0,
-    config: ConfigOpt = None,
-    set_: SetOpt = None,
-    backend: BackendOpt = "sim",
-    backend_option: BackendOptionOpt = None,
-) -> None:
+@experiment("runs/lissajous")
+def lissajous(run: RunOptions) -> None:
     """Decoupling validation (paper Fig. 3): open-loop Lissajous inputs in (Δp_α, Δp_β) at fixed
     p̄, the input path beside the measured angle path; cross-coupling and repeatability."""
+    from softarm.pipeline import decouple, save_result
 
-    def go() -> None:
-        from softarm.pipeline import decouple, save_result
-
-        cfg, run_dir = setup_run(out, force, seed, config, set_)
-        res = decouple(cfg, open_cell(backend, backend_option, cfg, seed), seed)
-        save_result(res, run_dir)
-        finish_run(run_dir)
-        typer.echo(f"lissajous: wrote {run_dir}")
-        echo_metrics(res.metrics, ["cross_coupling", "repeatability_deg", "gain_deg_per_bar"])
-
-    guarded(go)
+    cfg, run_dir = run.setup()
+    res = decouple(cfg, run.cell(cfg), run.seed)
+    save_result(res, run_dir)
+    finish_run(run_dir)
+    typer.echo(f"lissajous: wrote {run_dir}")
+    echo_metrics(res.metrics, ["cross_coupling", "repeatability_deg", "gain_deg_per_bar"])
 
 
+@experiment("runs/bench", backend=False)
 def bench(
-    out: OutOpt = Path("runs/bench"),
-    force: ForceOpt = False,
-    seed: SeedOpt = 0,
-    config: ConfigOpt = None,
-    set_: SetOpt = None,
+    run: RunOptions,
     duration_s: Annotated[
         float, typer.Option(min=1.0, max=600.0, help="Simulated seconds per trial [s].")
     ] = 20.0,
@@ -69,58 +41,43 @@ def bench(
 ) -> None:
     """Speed of the twin: real-time factor of one closed-loop trial (1 kHz pressure loops under
     50 Hz setpoint steps) and the aggregate real-time factor of a batch of arms."""
+    from softarm.bench import run_benchmarks
+    from softarm.results import write_json
 
-    def go() -> None:
-        from softarm.bench import run_benchmarks
-        from softarm.results import write_json
-
-        cfg, run_dir = setup_run(out, force, seed, config, set_)
-        metrics = run_benchmarks(cfg, seed, duration_s, batch_size, repeats, peer)
-        write_json(run_dir / "metrics.json", metrics)
-        finish_run(run_dir)
-        typer.echo(f"bench: wrote {run_dir}")
-        keys = ["single_trial_real_time_factor", "batch_real_time_factor", "batch_size"]
-        echo_metrics(metrics, [*keys, "peer_real_time_factor", "peer_status"])
-
-    guarded(go)
+    cfg, run_dir = run.setup()
+    metrics = run_benchmarks(cfg, run.seed, duration_s, batch_size, repeats, peer)
+    write_json(run_dir / "metrics.json", metrics)
+    finish_run(run_dir)
+    typer.echo(f"bench: wrote {run_dir}")
+    keys = ["single_trial_real_time_factor", "batch_real_time_factor", "batch_size"]
+    echo_metrics(metrics, [*keys, "peer_real_time_factor", "peer_status"])
 
 
-def faults(
-    out: OutOpt = Path("runs/faults"),
-    force: ForceOpt = False,
-    seed: SeedOpt = 0,
-    config: ConfigOpt = None,
-    set_: SetOpt = None,
-    model: ModelOpt = None,
-) -> None:
+@experiment("runs/faults", backend=False)
+def faults(run: RunOptions, model: ModelOpt = None) -> None:
     """Run the fault matrix on the simulated arm: per fault the expected and the observed
     reaction and the time to it (dropouts, frozen frames, NaN, flips, angle limit, stuck valve,
     leak, wrong gain, controller exception, SIGKILL during learning)."""
+    from softarm.backends.fault_matrix import run_matrix, summarise
+    from softarm.pipeline import model_or_identify
+    from softarm.results import write_json
 
-    def go() -> None:
-        from softarm.backends.fault_matrix import run_matrix, summarise
-        from softarm.backends.twin_cell import TwinCell
-        from softarm.pipeline import model_or_identify
-        from softarm.results import write_json
+    cfg, run_dir = run.setup()
+    lpv = model_or_identify(cfg, run.cell(cfg), model, run_dir, run.seed)
 
-        cfg, run_dir = setup_run(out, force, seed, config, set_)
-        lpv = model_or_identify(cfg, TwinCell(cfg, seed), model, run_dir, seed)
+    def show(r: object) -> None:
+        row = r.__dict__
+        mark = "ok  " if row["handled"] else "FAIL"
+        typer.echo(f"  {mark} {row['fault']} ({row['target']}): {row['observed']}")
 
-        def show(r: object) -> None:
-            row = r.__dict__
-            mark = "ok  " if row["handled"] else "FAIL"
-            typer.echo(f"  {mark} {row['fault']} ({row['target']}): {row['observed']}")
-
-        metrics = summarise(run_matrix(cfg, seed, on_row=show, model=lpv))
-        write_json(run_dir / "metrics.json", metrics)
-        finish_run(run_dir)
-        typer.echo(f"faults: wrote {run_dir}")
-        keys = ["faults_injected", "faults_handled", "max_pressure_bar", "non_finite_commands"]
-        echo_metrics(metrics, keys)
-        if metrics["faults_handled"] != metrics["faults_injected"]:
-            raise RunFailedError("some faults were not handled as expected (see above)")
-
-    guarded(go)
+    metrics = summarise(run_matrix(cfg, run.seed, on_row=show, model=lpv))
+    write_json(run_dir / "metrics.json", metrics)
+    finish_run(run_dir)
+    typer.echo(f"faults: wrote {run_dir}")
+    keys = ["faults_injected", "faults_handled", "max_pressure_bar", "non_finite_commands"]
+    echo_metrics(metrics, keys)
+    if metrics["faults_handled"] != metrics["faults_injected"]:
+        raise RunFailedError("some faults were not handled as expected (see above)")
 
 
 def register(app: typer.Typer) -> None:

@@ -16,21 +16,7 @@ from typing import Annotated
 import numpy as np
 import typer
 
-from softarm.cli_common import (
-    BackendOpt,
-    BackendOptionOpt,
-    ConfigOpt,
-    ForceOpt,
-    OutOpt,
-    SeedOpt,
-    SetOpt,
-    UserError,
-    echo_metrics,
-    finish_run,
-    guarded,
-    open_cell,
-    setup_run,
-)
+from softarm.cli_common import RunOptions, UserError, echo_metrics, experiment, finish_run, guarded
 from softarm.model.params import AXES
 
 DataOpt = Annotated[
@@ -47,41 +33,27 @@ def register(app: typer.Typer) -> None:
     app.add_typer(model_app, name="model")
 
 
-def identify(
-    data: DataOpt = None,
-    out: OutOpt = Path("runs/identify"),
-    force: ForceOpt = False,
-    seed: SeedOpt = 0,
-    config: ConfigOpt = None,
-    set_: SetOpt = None,
-    backend: BackendOpt = "sim",
-    backend_option: BackendOptionOpt = None,
-) -> None:
+@experiment("runs/identify")
+def identify(run: RunOptions, data: DataOpt = None) -> None:
     """Stepped-sine identification of the LPV model (paper Sec. IV, Figs. 4-5): on the twin, or
     from recorded CSV files with --data; writes model.json, metrics.json, data and figures."""
+    from softarm import pipeline
 
-    def go() -> None:
-        from softarm import pipeline
-
-        cfg, run_dir = setup_run(out, force, seed, config, set_)
-        cell = None if data else open_cell(backend, backend_option, cfg, seed)
-        res = pipeline.identify(cfg, cell, seed, data, rejected_dir=run_dir)
-        pipeline.save_result(res, run_dir)
-        finish_run(run_dir)
-        m = res.metrics
-        typer.echo(f"identify: wrote {run_dir}")
-        keys = ["identification_seconds", "experiment_simulated_seconds"]
-        echo_metrics(
-            m, [*keys, "holdout_frf_max_rel_error", "holdout_frf_max_rel_error_fitted_band"]
+    cfg, run_dir = run.setup()
+    cell = None if data else run.cell(cfg)
+    res = pipeline.identify(cfg, cell, run.seed, data, rejected_dir=run_dir)
+    pipeline.save_result(res, run_dir)
+    finish_run(run_dir)
+    m = res.metrics
+    typer.echo(f"identify: wrote {run_dir}")
+    keys = ["identification_seconds", "experiment_simulated_seconds"]
+    echo_metrics(m, [*keys, "holdout_frf_max_rel_error", "holdout_frf_max_rel_error_fitted_band"])
+    for ax in AXES:
+        a = m["axes"][ax]
+        typer.echo(
+            f"  {ax}: resonance_hz {a['resonance_hz']} (increasing: "
+            f"{a['resonance_increasing']}), k R² {a['k_linear_r2']:.4f}"
         )
-        for ax in AXES:
-            a = m["axes"][ax]
-            typer.echo(
-                f"  {ax}: resonance_hz {a['resonance_hz']} (increasing: "
-                f"{a['resonance_increasing']}), k R² {a['k_linear_r2']:.4f}"
-            )
-
-    guarded(go)
 
 
 def model_frf(

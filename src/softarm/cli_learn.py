@@ -13,21 +13,7 @@ from typing import Annotated
 
 import typer
 
-from softarm.cli_common import (
-    AllowChangedConfigOpt,
-    BackendOpt,
-    BackendOptionOpt,
-    ConfigOpt,
-    ForceOpt,
-    OutOpt,
-    SeedOpt,
-    SetOpt,
-    UserError,
-    finish_run,
-    guarded,
-    open_cell,
-    setup_run,
-)
+from softarm.cli_common import RunOptions, UserError, experiment, finish_run
 from softarm.model.params import AXES
 
 TaskOpt = Annotated[str, typer.Option("--task", help="carry, return or pick.")]
@@ -38,59 +24,48 @@ ItersOpt = Annotated[
 ModelOpt = Annotated[
     Path | None, typer.Option("--model", help="Identified model (JSON); default: identify first.")
 ]
-ResumeOpt = Annotated[bool, typer.Option("--resume", help="Continue the run in --out.")]
 OverrideOpt = Annotated[
     bool, typer.Option("--override-certificate", help="Learn even if not certified.")
 ]
 
 
+@experiment("runs/learn", resume=True)
 def learn(
+    run: RunOptions,
     task: TaskOpt = "carry",
     iterations: ItersOpt = None,
     model: ModelOpt = None,
-    out: OutOpt = Path("runs/learn"),
-    resume: ResumeOpt = False,
     override_certificate: OverrideOpt = False,
-    force: ForceOpt = False,
-    seed: SeedOpt = 0,
-    config: ConfigOpt = None,
-    set_: SetOpt = None,
-    backend: BackendOpt = "sim",
-    backend_option: BackendOptionOpt = None,
-    allow_changed_config: AllowChangedConfigOpt = False,
 ) -> None:
-    """Norm-optimal serial ILC on the twin (carry with load, return, pick = axial approach)."""
+    """Norm-optimal serial ILC (carry with load, return, pick = axial approach)."""
+    from softarm import pipeline
+    from softarm.progress import bar
 
-    def go() -> None:
-        from softarm import pipeline
-        from softarm.progress import bar
-
-        if model is not None and not model.is_file():
-            raise UserError(f"--model: {model} does not exist")
-        cfg, run_dir = setup_run(
-            out, force, seed, config, set_, resume=resume, allow_changed_config=allow_changed_config
+    if model is not None and not model.is_file():
+        raise UserError(f"--model: {model} does not exist")
+    lpv = pipeline.load_model(model) if model is not None else None
+    cfg, run_dir = run.setup()
+    cell = run.cell(cfg)
+    saved = run_dir / "model.json"
+    if lpv is None and run.resume and saved.is_file():
+        lpv = pipeline.load_model(saved)
+    if lpv is None:
+        lpv = pipeline.model_or_identify(cfg, cell, None, run_dir, run.seed)
+    n = (cfg.learning.iterations if iterations is None else iterations) + 1
+    with bar("learning", n) as b:
+        res = pipeline.learn_phase(
+            cfg, cell, lpv, task, run_dir, iterations, run.resume, override_certificate, b
         )
-        cell = open_cell(backend, backend_option, cfg, seed)
-        saved = run_dir / "model.json"
-        path = model if model is not None or not (resume and saved.is_file()) else saved
-        lpv = pipeline.model_or_identify(cfg, cell, path, run_dir, seed)
-        n = (cfg.learning.iterations if iterations is None else iterations) + 1
-        with bar("learning", n) as b:
-            res = pipeline.learn_phase(
-                cfg, cell, lpv, task, run_dir, iterations, resume, override_certificate, b
-            )
-        pipeline.save_result(res, run_dir)
-        finish_run(run_dir)
-        typer.echo(f"learn: wrote {run_dir}")
-        m = res.metrics
-        for a in AXES:
-            r, x = m["rms_error_deg"][a], m["max_error_deg"][a]
-            typer.echo(
-                f"  {a}: RMS {r[0]:.3g}° → {r[-1]:.3g}°, max {x[0]:.3g}° → {x[-1]:.3g}°, "
-                f"floor {m['non_repetitive_floor_deg'][a]:.3g}°"
-            )
-
-    guarded(go)
+    pipeline.save_result(res, run_dir)
+    finish_run(run_dir)
+    typer.echo(f"learn: wrote {run_dir}")
+    m = res.metrics
+    for a in AXES:
+        r, x = m["rms_error_deg"][a], m["max_error_deg"][a]
+        typer.echo(
+            f"  {a}: RMS {r[0]:.3g}° → {r[-1]:.3g}°, max {x[0]:.3g}° → {x[-1]:.3g}°, "
+            f"floor {m['non_repetitive_floor_deg'][a]:.3g}°"
+        )
 
 
 def register(app: typer.Typer) -> None:

@@ -13,21 +13,7 @@ from typing import Annotated, Any
 
 import typer
 
-from softarm.cli_common import (
-    AllowChangedConfigOpt,
-    BackendOpt,
-    BackendOptionOpt,
-    ConfigOpt,
-    ForceOpt,
-    OutOpt,
-    SeedOpt,
-    SetOpt,
-    UserError,
-    finish_run,
-    guarded,
-    open_cell,
-    setup_run,
-)
+from softarm.cli_common import RunOptions, UserError, experiment, finish_run
 
 TrialsOpt = Annotated[
     int | None, typer.Option("--trials", min=0, max=100000, help="Trials after learning.")
@@ -47,69 +33,45 @@ FromOpt = Annotated[
     Path | None,
     typer.Option("--warm-start-from", help="Relearn from this run's joint correction, resampled."),
 ]
-ResumeOpt = Annotated[bool, typer.Option("--resume", help="Continue the run in --out.")]
 OverrideOpt = Annotated[
     bool, typer.Option("--override-certificate", help="Learn even if not certified.")
 ]
 
 
+@experiment("runs/pick_and_place", resume=True)
 def pick_and_place(
+    run: RunOptions,
     trials: TrialsOpt = None,
-    out: OutOpt = Path("runs/pick_and_place"),
     model: ModelOpt = None,
     iterations: ItersOpt = None,
     cycle_s: CycleOpt = None,
     warm_start_from: FromOpt = None,
-    resume: ResumeOpt = False,
     override_certificate: OverrideOpt = False,
-    force: ForceOpt = False,
-    seed: SeedOpt = 0,
-    config: ConfigOpt = None,
-    set_: SetOpt = None,
-    backend: BackendOpt = "sim",
-    backend_option: BackendOptionOpt = None,
-    allow_changed_config: AllowChangedConfigOpt = False,
 ) -> None:
     """The pick-and-place application (paper Sec. VI-B): identify, design, learn the phases, warm
     start, learn the whole cycle jointly with the object, then N consecutive physical trials."""
+    from softarm import pipeline
+    from softarm.progress import bar
 
-    def go() -> None:
-        from softarm import pipeline
-        from softarm.progress import bar
-
-        lpv = pipeline.load_model(model) if model is not None else None
-        if warm_start_from is not None and not (warm_start_from / "joint").is_dir():
-            raise UserError(f"--warm-start-from: {warm_start_from} holds no joint learning")
-        sets = _scaled_overrides(config, set_, cycle_s)
-        cfg, run_dir = setup_run(
-            out, force, seed, config, sets, resume=resume, allow_changed_config=allow_changed_config
-        )
-        initial = None
-        if warm_start_from is not None:
-            cycle = pipeline.build_cycle(cfg, lpv)
-            initial = pipeline.resampled_correction(warm_start_from, cycle)
-        m = pipeline.pick_and_place(
-            cfg,
-            open_cell(backend, backend_option, cfg, seed),
-            run_dir,
-            trials=trials,
-            iterations=iterations,
-            model=lpv,
-            initial=initial,
-            override_certificate=override_certificate,
-            seed=seed,
-            progress=bar,
-            echo=typer.echo,
-        )
-        finish_run(run_dir, trials=m["trials"], successes=m["successes"])
-        typer.echo(f"pick-and-place: wrote {run_dir}")
-        typer.echo(
-            f"  {m['successes']}/{m['trials']} successes after learning (failures "
-            f"{m['failures']}), iteration 0: {m['iteration0_success_rate']}, (E) max error "
-            f"{m['eject_max_error_deg']} deg, pipeline {m['pipeline_seconds']:.0f} s"
-        )
-
-    guarded(go)
+    lpv = pipeline.load_model(model) if model is not None else None
+    if warm_start_from is not None and not (warm_start_from / "joint").is_dir():
+        raise UserError(f"--warm-start-from: {warm_start_from} holds no joint learning")
+    cfg, run_dir = run.setup(_scaled_overrides(run.config, run.set_, cycle_s))
+    initial = None
+    if warm_start_from is not None:
+        initial = pipeline.resampled_correction(warm_start_from, pipeline.build_cycle(cfg, lpv))
+    m = pipeline.pick_and_place(
+        cfg, run.cell(cfg), run_dir, trials=trials, iterations=iterations, model=lpv,
+        initial=initial, override_certificate=override_certificate, seed=run.seed,
+        progress=bar, echo=typer.echo,
+    )  # fmt: skip
+    finish_run(run_dir, trials=m["trials"], successes=m["successes"])
+    typer.echo(f"pick-and-place: wrote {run_dir}")
+    typer.echo(
+        f"  {m['successes']}/{m['trials']} successes after learning (failures "
+        f"{m['failures']}), iteration 0: {m['iteration0_success_rate']}, (E) max error "
+        f"{m['eject_max_error_deg']} deg, pipeline {m['pipeline_seconds']:.0f} s"
+    )
 
 
 def _scaled_overrides(config: Path | None, set_: list[str] | None, cycle_s: float | None) -> Any:

@@ -13,21 +13,7 @@ from typing import Annotated
 
 import typer
 
-from softarm.cli_common import (
-    BackendOpt,
-    BackendOptionOpt,
-    ConfigOpt,
-    ForceOpt,
-    OutOpt,
-    SeedOpt,
-    SetOpt,
-    UserError,
-    echo_metrics,
-    finish_run,
-    guarded,
-    open_cell,
-    setup_run,
-)
+from softarm.cli_common import RunOptions, UserError, echo_metrics, experiment, finish_run
 
 TrajOpt = Annotated[
     str, typer.Option("--trajectory", help="carry, return, or a waypoint file (.yaml/.toml/.json).")
@@ -41,17 +27,12 @@ ModelOpt = Annotated[
 ]
 
 
+@experiment("runs/track")
 def track(
+    run: RunOptions,
     trajectory: TrajOpt = "carry",
     mass: MassOpt = None,
     model: ModelOpt = None,
-    out: OutOpt = Path("runs/track"),
-    force: ForceOpt = False,
-    seed: SeedOpt = 0,
-    config: ConfigOpt = None,
-    set_: SetOpt = None,
-    backend: BackendOpt = "sim",
-    backend_option: BackendOptionOpt = None,
     both: Annotated[
         bool, typer.Option("--both/--load-only", help="Also run without load (paper Fig. 7).")
     ] = True,
@@ -59,27 +40,25 @@ def track(
         bool, typer.Option(help="Closed-loop stepped sine against the nominal model.")
     ] = True,
 ) -> None:
-    """Closed-loop α/β tracking on the twin with and without the load (paper Fig. 7), stability
-    over the (p̄, m) grid and the nominal closed-loop model the learning uses."""
+    """Closed-loop α/β tracking with and without the load (paper Fig. 7), stability over the
+    (p̄, m) grid and the nominal closed-loop model the learning uses."""
+    from softarm import pipeline
 
-    def go() -> None:
-        from softarm import pipeline
-
-        if model is not None and not model.is_file():
-            raise UserError(f"--model: {model} does not exist")
-        cfg, run_dir = setup_run(out, force, seed, config, set_)
-        cell = open_cell(backend, backend_option, cfg, seed)
-        lpv = pipeline.model_or_identify(cfg, cell, model, run_dir, seed)
-        res = pipeline.track(cfg, cell, lpv, trajectory, mass, both, closed_loop_sine, seed)
-        pipeline.save_result(res, run_dir)
-        finish_run(run_dir)
-        typer.echo(f"track: wrote {run_dir}")
-        keys = ["rms_error_deg_no_load", "max_error_deg_no_load", "rms_error_deg_with_load"]
-        echo_metrics(res.metrics, [*keys, "max_error_deg_with_load"])
-        echo_metrics(res.metrics, ["closed_loop_model_max_rel_error"])
-        typer.echo(f"  stable over the grid: {res.metrics['stability']['all_stable']}")
-
-    guarded(go)
+    if model is not None and not model.is_file():
+        raise UserError(f"--model: {model} does not exist")
+    lpv = pipeline.load_model(model) if model is not None else None
+    cfg, run_dir = run.setup()
+    cell = run.cell(cfg)
+    if lpv is None:
+        lpv = pipeline.model_or_identify(cfg, cell, None, run_dir, run.seed)
+    res = pipeline.track(cfg, cell, lpv, trajectory, mass, both, closed_loop_sine, run.seed)
+    pipeline.save_result(res, run_dir)
+    finish_run(run_dir)
+    typer.echo(f"track: wrote {run_dir}")
+    keys = ["rms_error_deg_no_load", "max_error_deg_no_load", "rms_error_deg_with_load"]
+    echo_metrics(res.metrics, [*keys, "max_error_deg_with_load"])
+    echo_metrics(res.metrics, ["closed_loop_model_max_rel_error"])
+    typer.echo(f"  stable over the grid: {res.metrics['stability']['all_stable']}")
 
 
 def register(app: typer.Typer) -> None:

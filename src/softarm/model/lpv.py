@@ -36,6 +36,7 @@ import numpy.typing as npt
 import control
 from softarm import fileload
 from softarm.model.discretize import zoh
+from softarm.model.errors import ModelFileError
 from softarm.model.params import AXES, Axis, AxisParams, inertia
 
 FORMAT = "softarm.lpv_model"
@@ -47,10 +48,6 @@ _SCALARS: dict[str, tuple[str, str]] = {
     "gravity": ("gravity_m_s2", "m/s^2"),
 }
 _BASIS = "ascending powers of pbar: value = sum_j coeffs[j] * pbar**j"
-
-
-class ModelFileError(ValueError):
-    """A model file is missing, malformed or inconsistent; the message names the field."""
 
 
 @dataclass(frozen=True)
@@ -273,7 +270,7 @@ class LPVModel:
         except fileload.FileLoadError as exc:
             raise ModelFileError(str(exc)) from None
         model = cls.from_dict(doc, source=str(path))
-        from softarm.model.plausibility import check_model  # imports this module
+        from softarm.model.plausibility import check_model
 
         check_model(model, source=str(path))
         return model

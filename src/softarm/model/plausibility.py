@@ -48,12 +48,16 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
 
-from softarm.model.lpv import LPVModel, ModelFileError
+from softarm.model.errors import ModelFileError
 from softarm.model.params import AXES, Axis
+
+if TYPE_CHECKING:
+    from softarm.model.lpv import LPVModel
 
 N_GRID = 201
 ETA_MAX = 1e3

@@ -1,0 +1,103 @@
+"""Run set-up of a command: the config validated, then the run directory opened
+(:mod:`softarm.store`), the cell of ``--backend``, the completion record.
+
+Run directories (see :mod:`softarm.store`):
+
+* ``--out`` is refused when it is empty, ``/``, the home directory, the current directory or
+  one of its parents, under a regular file, not writable, a non-empty directory that is not a
+  softarm run, or a run held by another softarm process (the holder is named).
+* An existing softarm run is refused unless ``--force`` (replace it) or ``--resume`` (continue
+  it) is given. ``--force`` deletes only the files softarm wrote (listed in the run's ledger)
+  and the directories it made that are then empty; any other file is kept and named.
+* A run whose last session *failed* (its manifest ends with ``stopped`` and an ``error:``
+  cause: bad input found late, a refused or failed run) is replaced by a plain rerun without
+  ``--force``, so that the corrected command just works. A run stopped by Ctrl-C, SIGTERM or a
+  kill is kept: it may be worth resuming, so replacing it needs ``--force``.
+* ``--resume`` refuses changed settings (``--seed``, ``--set``, ``--config``) with the list of
+  differing keys unless ``--allow-changed-config`` is given; then the new configuration is
+  stored beside the old one and the change is recorded in the manifest.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Any
+
+import typer
+
+from softarm.config import ConfigError, SoftarmConfig, config_to_dict, load_config
+from softarm.pipeline.errors import UserError
+from softarm.results import append_manifest, provenance
+from softarm.store import RunStore, open_run, store_of
+
+
+def setup_run(
+    out: Path,
+    force: bool,
+    seed: int,
+    config: Path | None,
+    overrides: list[str] | None,
+    resume: bool = False,
+    allow_changed_config: bool = False,
+) -> tuple[SoftarmConfig, Path]:
+    """Validate the config, then open the run (see :func:`softarm.store.open_run`).
+
+    A fresh run gets its marker, ``config.yaml``, ``provenance.json`` and a ``started`` line; a
+    resumed one (``resume``) is compared with the stored settings (refused if they differ,
+    unless ``allow_changed_config``) and gets a ``resumed`` line. Call it after every other
+    input of the command was validated: ``force`` deletes at this point. The run stays locked
+    until the command's :func:`guarded` ends. Returns the config and the run directory.
+    """
+    cfg = load_config(config, overrides or [])
+    store = open_run(
+        out, force=force, resume=resume, allow_changed_config=allow_changed_config,
+        config=config_to_dict(cfg), seed=seed, provenance=provenance(seed, sys.argv),
+    )  # fmt: skip
+    if store.kept:
+        more = f" and {len(store.kept) - 3} more" if len(store.kept) > 3 else ""
+        typer.echo(
+            f"kept {len(store.kept)} file(s) softarm did not write in {store.dir}: "
+            + ", ".join(store.kept[:3]) + more,
+            err=True,
+        )  # fmt: skip
+    return cfg, store.dir
+
+
+def open_command_run(*args: Any, **kwargs: Any) -> tuple[SoftarmConfig, RunStore]:
+    """:func:`setup_run` (same arguments), returning the open :class:`RunStore`."""
+    cfg, run_dir = setup_run(*args, **kwargs)
+    store = store_of(run_dir)
+    assert store is not None and store.dir == run_dir
+    return cfg, store
+
+
+def finish_run(run_dir: Path, **info: Any) -> None:
+    """Record in the run's manifest that the command completed."""
+    st = store_of(run_dir)
+    if st is not None and st.dir == Path(run_dir).resolve():
+        st.complete(**info)
+    else:
+        append_manifest(Path(run_dir) / "manifest.jsonl", {"event": "completed", **info})
+
+
+def echo_metrics(metrics: dict[str, Any], keys: list[str]) -> None:
+    """Print the headline metrics of a run."""
+    for k in keys:
+        if k in metrics:
+            typer.echo(f"  {k}: {metrics[k]}")
+
+
+def open_cell(backend: str, options: list[str] | None, cfg: Any, seed: int) -> Any:
+    """The pipeline cell of ``--backend`` with its ``--backend-option`` values (YAML scalars)."""
+    from softarm.backends.registry import BackendSpecError, make_cell
+    from softarm.config import parse_overrides
+
+    try:
+        opts = parse_overrides(options or [])
+    except ConfigError as exc:
+        raise UserError(str(exc).replace("--set", "--backend-option")) from None
+    try:
+        return make_cell(backend, cfg, seed, opts)
+    except BackendSpecError as exc:
+        raise UserError(str(exc)) from None
