@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from softarm.config import SoftarmConfig, load_config
+from softarm.simconfig import SimConfig, load_config
 
 
 def quiet_overrides() -> list[str]:
@@ -18,12 +18,12 @@ def quiet_overrides() -> list[str]:
 
 
 @pytest.fixture
-def cfg() -> SoftarmConfig:
+def cfg() -> SimConfig:
     """The default configuration (full twin, all effects)."""
     return load_config()
 
 
 @pytest.fixture
-def quiet_cfg() -> SoftarmConfig:
+def quiet_cfg() -> SimConfig:
     """The full twin without any random effect."""
     return load_config(overrides=quiet_overrides())

@@ -13,8 +13,8 @@ from typer.testing import CliRunner
 
 from softarm.backends.registry import BackendCell, BackendSpecError, make_cell
 from softarm.cli import app
-from softarm.config import load_config
 from softarm.model.lpv import LPVModel
+from softarm.simconfig import load_config
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "linear_arm_backend.py"

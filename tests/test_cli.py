@@ -91,7 +91,7 @@ def test_faults_command_runs_the_matrix(tmp_path: Path) -> None:
     assert m["faults_injected"] >= 13
     assert m["faults_handled"] == m["faults_injected"]
     assert m["non_finite_commands"] == 0 and m["trials_lost"] == 0
-    from softarm.config import load_config
+    from softarm.simconfig import load_config
 
     safety = load_config().safety
     assert m["max_pressure_bar"] < safety.max_pressure_bar + safety.trip_margin_bar

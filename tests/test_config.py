@@ -6,7 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from softarm.config import ConfigError, load_config
+from softarm.config import ConfigError, StackConfig, config_to_dict, load_stack_config
+from softarm.simconfig import SimConfig, load_config
 
 
 @pytest.mark.parametrize(
@@ -24,6 +25,14 @@ from softarm.config import ConfigError, load_config
         ("twin.mechanics.no_such_key=1", r"twin\.mechanics\.no_such_key: unknown key"),
         ("nonsense=1", r"nonsense: unknown key"),
         ("twin.joint.damping_nms_rad=abc", r"twin\.joint\.damping_nms_rad: "),
+        (
+            "experiments.identification.holdout_pbar_bar=1.3",
+            r"holdout_pbar_bar=1\.3 outside arm\.pbar_range_bar \[1\.0, 1\.2\]",
+        ),
+        (
+            "experiments.identification.pbar_levels_bar=[0.5, 1.1]",
+            r"pbar_levels_bar: 0\.5 outside arm\.pbar_range_bar",
+        ),
     ],
 )
 def test_bad_values_refused(override: str, pattern: str) -> None:
@@ -64,3 +73,30 @@ def test_config_is_frozen() -> None:
 def test_bad_override_syntax() -> None:
     with pytest.raises(ConfigError, match="expected key=value"):
         load_config(overrides=["twin.mechanics.link_mass_kg"])
+
+
+def test_holdout_inside_the_span_of_explicit_levels() -> None:
+    """With explicit levels the model covers only their span: a hold-out outside it is refused
+    at load time (before a 2,570 s experiment), one inside it is accepted."""
+    levels = "experiments.identification.pbar_levels_bar=[1.0, 1.05]"
+    with pytest.raises(ConfigError, match=r"holdout_pbar_bar=1\.07 outside pbar_levels_bar span"):
+        load_config(overrides=[levels])
+    ok = load_config(overrides=[levels, "experiments.identification.holdout_pbar_bar=1.02"])
+    assert ok.experiments.identification.holdout_pbar_bar == 1.02
+    assert load_config(overrides=["experiments.identification.holdout_pbar_bar=null"])
+
+
+def test_stack_config_holds_no_twin(tmp_path: Path) -> None:
+    """The file keeps its ``twin:`` section beside the stack's; the stack's config drops it."""
+    f = tmp_path / "c.yaml"
+    f.write_text("twin:\n  mechanics:\n    link_mass_kg: 0.25\narm:\n  radius_m: 0.35\n")
+    sim = load_config(f, ["twin.mocap.latency_ms=7"])
+    assert isinstance(sim, SimConfig) and sim.twin.mocap.latency_ms == 7
+    stack = sim.stack()
+    assert type(stack) is StackConfig and not hasattr(stack, "twin")
+    assert "twin" not in config_to_dict(stack) and stack.arm.radius_m == 0.35
+    assert config_to_dict(stack) == {k: v for k, v in config_to_dict(sim).items() if k != "twin"}
+    with pytest.raises(ConfigError, match="twin: unknown key"):
+        load_stack_config(f)
+    (tmp_path / "arm.yaml").write_text("arm:\n  radius_m: 0.35\n")
+    assert load_stack_config(tmp_path / "arm.yaml") == stack

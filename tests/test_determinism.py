@@ -7,19 +7,19 @@ import numpy as np
 from softarm.backends.base import Command
 from softarm.backends.sim import SimBackend, SimBatch
 from softarm.bench import _setpoint_schedule
-from softarm.config import SoftarmConfig
 from softarm.experiments.lissajous import run_lissajous
+from softarm.simconfig import SimConfig
 from softarm.twin import layout as Ly
 
 
-def _short(cfg: SoftarmConfig) -> SoftarmConfig:
+def _short(cfg: SimConfig) -> SimConfig:
     spec = cfg.experiments.lissajous.model_copy(update={"periods": 2, "settle_periods": 0})
     return cfg.model_copy(
         update={"experiments": cfg.experiments.model_copy(update={"lissajous": spec})}
     )
 
 
-def test_same_seed_identical_signals(cfg: SoftarmConfig) -> None:
+def test_same_seed_identical_signals(cfg: SimConfig) -> None:
     c = _short(cfg)
     runs = [run_lissajous(SimBackend(c, seed=s), c.experiments.lissajous)[0] for s in (7, 7, 8)]
     for key in ("alpha_rad", "beta_rad", "p_bar", "valid"):
@@ -27,7 +27,7 @@ def test_same_seed_identical_signals(cfg: SoftarmConfig) -> None:
     assert not np.array_equal(runs[0].measured["alpha_rad"], runs[2].measured["alpha_rad"])
 
 
-def test_batch_equals_single_trials(cfg: SoftarmConfig) -> None:
+def test_batch_equals_single_trials(cfg: SimConfig) -> None:
     n, steps = 3, 60
     sched = _setpoint_schedule(cfg, steps, 2)
     batch = SimBatch(cfg, n, seed=11)
@@ -43,7 +43,7 @@ def test_batch_equals_single_trials(cfg: SoftarmConfig) -> None:
         np.testing.assert_array_equal(batch.meas[i, Ly.M_P : Ly.M_P + 3], m.p_bar)
 
 
-def test_schedule_run_equals_stepping(cfg: SoftarmConfig) -> None:
+def test_schedule_run_equals_stepping(cfg: SimConfig) -> None:
     """The one-call open-loop schedule gives exactly the signals of stepping the batch."""
     n, steps = 3, 40
     sched = _setpoint_schedule(cfg, steps, 4)

@@ -16,8 +16,9 @@ from softarm.backends.base import Command
 from softarm.backends.fault_matrix import SimFaultCell
 from softarm.backends.faults import FaultSpec
 from softarm.backends.sim import SimBackend
-from softarm.config import ConfigError, load_config
+from softarm.config import ConfigError
 from softarm.experiments import fault_matrix as fm
+from softarm.simconfig import load_config
 from tests.conftest import quiet_overrides
 
 SP = np.array(xi(1.1, 0.2, 0.0)).reshape(3)

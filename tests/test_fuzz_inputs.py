@@ -11,10 +11,11 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from softarm.config import ConfigError, SoftarmConfig, build_config, config_to_dict, load_config
+from softarm.config import ConfigError, config_to_dict
+from softarm.simconfig import SimConfig, build_config, load_config
 from softarm.sysid.csvdata import DataFileError, Segment, load_csv
 
-DEFAULT = config_to_dict(SoftarmConfig())
+DEFAULT = config_to_dict(SimConfig())
 
 
 def _paths(tree: dict, prefix: str = "") -> list[str]:
@@ -56,7 +57,7 @@ def test_fuzz_config_values(edits: list[tuple[str, object]]) -> None:
         msg = str(exc)
         assert msg and ":" in msg  # "<field path>: <what is wrong>"
     else:
-        assert isinstance(cfg, SoftarmConfig)
+        assert isinstance(cfg, SimConfig)
 
 
 @settings(max_examples=1000, deadline=None)

@@ -10,10 +10,10 @@ import pytest
 from typer.testing import CliRunner
 
 from softarm.cli import app
-from softarm.config import load_config
 from softarm.experiments import stepped_sine as ss
 from softarm.model.lpv import AxisModel, LPVModel, ParamPolynomial
 from softarm.model.params import AXES
+from softarm.simconfig import load_config
 from softarm.sysid.csvdata import write_csv
 from softarm.sysid.pipeline import identify
 from tests.test_identify_experiment import FAST, LevelFake

@@ -10,9 +10,10 @@ import pytest
 
 from softarm.backends.base import Command, Measurement
 from softarm.backends.fake import FakeBackend
-from softarm.config import SoftarmConfig, load_config
+from softarm.config import Arm, Identification
 from softarm.experiments import stepped_sine as ss
 from softarm.model.params import AXES, AxisParams
+from softarm.simconfig import SimConfig, load_config
 from softarm.sysid.csvdata import load_csv, write_csv
 from softarm.sysid.pipeline import identify
 
@@ -84,24 +85,24 @@ class LevelFake:
 
 
 @pytest.fixture(scope="module")
-def cfg() -> SoftarmConfig:
+def cfg() -> SimConfig:
     return load_config(overrides=FAST)
 
 
 @pytest.fixture(scope="module")
-def recording(cfg: SoftarmConfig) -> ss.Recording:
+def recording(cfg: SimConfig) -> ss.Recording:
     ident = cfg.experiments.identification
     levels = ss.pbar_levels(ident, cfg.arm)
     return ss.run_stepped_sine(LevelFake(seed=1), ident, cfg.arm, cfg.safety, levels)
 
 
-def _identify(cfg: SoftarmConfig, segments: list) -> object:
+def _identify(cfg: SimConfig, segments: list) -> object:
     ident = cfg.experiments.identification
     kw = ss.estimate_kwargs(ident, cfg.timing.outer_rate_hz)
     return identify(segments, cfg.arm.link_mass_kg, cfg.arm.radius_m, **kw)
 
 
-def test_experiment_shape_and_limits(cfg: SoftarmConfig, recording: ss.Recording) -> None:
+def test_experiment_shape_and_limits(cfg: SimConfig, recording: ss.Recording) -> None:
     ident = cfg.experiments.identification
     n_seg = 2 * len(LEVELS) * len(ss.design_for(ident, 50.0, math.inf, None, 1.0).segments)
     assert len(recording.segments) == n_seg
@@ -131,7 +132,7 @@ def test_experiment_shape_and_limits(cfg: SoftarmConfig, recording: ss.Recording
     assert ident.target_amp_deg / 3 < np.median(amp_deg) < 3 * ident.target_amp_deg
 
 
-def test_identification_recovers_the_known_arm(cfg: SoftarmConfig, recording: ss.Recording) -> None:
+def test_identification_recovers_the_known_arm(cfg: SimConfig, recording: ss.Recording) -> None:
     res = _identify(cfg, recording.segments)
     assert res.model is not None
     fake = LevelFake()
@@ -156,7 +157,7 @@ def test_identification_recovers_the_known_arm(cfg: SoftarmConfig, recording: ss
 
 
 def test_csv_export_reidentifies_to_the_same_model(
-    cfg: SoftarmConfig, recording: ss.Recording, tmp_path: Path
+    cfg: SimConfig, recording: ss.Recording, tmp_path: Path
 ) -> None:
     path = tmp_path / "data.csv"
     write_csv(path, recording.segments)
@@ -184,6 +185,7 @@ def test_pressure_limit_caps_the_amplitude() -> None:
 
 
 def test_levels_outside_the_range_are_refused() -> None:
-    cfg = load_config(overrides=["experiments.identification.pbar_levels_bar=[0.5, 1.1]"])
+    """The experiment refuses them too (the config refuses them at load: tests/test_config)."""
+    ident = Identification(pbar_levels_bar=(0.5, 1.1))
     with pytest.raises(ValueError, match="pbar_range_bar"):
-        ss.pbar_levels(cfg.experiments.identification, cfg.arm)
+        ss.pbar_levels(ident, Arm())

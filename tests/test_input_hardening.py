@@ -10,11 +10,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from softarm.config import ConfigError, load_config
+from softarm.config import ConfigError
 from softarm.control.trajectories import TrajectoryError, load_trajectory
 from softarm.model.lpv import AxisModel, LPVModel, ModelFileError, ParamPolynomial
 from softarm.model.params import AxisParams
 from softarm.model.plausibility import ImplausibleModelError, check_model
+from softarm.simconfig import load_config
 from softarm.sysid.csvdata import HEADER, DataFileError, load_csv, write_csv
 from softarm.sysid.pipeline import ImplausibleDataError, identify
 from softarm.sysid.plots import bode_figure, params_figure

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 from softarm.backends.fake import FakeBackend
-from softarm.config import load_config
 from softarm.control import trajectories as tr
 from softarm.ilc import AxisProblem, DriverConfig, LearningDriver, TrialOutcome, lifted_matrix
 from softarm.model.lpv import AxisModel, LPVModel, ParamPolynomial
 from softarm.model.params import AxisParams
+from softarm.simconfig import load_config
 from softarm.tasks import learning as lt
 from softarm.tasks import track_experiment as te
 

@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 from softarm.backends.base import Vacuum
-from softarm.config import PickAndPlace, load_config
+from softarm.config import PickAndPlace
 from softarm.control import trajectories as tr
+from softarm.simconfig import load_config
 from softarm.tasks import cycle as cy
 
 DT = 0.02

@@ -191,9 +191,10 @@ def test_pipeline_end_to_end_on_the_twin(tmp_path: Path) -> None:
 
 def test_warm_start_from_resamples_the_learnt_correction(tmp_path: Path) -> None:
     from softarm.cli_common import UserError
-    from softarm.config import config_to_dict, load_config
+    from softarm.config import config_to_dict
     from softarm.pipeline import resampled_correction
     from softarm.results import write_config, write_json
+    from softarm.simconfig import load_config
 
     src = tmp_path / "src"
     old_cfg = load_config()

@@ -13,7 +13,7 @@ import pytest
 
 from softarm import pipeline
 from softarm.backends.fake import FakeCell
-from softarm.config import load_config
+from softarm.config import load_stack_config
 from softarm.model.params import AxisParams
 
 TRUE = AxisParams(eta=8.0, T=0.003, d=0.135, k=9.4)  # about the twin's at p̄ = 1.1 bar
@@ -22,7 +22,7 @@ TRUE = AxisParams(eta=8.0, T=0.003, d=0.135, k=9.4)  # about the twin's at p̄ =
 @pytest.fixture(scope="module")
 def cfg():  # type: ignore[no-untyped-def]
     # two levels and no hold-out keep the experiment short; the fake has no p̄ dependence
-    return load_config(
+    return load_stack_config(
         overrides=[
             "experiments.identification.n_levels=2",
             "experiments.identification.holdout_pbar_bar=null",

@@ -7,7 +7,7 @@ import pytest
 
 from softarm.backends.base import Command
 from softarm.backends.sim import SimBackend
-from softarm.config import SoftarmConfig, load_config
+from softarm.simconfig import SimConfig, load_config
 from softarm.timing import Clock, divides
 from tests.conftest import quiet_overrides
 
@@ -37,7 +37,7 @@ def test_divides_names_the_field() -> None:
         divides(300, 1000, "twin.mocap.rate_hz")
 
 
-def test_setpoint_applies_from_the_outer_tick(quiet_cfg: SoftarmConfig) -> None:
+def test_setpoint_applies_from_the_outer_tick(quiet_cfg: SimConfig) -> None:
     """Step n's setpoints are used by the PID from tick 20 n on, for exactly 20 ticks."""
     sim = SimBackend(quiet_cfg, record_ticks=True)
     sim.reset(np.array([1.0, 1.0, 1.0]), settle_s=0.2)

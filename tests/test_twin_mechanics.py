@@ -11,7 +11,7 @@ from scipy.linalg import expm
 from softarm.allocation import xi
 from softarm.backends.base import Command
 from softarm.backends.sim import SimBackend
-from softarm.config import load_config
+from softarm.simconfig import load_config
 from softarm.twin import layout as Ly
 from softarm.twin import pidx as P
 from softarm.twin.core import advance

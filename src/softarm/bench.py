@@ -25,10 +25,10 @@ import numpy as np
 from softarm.allocation import xi
 from softarm.backends.base import Command
 from softarm.backends.sim import SimBackend, SimBatch
-from softarm.config import SoftarmConfig
+from softarm.simconfig import SimConfig
 
 
-def _setpoint_schedule(cfg: SoftarmConfig, n_steps: int, seed: int) -> np.ndarray:
+def _setpoint_schedule(cfg: SimConfig, n_steps: int, seed: int) -> np.ndarray:
     """Setpoints (n_steps, 3) [bar]: a random (p̄, Δp_α, Δp_β) held for 0.5 s each."""
     rng = np.random.default_rng(seed)
     hold = max(1, round(0.5 * cfg.timing.outer_rate_hz))
@@ -41,7 +41,7 @@ def _setpoint_schedule(cfg: SoftarmConfig, n_steps: int, seed: int) -> np.ndarra
     return out
 
 
-def time_single(cfg: SoftarmConfig, seed: int, duration_s: float) -> float:
+def time_single(cfg: SimConfig, seed: int, duration_s: float) -> float:
     """Real-time factor of one closed-loop trial of ``duration_s`` simulated seconds."""
     backend = SimBackend(cfg, seed=seed)
     n = round(duration_s * cfg.timing.outer_rate_hz)
@@ -53,7 +53,7 @@ def time_single(cfg: SoftarmConfig, seed: int, duration_s: float) -> float:
     return n / cfg.timing.outer_rate_hz / (time.perf_counter() - t0)
 
 
-def time_batch(cfg: SoftarmConfig, seed: int, duration_s: float, batch: int) -> float:
+def time_batch(cfg: SimConfig, seed: int, duration_s: float, batch: int) -> float:
     """Aggregate real-time factor of ``batch`` arms for ``duration_s`` simulated seconds.
 
     The batch runs the same kind of setpoint schedule as the single trial, each arm its own
@@ -90,7 +90,7 @@ def time_peer(duration_s: float) -> tuple[float | None, str]:
 
 
 def run_benchmarks(
-    cfg: SoftarmConfig,
+    cfg: SimConfig,
     seed: int,
     duration_s: float,
     batch_size: int,

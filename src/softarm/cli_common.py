@@ -22,8 +22,8 @@ import typer
 
 from softarm.cli_guard import guarded
 from softarm.cli_run import echo_metrics, finish_run, open_cell, open_command_run, setup_run
-from softarm.config import SoftarmConfig
 from softarm.pipeline.errors import RunFailedError, UserError
+from softarm.simconfig import SimConfig
 
 __all__ = [
     "RunFailedError", "UserError", "echo_metrics", "finish_run", "guarded", "open_cell",
@@ -84,7 +84,7 @@ class RunOptions:
     resume: bool = False
     allow_changed_config: bool = False
 
-    def setup(self, overrides: list[str] | None = None) -> tuple[SoftarmConfig, Path]:
+    def setup(self, overrides: list[str] | None = None) -> tuple[SimConfig, Path]:
         """:func:`setup_run` with these options (``overrides`` replace ``--set``)."""
         sets = self.set_ if overrides is None else overrides
         return setup_run(self.out, self.force, self.seed, self.config, sets, self.resume,

@@ -21,8 +21,9 @@ def lissajous(run: RunOptions) -> None:
     p̄, the input path beside the measured angle path; cross-coupling and repeatability."""
     from softarm.pipeline import decouple, save_result
 
-    cfg, run_dir = run.setup()
-    res = decouple(cfg, run.cell(cfg), run.seed)
+    sim, run_dir = run.setup()
+    cfg = sim.stack()
+    res = decouple(cfg, run.cell(sim), run.seed)
     save_result(res, run_dir)
     finish_run(run_dir)
     typer.echo(f"lissajous: wrote {run_dir}")
@@ -44,8 +45,8 @@ def bench(
     from softarm.bench import run_benchmarks
     from softarm.results import write_json
 
-    cfg, run_dir = run.setup()
-    metrics = run_benchmarks(cfg, run.seed, duration_s, batch_size, repeats, peer)
+    sim, run_dir = run.setup()
+    metrics = run_benchmarks(sim, run.seed, duration_s, batch_size, repeats, peer)
     write_json(run_dir / "metrics.json", metrics)
     finish_run(run_dir)
     typer.echo(f"bench: wrote {run_dir}")
@@ -62,15 +63,16 @@ def faults(run: RunOptions, model: ModelOpt = None) -> None:
     from softarm.pipeline import model_or_identify
     from softarm.results import write_json
 
-    cfg, run_dir = run.setup()
-    lpv = model_or_identify(cfg, run.cell(cfg), model, run_dir, run.seed)
+    sim, run_dir = run.setup()
+    cfg = sim.stack()
+    lpv = model_or_identify(cfg, run.cell(sim), model, run_dir, run.seed)
 
     def show(r: object) -> None:
         row = r.__dict__
         mark = "ok  " if row["handled"] else "FAIL"
         typer.echo(f"  {mark} {row['fault']} ({row['target']}): {row['observed']}")
 
-    metrics = summarise(run_matrix(cfg, run.seed, on_row=show, model=lpv))
+    metrics = summarise(run_matrix(sim, run.seed, on_row=show, model=lpv))
     write_json(run_dir / "metrics.json", metrics)
     finish_run(run_dir)
     typer.echo(f"faults: wrote {run_dir}")

@@ -39,8 +39,9 @@ def identify(run: RunOptions, data: DataOpt = None) -> None:
     from recorded CSV files with --data; writes model.json, metrics.json, data and figures."""
     from softarm import pipeline
 
-    cfg, run_dir = run.setup()
-    cell = None if data else run.cell(cfg)
+    sim, run_dir = run.setup()
+    cfg = sim.stack()
+    cell = None if data else run.cell(sim)
     res = pipeline.identify(cfg, cell, run.seed, data, rejected_dir=run_dir)
     pipeline.save_result(res, run_dir)
     finish_run(run_dir)

@@ -44,8 +44,9 @@ def learn(
     if model is not None and not model.is_file():
         raise UserError(f"--model: {model} does not exist")
     lpv = pipeline.load_model(model) if model is not None else None
-    cfg, run_dir = run.setup()
-    cell = run.cell(cfg)
+    sim, run_dir = run.setup()
+    cfg = sim.stack()
+    cell = run.cell(sim)
     saved = run_dir / "model.json"
     if lpv is None and run.resume and saved.is_file():
         lpv = pipeline.load_model(saved)

@@ -56,12 +56,13 @@ def pick_and_place(
     lpv = pipeline.load_model(model) if model is not None else None
     if warm_start_from is not None and not (warm_start_from / "joint").is_dir():
         raise UserError(f"--warm-start-from: {warm_start_from} holds no joint learning")
-    cfg, run_dir = run.setup(_scaled_overrides(run.config, run.set_, cycle_s))
+    sim, run_dir = run.setup(_scaled_overrides(run.config, run.set_, cycle_s))
+    cfg = sim.stack()
     initial = None
     if warm_start_from is not None:
         initial = pipeline.resampled_correction(warm_start_from, pipeline.build_cycle(cfg, lpv))
     m = pipeline.pick_and_place(
-        cfg, run.cell(cfg), run_dir, trials=trials, iterations=iterations, model=lpv,
+        cfg, run.cell(sim), run_dir, trials=trials, iterations=iterations, model=lpv,
         initial=initial, override_certificate=override_certificate, seed=run.seed,
         progress=bar, echo=typer.echo,
     )  # fmt: skip
@@ -76,7 +77,7 @@ def pick_and_place(
 
 def _scaled_overrides(config: Path | None, set_: list[str] | None, cycle_s: float | None) -> Any:
     """``set_`` plus ``pick_and_place.time_scale`` giving the period ``cycle_s`` (if given)."""
-    from softarm.config import load_config
+    from softarm.simconfig import load_config
 
     if cycle_s is None:
         return set_

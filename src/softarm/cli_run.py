@@ -26,9 +26,10 @@ from typing import Any
 
 import typer
 
-from softarm.config import ConfigError, SoftarmConfig, config_to_dict, load_config
+from softarm.config import ConfigError, config_to_dict
 from softarm.pipeline.errors import UserError
 from softarm.results import append_manifest, provenance
+from softarm.simconfig import SimConfig, load_config
 from softarm.store import RunStore, open_run, store_of
 
 
@@ -40,7 +41,7 @@ def setup_run(
     overrides: list[str] | None,
     resume: bool = False,
     allow_changed_config: bool = False,
-) -> tuple[SoftarmConfig, Path]:
+) -> tuple[SimConfig, Path]:
     """Validate the config, then open the run (see :func:`softarm.store.open_run`).
 
     A fresh run gets its marker, ``config.yaml``, ``provenance.json`` and a ``started`` line; a
@@ -64,7 +65,7 @@ def setup_run(
     return cfg, store.dir
 
 
-def open_command_run(*args: Any, **kwargs: Any) -> tuple[SoftarmConfig, RunStore]:
+def open_command_run(*args: Any, **kwargs: Any) -> tuple[SimConfig, RunStore]:
     """:func:`setup_run` (same arguments), returning the open :class:`RunStore`."""
     cfg, run_dir = setup_run(*args, **kwargs)
     store = store_of(run_dir)

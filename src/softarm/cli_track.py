@@ -47,8 +47,9 @@ def track(
     if model is not None and not model.is_file():
         raise UserError(f"--model: {model} does not exist")
     lpv = pipeline.load_model(model) if model is not None else None
-    cfg, run_dir = run.setup()
-    cell = run.cell(cfg)
+    sim, run_dir = run.setup()
+    cfg = sim.stack()
+    cell = run.cell(sim)
     if lpv is None:
         lpv = pipeline.model_or_identify(cfg, cell, None, run_dir, run.seed)
     res = pipeline.track(cfg, cell, lpv, trajectory, mass, both, closed_loop_sine, run.seed)

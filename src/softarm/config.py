@@ -1,7 +1,13 @@
-"""One frozen configuration tree, a strict loader and dotted overrides.
+"""The stack's frozen configuration tree, a strict loader and dotted overrides.
+
+:class:`StackConfig` holds every section the stack may read (timing, arm, safety, pressure loop,
+control, experiments, learning, pick-and-place). It knows nothing of the simulated arm: this
+module never imports :mod:`softarm.twin`. A configuration file may also hold the simulator's
+``twin:`` section beside these; :mod:`softarm.simconfig` reads such a file whole and hands the
+stack its :class:`StackConfig`.
 
 A configuration file is YAML (``.yaml``/``.yml``) or TOML (``.toml``) holding any subset of the
-tree below; unknown keys are errors. ``--set a.b.c=value`` overrides one leaf (the value is parsed
+tree; unknown keys are errors. ``--set a.b.c=value`` overrides one leaf (the value is parsed
 as YAML, so ``--set twin.effects.flex_mode=false`` works). Every error names the field and the
 allowed range; :class:`ConfigError` carries the message for the command line.
 """
@@ -9,12 +15,13 @@ allowed range; :class:`ConfigError` carries the message for the command line.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, Self, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from softarm import fileload
-from softarm.twin.params import TwinParams
+
+M = TypeVar("M", bound=BaseModel)
 
 
 class ConfigError(ValueError):
@@ -292,10 +299,14 @@ class Experiments(_Frozen):
     tracking: Tracking = Tracking()
 
 
-class SoftarmConfig(_Frozen):
-    """The whole configuration tree."""
+class StackSections(_Frozen):
+    """The sections of a configuration file the stack reads (everything but ``twin:``).
 
-    twin: TwinParams = TwinParams()
+    Base of :class:`StackConfig` and of the simulation's file-level configuration
+    (:class:`softarm.simconfig.SimConfig`), so both validate the same sections the same way.
+    The cross-field checks here catch before any experiment what would otherwise fail after it.
+    """
+
     timing: Timing = Timing()
     arm: Arm = Arm()
     safety: Safety = Safety()
@@ -306,20 +317,40 @@ class SoftarmConfig(_Frozen):
     pick_and_place: PickAndPlace = PickAndPlace()
 
     @model_validator(mode="after")
-    def _cross(self) -> SoftarmConfig:
+    def _cross(self) -> Self:
         lo, hi = self.arm.pbar_range_bar
         p = self.experiments.lissajous.pbar_bar
         if not lo <= p <= hi:
             raise ValueError(
                 f"experiments.lissajous.pbar_bar={p} outside arm.pbar_range_bar [{lo}, {hi}] bar"
             )
-        mocap_rate = self.twin.mocap.rate_hz
-        if self.timing.inner_rate_hz % mocap_rate:
-            raise ValueError(
-                f"twin.mocap.rate_hz={mocap_rate} must divide "
-                f"timing.inner_rate_hz={self.timing.inner_rate_hz}"
-            )
+        _check_identification_levels(self.experiments.identification, (lo, hi))
         return self
+
+
+def _check_identification_levels(ident: Identification, pbar_range: tuple[float, float]) -> None:
+    """The fitted p̄ levels and the hold-out lie inside ``arm.pbar_range_bar`` (and the hold-out
+    inside the fitted levels' span, the range the identified model covers)."""
+    lo, hi = pbar_range
+    name = "experiments.identification"
+    if ident.pbar_levels_bar is not None:
+        bad = [p for p in ident.pbar_levels_bar if not lo <= p <= hi]
+        if bad:
+            raise ValueError(
+                f"{name}.pbar_levels_bar: {bad[0]} outside arm.pbar_range_bar [{lo}, {hi}] bar"
+            )
+        lo, hi = min(ident.pbar_levels_bar), max(ident.pbar_levels_bar)
+    hp = ident.holdout_pbar_bar
+    if hp is not None and not lo <= hp <= hi:
+        span = "arm.pbar_range_bar" if ident.pbar_levels_bar is None else "pbar_levels_bar span"
+        raise ValueError(f"{name}.holdout_pbar_bar={hp} outside {span} [{lo}, {hi}] bar")
+
+
+class StackConfig(StackSections):
+    """The stack's whole configuration: what the controller, learning, tasks and experiments may
+    read. It holds nothing of the simulated arm (no ``twin`` section); the simulation's
+    configuration (:mod:`softarm.simconfig`) hands it out with ``SimConfig.stack()``.
+    """
 
 
 def _constraint_text(model: type[BaseModel], loc: tuple[Any, ...]) -> str:
@@ -428,22 +459,42 @@ def read_config_file(path: Path) -> dict[str, Any]:
     return data
 
 
-def build_config(data: dict[str, Any]) -> SoftarmConfig:
-    """Validate a config dict into a frozen :class:`SoftarmConfig`."""
+def validate_config(model: type[M], data: dict[str, Any]) -> M:
+    """Validate a config dict into a frozen ``model`` (errors as :class:`ConfigError`)."""
     try:
-        return SoftarmConfig.model_validate(data)
+        return model.model_validate(data)
     except ValidationError as err:
-        raise ConfigError(format_validation_error(err, SoftarmConfig)) from None
+        raise ConfigError(format_validation_error(err, model)) from None
 
 
-def load_config(path: Path | None = None, overrides: list[str] | None = None) -> SoftarmConfig:
-    """Load the config file (optional), apply ``--set`` overrides, validate strictly."""
+def load_config_as(
+    model: type[M],
+    path: Path | None = None,
+    overrides: list[str] | None = None,
+    other_sections: tuple[str, ...] = (),
+) -> M:
+    """Load the config file (optional), apply ``--set`` overrides, validate into ``model``.
+
+    ``other_sections`` are top-level sections of another tree sharing the file; they are dropped
+    unread (the stack reading a simulation's ``config.yaml`` skips its ``twin`` section).
+    """
     data = read_config_file(path) if path is not None else {}
     if overrides:
         data = _merge(data, parse_overrides(overrides))
-    return build_config(data)
+    data = {k: v for k, v in data.items() if k not in other_sections}
+    return validate_config(model, data)
 
 
-def config_to_dict(cfg: SoftarmConfig) -> dict[str, Any]:
+def load_stack_config(
+    path: Path | None = None,
+    overrides: list[str] | None = None,
+    other_sections: tuple[str, ...] = (),
+) -> StackConfig:
+    """A :class:`StackConfig` from a file of the stack's sections (e.g. for hardware); the
+    sections named in ``other_sections`` (e.g. ``("twin",)``) are skipped unread."""
+    return load_config_as(StackConfig, path, overrides, other_sections)
+
+
+def config_to_dict(cfg: BaseModel) -> dict[str, Any]:
     """The resolved configuration as plain data (saved in every run directory)."""
     return cfg.model_dump(mode="json")

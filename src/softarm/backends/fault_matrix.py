@@ -17,14 +17,14 @@ import yaml
 from softarm.backends.base import Backend
 from softarm.backends.faults import FaultSpec
 from softarm.backends.sim import SimBackend
-from softarm.config import SoftarmConfig
 from softarm.experiments.fault_matrix import Readout, Row, TaskRun, run_table, summarise
 from softarm.runner import sim_observer
+from softarm.simconfig import SimConfig
 
 __all__ = ["Row", "SimFaultCell", "run_matrix", "summarise", "with_faults"]
 
 
-def with_faults(cfg: SoftarmConfig, faults: str) -> SoftarmConfig:
+def with_faults(cfg: SimConfig, faults: str) -> SimConfig:
     """``cfg`` with ``twin.faults`` replaced by the YAML list ``faults`` (validated)."""
     specs = tuple(FaultSpec.model_validate(f) for f in (yaml.safe_load(faults) or []))
     return cfg.model_copy(update={"twin": cfg.twin.model_copy(update={"faults": specs})})
@@ -35,12 +35,12 @@ class SimFaultCell:
 
     Parameters
     ----------
-    cfg : SoftarmConfig
+    cfg : SimConfig
         The configuration whose ``twin`` section the arms are built from (the rows' faults
         replace ``twin.faults``).
     """
 
-    def __init__(self, cfg: SoftarmConfig) -> None:
+    def __init__(self, cfg: SimConfig) -> None:
         self.cfg = cfg
 
     def backend(
@@ -74,7 +74,7 @@ class SimFaultCell:
 
 
 def run_matrix(
-    cfg: SoftarmConfig,
+    cfg: SimConfig,
     seed: int = 0,
     on_row: Callable[[Row], None] | None = None,
     model: Any = None,
@@ -84,4 +84,4 @@ def run_matrix(
     With an identified ``model`` the task rows (heavier object, missed pick) run a
     pick-and-place cycle with the controller; without one they are left out.
     """
-    return run_table(SimFaultCell(cfg), cfg, model=model, seed=seed, on_row=on_row)
+    return run_table(SimFaultCell(cfg), cfg.stack(), model=model, seed=seed, on_row=on_row)

@@ -14,8 +14,8 @@ from numpy.typing import NDArray
 
 from softarm.backends.base import Command, Measurement, Vacuum
 from softarm.backends.faults import FaultInjector
-from softarm.config import SoftarmConfig
 from softarm.control.pressure_pid import STATE_SIZE, make_gains
+from softarm.simconfig import SimConfig
 from softarm.timing import Clock
 from softarm.twin import disturbances as dist
 from softarm.twin import layout as Ly
@@ -77,7 +77,7 @@ def _measurement(m: NDArray[np.float64], clock: Clock) -> Measurement:
     )
 
 
-def _gains(cfg: SoftarmConfig) -> NDArray[np.float64]:
+def _gains(cfg: SimConfig) -> NDArray[np.float64]:
     pl = cfg.pressure_loop
     return make_gains(
         pl.kp_per_bar,
@@ -95,7 +95,7 @@ class SimBackend:
 
     Parameters
     ----------
-    cfg : SoftarmConfig
+    cfg : SimConfig
         Resolved configuration (twin parameters, timing, safety, pressure loops).
     seed : int
         Run seed; trial ``j`` draws its disturbances and noise from ``SeedSequence([seed, j])``.
@@ -103,7 +103,7 @@ class SimBackend:
         Keep the 1 kHz signals (setpoints, measured and true pressures, valve commands).
     """
 
-    def __init__(self, cfg: SoftarmConfig, seed: int = 0, record_ticks: bool = False) -> None:
+    def __init__(self, cfg: SimConfig, seed: int = 0, record_ticks: bool = False) -> None:
         self.cfg = cfg
         self.clock = Clock(cfg.timing.inner_rate_hz, cfg.timing.outer_rate_hz)
         self.seed = seed
@@ -289,7 +289,7 @@ class SimBatch:
     same signals as a :class:`SimBackend` reset with ``trial=i`` (same seed).
     """
 
-    def __init__(self, cfg: SoftarmConfig, n_arms: int, seed: int = 0) -> None:
+    def __init__(self, cfg: SimConfig, n_arms: int, seed: int = 0) -> None:
         if n_arms < 1:
             raise ValueError(f"n_arms must be >= 1, got {n_arms}")
         self.cfg = cfg

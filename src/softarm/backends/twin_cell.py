@@ -15,6 +15,7 @@ from numpy.typing import NDArray
 
 from softarm.backends.base import Backend, Measurement
 from softarm.backends.sim import SimBackend
+from softarm.simconfig import SimConfig
 
 
 class TwinCell:
@@ -22,7 +23,7 @@ class TwinCell:
 
     Parameters
     ----------
-    cfg : SoftarmConfig
+    cfg : SimConfig
         The simulation config (``twin.*`` plus the stack's timing and pressure loops).
     seed : int
         Seed of the twin's noise and per-trial disturbances.
@@ -30,7 +31,7 @@ class TwinCell:
 
     kind = "twin"
 
-    def __init__(self, cfg: Any, seed: int = 0) -> None:
+    def __init__(self, cfg: SimConfig, seed: int = 0) -> None:
         self.cfg = cfg
         self.seed = seed
 

@@ -238,12 +238,12 @@ def resampled_correction(source: Path, cycle: Any) -> dict[str, Any]:
     UserError
         If ``source`` holds no learnt joint correction or its length is not its cycle's.
     """
-    from softarm.config import ConfigError, load_config
+    from softarm.config import ConfigError, load_stack_config
     from softarm.tasks import cycle as cy
     from softarm.tasks import pick_and_place_run as pr
 
     try:
-        old_cfg = load_config(source / "config.yaml")
+        old_cfg = load_stack_config(source / "config.yaml", other_sections=("twin",))
         corr = pr.learnt_correction(source / "joint")
     except (OSError, ValueError, KeyError, ConfigError) as exc:
         msg = f"--warm-start-from: {source}: no learnt joint correction ({exc})"

@@ -50,7 +50,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from softarm.backends.base import Vacuum
-from softarm.config import PickAndPlace, SoftarmConfig
+from softarm.config import PickAndPlace, StackConfig
 from softarm.control import trajectories as tr
 
 Array = NDArray[np.float64]
@@ -106,7 +106,7 @@ class CycleTiming:
         )
 
 
-def object_mass_kg(cfg: SoftarmConfig) -> float:
+def object_mass_kg(cfg: StackConfig) -> float:
     """Object mass the controller assumes [kg]: ``pick_and_place.object_mass_kg`` or the arm's."""
     m = cfg.pick_and_place.object_mass_kg
     return cfg.arm.load_mass_kg if m is None else m

@@ -36,7 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from softarm.backends.base import Backend, Measurement, Vacuum
-from softarm.config import Learning, SoftarmConfig
+from softarm.config import Learning, StackConfig
 from softarm.control import trajectories as tr
 from softarm.control.closed_loop import (
     NOMINAL_PBAR_BAR,
@@ -86,7 +86,7 @@ PARAMS = ("eta", "T", "d", "k")
 
 # --- task and lifted model ----------------------------------------------------------------------
 def task_trajectory(
-    task: str, model: LPVModelLike, cfg: SoftarmConfig
+    task: str, model: LPVModelLike, cfg: StackConfig
 ) -> tuple[tr.Trajectory, float]:
     """Trajectory of ``task`` and the load [kg] mounted during it.
 

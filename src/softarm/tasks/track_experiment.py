@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from softarm.backends.base import Backend
-from softarm.config import SoftarmConfig
+from softarm.config import StackConfig
 from softarm.control import trajectories as tr
 from softarm.control.closed_loop import (
     NOMINAL_PBAR_BAR,
@@ -36,7 +36,7 @@ GRID_PBAR_BAR = (1.0, 1.05, 1.1, 1.15, 1.2)
 GRID_MASS_KG = (0.0, 0.1, 0.2, 0.3)
 
 
-def feedback_config(cfg: SoftarmConfig, model: LPVModelLike) -> FeedbackConfig:
+def feedback_config(cfg: StackConfig, model: LPVModelLike) -> FeedbackConfig:
     """Controller configuration from ``cfg.control`` with κ_i = ω_c / η_i(p̄_nom)."""
     c = cfg.control
     return tuned_config(
@@ -50,12 +50,12 @@ def feedback_config(cfg: SoftarmConfig, model: LPVModelLike) -> FeedbackConfig:
     )
 
 
-def delay_samples(cfg: SoftarmConfig) -> int:
+def delay_samples(cfg: StackConfig) -> int:
     """Measurement delay rounded *up* to whole outer samples (conservative for the margins)."""
     return math.ceil(cfg.control.measurement_delay_s * cfg.timing.outer_rate_hz - 1e-9)
 
 
-def limits(cfg: SoftarmConfig) -> tr.TrajectoryLimits:
+def limits(cfg: StackConfig) -> tr.TrajectoryLimits:
     """Trajectory limits from the safety section."""
     return tr.TrajectoryLimits(
         angle_limit_deg=cfg.safety.angle_limit_deg,
@@ -65,7 +65,7 @@ def limits(cfg: SoftarmConfig) -> tr.TrajectoryLimits:
 
 
 def build_trajectory(
-    spec: str, mass_kg: float, model: LPVModelLike, cfg: SoftarmConfig
+    spec: str, mass_kg: float, model: LPVModelLike, cfg: StackConfig
 ) -> tr.Trajectory:
     """``carry``, ``return`` or a waypoint file, checked against the limits with the model.
 
@@ -102,7 +102,7 @@ def run_cases(
     fb: FeedbackConfig,
     traj: tr.Trajectory,
     mass_kg: float,
-    cfg: SoftarmConfig,
+    cfg: StackConfig,
     observer_for: Callable[[Backend], Any] | None = None,
     both: bool = True,
 ) -> dict[str, TrackingResult]:
@@ -165,7 +165,7 @@ def compare_closed_loop(
     make_backend: BackendFactory,
     model: LPVModelLike,
     fb: FeedbackConfig,
-    cfg: SoftarmConfig,
+    cfg: StackConfig,
     delays: tuple[int, ...] = (0, 1),
 ) -> ClosedLoopComparison:
     """Closed-loop stepped sine on each axis vs the realised closed loop at p̄ = 1.10 bar."""
