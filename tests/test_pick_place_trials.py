@@ -87,7 +87,12 @@ def test_summary_counts_causes_and_runs() -> None:
     assert s["trials"] == 10 and s["successes"] == 7
     assert s["failures"] == {"missed_box": 2, "tray_collision": 1}
     assert s["max_consecutive_successes"] == 3  # trials 7, 8, 9
-    assert s["eject_max_error_deg_worst"]["alpha"] == pytest.approx(0.6)
+    # (E) errors over the successful trials (0.1 × index mod 7: worst 0.4 at trial 4); the failed
+    # trial 6 holds the worst of all trials
+    assert s["eject_max_error_deg_worst"]["alpha"] == pytest.approx(0.4)
+    assert s["eject_max_error_deg_mean"]["alpha"] == pytest.approx(1.1 / 7)
+    assert s["eject_max_error_deg_worst_all_trials"]["alpha"] == pytest.approx(0.6)
+    assert pp.summarize([])["eject_max_error_deg_worst"] is None
 
 
 def test_converged_rule() -> None:

@@ -1,16 +1,23 @@
-"""The simulated pick-and-place cell: the twin with the object on the tray, the physical judge
-and the cycle trial of the stack (used by ``softarm pick-and-place`` and the fault matrix).
+"""The simulated pick-and-place cell: the twin's scene moved to the task, and one cycle trial
+of the stack on it (used by :class:`softarm.backends.twin_cell.TwinCell` and the fault matrix).
 
-Simulation-side glue: it joins the twin's ground truth (success judgement) to the control-side
-tasks, which never see it.
+Simulation-side glue. The stack's trial is built from the plain
+:class:`~softarm.config.StackConfig` (:meth:`SimConfig.stack`) and decides validity and the
+learning mask from its measurements only; the twin's ground truth enters only as the score
+(:class:`softarm.tasks.pick_and_place.Score`, source :data:`TWIN_SCORE`), recorded, never read
+by the stack.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
+from softarm.simconfig import SimConfig
 
-def cell_config(cfg: Any) -> Any:
+TWIN_SCORE = "twin judgement (the simulator's verdict from its ground truth)"
+
+
+def cell_config(cfg: SimConfig) -> SimConfig:
     """The config with the twin's scene moved to the task's pick/place locations and mass."""
     from softarm.tasks.cycle import object_mass_kg
 
@@ -21,50 +28,25 @@ def cell_config(cfg: Any) -> Any:
             "pick_beta_deg": pp.pick_beta_deg,
             "place_alpha_deg": pp.place_alpha_deg,
             "place_beta_deg": pp.place_beta_deg,
-            "object_mass_kg": object_mass_kg(cfg),
+            "object_mass_kg": object_mass_kg(cfg.stack()),
         }
     )
     return cfg.model_copy(update={"twin": cfg.twin.model_copy(update={"scene": scene})})
 
 
 class SimCell:
-    """The simulated cell: one backend with the object on the tray, a judge, trial factory."""
+    """The simulated cell of one pick-and-place cycle: a :class:`TwinCell` backend with the
+    object on the tray and the stack's cycle trial on it (:attr:`trial`, scored by the twin).
 
-    def __init__(self, cfg: Any, seed: int, lpv: Any, cycle: Any) -> None:
-        from softarm.backends.sim import SimBackend
-        from softarm.runner import sim_observer
-        from softarm.tasks import learning as lt
-        from softarm.tasks import pick_and_place as pp
-        from softarm.tasks import track_experiment as te
-        from softarm.twin.scene import judge
+    The trial is the pipeline's (:func:`softarm.pipeline.cycle_trial.cycle_trial`), built from the
+    plain stack config; :attr:`backend` is its twin, for the fault matrix's ground-truth checks.
+    """
 
-        tcfg = cell_config(cfg)
-        self.backend = SimBackend(tcfg, seed=seed)
-        self.backend.place_object(True)
-        first_settle = max(cfg.pick_and_place.settle_s, cfg.learning.settle_s)
-        started = [False]
+    def __init__(self, cfg: SimConfig, seed: int, lpv: Any, cycle: Any) -> None:
+        from softarm.backends.twin_cell import TwinCell
+        from softarm.pipeline.cycle_trial import cycle_trial
 
-        def reset(sp: Any, settle: float, index: int) -> Any:
-            s = settle if started[0] else first_settle
-            started[0] = True
-            return self.backend.reset(sp, s, trial=index, keep_state=True)
-
-        def judged() -> pp.Judgement:
-            o = judge(self.backend.d, tcfg.twin, self.backend.sealed_once)
-            return pp.Judgement(o.success, o.cause, o.landing_offset_m)
-
-        fb = te.feedback_config(cfg, lpv)
-        tracking = lt.TrackingTrial(
-            self.backend,
-            lpv,
-            fb,
-            cycle.trajectory,
-            settle_s=cfg.pick_and_place.settle_s,
-            p_max_bar=cfg.safety.max_pressure_bar,
-            reset=reset,
-            observer=sim_observer(self.backend),
-            vacuum=cycle.vacuum,
-            make_policy=pp.policy_factory(cfg, lpv, fb, cycle),
-        )
-        self.trial = pp.CycleTrial(tracking, cycle, judged)
-        self.fb = fb
+        self.cell = TwinCell(cfg, seed)
+        self.trial = cycle_trial(cfg.stack(), self.cell, lpv, cycle)
+        self.backend = self.trial.tracking.backend
+        self.fb = self.trial.tracking.fb

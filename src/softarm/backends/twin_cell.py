@@ -63,13 +63,13 @@ class TwinCell:
 
     def score(self, backend: Backend) -> Any | None:
         """The twin's physical verdict on the last cycle (seal, tray, landing): a score."""
-        from softarm.cell import cell_config
-        from softarm.tasks.pick_and_place import Judgement
+        from softarm.cell import TWIN_SCORE, cell_config
+        from softarm.tasks.pick_and_place import Score
         from softarm.twin.scene import judge
 
         assert isinstance(backend, SimBackend)
         o = judge(backend.d, cell_config(self.cfg).twin, backend.sealed_once)
-        return Judgement(o.success, o.cause, o.landing_offset_m)
+        return Score(o.success, o.cause, o.landing_offset_m, TWIN_SCORE)
 
     def snapshot(self, backend: Backend) -> dict[str, Any]:
         """The twin's state between trials (what :meth:`reset` carries over), as plain data.

@@ -46,4 +46,11 @@ def cycle_trial(
         vacuum=cycle.vacuum,
         make_policy=pp.policy_factory(cfg, model, fb, cycle),
     )
-    return pp.CycleTrial(tracking, cycle, lambda: cell.score(backend))  # type: ignore[arg-type,return-value]
+    ppc = cfg.pick_and_place
+    return pp.CycleTrial(
+        tracking,
+        cycle,
+        grip_on_bar=ppc.grip_on_bar,
+        grip_off_bar=ppc.grip_off_bar,
+        score=lambda: cell.score(backend),
+    )

@@ -139,7 +139,7 @@ def _cycle(run: RunData) -> str:
     e = dig(run.metrics, "eject_max_error_deg")
     return (
         "The whole cycle on the twin with the warm start (iteration 0) and after joint learning, "
-        "phases marked. Max error during (E): "
+        "phases marked. Max error during (E), worst over the successful trials: "
         f"{fmt_pair(dig(e, 'alpha'), dig(e, 'beta'))}; cycle time "
         f"{fmt(dig(run.metrics, 'cycle_time_s'), 's')}."
     )

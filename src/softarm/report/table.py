@@ -344,7 +344,7 @@ def _pnp_rows(run: RunData, paper: dict[str, Any]) -> list[Row]:
         ),
         Row(
             g,
-            "Max error during the ejection phase (E)",
+            "Max error during the ejection phase (E), worst successful trial",
             f"≈ α {pfmt(dig(pe, 'alpha'), '°')}, β {pfmt(dig(pe, 'beta'), '°')}",
             fmt_pair(dig(m, "eject_max_error_deg", "alpha"), dig(m, "eject_max_error_deg", "beta")),
             "Fig. 10 caption",

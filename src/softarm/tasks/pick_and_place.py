@@ -2,15 +2,24 @@ r"""Pick-and-place trials and joint learning over the whole cycle (paper Sec. VI
 
 A *cycle trial* is one learning trial (:class:`softarm.tasks.learning.TrackingTrial`: reset with
 the trial's own disturbances, pre-roll, the cycle with its gripper commands and the current
-serial correction) followed by a physical judgement. The judgement is a callable handed in by
-the caller (on the twin it reads the twin's ground truth; this module never sees the twin) and
-returns ``(success, cause, landing_offset_m)``.
+serial correction). Everything the learning and the task decide comes from what the stack
+measures (:func:`measure_grip`): the cup pressure (a grip measured by the end of the pick, its
+loss before the release, its end after the ejection), the motion capture's frame validity, and
+the supervisor's and the grip-scheduled policy's flags (trip, protective stop, ``missed_pick``,
+``load_lost``).
 
-For learning, a trial whose load history differs from the plan (``no_seal``: nothing picked;
-``lost_load``: dropped in transit; ``not_released``) is a *bad trial*: its errors do not belong to
-the planned mass schedule, so the driver skips its update. A trial that carried and released the
-object but collided with the tray or missed the box is a valid learning trial: its tracking
-errors are exactly what the learning must remove.
+For learning, a trial whose measured grip differs from the plan (``load_lost``: grip lost in
+transit; ``not_released``: grip still measured after the ejection) is a *bad trial*: its errors
+do not belong to the planned mass schedule, so the driver skips its update. A *missed pick* (no
+grip measured) still teaches the pick: phase I is learnt, the rest of the cycle is masked. A
+trial that carried and released the object is a valid learning trial whatever became of the
+object afterwards: its tracking errors are exactly what the learning must remove.
+
+The experiment's *score* is separate: an optional callable handed in by the caller returns a
+:class:`Score` (on the twin: the simulator's physical verdict from its ground truth — seal, tray
+collision, landing in the box; this module never sees the twin). It is called after the trial has
+been decided, stored in the trial record as ``success``/``cause``/``landing_offset_m`` with
+``score_source``, and never read by the learning or the task logic.
 
 Errors are :math:`e_n = SP_n - y_n` of the measured angles [deg]; the (E) errors are
 :math:`\max_{n \in E} |e_n|` over the ejection phase and, "during and after" (paper Fig. 10),
@@ -30,6 +39,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from softarm.backends.base import Command, Measurement, Vacuum
+from softarm.config import StackConfig
 from softarm.ilc import TrialOutcome
 from softarm.model.params import AXES
 from softarm.results import append_manifest, read_manifest
@@ -39,7 +49,7 @@ from softarm.tasks.learning import TrackingTrial, preroll_samples
 from softarm.tasks.tracking import TrackingPolicy
 
 Array = NDArray[np.float64]
-BAD_FOR_LEARNING = ("no_seal", "lost_load", "not_released")
+MIN_VALID_FRAMES = 0.8  # below this fraction of valid motion-capture frames a trial is void
 # Paper Sec. VI-B (real arm): 50 of 50 consecutive successes, (E) max errors ≈ 0.5°, 2.78 s.
 PAPER = {
     "successes": 50,
@@ -49,6 +59,29 @@ PAPER = {
     "joint_iterations": 33,
     "iteration0": "uncontrolled deposition without learning (no rate given)",
 }
+
+
+class GripDetector:
+    """Grip from the measured cup pressure :math:`p_v` [bar gauge], with hysteresis.
+
+    Gripped once :math:`p_v < p_{on}`, released once :math:`p_v > p_{off}`
+    (:math:`p_{on} < p_{off}`); a non-finite sample changes nothing.
+    """
+
+    def __init__(self, on_bar: float, off_bar: float) -> None:
+        if not on_bar < off_bar:
+            raise ValueError("grip_on_bar must be below grip_off_bar")
+        self.on, self.off = on_bar, off_bar
+        self.gripped = False
+
+    def update(self, pv_bar: float) -> bool:
+        """Feed one sample; returns whether the grip is held after it."""
+        if math.isfinite(pv_bar):
+            if not self.gripped and pv_bar < self.on:
+                self.gripped = True
+            elif self.gripped and pv_bar > self.off:
+                self.gripped = False
+        return self.gripped
 
 
 class GripScheduledPolicy(TrackingPolicy):
@@ -88,11 +121,9 @@ class GripScheduledPolicy(TrackingPolicy):
         self.missed = False
         self.lost = False
         self.hold_at: int | None = None
-        if not grip_on_bar < grip_off_bar:
-            raise ValueError("grip_on_bar must be below grip_off_bar")
+        self.detector = GripDetector(grip_on_bar, grip_off_bar)
         self.load_kg = load_kg
         self.release_start = release_start
-        self.on, self.off = grip_on_bar, grip_off_bar
         self.ramp = max(1, ramp_steps)
         self.gripped_at: int | None = None
         self.grip = 0.0
@@ -102,11 +133,10 @@ class GripScheduledPolicy(TrackingPolicy):
         self, step: int, time_s: float, meas: Measurement
     ) -> tuple[Command, dict[str, float]]:
         """Update the grip from ``meas.vacuum_bar``, then the tracking command."""
-        pv = float(meas.vacuum_bar)
-        if self.gripped_at is None and math.isfinite(pv) and pv < self.on:
-            self.gripped_at = step
-        elif self.gripped_at is not None and math.isfinite(pv) and pv > self.off:
+        if not self.detector.update(float(meas.vacuum_bar)):
             self.gripped_at = None
+        elif self.gripped_at is None:
+            self.gripped_at = step
         if self.gripped_at is None:
             self.grip = 0.0
         else:
@@ -147,15 +177,82 @@ class GripScheduledPolicy(TrackingPolicy):
 
 
 @dataclass(frozen=True)
-class Judgement:
-    """Physical outcome of a trial (from the judge callable)."""
+class Score:
+    """The experiment's score of one trial, from outside the stack (never read by it).
+
+    On the twin this is the simulator's physical verdict from its ground truth (seal, tray
+    collision, landing in the box: :func:`softarm.twin.scene.judge`); on hardware it could be an
+    operator's or a camera's. ``source`` names who judged.
+    """
 
     success: bool
     cause: str | None
-    landing_offset_m: tuple[float, float] | None = None
+    landing_offset_m: tuple[float, float] | None
+    source: str
 
 
-JudgeFn = Callable[[], Judgement]
+ScoreFn = Callable[[], Score | None]  # None: nobody can judge (hardware)
+
+
+@dataclass(frozen=True)
+class MeasuredGrip:
+    """What the stack measured of one cycle: grip (cup pressure) and motion-capture validity.
+
+    Attributes
+    ----------
+    sealed : bool
+        A grip was measured before the release phase.
+    lost : bool
+        After it, the grip was measured gone before the release phase with the vacuum on.
+    released : bool
+        The grip was measured gone after the release phase began (True if never gripped).
+    frames_valid : float
+        Fraction of valid motion-capture frames over the cycle (pre-roll excluded).
+    """
+
+    sealed: bool
+    lost: bool
+    released: bool
+    frames_valid: float
+
+    @property
+    def deviation(self) -> str | None:
+        """The first measured deviation from the plan, or None."""
+        if not self.sealed:
+            return "missed_pick"
+        if self.lost:
+            return "load_lost"
+        if not self.released:
+            return "not_released"
+        if self.frames_valid < MIN_VALID_FRAMES:
+            return "mocap_invalid"
+        return None
+
+
+def measure_grip(log: RunLog, cycle: Cycle, on_bar: float, off_bar: float) -> MeasuredGrip:
+    """Replay the logged cup pressure through a :class:`GripDetector` against the plan.
+
+    ``log`` row n is trajectory sample n; the release phase starts at the (E) phase.
+    """
+    t = cycle.trajectory
+    n = t.n_samples
+    release = t.phase("E").start
+    det = GripDetector(on_bar, off_bar)
+    sealed = lost = released = False
+    for k, pv in enumerate(log.measured["vacuum_bar"][:n]):
+        held = det.update(float(pv))
+        if k < release:
+            if held:
+                sealed = True
+            elif sealed and cycle.vacuum[k] == Vacuum.ON:
+                lost = True
+        elif sealed and not held:
+            released = True
+    pre = preroll_samples(t)
+    frames = log.measured["valid"][pre:n] > 0.5
+    return MeasuredGrip(
+        sealed, lost, released or not sealed, float(np.mean(frames)) if frames.size else 0.0
+    )
 
 
 def cycle_errors(log: RunLog, cycle: Cycle) -> dict[str, Array]:
@@ -185,8 +282,8 @@ def window_max(err: Mapping[str, Array], cycle: Cycle, window: slice) -> dict[st
     return out
 
 
-def trial_summary(log: RunLog, cycle: Cycle, judged: Judgement) -> dict[str, Any]:
-    """Manifest record of one trial: outcome, (E) errors, cycle RMS/max errors, landing."""
+def trial_summary(log: RunLog, cycle: Cycle) -> dict[str, Any]:
+    """Measured part of a trial's record: (E) errors, cycle RMS/max errors [deg]."""
     err = cycle_errors(log, cycle)
     t = cycle.trajectory
     e_win = t.phase("E")
@@ -197,26 +294,60 @@ def trial_summary(log: RunLog, cycle: Cycle, judged: Judgement) -> dict[str, Any
         rms[a] = float(np.sqrt(np.mean(e**2))) if e.size else math.nan
         mx[a] = float(np.max(np.abs(e))) if e.size else math.nan
     return {
-        "success": judged.success,
-        "cause": judged.cause,
         "eject_max_error_deg": window_max(err, cycle, e_win),
         "post_eject_max_error_deg": window_max(err, cycle, post),
         "rms_error_deg": rms,
         "max_error_deg": mx,
-        "landing_offset_m": judged.landing_offset_m,
     }
 
 
-class CycleTrial:
-    """Learning-driver trial function: a :class:`TrackingTrial` of the cycle plus a judgement.
+def score_record(score: Score | None) -> dict[str, Any]:
+    """The score's fields of a trial record (``success`` None: nobody scored the trial)."""
+    if score is None:
+        return {"success": None, "cause": None, "landing_offset_m": None, "score_source": None}
+    return {
+        "success": score.success,
+        "cause": score.cause,
+        "landing_offset_m": score.landing_offset_m,
+        "score_source": score.source,
+    }
 
+
+def _pick_only(mask: Mapping[str, Any], stop: int) -> dict[str, NDArray[np.bool_]]:
+    """``mask`` with every lifted output from sample ``stop`` on masked (output j is sample
+    j + 1)."""
+    cut: dict[str, NDArray[np.bool_]] = {}
+    for a, m in mask.items():
+        arr = np.array(m, dtype=bool)
+        arr[max(stop - 1, 0) :] = False
+        cut[a] = arr
+    return cut
+
+
+class CycleTrial:
+    """Learning-driver trial function: a :class:`TrackingTrial` of the cycle, decided from
+    measurements (:meth:`measure`), then scored (:meth:`run`).
+
+    ``grip_on_bar``/``grip_off_bar`` are the grip thresholds of :class:`GripDetector`
+    (``pick_and_place.grip_on_bar``/``grip_off_bar``). ``score`` is the experiment's judge
+    (:class:`Score`); it is called only after the trial is decided, and only to record the score.
     After each call :attr:`last` holds the manifest record and :attr:`last_log` the run log.
     """
 
-    def __init__(self, tracking: TrackingTrial, cycle: Cycle, judge: JudgeFn) -> None:
+    def __init__(
+        self,
+        tracking: TrackingTrial,
+        cycle: Cycle,
+        *,
+        grip_on_bar: float,
+        grip_off_bar: float,
+        score: ScoreFn | None = None,
+    ) -> None:
+        GripDetector(grip_on_bar, grip_off_bar)  # refuses inverted thresholds now
         self.tracking = tracking
         self.cycle = cycle
-        self.judge = judge
+        self.grip = (grip_on_bar, grip_off_bar)
+        self.score = score
         self.last: dict[str, Any] | None = None
         self.last_log: RunLog | None = None
 
@@ -229,34 +360,41 @@ class CycleTrial:
     def index(self, value: int) -> None:
         self.tracking.index = value
 
-    def run(self, correction: Mapping[str, Array]) -> tuple[TrialOutcome, dict[str, Any]]:
-        """One cycle with ``correction`` [rad]: the learning outcome and the trial record."""
+    def measure(self, correction: Mapping[str, Array]) -> tuple[TrialOutcome, dict[str, Any]]:
+        """One cycle with ``correction`` [rad]: the learning outcome (validity and mask from
+        the measurements only) and the measured part of the trial record."""
         out = self.tracking(dict(correction))
         log = self.tracking.last_log
         assert log is not None
-        judged = self.judge()
-        rec = {"index": self.index, **trial_summary(log, self.cycle, judged)}
-        rec["tripped"] = bool(out.info.get("tripped", False))
+        grip = measure_grip(log, self.cycle, *self.grip)
         detected = [k for k in ("missed_pick", "load_lost") if np.any(log.info.get(k, 0.0) > 0)]
-        rec["detected"] = detected  # what the stack itself noticed (from the measured vacuum)
-        self.last, self.last_log = rec, log
+        deviation = "missed_pick" if "missed_pick" in detected else grip.deviation
+        if deviation is None and detected:
+            deviation = detected[0]
+        rec = {"index": self.index, **trial_summary(log, self.cycle)}
+        rec["tripped"] = bool(out.info.get("tripped", False))
+        rec["detected"] = detected  # what the grip supervision noticed during the trial
         mask = out.mask
-        missed = judged.cause == "no_seal" or "missed_pick" in detected
-        if missed and out.valid and mask is not None:
+        if deviation == "missed_pick" and out.valid and mask is not None:
             # A missed pick is the pick's own tracking error: learn from phase I (up to the end
             # of the retract) and mask the rest of the cycle, which ran without the object.
-            stop = self.tracking.traj.phase("I").stop
-            cut: dict[str, NDArray[np.bool_]] = {}
-            for a, m in mask.items():
-                arr = np.array(m, dtype=bool)
-                arr[max(stop - 1, 0) :] = False  # lifted output j is sample j + 1
-                cut[a] = arr
-            mask = cut
+            mask = _pick_only(mask, self.tracking.traj.phase("I").stop)
             valid = True
         else:
-            valid = out.valid and judged.cause not in BAD_FOR_LEARNING and not detected
-        info = {**out.info, "success": judged.success, "cause": judged.cause}
+            valid = out.valid and deviation is None
+        rec["measured"] = {**grip.__dict__, "deviation": deviation, "learning_valid": valid}
+        self.last, self.last_log = rec, log
+        info = {**out.info, "measured_deviation": deviation}
         return TrialOutcome(out.outputs, valid, mask, info), rec
+
+    def run(self, correction: Mapping[str, Array]) -> tuple[TrialOutcome, dict[str, Any]]:
+        """:meth:`measure`, then the score (if a judge is given) added to the record and to the
+        outcome's notes (for the learning curves' per-iteration score)."""
+        out, rec = self.measure(correction)
+        scored = score_record(self.score() if self.score is not None else None)
+        rec.update(scored)
+        info = {**out.info, "success": scored["success"], "cause": scored["cause"]}
+        return TrialOutcome(out.outputs, out.valid, out.mask, info), rec
 
     def __call__(self, correction: Mapping[str, Array]) -> TrialOutcome:
         return self.run(correction)[0]
@@ -292,8 +430,25 @@ def run_trials(
     return records
 
 
+def _per_axis(
+    records: list[dict[str, Any]], key: str, reduce: Callable[[Any], Any]
+) -> dict[str, float | None] | None:
+    """``reduce`` over the records of ``record[key][axis]`` per axis (None: no records)."""
+    if not records:
+        return None
+    vals = {a: [r[key][a] for r in records if r[key][a] is not None] for a in AXES}
+    return {a: (float(reduce(v)) if v else None) for a, v in vals.items()}
+
+
 def summarize(records: list[dict[str, Any]]) -> dict[str, Any]:
-    """Successes, failures by cause, longest run of consecutive successes, worst (E) errors."""
+    """Score counts and (E) errors of trial records.
+
+    ``successes``, ``failures`` by cause and the longest run of consecutive successes come from
+    the records' score (``success``/``cause``; ``unscored`` when no judge scored a trial). The
+    (E) errors [deg] are over the *successful* trials (``*_worst``, ``*_mean``; None when there
+    is none) and over all trials (``*_worst_all_trials``), where a failed trial's hold error
+    would dominate.
+    """
     causes: dict[str, int] = {}
     run = best = 0
     for r in records:
@@ -302,26 +457,21 @@ def summarize(records: list[dict[str, Any]]) -> dict[str, Any]:
             best = max(best, run)
         else:
             run = 0
-            causes[r["cause"] or "unknown"] = causes.get(r["cause"] or "unknown", 0) + 1
+            c = "unscored" if r["success"] is None else r["cause"] or "unknown"
+            causes[c] = causes.get(c, 0) + 1
     ok = [r for r in records if r["success"]]
-
-    def worst(key: str) -> dict[str, float | None]:
-        vals = {a: [r[key][a] for r in records if r[key][a] is not None] for a in AXES}
-        return {a: (float(np.nanmax(v)) if v else None) for a, v in vals.items()}
-
-    def mean(key: str) -> dict[str, float | None]:
-        vals = {a: [r[key][a] for r in records if r[key][a] is not None] for a in AXES}
-        return {a: (float(np.nanmean(v)) if v else None) for a, v in vals.items()}
-
+    e, post = "eject_max_error_deg", "post_eject_max_error_deg"
     return {
         "trials": len(records),
         "successes": len(ok),
         "success_rate": len(ok) / len(records) if records else None,
         "failures": causes,
         "max_consecutive_successes": best,
-        "eject_max_error_deg_worst": worst("eject_max_error_deg") if records else None,
-        "eject_max_error_deg_mean": mean("eject_max_error_deg") if records else None,
-        "post_eject_max_error_deg_worst": worst("post_eject_max_error_deg") if records else None,
+        "eject_max_error_deg_worst": _per_axis(ok, e, np.nanmax),
+        "eject_max_error_deg_mean": _per_axis(ok, e, np.nanmean),
+        "eject_max_error_deg_worst_all_trials": _per_axis(records, e, np.nanmax),
+        "post_eject_max_error_deg_worst": _per_axis(ok, post, np.nanmax),
+        "post_eject_max_error_deg_worst_all_trials": _per_axis(records, post, np.nanmax),
     }
 
 
@@ -335,6 +485,7 @@ def learning_curves(history: list[dict[str, Any]]) -> dict[str, Any]:
         "valid": [bool(h["valid"]) for h in history],
         "success": [h.get("info", {}).get("success") for h in history],
         "cause": [h.get("info", {}).get("cause") for h in history],
+        "measured_deviation": [h.get("info", {}).get("measured_deviation") for h in history],
         "actions": [h.get("action") for h in history],
     }
 
@@ -352,7 +503,7 @@ def converged(history: list[dict[str, Any]], rel: float, window: int = 3) -> boo
 
 
 def policy_factory(
-    cfg: Any, model: Any, fb: Any, cycle: Cycle
+    cfg: StackConfig, model: Any, fb: Any, cycle: Cycle
 ) -> Callable[[Mapping[str, Array]], TrackingPolicy] | None:
     """``make_policy`` for :class:`TrackingTrial`: the grip-scheduled policy with
     ``mass_schedule = "measured"``, None (the planned schedule) otherwise."""

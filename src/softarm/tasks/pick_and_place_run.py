@@ -7,10 +7,10 @@ The serial norm-optimal ILC of :mod:`softarm.tasks.learning` on the whole pre-ro
 (horizon N = pre-roll + 140 samples by default), started from the warm start
 :func:`softarm.tasks.cycle.warm_start`, with the same nominal closed loop, weights and
 certificate set as the phases learnt alone. Iteration j runs the correction :math:`u^j` on the
-backend with the object in place (trial index j); the driver skips the update of a bad trial
-(:data:`softarm.tasks.pick_and_place.BAD_FOR_LEARNING`). Learning stops after the configured
-iterations or, with ``pick_and_place.converged_rel`` > 0, once converged. The correction used
-afterwards is the driver's best (lowest error norm among the valid trials).
+backend with the object in place (trial index j); the driver skips the update of a trial the
+stack measured as bad (:class:`softarm.tasks.pick_and_place.MeasuredGrip`). Learning stops after
+the configured iterations or, with ``pick_and_place.converged_rel`` > 0, once converged. The
+correction used afterwards is the driver's best (lowest error norm among the valid trials).
 
 Files in ``RUN/joint/``: ``learning/`` (driver state), ``certificate.json``,
 ``warm_start_correction.json``, ``learnt_correction.json``, ``iterations.jsonl`` (one trial
@@ -252,16 +252,25 @@ def trials_stage(
 def run_metrics(
     run_dir: Path, cycle: cy.Cycle, n_trials: int, stage_seconds: Mapping[str, float]
 ) -> dict[str, Any]:
-    """``RUN/metrics.json`` from the stage outputs (keys listed in the module of the command)."""
+    """``RUN/metrics.json`` from the stage outputs (keys listed in the module of the command).
+
+    ``successes``, ``failures`` (by cause) and the per-iteration ``learning.success`` are the
+    experiment's score: the twin's judgement, the simulator's verdict, which the stack never
+    reads (``score_source``). ``eject_max_error_deg`` is the worst over the successful trials;
+    ``eject_max_error_deg_all_trials`` the worst over all of them.
+    """
     joint = read_json(run_dir / "joint" / "metrics.json")
     rec = [r for r in read_manifest(run_dir / "trials" / "manifest.jsonl") if "trial" in r]
     rec0 = [r for r in read_manifest(run_dir / "iteration0" / "manifest.jsonl") if "trial" in r]
     s, s0 = pp.summarize(rec[:n_trials]), pp.summarize(rec0)
-    worst = s["eject_max_error_deg_worst"] or {a: None for a in AXES}
+    none = {a: None for a in AXES}
+    worst = s["eject_max_error_deg_worst"] or none
+    sources = sorted({str(r.get("score_source")) for r in rec[:n_trials] if r.get("score_source")})
     return {
         "trials": s["trials"],
         "successes": s["successes"],
         "failures": s["failures"],
+        "score_source": sources[0] if len(sources) == 1 else sources or None,
         "max_consecutive_successes": s["max_consecutive_successes"],
         "cycle_time_s": cycle.timing.cycle_s,
         "pipeline_seconds": float(sum(stage_seconds.values())),
@@ -274,10 +283,12 @@ def run_metrics(
         },
         "eject_max_error_deg": worst,
         "eject_max_error_deg_definition": (
-            "worst over the trials of max |SP - measured| over the (E) phase samples"
+            "worst over the successful trials of max |SP - measured| over the (E) phase samples"
         ),
+        "eject_max_error_deg_all_trials": s["eject_max_error_deg_worst_all_trials"] or none,
         "eject_max_error_deg_mean": s["eject_max_error_deg_mean"],
         "post_eject_max_error_deg": s["post_eject_max_error_deg_worst"],
+        "post_eject_max_error_deg_all_trials": s["post_eject_max_error_deg_worst_all_trials"],
         "iteration0_success_rate": s0["success_rate"],
         "iteration0": {k: s0[k] for k in ("trials", "successes", "failures")},
         "warm_start": {
