@@ -192,7 +192,9 @@ def test_cycle_trial_decides_without_the_judge(fault: str | None) -> None:
     overrides = [] if fault is None else [f"twin.faults={fault}"]
     cfg = load_config(overrides=overrides)
     stack = cfg.stack()
-    cycle = cy.build_cycle(stack.pick_and_place, cy.object_mass_kg(stack), (1.0, 1.2))
+    cycle = cy.build_cycle(
+        stack.pick_and_place, cy.object_mass_kg(stack), (1.0, 1.2), dt_s=stack.timing.outer_dt_s
+    )
     cycle = cycle.with_preroll(stack.pick_and_place.preroll_s)
     cell = SimCell(cfg, 0, _model(), cycle)
     judge, cell.trial.score = cell.trial.score, _raise  # type: ignore[assignment]

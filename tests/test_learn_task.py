@@ -17,6 +17,8 @@ from softarm.simconfig import load_config
 from softarm.tasks import learning as lt
 from softarm.tasks import track_experiment as te
 
+DT = 0.02  # the default outer period (timing.outer_rate_hz = 50)
+
 PARAMS = AxisParams(eta=8.5, T=0.01, d=0.1, k=1.0)
 
 
@@ -78,8 +80,10 @@ def test_exact_model_on_fake_arm_decreases_at_every_iteration(tmp_path: Path) ->
     cfg, model = _cfg("learning.w_udot=3e-5"), _model()
     fb = te.feedback_config(cfg, model)
     # a 10° carry: far from the Δp limit and from the 0-bar clip, so the loop stays linear
-    move = tr.carry(alpha_start_deg=-5, alpha_end_deg=5, lift_deg=2, load_kg=0.0, hold_after_s=1)
-    traj = tr.concatenate([tr.hold(0.4, -5, 0, 1.0, name="preroll"), move])
+    move = tr.carry(
+        alpha_start_deg=-5, alpha_end_deg=5, lift_deg=2, load_kg=0.0, hold_after_s=1, dt_s=DT
+    )
+    traj = tr.concatenate([tr.hold(0.4, -5, 0, 1.0, name="preroll", dt_s=DT), move])
     n = traj.n_samples
     nom = lt.nominal_systems(model, fb)
     axes, certs = {}, {}

@@ -18,7 +18,7 @@ DT = 0.02
 
 
 def _cycle(**kw: float) -> cy.Cycle:
-    return cy.build_cycle(PickAndPlace(**kw), 0.2, (1.0, 1.2))
+    return cy.build_cycle(PickAndPlace(**kw), 0.2, (1.0, 1.2), dt_s=DT)
 
 
 def test_default_cycle_timing_matches_the_paper() -> None:
@@ -96,7 +96,7 @@ def test_time_scale_and_bad_timing() -> None:
     with pytest.raises(tr.TrajectoryError, match="cycle_s"):
         _cycle(cycle_s=2.0)
     cfg = load_config(None, ["pick_and_place.carry_s=0.5"])
-    assert cy.cycle_timing(cfg.pick_and_place).return_hold_s == pytest.approx(
+    assert cy.cycle_timing(cfg.pick_and_place, dt_s=DT).return_hold_s == pytest.approx(
         0.62
     )  # 0.52 s + 0.1 s
 
@@ -129,9 +129,9 @@ def test_warm_start_aligns_each_phase_on_its_anchor() -> None:
     c = _cycle().with_preroll(1.0)
     t = c.trajectory
     srcs = {
-        "pick": _source(tr.pick(ramp_s=0.4, dwell_s=0.12, load_kg=0.0), "approach", 1.0),
-        "carry": _source(tr.carry(), "carry", 2.0),
-        "return": _source(tr.return_move(), "return", 3.0),
+        "pick": _source(tr.pick(ramp_s=0.4, dwell_s=0.12, load_kg=0.0, dt_s=DT), "approach", 1.0),
+        "carry": _source(tr.carry(dt_s=DT), "carry", 2.0),
+        "return": _source(tr.return_move(dt_s=DT), "return", 3.0),
     }
     u = cy.warm_start(c, srcs, 0, ("alpha", "beta"))
     assert u["alpha"].shape == (t.n_samples,)

@@ -19,6 +19,8 @@ from softarm.model.lpv import AxisModel, LPVModel, ParamPolynomial
 from softarm.tasks import cycle as cy
 from softarm.tasks import pick_and_place as pp
 
+DT = 0.02  # the default outer period (timing.outer_rate_hz = 50)
+
 
 class _StubTrial:
     """Stands in for a CycleTrial: records the indices it ran; fails on chosen ones."""
@@ -122,7 +124,7 @@ def _meas(step: int, vac: float) -> Measurement:
 
 def test_grip_scheduled_load_follows_the_measured_vacuum() -> None:
     model = _model()
-    c = cy.build_cycle(PickAndPlace(), 0.2, (1.0, 1.2))
+    c = cy.build_cycle(PickAndPlace(), 0.2, (1.0, 1.2), dt_s=DT)
     fb = FeedbackConfig(kappa_alpha=1.0, kappa_beta=1.0)
     pol = pp.GripScheduledPolicy(
         model, fb, c.trajectory, None, c.vacuum, 3.0, load_kg=0.2,
@@ -203,13 +205,13 @@ def test_warm_start_from_resamples_the_learnt_correction(tmp_path: Path) -> None
 
     src = tmp_path / "src"
     old_cfg = load_config()
-    old = cy.build_cycle(old_cfg.pick_and_place, 0.2, (1.0, 1.2)).with_preroll(1.0)
+    old = cy.build_cycle(old_cfg.pick_and_place, 0.2, (1.0, 1.2), dt_s=DT).with_preroll(1.0)
     n = old.trajectory.n_samples
     u = np.sin(np.linspace(0.0, 3.0, n))
     write_config(src / "config.yaml", config_to_dict(old_cfg))
     write_json(src / "joint" / "learnt_correction.json", {"trial": 3, "alpha": u, "beta": -u})
     new_cfg = load_config(overrides=["pick_and_place.time_scale=0.8"])
-    new = cy.build_cycle(new_cfg.pick_and_place, 0.2, (1.0, 1.2)).with_preroll(1.0)
+    new = cy.build_cycle(new_cfg.pick_and_place, 0.2, (1.0, 1.2), dt_s=DT).with_preroll(1.0)
     got = resampled_correction(src, new)
     assert new.trajectory.n_samples < n and got["alpha"].size == new.trajectory.n_samples
     for name in ("carry", "eject", "return"):  # phase ends map onto phase ends

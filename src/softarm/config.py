@@ -50,6 +50,11 @@ class Timing(_Frozen):
             raise ValueError("timing.command_delay_ticks must be shorter than one outer step")
         return self
 
+    @property
+    def outer_dt_s(self) -> float:
+        """The outer period [s]: the sample time of every trajectory and of the controller."""
+        return 1.0 / self.outer_rate_hz
+
 
 class Arm(_Frozen):
     """What the user knows about the arm without identification (weighed, measured)."""

@@ -25,6 +25,8 @@ from softarm.control.trajectories import (
 )
 from softarm.control.waypoints import from_waypoints, load_trajectory
 
+DT = 0.02  # the default outer period (timing.outer_rate_hz = 50)
+
 MODEL = StandInModel()
 
 
@@ -63,7 +65,7 @@ def test_trajectories_are_c2_smooth(builder) -> None:
 
 
 def test_carry_endpoints_timing_and_lift() -> None:
-    tr = carry()
+    tr = carry(dt_s=DT)
     move = tr.phase("carry")
     i0, i1 = move.start - 1, move.stop - 1
     assert i0 * tr.dt_s == pytest.approx(0.1) and (i1 - i0) * tr.dt_s == pytest.approx(0.6)
@@ -78,22 +80,27 @@ def test_carry_endpoints_timing_and_lift() -> None:
 
 
 def test_return_and_pick() -> None:
-    r = return_move()
+    r = return_move(dt_s=DT)
     sl = r.phase("return")
     assert (sl.stop - sl.start) * r.dt_s == pytest.approx(0.3)
     assert r.alpha_rad[-1] == math.radians(-30.0) and np.all(r.mass_kg == 0.0)
-    p = pick(ramp_s=0.5)
+    p = pick(ramp_s=0.5, dt_s=DT)
     up = p.phase("approach")
     assert (up.stop - up.start) * p.dt_s == pytest.approx(0.5)
     assert p.pbar_bar[up.start - 1] == 1.0 and p.pbar_bar[up.stop - 1] == 1.2
     assert np.all(p.alpha_rad == math.radians(-30.0))  # angles held
     assert p.mass_kg[p.phase("adhere").stop - 1] == 0.2 and p.pbar_bar[-1] == 1.0
-    ramp = pbar_ramp(1.0, 1.2, 0.4, hold_after_s=0.1)
+    ramp = pbar_ramp(1.0, 1.2, 0.4, hold_after_s=0.1, dt_s=DT)
     assert ramp.pbar_bar[-1] == 1.2 and ramp.duration_s == pytest.approx(0.5)
 
 
 def test_pick_and_place_cycle_concatenates_with_shifted_phases() -> None:
-    parts = [pick(), carry(), hold(0.2, 30.0, 0.0, 1.0, 0.2, 0.0, name="release"), return_move()]
+    parts = [
+        pick(dt_s=DT),
+        carry(dt_s=DT),
+        hold(0.2, 30.0, 0.0, 1.0, 0.2, 0.0, name="release", dt_s=DT),
+        return_move(dt_s=DT),
+    ]
     cycle = concatenate(parts)
     assert cycle.n_samples == sum(p.n_samples for p in parts) - 3
     assert cycle.duration_s == pytest.approx(sum(p.duration_s for p in parts))
@@ -101,9 +108,9 @@ def test_pick_and_place_cycle_concatenates_with_shifted_phases() -> None:
     np.testing.assert_array_equal(cycle.alpha_rad[sl], parts[1].alpha_rad[parts[1].phase("carry")])
     assert cycle.mass_kg[cycle.phase("release").stop - 1] == 0.0
     with pytest.raises(TrajectoryError, match="alpha_rad jumps"):
-        concatenate([carry(), carry()])
+        concatenate([carry(dt_s=DT), carry(dt_s=DT)])
     with pytest.raises(TrajectoryError, match="mass_kg jumps"):
-        concatenate([carry(), return_move()])  # the load must be released first
+        concatenate([carry(dt_s=DT), return_move(dt_s=DT)])  # the load must be released first
 
 
 def test_bellows_pressure_map_matches_the_paper() -> None:
@@ -204,7 +211,7 @@ def test_load_from_file(tmp_path, suffix: str) -> None:
 
 
 def test_trajectory_arrays_are_read_only_and_validated() -> None:
-    tr = carry()
+    tr = carry(dt_s=DT)
     with pytest.raises(ValueError):
         tr.alpha_rad[0] = 1.0
     with pytest.raises(TrajectoryError, match="beta_rad has 2 samples"):

@@ -1,6 +1,6 @@
 """Reference trajectories for the 50 Hz angle loop: (α, β) [rad], p̄ [bar] and the assumed load [kg].
 
-A :class:`Trajectory` holds samples at ``t_n = n·dt`` (n = 0 … N−1, default dt = 20 ms), the last
+A :class:`Trajectory` holds samples at ``t_n = n·dt`` (n = 0 … N−1, dt = the outer period), the last
 sample being the end point, plus named phases (half-open sample ranges). Every transition is a
 minimum-jerk quintic :math:`s(\\tau) = 10\\tau^3 - 15\\tau^4 + 6\\tau^5`, τ ∈ [0, 1], with zero
 velocity and acceleration at both ends, so trajectories are C² (stop at every waypoint) and
@@ -25,6 +25,9 @@ from numpy.typing import NDArray
 from softarm.control.feedback import LPVModelLike
 from softarm.control.feedforward import static_hold_dp
 
+# The paper's 50 Hz outer period; no builder here defaults to it: every trajectory takes its
+# dt_s from timing.outer_rate_hz (StackConfig.timing.outer_dt_s), and a trial refuses a
+# trajectory whose dt_s is not its backend's outer period (tasks.tracking.check_sample_time).
 DT_S = 0.02
 Array = NDArray[np.float64]
 PressureMap = Callable[[Array, Array, Array], tuple[Array, Array, Array]]
@@ -310,7 +313,8 @@ def hold(
     mass_kg: float = 0.0,
     mass_end_kg: float | None = None,
     name: str = "hold",
-    dt_s: float = DT_S,
+    *,
+    dt_s: float,
 ) -> Trajectory:
     """Hold a pose; the assumed load may change smoothly to ``mass_end_kg`` (e.g. on release)."""
     b = _Builder(math.radians(alpha_deg), math.radians(beta_deg), pbar_bar, mass_kg, dt_s)
@@ -326,7 +330,8 @@ def pbar_ramp(
     mass_kg: float = 0.0,
     hold_before_s: float = 0.0,
     hold_after_s: float = 0.0,
-    dt_s: float = DT_S,
+    *,
+    dt_s: float,
 ) -> Trajectory:
     """Min-jerk ramp of p̄ at held angles (phases ``hold_before``, ``pbar_ramp``, ``hold_after``)."""
     b = _Builder(math.radians(alpha_deg), math.radians(beta_deg), pbar_start_bar, mass_kg, dt_s)
@@ -344,7 +349,8 @@ def pick(
     load_kg: float = 0.2,
     hold_before_s: float = 0.1,
     ramp_down: bool = True,
-    dt_s: float = DT_S,
+    *,
+    dt_s: float,
 ) -> Trajectory:
     """Phase (I): angles held while p̄ ramps up (arm extends to the object), dwell, ramp down.
 
@@ -372,7 +378,8 @@ def carry(
     pbar_bar: float = 1.0,
     hold_before_s: float = 0.1,
     hold_after_s: float = 0.2,
-    dt_s: float = DT_S,
+    *,
+    dt_s: float,
 ) -> Trajectory:
     """Phase (II): ≈ 60° in α within 0.6 s with the load; β lifts, then lowers.
 
@@ -400,7 +407,8 @@ def return_move(
     pbar_bar: float = 1.0,
     hold_before_s: float = 0.1,
     hold_after_s: float = 0.2,
-    dt_s: float = DT_S,
+    *,
+    dt_s: float,
 ) -> Trajectory:
     """Phase (III): ≈ 60° back in α within 0.3 s without load (phase ``return``)."""
     b = _Builder(math.radians(alpha_start_deg), math.radians(beta_start_deg), pbar_bar, 0.0, dt_s)

@@ -301,7 +301,12 @@ def _run_task(row: FaultRow, cell: FaultCell, cfg: Any, model: Any, seed: int) -
 
     if model is None:
         raise ValueError(f"fault row {row.name!r} runs the controller: it needs a model")
-    cycle = cy.build_cycle(cfg.pick_and_place, cy.object_mass_kg(cfg), cfg.arm.pbar_range_bar)
+    cycle = cy.build_cycle(
+        cfg.pick_and_place,
+        cy.object_mass_kg(cfg),
+        cfg.arm.pbar_range_bar,
+        dt_s=cfg.timing.outer_dt_s,
+    )
     out = cell.task_trial(row.twin_faults, seed, model, cycle)
     return Observed(
         cfg,

@@ -33,7 +33,12 @@ def build_cycle(cfg: Any, model: Any) -> Any:
     from softarm.tasks import track_experiment as te
 
     try:
-        cycle = cy.build_cycle(cfg.pick_and_place, cy.object_mass_kg(cfg), cfg.arm.pbar_range_bar)
+        cycle = cy.build_cycle(
+            cfg.pick_and_place,
+            cy.object_mass_kg(cfg),
+            cfg.arm.pbar_range_bar,
+            dt_s=cfg.timing.outer_dt_s,
+        )
         cy.check_cycle(cycle, model, te.limits(cfg))
     except TrajectoryError as exc:
         raise UserError(f"pick_and_place: the cycle fails the trajectory checks: {exc}") from None
@@ -249,7 +254,12 @@ def resampled_correction(source: Path, cycle: Any) -> dict[str, Any]:
         msg = f"--warm-start-from: {source}: no learnt joint correction ({exc})"
         raise UserError(msg) from None
     pp_old = old_cfg.pick_and_place
-    old = cy.build_cycle(pp_old, cy.object_mass_kg(old_cfg), old_cfg.arm.pbar_range_bar)
+    old = cy.build_cycle(
+        pp_old,
+        cy.object_mass_kg(old_cfg),
+        old_cfg.arm.pbar_range_bar,
+        dt_s=old_cfg.timing.outer_dt_s,
+    )
     old = old.with_preroll(pp_old.preroll_s)
     if any(len(u) != old.trajectory.n_samples for u in corr.values()):
         raise UserError(f"--warm-start-from: {source}: correction length differs from its cycle")

@@ -116,8 +116,9 @@ def _samples(value_s: float, dt_s: float, minimum: int) -> int:
     return max(minimum, round(value_s / dt_s))
 
 
-def cycle_timing(pp: PickAndPlace, dt_s: float = tr.DT_S) -> CycleTiming:
-    """Phase durations: config × ``time_scale`` (not the ejection), rounded to whole samples.
+def cycle_timing(pp: PickAndPlace, dt_s: float) -> CycleTiming:
+    """Phase durations: config × ``time_scale`` (not the ejection), rounded to whole samples of
+    ``dt_s`` (the outer period, ``timing.outer_dt_s``).
 
     The final hold fills the period ``cycle_s × time_scale``; it must not be negative.
 
@@ -221,7 +222,8 @@ def build_cycle(
     pp: PickAndPlace,
     mass_kg: float,
     pbar_range_bar: tuple[float, float],
-    dt_s: float = tr.DT_S,
+    *,
+    dt_s: float,
 ) -> Cycle:
     """The cycle of the module docstring for the configured locations, mass and timing.
 
@@ -233,6 +235,8 @@ def build_cycle(
         Object mass assumed by the controller's schedule [kg].
     pbar_range_bar : (float, float)
         (p̄_lo, p̄_hi) [bar]: carry/return at p̄_lo, the axial approach to p̄_hi.
+    dt_s : float
+        Sample time [s]: the outer period (``timing.outer_dt_s``).
     """
     tm = cycle_timing(pp, dt_s)
     lo, hi = pbar_range_bar

@@ -66,7 +66,7 @@ from softarm.model.params import AXES, AxisParams
 from softarm.runner import RunLog, run
 from softarm.supervisor import Supervisor, SupervisorConfig
 from softarm.tasks.cycle import cycle_timing, object_mass_kg
-from softarm.tasks.tracking import TrackingPolicy, start_setpoints
+from softarm.tasks.tracking import TrackingPolicy, check_sample_time, start_setpoints
 
 Array = NDArray[np.float64]
 TASKS = ("carry", "return", "pick")
@@ -102,7 +102,8 @@ def task_trajectory(
     """
     hold_after = cfg.experiments.tracking.hold_after_s
     lo, hi = model.pbar_range_bar
-    pp, tm = cfg.pick_and_place, cycle_timing(cfg.pick_and_place)
+    dt = cfg.timing.outer_dt_s
+    pp, tm = cfg.pick_and_place, cycle_timing(cfg.pick_and_place, dt)
     ends = {
         "alpha_start_deg": pp.pick_alpha_deg,
         "alpha_end_deg": pp.place_alpha_deg,
@@ -119,6 +120,7 @@ def task_trajectory(
             load_kg=m,
             hold_after_s=hold_after,
             pbar_bar=lo,
+            dt_s=dt,
         )
     elif task == "return":
         m = 0.0
@@ -128,7 +130,9 @@ def task_trajectory(
             "beta_start_deg": pp.place_beta_deg,
             "beta_end_deg": pp.pick_beta_deg,
         }
-        traj = tr.return_move(**back, duration_s=tm.return_s, hold_after_s=hold_after, pbar_bar=lo)
+        traj = tr.return_move(
+            **back, duration_s=tm.return_s, hold_after_s=hold_after, pbar_bar=lo, dt_s=dt
+        )
     elif task == "pick":
         m = 0.0
         p = tr.pick(
@@ -140,16 +144,18 @@ def task_trajectory(
             dwell_s=tm.pick_dwell_s,
             load_kg=0.0,
             hold_before_s=tm.pick_hold_s,
+            dt_s=dt,
         )
         a0, b0 = math.degrees(p.alpha_rad[-1]), math.degrees(p.beta_rad[-1])
-        tail = tr.hold(cfg.learning.pick_hold_after_s, a0, b0, lo, 0.0, name="hold_after")
+        tail = tr.hold(cfg.learning.pick_hold_after_s, a0, b0, lo, 0.0, name="hold_after", dt_s=dt)
         traj = tr.concatenate([p, tail])
     else:
         raise ValueError(f"task must be one of {TASKS}, got {task!r}")
     pre = cfg.learning.preroll_s
     if pre > 0:
         a0, b0 = math.degrees(traj.alpha_rad[0]), math.degrees(traj.beta_rad[0])
-        head = tr.hold(pre, a0, b0, float(traj.pbar_bar[0]), float(traj.mass_kg[0]), name="preroll")
+        p0, m0 = float(traj.pbar_bar[0]), float(traj.mass_kg[0])
+        head = tr.hold(pre, a0, b0, p0, m0, name="preroll", dt_s=dt)
         traj = tr.concatenate([head, traj])
     return traj, m
 
@@ -377,6 +383,7 @@ class TrackingTrial:
         vacuum: Sequence[Vacuum] | None = None,
         make_policy: Callable[[Mapping[str, Array]], TrackingPolicy] | None = None,
     ) -> None:
+        check_sample_time(backend, trajectory, feedback)
         self.backend = backend
         self.vacuum = vacuum
         self.make_policy = make_policy

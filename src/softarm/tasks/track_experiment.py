@@ -74,18 +74,18 @@ def build_trajectory(
     TrajectoryError
         Naming the waypoint/sample and field.
     """
-    hold_after = cfg.experiments.tracking.hold_after_s
+    hold_after, dt = cfg.experiments.tracking.hold_after_s, cfg.timing.outer_dt_s
     if spec == "carry":
-        traj = tr.carry(load_kg=mass_kg, hold_after_s=hold_after)
+        traj = tr.carry(load_kg=mass_kg, hold_after_s=hold_after, dt_s=dt)
     elif spec == "return":
-        traj = tr.return_move(hold_after_s=hold_after)
+        traj = tr.return_move(hold_after_s=hold_after, dt_s=dt)
     else:
         path = Path(spec)
         if not path.is_file():
             raise tr.TrajectoryError(f"--trajectory: {spec!r} is neither carry, return nor a file")
         from softarm.control.waypoints import load_trajectory
 
-        traj = load_trajectory(path, model=model, limits=limits(cfg))
+        traj = load_trajectory(path, model=model, limits=limits(cfg), dt_s=dt)
     tr.check_trajectory(traj, model, limits(cfg))
     return traj
 

@@ -36,7 +36,7 @@ from softarm.allocation import xi
 from softarm.backends.base import Backend, Command, Measurement, Vacuum
 from softarm.control.feedback import FeedbackConfig, FeedbackController, LPVModelLike
 from softarm.control.feedforward import feedforward_pair, static_hold_dp
-from softarm.control.trajectories import Trajectory
+from softarm.control.trajectories import Trajectory, TrajectoryError
 from softarm.model.params import AXES
 from softarm.runner import RunLog, run
 from softarm.supervisor import Supervisor, SupervisorConfig
@@ -215,6 +215,30 @@ def tracking_errors(log: RunLog) -> dict[str, Array]:
     return out
 
 
+def check_sample_time(backend: Backend, trajectory: Trajectory, feedback: FeedbackConfig) -> None:
+    """Refuse a trajectory or controller whose sample time is not the backend's outer period.
+
+    One sample per outer step is the contract: a trajectory built at another rate would play back
+    faster or slower than planned, and a controller discretised at another period is wrong.
+
+    Raises
+    ------
+    TrajectoryError
+        Naming both periods and ``timing.outer_rate_hz``.
+    """
+    clock = backend.clock
+    for what, dt in (
+        ("trajectory", trajectory.dt_s),
+        ("controller (feedback.dt_s)", feedback.dt_s),
+    ):
+        if not math.isclose(dt, clock.outer_dt, rel_tol=1e-9):
+            raise TrajectoryError(
+                f"{what} sample time {dt:g} s is not the backend's outer period "
+                f"{clock.outer_dt:g} s (timing.outer_rate_hz={clock.outer_rate_hz}); build it "
+                "with dt_s = timing.outer_dt_s"
+            )
+
+
 def run_tracking(
     backend: Backend,
     model: LPVModelLike,
@@ -241,6 +265,7 @@ def run_tracking(
     Every run is supervised (:mod:`softarm.supervisor`): without ``supervisor`` a default one
     with ``p_max_bar`` as the pressure limit watches the motion capture and the limits.
     """
+    check_sample_time(backend, trajectory, feedback)
     n_pre = round(preroll_s / trajectory.dt_s)
     full, corr, vac = trajectory, correction, vacuum
     if n_pre > 0:
