@@ -198,7 +198,8 @@ def _assert_one_line(exc: BaseException, path: Path) -> None:
 )
 def test_fuzz_structured_files(tmp_path: Path, doc: tuple[str, str], prefix: bytes) -> None:
     """Config (YAML), model (JSON) and waypoint (both) loaders: only their own one-line errors."""
-    from softarm.control.trajectories import TrajectoryError, load_trajectory
+    from softarm.control.trajectories import TrajectoryError
+    from softarm.control.waypoints import load_trajectory
     from softarm.model.lpv import LPVModel, ModelFileError
 
     suffix, text = doc
@@ -315,7 +316,8 @@ _wp_value = st.one_of(
 def test_fuzz_waypoint_values(tmp_path: Path, edits: list, suffix: str) -> None:
     """NaN/inf/1e308/huge-int/ambiguous values in waypoint fields: TrajectoryError naming the
     file (and, for a field value, the waypoint and field)."""
-    from softarm.control.trajectories import TrajectoryError, load_trajectory
+    from softarm.control.trajectories import TrajectoryError
+    from softarm.control.waypoints import load_trajectory
 
     wps = [{"alpha_deg": "0", "beta_deg": "0", "pbar_bar": "1.1"},
            {"alpha_deg": "10", "beta_deg": "0", "pbar_bar": "1.1", "duration_s": "1"},

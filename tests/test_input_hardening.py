@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from softarm.config import ConfigError
-from softarm.control.trajectories import TrajectoryError, load_trajectory
+from softarm.control.trajectories import TrajectoryError
+from softarm.control.waypoints import load_trajectory
 from softarm.model.lpv import AxisModel, LPVModel, ModelFileError, ParamPolynomial
 from softarm.model.params import AxisParams
 from softarm.model.plausibility import ImplausibleModelError, check_model
