@@ -27,7 +27,7 @@ from softarm.model.lpv import AxisModel, LPVModel, ParamPolynomial
 
 ROOT = Path(softarm.__file__).resolve().parent
 CONTROL_SIDE = ["control", "sysid", "ilc", "tasks", "model", "experiments"]
-FORBIDDEN = ("softarm.twin", "softarm.backends.sim", "softarm.simconfig")
+FORBIDDEN = ("softarm.twin", "softarm.sim.backend", "softarm.simconfig")
 # every control-side package or module; softarm.pipeline joins once it exists
 CONTROL_MODULES = [
     "softarm.allocation",
@@ -185,7 +185,7 @@ def _raise() -> None:
 def test_cycle_trial_decides_without_the_judge(fault: str | None) -> None:
     """A cycle trial whose judge raises decides validity and the learning mask from the
     measured vacuum alone; the twin's verdict, asked afterwards, agrees with the measurement."""
-    from softarm.cell import SimCell
+    from softarm.sim.cell import SimCell
     from softarm.simconfig import load_config
     from softarm.tasks import cycle as cy
 

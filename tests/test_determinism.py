@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 
 from softarm.backends.base import Command
-from softarm.backends.sim import SimBackend, SimBatch
 from softarm.bench import _setpoint_schedule
 from softarm.experiments.lissajous import run_lissajous
+from softarm.sim.backend import SimBackend, SimBatch
 from softarm.simconfig import SimConfig
 from softarm.twin import layout as Ly
 

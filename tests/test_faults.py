@@ -13,12 +13,12 @@ import yaml
 
 from softarm.allocation import xi
 from softarm.backends.base import Command
-from softarm.backends.fault_matrix import SimFaultCell
-from softarm.backends.faults import FaultSpec
-from softarm.backends.sim import SimBackend
 from softarm.config import ConfigError
 from softarm.experiments import fault_matrix as fm
+from softarm.sim.backend import SimBackend
+from softarm.sim.fault_matrix import SimFaultCell
 from softarm.simconfig import load_config
+from softarm.twin.faults import FaultSpec
 from tests.conftest import quiet_overrides
 
 SP = np.array(xi(1.1, 0.2, 0.0)).reshape(3)
@@ -186,7 +186,7 @@ def test_stream_row_needs_no_arm_and_task_rows_need_a_model() -> None:
 def test_the_matrix_runner_does_not_load_the_twin() -> None:
     code = (
         "import sys, softarm.experiments.fault_matrix\n"
-        "bad = [m for m in sys.modules if m.startswith(('softarm.twin', 'softarm.backends.sim'))]\n"
+        "bad = [m for m in sys.modules if m.startswith(('softarm.twin', 'softarm.sim.backend'))]\n"
         "assert not bad, bad\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True)

@@ -7,8 +7,8 @@ import pytest
 
 from softarm.allocation import xi
 from softarm.backends.base import Command, Measurement
-from softarm.backends.sim import SimBackend
 from softarm.runner import run, sim_observer
+from softarm.sim.backend import SimBackend
 from softarm.simconfig import load_config
 from softarm.supervisor import State, Supervisor, SupervisorConfig
 from tests.conftest import quiet_overrides

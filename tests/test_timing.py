@@ -7,11 +7,11 @@ import pytest
 
 from softarm.backends.base import Command
 from softarm.backends.fake import FakeBackend
-from softarm.backends.sim import SimBackend
 from softarm.config import load_stack_config
 from softarm.control.trajectories import TrajectoryError
 from softarm.model.lpv import AxisModel, LPVModel, ParamPolynomial
 from softarm.model.params import AxisParams
+from softarm.sim.backend import SimBackend
 from softarm.simconfig import SimConfig, load_config
 from softarm.tasks import cycle as cy
 from softarm.tasks import learning as lt

@@ -9,7 +9,7 @@ import pytest
 
 from softarm.allocation import xi
 from softarm.backends.base import Command, Vacuum
-from softarm.backends.sim import SimBackend
+from softarm.sim.backend import SimBackend
 from softarm.simconfig import load_config
 from tests.conftest import quiet_overrides
 

@@ -10,7 +10,7 @@ from scipy.linalg import expm
 
 from softarm.allocation import xi
 from softarm.backends.base import Command
-from softarm.backends.sim import SimBackend
+from softarm.sim.backend import SimBackend
 from softarm.simconfig import load_config
 from softarm.twin import layout as Ly
 from softarm.twin import pidx as P

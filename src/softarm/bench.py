@@ -5,7 +5,7 @@
   backend interface as the stack uses it. Simulated time / wall time, median over repeats,
   after a warm-up that compiles the kernels.
 * ``batch_real_time_factor``: ``batch_size`` independent arms stepped together
-  (:class:`~softarm.backends.sim.SimBatch`, parallel over the cores): arms × simulated time /
+  (:class:`~softarm.sim.backend.SimBatch`, parallel over the cores): arms × simulated time /
   wall time, median over repeats.
 * ``peer_real_time_factor``: the public MuJoCo twin of another pneumatic arm (PyPI
   ``soft-robotic-arm``, its own 100 Hz interface), timed in the same run when it is installed
@@ -24,7 +24,7 @@ import numpy as np
 
 from softarm.allocation import xi
 from softarm.backends.base import Command
-from softarm.backends.sim import SimBackend, SimBatch
+from softarm.sim.backend import SimBackend, SimBatch
 from softarm.simconfig import SimConfig
 
 

@@ -59,9 +59,9 @@ def faults(run: RunOptions, model: ModelOpt = None) -> None:
     """Run the fault matrix on the simulated arm: per fault the expected and the observed
     reaction and the time to it (dropouts, frozen frames, NaN, flips, angle limit, stuck valve,
     leak, wrong gain, controller exception, SIGKILL during learning)."""
-    from softarm.backends.fault_matrix import run_matrix, summarise
     from softarm.pipeline import model_or_identify
     from softarm.results import write_json
+    from softarm.sim.fault_matrix import run_matrix, summarise
 
     sim, run_dir = run.setup()
     cfg = sim.stack()

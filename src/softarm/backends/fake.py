@@ -170,12 +170,13 @@ class FakeCell:
         return None
 
 
-def fake_cell(cfg: Any, **options: float) -> FakeCell:
+def fake_cell(cfg: Any, seed: int = 0, **options: float) -> FakeCell:
     """The ``fake`` backend of ``--backend fake``: both axes with the same true parameters.
 
     Options (all optional): ``eta`` [N m/bar], ``T`` [s], ``d`` [N m s/rad], ``k`` [N m/rad]
     (defaults about the built-in twin's at p̄ = 1.1 bar) and ``gravity_m_s2``; link mass and
-    radius come from ``cfg.arm``, the rates from ``cfg.timing``.
+    radius come from ``cfg.arm``, the rates from ``cfg.timing``. ``seed`` is unused (the fake
+    has no noise).
     """
     known = {"eta", "T", "d", "k", "gravity_m_s2"}
     unknown = set(options) - known

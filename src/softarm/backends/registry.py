@@ -30,7 +30,8 @@ from numpy.typing import NDArray
 from softarm.backends.base import Backend, Measurement
 
 ENTRY_POINT_GROUP = "softarm.backends"
-BUILT_IN = ("sim", "fake")
+# Built-in backends, named like any plug-in (resolved on use, so this module depends on none).
+BUILT_IN = {"sim": "softarm.sim.cell:TwinCell", "fake": "softarm.backends.fake:fake_cell"}
 
 
 class BackendSpecError(ValueError):
@@ -133,22 +134,11 @@ def make_cell(spec: str, cfg: Any, seed: int = 0, options: Mapping[str, Any] | N
         ``spec`` names nothing usable, or the factory's result is neither a cell nor a backend.
     """
     opts = dict(options or {})
-    if spec == "sim":
-        from softarm.backends.twin_cell import TwinCell
-
-        return TwinCell(cfg, seed)
-    if spec == "fake":
-        from softarm.backends.fake import fake_cell
-
-        try:
-            return fake_cell(cfg, **opts)
-        except ValueError as exc:
-            raise BackendSpecError(f"--backend fake: {exc}") from None
-    factory = resolve(spec)
+    factory = resolve(BUILT_IN.get(spec, spec))
     try:
         made = factory(cfg, seed=seed, **opts)
-    except TypeError as exc:
-        raise BackendSpecError(f"--backend {spec!r}: calling it failed: {exc}") from None
+    except (TypeError, ValueError) as exc:
+        raise BackendSpecError(f"--backend {spec}: calling it failed: {exc}") from None
     if all(hasattr(made, a) for a in ("backend", "reset", "observer", "score")):
         return made
     if all(hasattr(made, a) for a in ("reset", "step", "close", "clock")):

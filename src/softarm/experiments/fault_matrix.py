@@ -19,7 +19,7 @@ Rows come in four kinds:
     A learning process killed with SIGKILL and resumed.
 
 This module is control-side: it never imports the twin. The arms come from a :class:`FaultCell`
-(the simulated one is :class:`softarm.backends.fault_matrix.SimFaultCell`), which turns a
+(the simulated one is :class:`softarm.sim.fault_matrix.SimFaultCell`), which turns a
 ``twin.faults`` spec into a backend and reads the simulated valve board afterwards. The matrix
 is scored on what the cell reports, including the twin's ground truth (peak pressures, true
 angles, the physical judgement of a task trial): that is the experiment's score, and the stack

@@ -2,7 +2,7 @@
 
 A :class:`Cell` hands out backends (the boundary of :mod:`softarm.backends.base`: 50 Hz pressure
 setpoints in, measurements out) and resets them between trials. The stack never sees more of
-it: on the built-in simulated arm :class:`softarm.backends.twin_cell.TwinCell` adds ground-truth
+it: on the built-in simulated arm :class:`softarm.sim.cell.TwinCell` adds ground-truth
 channels for the logs (:meth:`Cell.observer`) and the simulator's verdict on a pick-and-place
 trial (:meth:`Cell.score`), which only ever reach metrics and reports, never a decision of the
 stack. On hardware both return ``None``.

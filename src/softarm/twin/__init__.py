@@ -1,6 +1,6 @@
 """The simulated arm (digital twin): physics richer than the controller's model.
 
-Only :mod:`softarm.backends.sim` and tests use this package; the control stack never imports it.
+Only :mod:`softarm.sim.backend` and tests use this package; the control stack never imports it.
 
 The compiled kernels are cached on disk by numba. numba invalidates a cached function only when
 its own source file changes, not when a function it calls (in another module) does, so the cache

@@ -55,7 +55,7 @@ def pack(
         "H": h,
         "PMAX": max_pressure_bar * BAR,
         "PTRIP": trip_pressure_bar * BAR,
-        # fault injection (simulation only; see softarm.backends.faults): off
+        # fault injection (simulation only; see softarm.twin.faults): off
         "LEAK_C": 0.0,
         "LEAK_CH": -1.0,
         "SAT_CH": -1.0,

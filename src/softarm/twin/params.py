@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from softarm.backends.faults import FaultSpec
+from softarm.twin.faults import FaultSpec
 
 
 class _Frozen(BaseModel):
@@ -245,7 +245,7 @@ class TwinParams(_Frozen):
     disturbances: Disturbances = Disturbances()
     effects: Effects = Effects()
     faults: tuple[FaultSpec, ...] = Field(
-        (), description="injected faults (simulation only; softarm.backends.faults)"
+        (), description="injected faults (simulation only; softarm.twin.faults)"
     )
     substeps: int = Field(
         1,

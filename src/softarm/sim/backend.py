@@ -13,13 +13,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from softarm.backends.base import Command, Measurement, Vacuum
-from softarm.backends.faults import FaultInjector
 from softarm.control.pressure_pid import STATE_SIZE, make_gains
 from softarm.simconfig import SimConfig
 from softarm.timing import Clock
 from softarm.twin import disturbances as dist
 from softarm.twin import layout as Ly
 from softarm.twin.core import advance, advance_batch_schedule
+from softarm.twin.faults import FaultInjector
 from softarm.twin.packing import BAR, pack
 
 

@@ -15,11 +15,11 @@ import numpy as np
 import yaml
 
 from softarm.backends.base import Backend
-from softarm.backends.faults import FaultSpec
-from softarm.backends.sim import SimBackend
 from softarm.experiments.fault_matrix import Readout, Row, TaskRun, run_table, summarise
 from softarm.runner import sim_observer
+from softarm.sim.backend import SimBackend
 from softarm.simconfig import SimConfig
+from softarm.twin.faults import FaultSpec
 
 __all__ = ["Row", "SimFaultCell", "run_matrix", "summarise", "with_faults"]
 
@@ -61,8 +61,8 @@ class SimFaultCell:
 
     def task_trial(self, twin_faults: str, seed: int, model: Any, cycle: Any) -> TaskRun:
         """One cycle (trial 0, zero correction) in the simulated pick-and-place cell."""
-        from softarm.cell import SimCell
         from softarm.model.params import AXES
+        from softarm.sim.cell import SimCell
 
         cell = SimCell(with_faults(self.cfg, twin_faults), seed, model, cycle)
         cell.trial.index = 0

@@ -1,9 +1,12 @@
-"""The built-in simulated arm as a pipeline cell (simulation side).
+"""The built-in simulated arm as a pipeline cell (simulation side), and its pick-and-place scene.
 
-:class:`TwinCell` builds :class:`~softarm.backends.sim.SimBackend` s from the simulation config
+:class:`TwinCell` builds :class:`~softarm.sim.backend.SimBackend` s from the simulation config
 (the twin's true parameters live only there), logs the twin's ground truth into the separate
 ``truth/`` channels and gives the twin's physical verdict on a pick-and-place trial as the
 experiment's *score*. The stack (:mod:`softarm.pipeline`) never reads either to decide anything.
+
+:func:`cell_config` moves the twin's scene (tray, box, object) to the task's locations;
+:class:`SimCell` is one cycle trial of the stack on the twin, for the fault matrix.
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ from typing import Any
 from numpy.typing import NDArray
 
 from softarm.backends.base import Backend, Measurement
-from softarm.backends.sim import SimBackend
+from softarm.sim.backend import SimBackend
 from softarm.simconfig import SimConfig
 
 
@@ -38,8 +41,6 @@ class TwinCell:
     def backend(self, load_kg: float = 0.0, with_object: bool = False) -> SimBackend:
         """A fresh twin with ``load_kg`` mounted or the object on the tray."""
         if with_object:
-            from softarm.cell import cell_config
-
             b = SimBackend(cell_config(self.cfg), seed=self.seed)
             b.place_object(True)
         else:
@@ -63,7 +64,6 @@ class TwinCell:
 
     def score(self, backend: Backend) -> Any | None:
         """The twin's physical verdict on the last cycle (seal, tray, landing): a score."""
-        from softarm.cell import TWIN_SCORE, cell_config
         from softarm.tasks.pick_and_place import Score
         from softarm.twin.scene import judge
 
@@ -96,3 +96,40 @@ class TwinCell:
         backend.ring[:] = np.asarray(state["ring"], dtype=float)
         backend.tick = int(state["tick"])
         backend._started = bool(state["started"])
+
+
+TWIN_SCORE = "twin judgement (the simulator's verdict from its ground truth)"
+
+
+def cell_config(cfg: SimConfig) -> SimConfig:
+    """The config with the twin's scene moved to the task's pick/place locations and mass."""
+    from softarm.tasks.cycle import object_mass_kg
+
+    pp = cfg.pick_and_place
+    scene = cfg.twin.scene.model_copy(
+        update={
+            "pick_alpha_deg": pp.pick_alpha_deg,
+            "pick_beta_deg": pp.pick_beta_deg,
+            "place_alpha_deg": pp.place_alpha_deg,
+            "place_beta_deg": pp.place_beta_deg,
+            "object_mass_kg": object_mass_kg(cfg.stack()),
+        }
+    )
+    return cfg.model_copy(update={"twin": cfg.twin.model_copy(update={"scene": scene})})
+
+
+class SimCell:
+    """The simulated cell of one pick-and-place cycle: a :class:`TwinCell` backend with the
+    object on the tray and the stack's cycle trial on it (:attr:`trial`, scored by the twin).
+
+    The trial is the pipeline's (:func:`softarm.pipeline.cycle_trial.cycle_trial`), built from the
+    plain stack config; :attr:`backend` is its twin, for the fault matrix's ground-truth checks.
+    """
+
+    def __init__(self, cfg: SimConfig, seed: int, lpv: Any, cycle: Any) -> None:
+        from softarm.pipeline.cycle_trial import cycle_trial
+
+        self.cell = TwinCell(cfg, seed)
+        self.trial = cycle_trial(cfg.stack(), self.cell, lpv, cycle)
+        self.backend = self.trial.tracking.backend
+        self.fb = self.trial.tracking.fb
