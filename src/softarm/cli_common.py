@@ -14,20 +14,25 @@ from __future__ import annotations
 import functools
 import inspect
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
 from softarm.cli_guard import guarded
-from softarm.cli_run import echo_metrics, finish_run, open_cell, open_command_run, setup_run
+from softarm.cli_run import (
+    RunOptions,
+    echo_metrics,
+    finish_run,
+    open_cell,
+    open_command_run,
+    setup_run,
+)
 from softarm.pipeline.errors import RunFailedError, UserError
-from softarm.simconfig import SimConfig
 
 __all__ = [
-    "RunFailedError", "UserError", "echo_metrics", "finish_run", "guarded", "open_cell",
-    "open_command_run", "setup_run",
+    "RunFailedError", "RunOptions", "UserError", "echo_metrics", "finish_run", "guarded",
+    "open_cell", "open_command_run", "setup_run",
 ]  # fmt: skip
 
 OutOpt = Annotated[Path, typer.Option("--out", help="Run directory to create.")]
@@ -68,31 +73,6 @@ BackendOptionOpt = Annotated[
     list[str] | None,
     typer.Option("--backend-option", help="key=value passed to the backend (repeatable)."),
 ]
-
-
-@dataclass(frozen=True)
-class RunOptions:
-    """The options every experiment command takes (see the module docstring)."""
-
-    out: Path
-    force: bool
-    seed: int
-    config: Path | None
-    set_: list[str] | None
-    backend: str = "sim"
-    backend_option: list[str] | None = None
-    resume: bool = False
-    allow_changed_config: bool = False
-
-    def setup(self, overrides: list[str] | None = None) -> tuple[SimConfig, Path]:
-        """:func:`setup_run` with these options (``overrides`` replace ``--set``)."""
-        sets = self.set_ if overrides is None else overrides
-        return setup_run(self.out, self.force, self.seed, self.config, sets, self.resume,
-                         self.allow_changed_config)  # fmt: skip
-
-    def cell(self, cfg: Any) -> Any:
-        """The pipeline cell of ``--backend`` (:func:`open_cell`)."""
-        return open_cell(self.backend, self.backend_option, cfg, self.seed)
 
 
 ResumeOpt = Annotated[bool, typer.Option("--resume", help="Continue the run in --out.")]

@@ -13,7 +13,7 @@ from typing import Annotated
 
 import typer
 
-from softarm.cli_common import RunOptions, UserError, experiment, finish_run
+from softarm.cli_common import RunOptions, experiment, finish_run
 from softarm.model.params import AXES
 
 TaskOpt = Annotated[str, typer.Option("--task", help="carry, return or pick.")]
@@ -41,17 +41,10 @@ def learn(
     from softarm import pipeline
     from softarm.progress import bar
 
-    if model is not None and not model.is_file():
-        raise UserError(f"--model: {model} does not exist")
-    lpv = pipeline.load_model(model) if model is not None else None
+    given = run.given_model(model)
     sim, run_dir = run.setup()
-    cfg = sim.stack()
-    cell = run.cell(sim)
-    saved = run_dir / "model.json"
-    if lpv is None and run.resume and saved.is_file():
-        lpv = pipeline.load_model(saved)
-    if lpv is None:
-        lpv = pipeline.model_or_identify(cfg, cell, None, run_dir, run.seed)
+    cfg, cell = sim.stack(), run.cell(sim)
+    lpv = run.model_for(given, cfg, cell, run_dir)
     n = (cfg.learning.iterations if iterations is None else iterations) + 1
     with bar("learning", n) as b:
         res = pipeline.learn_phase(

@@ -21,6 +21,7 @@ Run directories (see :mod:`softarm.store`):
 from __future__ import annotations
 
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -102,3 +103,46 @@ def open_cell(backend: str, options: list[str] | None, cfg: Any, seed: int) -> A
         return make_cell(backend, cfg, seed, opts)
     except BackendSpecError as exc:
         raise UserError(str(exc)) from None
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """The options every experiment command takes (see the module docstring)."""
+
+    out: Path
+    force: bool
+    seed: int
+    config: Path | None
+    set_: list[str] | None
+    backend: str = "sim"
+    backend_option: list[str] | None = None
+    resume: bool = False
+    allow_changed_config: bool = False
+
+    def setup(self, overrides: list[str] | None = None) -> tuple[SimConfig, Path]:
+        """:func:`setup_run` with these options (``overrides`` replace ``--set``)."""
+        sets = self.set_ if overrides is None else overrides
+        return setup_run(self.out, self.force, self.seed, self.config, sets, self.resume,
+                         self.allow_changed_config)  # fmt: skip
+
+    def given_model(self, path: Path | None) -> Any:
+        """``--model`` checked and loaded before the run directory is touched, or None."""
+        from softarm.pipeline import load_model
+
+        if path is not None and not path.is_file():
+            raise UserError(f"--model: {path} does not exist")
+        return load_model(path) if path is not None else None
+
+    def model_for(self, model: Any, cfg: Any, cell: Any, run_dir: Path) -> Any:
+        """``model``, else (``--resume``) the model this run identified, else a fresh
+        identification on ``cell`` saved in the run (:func:`softarm.pipeline.model_or_identify`)."""
+        from softarm.pipeline import load_model, model_or_identify
+
+        saved = run_dir / "model.json"
+        if model is None and self.resume and saved.is_file():
+            model = load_model(saved)
+        return model or model_or_identify(cfg, cell, None, run_dir, self.seed)
+
+    def cell(self, cfg: Any) -> Any:
+        """The pipeline cell of ``--backend`` (:func:`open_cell`)."""
+        return open_cell(self.backend, self.backend_option, cfg, self.seed)

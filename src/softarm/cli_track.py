@@ -13,7 +13,7 @@ from typing import Annotated
 
 import typer
 
-from softarm.cli_common import RunOptions, UserError, echo_metrics, experiment, finish_run
+from softarm.cli_common import RunOptions, echo_metrics, experiment, finish_run
 
 TrajOpt = Annotated[
     str, typer.Option("--trajectory", help="carry, return, or a waypoint file (.yaml/.toml/.json).")
@@ -44,14 +44,10 @@ def track(
     (p̄, m) grid and the nominal closed-loop model the learning uses."""
     from softarm import pipeline
 
-    if model is not None and not model.is_file():
-        raise UserError(f"--model: {model} does not exist")
-    lpv = pipeline.load_model(model) if model is not None else None
+    given = run.given_model(model)
     sim, run_dir = run.setup()
-    cfg = sim.stack()
-    cell = run.cell(sim)
-    if lpv is None:
-        lpv = pipeline.model_or_identify(cfg, cell, None, run_dir, run.seed)
+    cfg, cell = sim.stack(), run.cell(sim)
+    lpv = run.model_for(given, cfg, cell, run_dir)
     res = pipeline.track(cfg, cell, lpv, trajectory, mass, both, closed_loop_sine, run.seed)
     pipeline.save_result(res, run_dir)
     finish_run(run_dir)
