@@ -9,7 +9,7 @@ from pathlib import Path
 from typer.testing import CliRunner
 
 from softarm.cli import app
-from test_learn_cli import _model
+from tests.test_learn_cli import _model
 
 runner = CliRunner()
 
