@@ -13,6 +13,7 @@ from softarm.cli import app
 from softarm.experiments import stepped_sine as ss
 from softarm.model.lpv import AxisModel, LPVModel, ParamPolynomial
 from softarm.model.params import AXES
+from softarm.pipeline.identify import twin_meta
 from softarm.simconfig import load_config
 from softarm.sysid.csvdata import write_csv
 from softarm.sysid.pipeline import identify
@@ -29,7 +30,8 @@ def data_file(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, LPVModel,
         LevelFake(seed=2), ident, cfg.arm, cfg.safety, ss.pbar_levels(ident, cfg.arm)
     )
     path = tmp_path_factory.mktemp("data") / "rec.csv"
-    write_csv(path, rec.segments)
+    # the timing lines the twin's export writes: 50 Hz hold logged at 50 Hz, no latency (FAST)
+    write_csv(path, rec.segments, meta=twin_meta(cfg))
     kw = ss.estimate_kwargs(ident, cfg.timing.outer_rate_hz)
     res = identify(rec.segments, cfg.arm.link_mass_kg, cfg.arm.radius_m, **kw)
     assert res.model is not None

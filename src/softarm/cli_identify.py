@@ -23,6 +23,13 @@ DataOpt = Annotated[
     list[Path] | None,
     typer.Option("--data", help="Recorded CSV file(s) to identify from (no twin involved)."),
 ]
+AcceptPoorFitOpt = Annotated[
+    bool,
+    typer.Option(
+        "--accept-poor-fit",
+        help="Keep a model whose quality verdict is fail (written as model.json, exit 0).",
+    ),
+]
 
 
 def register(app: typer.Typer) -> None:
@@ -34,19 +41,27 @@ def register(app: typer.Typer) -> None:
 
 
 @experiment("runs/identify")
-def identify(run: RunOptions, data: DataOpt = None) -> None:
+def identify(
+    run: RunOptions, data: DataOpt = None, accept_poor_fit: AcceptPoorFitOpt = False
+) -> None:
     """Stepped-sine identification of the LPV model (paper Sec. IV, Figs. 4-5): on the twin, or
-    from recorded CSV files with --data; writes model.json, metrics.json, data and figures."""
+    from recorded CSV files with --data; writes model.json, metrics.json, data and figures. A
+    quality verdict of fail exits 2 unless --accept-poor-fit."""
     from softarm import pipeline
 
     sim, run_dir = run.setup()
     cfg = sim.stack()
     cell = None if data else run.cell(sim)
-    res = pipeline.identify(cfg, cell, run.seed, data, rejected_dir=run_dir)
+    res = pipeline.identify(
+        cfg, cell, run.seed, data, rejected_dir=run_dir, accept_poor_fit=accept_poor_fit
+    )
     pipeline.save_result(res, run_dir)
     finish_run(run_dir)
     m = res.metrics
-    typer.echo(f"identify: wrote {run_dir}")
+    q = m["quality"]
+    for level, reason in zip(q["levels"], q["reasons"], strict=True):
+        typer.echo(f"warning: identification quality ({level}): {reason}", err=True)
+    typer.echo(f"identify: wrote {run_dir} (quality: {q['verdict']})")
     keys = ["identification_seconds", "experiment_simulated_seconds"]
     echo_metrics(m, [*keys, "holdout_frf_max_rel_error", "holdout_frf_max_rel_error_fitted_band"])
     for ax in AXES:

@@ -170,9 +170,36 @@ class Identification(_Frozen):
     )
     zoh_correction: bool = Field(True, description="divide by the ZOH factor at the outer rate")
     max_degree: int = Field(2, ge=0, le=4, description="highest polynomial degree in p̄")
+    data_input_hold_hz: float | None = Field(
+        None,
+        ge=0,
+        le=1e5,
+        description="recorded data: input hold [Hz] replacing the files' and the inferred one; "
+        "0: a continuous input; None: from the file or the data",
+    )
+    data_latency_s: float | None = Field(
+        None,
+        ge=0,
+        le=1,
+        description="recorded data: measurement latency [s] replacing the files' latency_s; "
+        "None: the file's, else 0",
+    )
+    T_fixed_s: float | None = Field(
+        None, gt=0, le=10, description="actuator lag T held at this value in every fit [s]"
+    )
+    T_prior_s: float | None = Field(
+        None, gt=0, le=10, description="prior on the actuator lag T [s] (regularises the fit)"
+    )
+    T_prior_rel_std: float = Field(
+        0.5, gt=0, le=10, description="relative standard deviation of the prior on T"
+    )
 
     @model_validator(mode="after")
     def _consistent(self) -> Identification:
+        if self.T_fixed_s is not None and self.T_prior_s is not None:
+            raise ValueError(
+                "experiments.identification: set at most one of T_fixed_s and T_prior_s"
+            )
         if self.f_min_hz > self.f_max_hz:
             raise ValueError(
                 f"experiments.identification.f_min_hz={self.f_min_hz} must be <= "

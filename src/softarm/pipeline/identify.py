@@ -35,19 +35,24 @@ def identify(
     seed: int = 0,
     data: list[Path] | None = None,
     rejected_dir: Path | None = None,
+    accept_poor_fit: bool = False,
 ) -> StepResult:
     """Identify the LPV model on ``cell`` or from the CSV files ``data``.
 
     Returns a :class:`StepResult` whose ``value`` is the :class:`LPVModel`; its files are
-    ``model.json`` and the data (``data.csv``, ``holdout.csv``), its figures the Bode and
-    parameter plots per axis and the hold-out comparison. A model that fails the plausibility
-    gate (:mod:`softarm.model.plausibility`) is refused; with ``rejected_dir`` it is written
-    there as ``model_rejected.json`` for inspection.
+    ``model.json`` and the data (``data.csv``, ``holdout.csv``, with their timing as ``#`` lines),
+    its figures the Bode and parameter plots per axis and the hold-out comparison. The timing of
+    recorded data comes from each file (:mod:`softarm.sysid.hold`); ``metrics["timing"]`` says
+    what was used and why. ``metrics["quality"]`` is the quality gate's verdict
+    (:mod:`softarm.sysid.quality`). A model that fails the plausibility gate
+    (:mod:`softarm.model.plausibility`), or the quality gate unless ``accept_poor_fit``, is
+    refused; with ``rejected_dir`` it is written there as ``model_rejected.json`` for inspection.
 
     Raises
     ------
     UserError
-        Bad data or a design that does not fit the arm description (exit 2).
+        Bad data, a design that does not fit the arm description, an implausible model or a
+        quality ``fail`` (exit 2).
     RunFailedError
         The experiment was aborted (protective stop, exit 3).
     """
@@ -60,8 +65,9 @@ def identify(
     t0 = time.perf_counter()
     res = StepResult("identify", {})
     backend: Any = None
+    timing: dict[str, Any] | None = None
     if data:
-        segments = _read_data(data, cfg.arm.pbar_range_bar)
+        segments, timing = _read_data(data, cfg.arm.pbar_range_bar, ident)
         source: dict[str, Any] = {"kind": "data", "files": [str(p) for p in data]}
         experiment = None
     else:
@@ -69,7 +75,7 @@ def identify(
         backend = cell.backend()
         experiment = _experiment(cfg, cell, backend)
         segments = experiment.segments
-        res.files["data.csv"] = partial(write_csv, segments=segments)
+        res.files["data.csv"] = partial(write_csv, segments=segments, meta=twin_meta(cfg))
         res.signals["signals"] = (experiment.combined_log(), {"experiment": "identify"})
         source = {
             "kind": cell.kind,
@@ -78,10 +84,13 @@ def identify(
         }
     t_exp = time.perf_counter()
     model, result = _fit(cfg, segments, source, rejected_dir)
+    quality = _quality(result, timing, model, rejected_dir, accept_poor_fit)
     res.value = model
     res.files["model.json"] = model.save
     m = identification_metrics(result)
-    m.update(source=source, identification_seconds=time.perf_counter() - t0)
+    m.update(source=source, identification_seconds=time.perf_counter() - t0, quality=quality)
+    if timing is not None:
+        m["timing"] = timing
     m["wall_seconds"] = {"experiment": t_exp - t0, "estimate_and_fit": time.perf_counter() - t_exp}
     if experiment is not None:
         m["experiment_simulated_seconds"] = experiment.simulated_s
@@ -99,16 +108,74 @@ def identify(
     return res
 
 
-def _read_data(data: list[Path], pbar_range: tuple[float, float]) -> list[Any]:
-    from softarm.sysid.csvdata import DataFileError, load_csv
+def twin_meta(cfg: Any) -> dict[str, float | None]:
+    """The ``#`` timing lines of the twin's export: its outer-loop hold, its logging rate and
+    the configured motion-capture latency (re-identifying the file applies the same corrections
+    as the identification on the twin)."""
+    fs = float(cfg.timing.outer_rate_hz)
+    return {
+        "sample_rate_hz": fs,
+        "input_hold_hz": fs,
+        "latency_s": float(cfg.experiments.identification.delay_s),
+    }
 
+
+def _read_data(
+    data: list[Path], pbar_range: tuple[float, float], ident: Any
+) -> tuple[list[Any], dict[str, Any]]:
+    """Segments of every file, each carrying its file's timing, and the timing report."""
+    import dataclasses
+
+    from softarm.sysid.csvdata import DataFileError, read_csv
+    from softarm.sysid.hold import resolve_timing
+
+    override: dict[str, float | None] = {}
+    if ident.data_input_hold_hz is not None:
+        override["input_hold_hz"] = ident.data_input_hold_hz or None  # 0: continuous
+    if ident.data_latency_s is not None:
+        override["latency_s"] = ident.data_latency_s
     segments: list[Any] = []
+    files, warnings = [], []
     for path in data:
         try:
-            segments += load_csv(path, pbar_range_bar=pbar_range)
+            df = read_csv(path, pbar_range_bar=pbar_range)
         except DataFileError as exc:
             raise UserError(str(exc)) from None
-    return segments
+        origin = {k: "config" for k in override}
+        tm = resolve_timing(df.segments, {**df.meta, **override}, origin, name=str(path))
+        unknown = [f"{path}: unknown metadata key {k} ignored" for k in df.unknown_keys]
+        tm.warnings.extend(unknown)
+        warnings += tm.warnings
+        files.append({"file": str(path), **tm.as_dict()})
+        segments += [dataclasses.replace(s, timing=(tm.zoh_rate_hz, tm.latency_s))
+                     for s in df.segments]  # fmt: skip
+    return segments, {"files": files, "warnings": warnings}
+
+
+def _quality(
+    result: Any,
+    timing: dict[str, Any] | None,
+    model: LPVModel,
+    rejected_dir: Path | None,
+    accept: bool,
+) -> dict[str, Any]:
+    """The quality verdict with the timing warnings; a ``fail`` is refused unless ``accept``."""
+    q = dict(result.summary["quality"])
+    extra = list(timing["warnings"]) if timing else []
+    q["reasons"] = [*q["reasons"], *extra]
+    q["levels"] = [*q["levels"], *(["warn"] * len(extra))]
+    if extra and q["verdict"] == "ok":
+        q["verdict"] = "warn"
+    q["accepted_poor_fit"] = bool(accept and q["verdict"] == "fail")
+    if q["verdict"] == "fail" and not accept:
+        first = next(r for r, lv in zip(q["reasons"], q["levels"], strict=True) if lv == "fail")
+        note = ""
+        if rejected_dir is not None:
+            model.save(rejected_dir / "model_rejected.json")
+            note = f"; the model is in {rejected_dir / 'model_rejected.json'}"
+        raise UserError(f"identification quality: fail: {first} (--accept-poor-fit keeps the "
+                        f"model{note})")  # fmt: skip
+    return q
 
 
 def _experiment(cfg: Any, cell: Cell, backend: Any) -> Any:
@@ -142,11 +209,13 @@ def _fit(
 
     ident, arm = cfg.experiments.identification, cfg.arm
     kw = ss.estimate_kwargs(ident, float(cfg.timing.outer_rate_hz))
+    lag = {"T_fixed": ident.T_fixed_s, "T_prior": ident.T_prior_s,
+           "T_prior_rel_std": ident.T_prior_rel_std}  # fmt: skip
     from softarm.model.plausibility import ImplausibleModelError
 
     try:
         result = run_identify(
-            segments, arm.link_mass_kg, arm.radius_m, max_degree=ident.max_degree, **kw
+            segments, arm.link_mass_kg, arm.radius_m, max_degree=ident.max_degree, **kw, **lag
         )
     except ImplausibleModelError as exc:
         note = ""
@@ -161,7 +230,13 @@ def _fit(
             "identification needs both axes with >= 3 frequencies at >= 2 p̄ levels; the data has "
             + ", ".join(f"{ax}: {len(result.fits[ax])} level(s)" for ax in AXES)
         )
-    meta = {**result.model.metadata, "source": source, "estimator": dict(kw)}
+    est = dict(kw)
+    if source["kind"] == "data":  # each file's own timing replaced the twin's
+        est.pop("zoh_rate_hz")
+        est.pop("delay_s")
+    if ident.T_fixed_s is not None or ident.T_prior_s is not None:
+        est.update(lag)
+    meta = {**result.model.metadata, "source": source, "estimator": est}
     return LPVModel(**{**result.model.__dict__, "metadata": meta}), result
 
 
@@ -202,7 +277,7 @@ def _holdout(
                 priors=lambda ax, pb: model.axis_params(ax, pb),
             )
         )
-    res.files["holdout.csv"] = partial(write_csv, segments=hold.segments)
+    res.files["holdout.csv"] = partial(write_csv, segments=hold.segments, meta=twin_meta(cfg))
     pts = {ax: hold.points[ax][hp] for ax in AXES}
     cmp = holdout_comparison(
         pts, lambda ax, f: model.frf(ax, f, hp), lambda ax, f: frf_draws(model, ax, f, hp, seed)

@@ -1,6 +1,7 @@
 """Recorded stepped-sine data as CSV.
 
-Format: a header line, exactly (whitespace around the commas allowed)::
+Format: optional metadata lines ``# key=value`` at the top (:data:`META_KEYS`; a ``#`` line without
+``=`` is a comment), then a header line, exactly (whitespace around the commas allowed)::
 
     time_s,pbar_bar,freq_hz,dp_alpha_bar,dp_beta_bar,alpha_deg,beta_deg
 
@@ -17,7 +18,7 @@ from __future__ import annotations
 import itertools
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -54,6 +55,9 @@ class Segment:
         Samples: time [s], applied Δp [bar], measured angles [rad].
     first_line : int
         Line of the first sample in the source file (0 if not from a file).
+    timing : (float or None, float), optional
+        ``(zoh_rate_hz, delay_s)`` the estimator applies to this segment (the recording's timing,
+        :mod:`softarm.sysid.hold`); None: the caller's options.
     """
 
     pbar_bar: float
@@ -65,6 +69,7 @@ class Segment:
     alpha_rad: FloatArray
     beta_rad: FloatArray
     first_line: int = 0
+    timing: tuple[float | None, float] | None = None
 
     @property
     def axes(self) -> tuple[Axis, ...]:
@@ -115,6 +120,37 @@ supply (10 bar, the upper end of ISO 8573 factory networks); a bellows cannot ho
 MAX_CSV_BYTES = 1 << 30
 """Size limit of a data file [bytes]: a 2,570 s stepped sine logged at 1 kHz is about 200 MB."""
 _UNITS = ((1e3, "mbar"), (1e2, "kPa"), (1e5, "Pa"))
+META_KEYS: dict[str, tuple[float, float, bool, str]] = {
+    "input_hold_hz": (0.0, 1e5, True, "rate of the zero-order hold on the applied Δp [Hz]"),
+    "latency_s": (0.0, 1.0, False, "measurement (motion-capture) latency of the angles [s]"),
+    "sample_rate_hz": (0.0, 1e5, True, "logging rate of the rows [Hz]"),
+}
+"""Timing keys of the ``# key=value`` lines: (lo, hi, lo excluded, meaning). ``input_hold_hz`` also
+takes ``none`` (a continuous input). Rates up to the 1e5 Hz of the fastest data acquisition; a
+latency up to 1 s (beyond any motion-capture system; a pneumatic transport delay is not a
+latency)."""
+
+
+@dataclass(frozen=True)
+class DataFile:
+    """A read data file: its segments and its metadata lines.
+
+    Attributes
+    ----------
+    segments : list of Segment
+        In file order (``timing`` not set).
+    meta : dict
+        Stated timing keys (:data:`META_KEYS`) → value (None for ``input_hold_hz=none``).
+    meta_lines : dict
+        Key → line number of its ``#`` line.
+    unknown_keys : list of str
+        ``key (line N)`` of ``#`` lines with an unknown key (ignored; a caller warns).
+    """
+
+    segments: list[Segment]
+    meta: dict[str, float | None]
+    meta_lines: dict[str, int]
+    unknown_keys: list[str]
 
 
 def load_csv(
@@ -124,7 +160,20 @@ def load_csv(
     gap_factor: float = 5.0,
     pbar_range_bar: tuple[float, float] | None = None,
 ) -> list[Segment]:
-    """Read, validate and split a data file into segments.
+    """Read, validate and split a data file into segments (:func:`read_csv` without metadata)."""
+    return read_csv(
+        path, min_periods=min_periods, gap_factor=gap_factor, pbar_range_bar=pbar_range_bar
+    ).segments
+
+
+def read_csv(
+    path: str | os.PathLike[str],
+    *,
+    min_periods: float = 6.0,
+    gap_factor: float = 5.0,
+    pbar_range_bar: tuple[float, float] | None = None,
+) -> DataFile:
+    """Read, validate and split a data file into segments, with its metadata lines.
 
     Parameters
     ----------
@@ -139,23 +188,25 @@ def load_csv(
 
     Returns
     -------
-    list of Segment
-        In file order.
+    DataFile
 
     Raises
     ------
     DataFileError
         ``file:line:column: message``; values outside :data:`LIMITS` (or the p̄ range) name the
         allowed range, a p̄ column that looks like mbar/kPa/Pa or that varies within a segment
-        (a measured, noisy pressure) says so.
+        (a measured, noisy pressure) says so; a bad metadata value names the key and its range.
     """
     name = str(path)
     lines = _read_lines(path, name)
-    _check_header(lines[0].rstrip("\r"), name)
+    meta, meta_lines, unknown, n_meta = _metadata(lines, name)
+    if n_meta >= len(lines) or not lines[n_meta].strip():
+        raise _err(name, n_meta + 1, 1, f"missing header; expected: {','.join(HEADER)}")
+    _check_header(lines[n_meta].rstrip("\r"), name, n_meta + 1)
     prange = PBAR_PHYSICAL_BAR if pbar_range_bar is None else tuple(pbar_range_bar)
     rows: list[list[float]] = []
     line_no: list[int] = []
-    for n, raw_line in enumerate(lines[1:], start=2):
+    for n, raw_line in enumerate(lines[n_meta + 1 :], start=n_meta + 2):
         line = raw_line.rstrip("\r")
         if not line.strip():
             continue
@@ -170,7 +221,7 @@ def load_csv(
         rows.append(vals)
         line_no.append(n)
     if not rows:
-        raise _err(name, 2, 1, "no data rows")
+        raise _err(name, n_meta + 2, 1, "no data rows")
     data = np.array(rows)
     lines_arr = np.array(line_no)
     _check_pbar_constant(data, lines_arr, name, min_periods)
@@ -182,7 +233,48 @@ def load_csv(
                 f"segment at pbar_bar={s.pbar_bar:g}, freq_hz={s.freq_hz:g} spans "
                 f"{s.n_periods:.3g} periods, need at least {min_periods:g}",
             )  # fmt: skip
-    return segs
+    return DataFile(segs, meta, meta_lines, unknown)
+
+
+def _metadata(
+    lines: list[str], name: str
+) -> tuple[dict[str, float | None], dict[str, int], list[str], int]:
+    """The leading ``#`` lines: (values, line numbers, unknown keys, number of lines)."""
+    meta: dict[str, float | None] = {}
+    where: dict[str, int] = {}
+    unknown: list[str] = []
+    n = 0
+    while n < len(lines) and lines[n].lstrip().startswith("#"):
+        text = lines[n].rstrip("\r")
+        body = text.lstrip()[1:]
+        n += 1
+        if "=" not in body:
+            continue  # a comment
+        key_txt, val_txt = body.split("=", 1)
+        key, col = key_txt.strip(), len(text) - len(text.lstrip()) + 3 + len(key_txt)
+        col += len(val_txt) - len(val_txt.lstrip())
+        if key not in META_KEYS:
+            unknown.append(f"{key} (line {n})")
+            continue
+        if key in meta:
+            raise _err(name, n, 1, f"{key} stated twice (lines {where[key]} and {n})")
+        meta[key], where[key] = _meta_value(name, n, col, key, val_txt.strip()), n
+    return meta, where, unknown, n
+
+
+def _meta_value(name: str, n: int, col: int, key: str, txt: str) -> float | None:
+    lo, hi, open_lo, what = META_KEYS[key]
+    if key == "input_hold_hz" and txt.lower() == "none":
+        return None
+    try:
+        v = float(txt)
+    except ValueError:
+        v = math.nan
+    if not (math.isfinite(v) and (lo < v if open_lo else lo <= v) and v <= hi):
+        rng = f"{'(' if open_lo else '['}{lo:g}, {hi:g}]"
+        extra = " or none" if key == "input_hold_hz" else ""
+        raise _err(name, n, col, f"{key} must be a number in {rng}{extra} ({what}), got {txt!r}")
+    return v
 
 
 def _read_lines(path: str | os.PathLike[str], name: str) -> list[str]:
@@ -208,15 +300,15 @@ def _read_lines(path: str | os.PathLike[str], name: str) -> list[str]:
     return lines
 
 
-def _check_header(line: str, name: str) -> None:
+def _check_header(line: str, name: str, n: int = 1) -> None:
     header = _fields(line)
     for i, want in enumerate(HEADER):
         if i >= len(header):
-            raise _err(name, 1, len(line) + 1, f"missing column {want!r}")
+            raise _err(name, n, len(line) + 1, f"missing column {want!r}")
         if header[i][1] != want:
-            raise _err(name, 1, header[i][0], f"expected column {want!r}, got {header[i][1]!r}")
+            raise _err(name, n, header[i][0], f"expected column {want!r}, got {header[i][1]!r}")
     if len(header) > len(HEADER):
-        raise _err(name, 1, header[len(HEADER)][0], f"unexpected column {header[len(HEADER)][1]!r}")
+        raise _err(name, n, header[len(HEADER)][0], f"unexpected column {header[len(HEADER)][1]!r}")
 
 
 def _value(name: str, n: int, col: int, txt: str, colname: str, prange: tuple[float, ...]) -> float:
@@ -323,13 +415,22 @@ def _runs(code: npt.NDArray[np.int_], t: FloatArray, freq: float) -> list[tuple[
     return [(lo, hi, lab) for lo, hi, lab in merged]
 
 
-def write_csv(path: str | os.PathLike[str], segments: Sequence[Segment]) -> None:
+def write_csv(
+    path: str | os.PathLike[str],
+    segments: Sequence[Segment],
+    meta: Mapping[str, float | None] | None = None,
+) -> None:
     """Write segments in the format read by :func:`load_csv` (angles converted to degrees).
 
     Samples with a non-finite angle (motion-capture dropouts) are left out: the format holds only
-    finite numbers, and :func:`load_csv` accepts the resulting non-uniform time stamps.
+    finite numbers, and :func:`load_csv` accepts the resulting non-uniform time stamps. ``meta``
+    (keys of :data:`META_KEYS`; None written as ``none``) goes first as ``# key=value`` lines.
     """
     with open(path, "w", encoding="utf-8", newline="\n") as fh:
+        for key, val in (meta or {}).items():
+            if key not in META_KEYS:
+                raise ValueError(f"unknown metadata key {key!r}; known: {', '.join(META_KEYS)}")
+            fh.write(f"# {key}={'none' if val is None else repr(float(val))}\n")
         fh.write(",".join(HEADER) + "\n")
         for s in segments:
             cols = (

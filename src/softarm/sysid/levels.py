@@ -31,7 +31,7 @@ levels is tested with the levels that have it).
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -56,6 +56,7 @@ def fit_levels(
     min_keep_fraction: float = 0.6,
     freq_digits: int = 6,
     protect_peak: bool = True,
+    fitter: Callable[..., AxisFit] = fit_axis,
 ) -> tuple[dict[float, AxisFit], float, list[float]]:
     """Fit every level of one axis with a common floor ε and a common frequency set.
 
@@ -75,6 +76,9 @@ def fit_levels(
         Significant digits for matching frequencies across levels.
     protect_peak : bool
         Keep every frequency up to the first above each level's magnitude peak.
+    fitter : callable
+        The fit of one level, ``fit_axis``'s signature (e.g. a partial of
+        :func:`softarm.sysid.lag.fit_axis_lag` for a fixed or prior T).
 
     Returns
     -------
@@ -87,7 +91,7 @@ def fit_levels(
     if model_error_rel is None or not isinstance(model_error_rel, str):
         eps = 0.0 if model_error_rel is None else float(model_error_rel)
         floor = eps if eps > 0 else 1e-12
-        fits = {pb: fit_axis(p, inertia_kg_m2, prior_T=prior_T, var_floor_rel=floor)
+        fits = {pb: fitter(p, inertia_kg_m2, prior_T=prior_T, var_floor_rel=floor)
                 for pb, p in levels.items()}  # fmt: skip
         return fits, eps, []
     if model_error_rel != "auto":
@@ -105,7 +109,7 @@ def fit_levels(
     dropped: list[float] = []
     while True:
         kept = {pb: [p for p in pts if key(p) not in dropped] for pb, pts in levels.items()}
-        fits, eps = _pooled_floor(kept, inertia_kg_m2, prior_T, p_accept)
+        fits, eps = _pooled_floor(kept, inertia_kg_m2, prior_T, p_accept, fitter)
         z_sum: dict[float, float] = {}
         z_cnt: dict[float, int] = {}
         for pb, fit in fits.items():
@@ -139,6 +143,7 @@ def _pooled_floor(
     jj: float,
     prior_T: float | None,
     p_accept: float,
+    fitter: Callable[..., AxisFit] = fit_axis,
 ) -> tuple[dict[float, AxisFit], float]:
     from scipy.stats import chi2
 
@@ -146,7 +151,7 @@ def _pooled_floor(
 
     def fit_all(eps: float) -> tuple[dict[float, AxisFit], float, int]:
         # Warm start from the previous weights' optimum (the linear stages once per level).
-        fits = {pb: fit_axis(p, jj, prior_T=prior_T, var_floor_rel=eps, start=starts.get(pb))
+        fits = {pb: fitter(p, jj, prior_T=prior_T, var_floor_rel=eps, start=starts.get(pb))
                 for pb, p in levels.items()}  # fmt: skip
         starts.update({pb: f.params for pb, f in fits.items()})
         return fits, sum(f.chi2 for f in fits.values()), sum(f.dof for f in fits.values())

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -23,8 +24,10 @@ from softarm.model.plausibility import ImplausibleModelError, check_model
 from softarm.sysid.csvdata import Segment
 from softarm.sysid.estimator import FrequencyPoint, correlate, samples_per_period, sine_fit
 from softarm.sysid.fit import AxisFit, fit_axis
+from softarm.sysid.lag import fit_axis_lag
 from softarm.sysid.levels import fit_levels
 from softarm.sysid.lpv_fit import PolyFit, fit_lpv
+from softarm.sysid.quality import assess
 
 
 @dataclass(frozen=True)
@@ -114,6 +117,9 @@ def identify(
     zoh_rate_hz: float | None = None,
     delay_s: float = 0.0,
     prior_T: float | None = None,
+    T_fixed: float | None = None,
+    T_prior: float | None = None,
+    T_prior_rel_std: float = 0.5,
     max_degree: int = 2,
     pbar_range_bar: tuple[float, float] | None = None,
     pbar_decimals: int = 6,
@@ -132,9 +138,12 @@ def identify(
     min_discard_periods, min_measure_periods : int
         Settling rule (see module docstring).
     zoh_rate_hz, delay_s
-        ZOH and transport-delay corrections passed to the estimator.
+        ZOH and transport-delay corrections passed to the estimator, for segments whose
+        ``timing`` is None (a recording's own timing, :mod:`softarm.sysid.hold`, takes precedence).
     prior_T : float, optional
         Expected actuator lag [s] to resolve the overdamped ambiguity.
+    T_fixed, T_prior, T_prior_rel_std : float, optional
+        Actuator lag held fixed [s], or a log-normal prior on it (:mod:`softarm.sysid.lag`).
     max_degree : int
         Highest polynomial degree in p̄.
     pbar_range_bar : (float, float), optional
@@ -154,6 +163,7 @@ def identify(
     Returns
     -------
     IdentificationResult
+        ``summary["quality"]`` is the quality verdict of :func:`softarm.sysid.quality.assess`.
 
     Raises
     ------
@@ -169,10 +179,11 @@ def identify(
     points: dict[Axis, dict[float, list[FrequencyPoint]]] = {ax: {} for ax in AXES}
     for seg in segments:
         pb = round(seg.pbar_bar, pbar_decimals)
+        zoh, dly = seg.timing if seg.timing is not None else (zoh_rate_hz, delay_s)
         for ax in seg.axes:
             pt = estimate_segment(
                 seg, ax, min_discard_periods=min_discard_periods,
-                min_measure_periods=min_measure_periods, zoh_rate_hz=zoh_rate_hz, delay_s=delay_s,
+                min_measure_periods=min_measure_periods, zoh_rate_hz=zoh, delay_s=dly,
                 max_measure_periods=max_measure_periods,
             )  # fmt: skip
             points[ax].setdefault(pb, []).append(pt)
@@ -180,11 +191,14 @@ def identify(
     fits: dict[Axis, dict[float, AxisFit]] = {ax: {} for ax in AXES}
     model_err: dict[Axis, float] = {}
     dropped: dict[Axis, list[float]] = {}
+    fitter = partial(
+        fit_axis_lag, T_fixed=T_fixed, T_prior=T_prior, T_prior_rel_std=T_prior_rel_std
+    )
     for ax in AXES:
         for pb in points[ax]:
             points[ax][pb] = sorted(points[ax][pb], key=lambda p: p.freq_hz)
         fits[ax], model_err[ax], dropped[ax] = fit_levels(
-            points[ax], jj, prior_T=prior_T, model_error_rel=model_error_rel
+            points[ax], jj, prior_T=prior_T, model_error_rel=model_error_rel, fitter=fitter
         )
     model: LPVModel | None = None
     polys: dict[Axis, dict[str, PolyFit]] = {}
@@ -200,7 +214,12 @@ def identify(
         summary[ax]["dropped_freq_hz"] = dropped[ax]
         for entry in summary[ax]["levels"]:
             entry["model_error_rel"] = model_err[ax] if entry["pbar_bar"] in fits[ax] else math.nan
-    return IdentificationResult(points, fits, model, polys, jj, summary)
+    res = IdentificationResult(points, fits, model, polys, jj, summary)
+    if model is not None:
+        summary["quality"] = assess(
+            res, T_stated=T_fixed is not None or T_prior is not None
+        ).as_dict()
+    return res
 
 
 class ImplausibleDataError(ValueError):
