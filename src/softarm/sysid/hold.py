@@ -137,7 +137,7 @@ def infer_hold(segments: Sequence[Segment]) -> HoldInference:
             if change.size >= 2:
                 runs.append(np.diff(change))
                 spans.append(float(seg.t_s[change[-1]] - seg.t_s[change[0]]))
-    fs = _nice(1.0 / float(np.median(np.concatenate(steps)))) if steps else math.nan
+    fs = _sample_rate(np.concatenate(steps)) if steps else math.nan
     if not runs:
         return HoldInference("unknown", None, fs, math.nan)
     lengths = np.concatenate(runs)
@@ -155,6 +155,13 @@ def infer_hold(segments: Sequence[Segment]) -> HoldInference:
     return HoldInference("held", _nice(hold), fs, single)
 
 
+def _sample_rate(steps: np.ndarray) -> float:
+    """Logging rate: the mean of the steps near the median (dropouts, i.e. missing rows, left
+    out; the mean removes the rounding of time stamps written with few decimals)."""
+    med = float(np.median(steps))
+    return _nice(1.0 / float(np.mean(steps[np.abs(steps - med) < 0.5 * med])))
+
+
 def _nice(rate_hz: float) -> float:
     """A measured rate to 7 significant digits (time stamps written with ~1e-9 relative error)."""
     return float(f"{rate_hz:.7g}")
@@ -163,12 +170,13 @@ def _nice(rate_hz: float) -> float:
 def correction_rate(sample_rate_hz: float, hold_hz: float | None) -> float | None:
     """ZOH correction rate lcm(f_s, f_h) for a hold ``hold_hz`` logged at ``sample_rate_hz``.
 
-    None for a continuous input or rates not in a ratio p/q with q <= MAX_RATIO_DENOMINATOR.
+    None for a continuous input or rates not in a ratio p/q with q <= MAX_RATIO_DENOMINATOR
+    (within 1e-5 relative: measured rates carry 7 significant digits; 22/7 is not π).
     """
     if hold_hz is None:
         return None
     ratio = Fraction(sample_rate_hz / hold_hz).limit_denominator(MAX_RATIO_DENOMINATOR)
-    if abs(float(ratio) * hold_hz - sample_rate_hz) > 1e-3 * sample_rate_hz:
+    if abs(float(ratio) * hold_hz - sample_rate_hz) > 1e-5 * sample_rate_hz:
         return None
     return float(hold_hz * ratio.numerator)  # f_h p = f_s q = lcm
 
