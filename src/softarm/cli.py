@@ -17,6 +17,7 @@ from softarm import (
     cli_experiments,
     cli_identify,
     cli_learn,
+    cli_net,
     cli_pick_place,
     cli_report,
     cli_track,
@@ -48,7 +49,15 @@ def _main(
     """softarm: control stack of a spherical soft robotic arm with a simulated arm."""
 
 
-for _module in (cli_experiments, cli_report, cli_identify, cli_track, cli_learn, cli_pick_place):
+for _module in (
+    cli_experiments,
+    cli_report,
+    cli_identify,
+    cli_track,
+    cli_learn,
+    cli_pick_place,
+    cli_net,
+):
     _module.register(app)
 
 

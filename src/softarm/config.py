@@ -20,6 +20,7 @@ from typing import Any, Self, TypeVar
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from softarm import fileload
+from softarm.net.config import Net
 
 M = TypeVar("M", bound=BaseModel)
 
@@ -347,6 +348,7 @@ class StackSections(_Frozen):
     experiments: Experiments = Experiments()
     learning: Learning = Learning()
     pick_and_place: PickAndPlace = PickAndPlace()
+    net: Net = Net()
 
     @model_validator(mode="after")
     def _cross(self) -> Self:

@@ -14,10 +14,20 @@ sees it and every command is filtered (clamped, held while degraded, vented when
 ways a run can end early (an exception in the policy, Ctrl-C, SIGTERM turned into SystemExit by
 the CLI, a protective stop) go through the same stop sequence: the setpoints ramp to zero over
 the supervisor's vent time, then the exception, if any, is re-raised.
+
+Real-time mode (``realtime=True``, the default for a backend whose ``realtime`` attribute is
+true, e.g. :class:`softarm.backends.net.NetBackend`): the same loop paced by the wall clock
+(:class:`softarm.realtime.Pacer`). Step n is released at ``t0 + n·dt``; a backend with
+``send``/``receive`` gets the command at once and is read at the next release, any other is
+stepped and the loop sleeps until the next release. Garbage collection is collected before and
+disabled during the loop. The per-step timing is logged as ``info/rt_*`` columns and summarised
+in :attr:`RunLog.realtime`; a backend with ``record_realtime(columns)`` receives the columns.
 """
 
 from __future__ import annotations
 
+import gc
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -26,6 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from softarm.backends.base import Backend, Command, Measurement
+from softarm.realtime import Pacer, sleep_until, summarize
 from softarm.supervisor import State, Supervisor
 
 
@@ -59,6 +70,7 @@ class RunLog:
     truth: dict[str, NDArray[np.float64]] = field(default_factory=dict)
     events: list[dict[str, Any]] = field(default_factory=list)
     stopped: bool = False
+    realtime: dict[str, Any] = field(default_factory=dict)
 
     def tail(self, start: int) -> RunLog:
         """The rows from ``start`` on, with the time base shifted so row ``start`` is t = 0."""
@@ -75,6 +87,7 @@ class RunLog:
             truth=cut(self.truth),
             events=[{**e, "time_s": e["time_s"] - t0} for e in self.events],
             stopped=self.stopped,
+            realtime=self.realtime,
         )
 
 
@@ -125,6 +138,23 @@ def _stop_sequence(
     return [{"time_s": t, "kind": "stop_sequence", "detail": reason, "steps": n}]
 
 
+def _exchange(backend: Backend, cmd: Command, pacer: Pacer | None, n: int) -> Measurement:
+    """Send step ``n``'s command; the measurement now (simulated time) or at the next release."""
+    if pacer is None:
+        return backend.step(cmd)
+    send, receive = getattr(backend, "send", None), getattr(backend, "receive", None)
+    if send is not None and receive is not None:
+        send(cmd)
+        pacer.sent(n)
+        meas: Measurement = receive(pacer.release(n + 1))
+    else:
+        meas = backend.step(cmd)
+        pacer.sent(n)
+        sleep_until(pacer.release(n + 1))
+    pacer.acknowledged(float(getattr(backend, "last_latency_s", math.nan)))
+    return meas
+
+
 def run(
     backend: Backend,
     policy: Policy,
@@ -135,23 +165,41 @@ def run(
     on_step: Callable[[int], None] | None = None,
     reset: Callable[[], Measurement] | None = None,
     supervisor: Supervisor | None = None,
+    realtime: bool | None = None,
 ) -> RunLog:
     """Run ``n_steps`` outer steps of ``policy`` on ``backend`` and return the log.
 
     The log has ``n_steps`` rows: row n holds the measurement the policy saw at t_n (after the
     supervisor's validation) and the command sent. ``reset`` replaces the default
     ``backend.reset(initial_setpoints_bar, settle_s)``. On any exception the stop sequence runs
-    before the exception propagates.
+    before the exception propagates. ``realtime`` paces the loop by the wall clock (default:
+    the backend's ``realtime`` attribute; see the module docstring).
     """
     if n_steps < 1:
         raise ValueError(f"n_steps must be >= 1, got {n_steps}")
-    meas = reset() if reset is not None else backend.reset(initial_setpoints_bar, settle_s)
-    mcols, ccols, icols, tcols = _Columns(), _Columns(), _Columns(), _Columns()
+    rt = bool(getattr(backend, "realtime", False)) if realtime is None else realtime
+    gc_was_enabled = gc.isenabled()
+    if rt:  # collect now: after the reset the board expects the first setpoint promptly
+        gc.collect()
+        gc.disable()
+    try:
+        meas = reset() if reset is not None else backend.reset(initial_setpoints_bar, settle_s)
+    except BaseException:
+        if rt and gc_was_enabled:
+            gc.enable()
+        raise
+    cols = _Columns(), _Columns(), _Columns(), _Columns()
+    mcols, ccols, icols, tcols = cols
     times: list[float] = []
     events: list[dict[str, Any]] = []
     t = 0.0
+    pacer = Pacer(backend.clock.outer_dt) if rt else None
+    if pacer is not None:
+        pacer.start()
     try:
         for n in range(n_steps):
+            if pacer is not None:
+                pacer.woke(n)
             t = backend.clock.outer_time(n)
             seen = supervisor.observe(meas) if supervisor is not None else meas
             info: dict[str, float] = {}
@@ -172,24 +220,50 @@ def run(
             if observer is not None:
                 for k, v in observer().items():
                     tcols.add(k, v)
-            meas = backend.step(cmd)
+            meas = _exchange(backend, cmd, pacer, n)
             if on_step is not None:
                 on_step(n)
     except BaseException as exc:
         events += _stop_sequence(backend, supervisor, t, f"{type(exc).__name__}: {exc}")
         raise
+    finally:
+        if pacer is not None:
+            if gc_was_enabled:
+                gc.enable()
+            record = getattr(backend, "record_realtime", None)
+            if record is not None:
+                record(pacer.arrays())
+    return _build_log(times, cols, events, supervisor, pacer)
+
+
+def _build_log(
+    times: list[float],
+    cols: tuple[_Columns, _Columns, _Columns, _Columns],
+    events: list[dict[str, Any]],
+    supervisor: Supervisor | None,
+    pacer: Pacer | None,
+) -> RunLog:
+    """The run's signals as a :class:`RunLog` (supervisor events first, ``rt_*`` columns)."""
+    mcols, ccols, icols, tcols = cols
     if supervisor is not None:
         events = [
             {"time_s": e.time_s, "kind": e.kind, "detail": e.detail} for e in supervisor.events
         ] + events
+    info = _pad(icols, len(times))
+    realtime: dict[str, Any] = {}
+    if pacer is not None:
+        rt_cols = pacer.arrays()
+        info.update(rt_cols)
+        realtime = summarize(rt_cols, pacer.period_s)
     return RunLog(
         time_s=np.asarray(times),
         measured=mcols.arrays(),
         command=ccols.arrays(),
-        info=_pad(icols, len(times)),
+        info=info,
         truth=tcols.arrays(),
         events=events,
         stopped=supervisor is not None and supervisor.state is State.STOPPED,
+        realtime=realtime,
     )
 
 

@@ -14,7 +14,8 @@ DEGRADED
     frames). ``recover_frames`` consecutive good frames return to RUNNING.
 STOPPED
     A protective stop (latched until :meth:`Supervisor.rearm`). Causes: the frame gap exceeded
-    ``hold_time_s``, a measured angle past the limit + margin, a valve-board trip, a non-finite
+    ``hold_time_s``, a measured angle past the limit + margin, a valve-board trip, a lost link
+    to the valve board (``Measurement.link_ok`` false: silent board or heartbeat vent), a non-finite
     or malformed command, an exception. The setpoints ramp linearly to zero (vent) over
     ``vent_ramp_s``; the gripper command is kept, so a held load is not dropped by the stop.
 
@@ -136,6 +137,8 @@ class Supervisor:
         t = m.time_s
         if m.tripped:
             self.protective_stop(t, "valve board tripped on over-pressure")
+        if not m.link_ok:
+            self.protective_stop(t, "valve-board link lost (silent board or heartbeat vent)")
         self._watch_leaks(m)
         reason = ""
         finite = math.isfinite(m.alpha_rad) and math.isfinite(m.beta_rad)

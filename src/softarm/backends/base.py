@@ -71,6 +71,9 @@ class Measurement:
     valve_command : ndarray, shape (3,)
         Mean valve command of each pressure loop over the last step, in [-1, 1] (valve-board
         telemetry; a persistent opening at a steady pressure means a leak).
+    link_ok : bool
+        The link to the valve board is alive: its state messages arrive and it has not vented
+        on its heartbeat (always true in simulation; False is a protective stop, R6).
     """
 
     tick: int
@@ -85,6 +88,7 @@ class Measurement:
     tripped: bool = False
     saturated_ticks: int = 0
     valve_command: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+    link_ok: bool = True
 
 
 class Backend(Protocol):
