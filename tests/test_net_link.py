@@ -176,3 +176,20 @@ def test_sim_server_process_and_track_over_the_link(tmp_path: Path) -> None:
 def test_sim_server_refuses_a_bad_link_fault() -> None:
     res = CliRunner().invoke(app, ["sim-server", "--link-fault", "loss=1.5"])
     assert res.exit_code == 2 and "loss" in res.output and "[0, 0.99]" in res.output
+
+
+def test_track_without_a_board_fails_cleanly_with_exit_3(tmp_path: Path) -> None:
+    sock = free_socket()  # bound, but nobody answers
+    port = sock.getsockname()[1]
+    args = ["track", "--backend", "net", "--model", str(_model(tmp_path / "m.json"))]
+    args += ["--load-only", "--no-closed-loop-sine", "--out", str(tmp_path / "run")]
+    args += ["--set", f"net.port={port}", "--set", "net.reset_timeout_s=0.3"]
+    res = CliRunner().invoke(app, args)
+    sock.close()
+    assert res.exit_code == 3, res.output
+    assert "did not acknowledge a reset" in res.output and "net.reset_timeout_s" in res.output
+
+
+def test_unknown_backend_is_refused(tmp_path: Path) -> None:
+    res = CliRunner().invoke(app, ["track", "--backend", "serial", "--out", str(tmp_path / "r")])
+    assert res.exit_code == 2 and "--backend" in res.output

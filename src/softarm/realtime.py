@@ -13,7 +13,10 @@ accumulates). Per step the pacer records
 from __future__ import annotations
 
 import math
+import os
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -29,6 +32,27 @@ def sleep_until(deadline: float) -> None:
         time.sleep(left)
 
 
+@contextmanager
+def fifo_priority(priority: int) -> Iterator[str]:
+    """Run the block with the process at ``SCHED_FIFO`` priority ``priority`` (1–99; 0: leave
+    the scheduling alone), restoring the previous policy after it. Yields what was obtained:
+    ``"SCHED_FIFO <p>"``, ``"default"``, or ``"default (SCHED_FIFO not permitted)"``. The loops
+    sleep between steps, so they hold a core only while computing a step."""
+    if priority <= 0 or not hasattr(os, "sched_setscheduler"):
+        yield "default"
+        return
+    old_policy, old_param = os.sched_getscheduler(0), os.sched_getparam(0)
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except OSError:
+        yield "default (SCHED_FIFO not permitted)"
+        return
+    try:
+        yield f"SCHED_FIFO {priority}"
+    finally:
+        os.sched_setscheduler(0, old_policy, old_param)
+
+
 @dataclass
 class Pacer:
     """Releases the steps of one run on the wall clock and records their timing (seconds)."""
@@ -38,6 +62,7 @@ class Pacer:
     wake_late_s: list[float] = field(default_factory=list)
     loop_latency_s: list[float] = field(default_factory=list)
     e2e_latency_s: list[float] = field(default_factory=list)
+    scheduling: str = "default"
 
     def start(self) -> None:
         """Step 0 is released now."""
@@ -71,7 +96,9 @@ class Pacer:
         }
 
 
-def summarize(columns: dict[str, np.ndarray], period_s: float) -> dict[str, Any]:
+def summarize(
+    columns: dict[str, np.ndarray], period_s: float, scheduling: str = "default"
+) -> dict[str, Any]:
     """Headline timing figures of one or more runs' ``rt_*`` columns (milliseconds)."""
 
     def pct(x: np.ndarray, q: float) -> float | None:
@@ -84,6 +111,7 @@ def summarize(columns: dict[str, np.ndarray], period_s: float) -> dict[str, Any]
     return {
         "steps": n,
         "period_ms": period_s * 1e3,
+        "scheduling": scheduling,
         "deadline_misses": int(miss.sum()),
         "deadline_miss_fraction": float(miss.sum() / n) if n else 0.0,
         "loop_latency_ms": {"median": pct(loop, 50), "p99": pct(loop, 99), "max": pct(loop, 100)},

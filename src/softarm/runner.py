@@ -20,8 +20,10 @@ true, e.g. :class:`softarm.backends.net.NetBackend`): the same loop paced by the
 (:class:`softarm.realtime.Pacer`). Step n is released at ``t0 + n·dt``; a backend with
 ``send``/``receive`` gets the command at once and is read at the next release, any other is
 stepped and the loop sleeps until the next release. Garbage collection is collected before and
-disabled during the loop. The per-step timing is logged as ``info/rt_*`` columns and summarised
-in :attr:`RunLog.realtime`; a backend with ``record_realtime(columns)`` receives the columns.
+disabled during the loop; with a backend's ``rt_priority`` > 0 the loop runs at that
+``SCHED_FIFO`` priority where permitted. The per-step timing is logged as ``info/rt_*``
+columns and summarised in :attr:`RunLog.realtime`; a backend with
+``record_realtime(columns, scheduling)`` receives them.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from __future__ import annotations
 import gc
 import math
 from collections.abc import Callable
+from contextlib import ExitStack
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -36,7 +39,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from softarm.backends.base import Backend, Command, Measurement
-from softarm.realtime import Pacer, sleep_until, summarize
+from softarm.realtime import Pacer, fifo_priority, sleep_until, summarize
 from softarm.supervisor import State, Supervisor
 
 
@@ -155,6 +158,54 @@ def _exchange(backend: Backend, cmd: Command, pacer: Pacer | None, n: int) -> Me
     return meas
 
 
+class _RealTime:
+    """The real-time mode's set-up around one run: garbage collection collected before the
+    reset and off until the end, the optional ``SCHED_FIFO`` priority, the pacer, and the
+    hand-over of the timing to the backend (``record_realtime``)."""
+
+    def __init__(self, backend: Backend, realtime: bool | None) -> None:
+        self.backend = backend
+        self.on = bool(getattr(backend, "realtime", False)) if realtime is None else realtime
+        self.gc_was_enabled = gc.isenabled()
+        self.pacer: Pacer | None = None
+        self.scheduling = ExitStack()
+
+    def reset(self, reset: Callable[[], Measurement]) -> Measurement:
+        """Reset the backend; in real time, collect first (the board then expects the first
+        setpoint promptly) and keep the collector off."""
+        if self.on:
+            gc.collect()
+            gc.disable()
+        try:
+            return reset()
+        except BaseException:
+            self._restore_gc()
+            raise
+
+    def start(self) -> Pacer | None:
+        """Step 0 is released now (real time); None in simulated time."""
+        if self.on:
+            self.pacer = Pacer(self.backend.clock.outer_dt)
+            priority = int(getattr(self.backend, "rt_priority", 0))
+            self.pacer.scheduling = self.scheduling.enter_context(fifo_priority(priority))
+            self.pacer.start()
+        return self.pacer
+
+    def _restore_gc(self) -> None:
+        if self.on and self.gc_was_enabled:
+            gc.enable()
+
+    def finish(self) -> None:
+        """Restore scheduling and the collector; give the timing to the backend."""
+        if self.pacer is None:
+            return
+        self.scheduling.close()
+        self._restore_gc()
+        record = getattr(self.backend, "record_realtime", None)
+        if record is not None:
+            record(self.pacer.arrays(), self.pacer.scheduling)
+
+
 def run(
     backend: Backend,
     policy: Policy,
@@ -177,25 +228,14 @@ def run(
     """
     if n_steps < 1:
         raise ValueError(f"n_steps must be >= 1, got {n_steps}")
-    rt = bool(getattr(backend, "realtime", False)) if realtime is None else realtime
-    gc_was_enabled = gc.isenabled()
-    if rt:  # collect now: after the reset the board expects the first setpoint promptly
-        gc.collect()
-        gc.disable()
-    try:
-        meas = reset() if reset is not None else backend.reset(initial_setpoints_bar, settle_s)
-    except BaseException:
-        if rt and gc_was_enabled:
-            gc.enable()
-        raise
+    rt = _RealTime(backend, realtime)
+    meas = rt.reset(reset or (lambda: backend.reset(initial_setpoints_bar, settle_s)))
     cols = _Columns(), _Columns(), _Columns(), _Columns()
     mcols, ccols, icols, tcols = cols
     times: list[float] = []
     events: list[dict[str, Any]] = []
     t = 0.0
-    pacer = Pacer(backend.clock.outer_dt) if rt else None
-    if pacer is not None:
-        pacer.start()
+    pacer = rt.start()
     try:
         for n in range(n_steps):
             if pacer is not None:
@@ -227,12 +267,7 @@ def run(
         events += _stop_sequence(backend, supervisor, t, f"{type(exc).__name__}: {exc}")
         raise
     finally:
-        if pacer is not None:
-            if gc_was_enabled:
-                gc.enable()
-            record = getattr(backend, "record_realtime", None)
-            if record is not None:
-                record(pacer.arrays())
+        rt.finish()
     return _build_log(times, cols, events, supervisor, pacer)
 
 
@@ -254,7 +289,7 @@ def _build_log(
     if pacer is not None:
         rt_cols = pacer.arrays()
         info.update(rt_cols)
-        realtime = summarize(rt_cols, pacer.period_s)
+        realtime = summarize(rt_cols, pacer.period_s, pacer.scheduling)
     return RunLog(
         time_s=np.asarray(times),
         measured=mcols.arrays(),

@@ -58,12 +58,14 @@ class NetBackend:
         self, net: Net, clock: Clock, load_kg: float = 0.0, with_object: bool = False
     ) -> None:
         self.net, self.clock = net, clock
+        self.rt_priority = net.rt_priority  # the runner's real-time loop runs at it
         self.load_kg, self.with_object = float(load_kg), bool(with_object)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.connect((net.host, net.port))
         self.sock.setblocking(False)
         self.counter = P.DropCounter()
         self.realtime_columns: list[dict[str, NDArray[np.float64]]] = []
+        self.scheduling: set[str] = set()
         self.last_latency_s = math.nan
         self._seq = 0
         self._rst = -1
@@ -195,9 +197,10 @@ class NetBackend:
                 self.send(Command(np.zeros(3)))
             self.sock.close()
 
-    def record_realtime(self, columns: dict[str, NDArray[np.float64]]) -> None:
-        """Keep a run's per-step timing (called by the runner in real-time mode)."""
+    def record_realtime(self, columns: dict[str, NDArray[np.float64]], scheduling: str) -> None:
+        """Keep a run's per-step timing and scheduling (called by the real-time runner)."""
         self.realtime_columns.append(columns)
+        self.scheduling.add(scheduling)
 
     # --- measurement ------------------------------------------------------------------------
     def _measurement(self) -> Measurement:
@@ -281,9 +284,31 @@ class NetCell:
         if not runs:
             return {}
         cols = {k: np.concatenate([r[k] for r in runs]) for k in runs[0]}
-        out = summarize(cols, self.clock.outer_dt)
+        sched = sorted({s for b in self.backends for s in b.scheduling})
+        out = summarize(cols, self.clock.outer_dt, ", ".join(sched))
         counts: dict[str, int] = {}
         for b in self.backends:
             for k, v in b.counter.counts.items():
                 counts[k] = counts.get(k, 0) + v
         return {**out, "runs": len(runs), "received": counts}
+
+
+def net_cell(cfg: Any, seed: int = 0, **options: Any) -> NetCell:
+    """The ``--backend net`` factory: a :class:`NetCell` on ``cfg.net``, with
+    ``--backend-option`` values (``host=…``, ``port=…``, time-outs) overriding its fields.
+
+    ``seed`` is the board's business (``softarm sim-server --seed``) and unused here.
+
+    Raises
+    ------
+    ValueError
+        An unknown option or a value out of range, naming it.
+    """
+    from pydantic import ValidationError
+
+    try:
+        net = Net.model_validate({**cfg.net.model_dump(), **options})
+    except ValidationError as exc:
+        bad = "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in exc.errors())
+        raise ValueError(f"net option {bad}") from None
+    return NetCell(net, Clock(cfg.timing.inner_rate_hz, cfg.timing.outer_rate_hz))

@@ -33,6 +33,7 @@ from softarm.backends.sim import SimBackend
 from softarm.backends.twin_cell import TwinCell
 from softarm.net import protocol as P
 from softarm.net.linkfaults import LinkFaults, Shaper
+from softarm.realtime import fifo_priority
 
 MAX_LAG_S = 0.1  # a board further behind the wall clock than this skips ahead (resync)
 
@@ -48,6 +49,7 @@ class BoardStats:
     chunks: int = 0
     overruns: int = 0
     resyncs: int = 0
+    scheduling: str = "default"
     resets: int = 0
     setpoints: int = 0
     vents: int = 0
@@ -250,7 +252,9 @@ class VirtualBoard:
         gc.collect()
         gc.disable()
         try:
-            self._serve(end, stop)
+            with fifo_priority(self.net.rt_priority) as sched:
+                self.stats.scheduling = sched
+                self._serve(end, stop)
         finally:
             if was_enabled:
                 gc.enable()
@@ -294,6 +298,7 @@ class VirtualBoard:
             "chunks": s.chunks,
             "overruns": s.overruns,
             "resyncs": s.resyncs,
+            "scheduling": s.scheduling,
             "resets": s.resets,
             "setpoints_accepted": s.setpoints,
             "heartbeat_vents": s.vents,

@@ -23,6 +23,9 @@ class Net(BaseModel):
     board_timeout_s: float = Field(
         0.1, ge=0.02, le=5.0, description="stack stops when no board state came for this long"
     )
+    rt_priority: int = Field(
+        0, ge=0, le=99, description="SCHED_FIFO priority of both loops (0: default scheduling)"
+    )
     reset_timeout_s: float = Field(
         20.0, ge=0.1, le=600.0, description="stack gives up when a reset is not acknowledged"
     )
