@@ -191,5 +191,10 @@ def test_track_without_a_board_fails_cleanly_with_exit_3(tmp_path: Path) -> None
 
 
 def test_unknown_backend_is_refused(tmp_path: Path) -> None:
-    res = CliRunner().invoke(app, ["track", "--backend", "serial", "--out", str(tmp_path / "r")])
+    out = ["--out", str(tmp_path / "r")]
+    res = CliRunner().invoke(app, ["track", "--backend", "serial", *out])
     assert res.exit_code == 2 and "--backend" in res.output
+    res = CliRunner().invoke(
+        app, ["track", "--backend", "net", "--backend-option", "port=80", *out]
+    )
+    assert res.exit_code == 2 and "port" in res.output and "1024" in res.output

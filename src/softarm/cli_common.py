@@ -65,7 +65,8 @@ BackendOpt = Annotated[
     str,
     typer.Option(
         "--backend",
-        help="The arm: sim (the twin), fake, an entry point of softarm.backends, "
+        help="The arm: sim (the twin), fake, net (a board on the link, docs/protocol.md), an "
+        "entry point of softarm.backends, "
         "module.path:Name or path/to/file.py:Name (see docs/backends.md).",
     ),
 ]

@@ -31,7 +31,11 @@ from softarm.backends.base import Backend, Measurement
 
 ENTRY_POINT_GROUP = "softarm.backends"
 # Built-in backends, named like any plug-in (resolved on use, so this module depends on none).
-BUILT_IN = {"sim": "softarm.sim.cell:TwinCell", "fake": "softarm.backends.fake:fake_cell"}
+BUILT_IN = {
+    "sim": "softarm.sim.cell:TwinCell",
+    "fake": "softarm.backends.fake:fake_cell",
+    "net": "softarm.backends.net:net_cell",
+}
 
 
 class BackendSpecError(ValueError):

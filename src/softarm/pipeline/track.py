@@ -58,6 +58,9 @@ def track(
         )
         res.signals[f"signals{suffix}"] = (r.log, {"case": case, "seed": seed})
     metrics["paper_iteration0_with_load"] = te.PAPER_ITERATION0_WITH_LOAD
+    report = getattr(cell, "realtime_report", None)  # a cell on a real-time link
+    if report is not None:
+        metrics["realtime"] = report()
     title = f"Tracking, trajectory {trajectory}, feedback only (ILC iteration 0)"
     res.figures["tracking"] = tp.tracking_figure(results, title)
     delay = te.delay_samples(cfg)
