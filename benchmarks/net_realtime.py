@@ -26,7 +26,7 @@ from typing import Any
 from softarm import pipeline
 from softarm.backends.net import NetCell
 from softarm.backends.twin_cell import TwinCell
-from softarm.config import load_config
+from softarm.simconfig import load_config
 
 OUT = Path(__file__).parent / "results" / "net_realtime.json"
 KEYS = ("rms_error_deg_no_load", "max_error_deg_no_load", "rms_error_deg_with_load")
@@ -61,7 +61,8 @@ def _over_the_link(cfg: Any, model: Any, seconds: float, priority: int) -> dict[
 
     try:
         while steps() < seconds * cfg.timing.outer_rate_hz:
-            runs.append(_errors(pipeline.track(cfg, cell, model, closed_loop_sine=False).metrics))
+            res = pipeline.track(cfg.stack(), cell, model, closed_loop_sine=False)
+            runs.append(_errors(res.metrics))
     finally:
         server.terminate()
         out, _ = server.communicate(timeout=30)
@@ -91,9 +92,10 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=OUT)
     args = ap.parse_args()
     cfg = load_config(overrides=[f"net.port={args.port}"])
-    model = pipeline.identify(cfg, TwinCell(cfg, seed=0)).value
+    stack = cfg.stack()
+    model = pipeline.identify(stack, TwinCell(cfg, seed=0)).value
     local = {
-        s: _errors(pipeline.track(cfg, TwinCell(cfg, s), model, closed_loop_sine=False).metrics)
+        s: _errors(pipeline.track(stack, TwinCell(cfg, s), model, closed_loop_sine=False).metrics)
         for s in range(5)
     }
     spread = {

@@ -14,10 +14,10 @@ import numpy as np
 
 from softarm.backends.base import Command, Measurement
 from softarm.backends.net import NetCell
-from softarm.config import SoftarmConfig, load_config
 from softarm.net.board import BoardCrash, VirtualBoard
 from softarm.net.linkfaults import LinkFaults
 from softarm.runner import RunLog, run
+from softarm.simconfig import SimConfig, load_config
 from softarm.supervisor import Supervisor, SupervisorConfig
 
 HOLD_BAR = np.array([1.2, 1.0, 1.1])
@@ -35,7 +35,7 @@ class Served:
     """A board serving in a thread, its config (``net.port`` set) and a stop switch."""
 
     board: VirtualBoard
-    cfg: SoftarmConfig
+    cfg: SimConfig
     crashed: threading.Event
 
 
@@ -79,7 +79,7 @@ class Hold:
         return Command(self.sp.copy()), {}
 
 
-def supervised_run(cfg: SoftarmConfig, steps: int, settle_s: float = 0.2) -> tuple[RunLog, Any]:
+def supervised_run(cfg: SimConfig, steps: int, settle_s: float = 0.2) -> tuple[RunLog, Any]:
     """A real-time hold run over the link with the default supervisor; (log, backend)."""
     cell = NetCell.from_config(cfg)
     backend = cell.backend()

@@ -91,7 +91,7 @@ def _fake_board(sock, silent_after_s: float, vent: bool, done: threading.Event) 
 
 
 def _against_fake(silent_after_s: float, vent: bool) -> float | None:
-    from softarm.config import load_config
+    from softarm.simconfig import load_config
 
     sock = free_socket()
     cfg = load_config(overrides=[f"net.port={sock.getsockname()[1]}"])

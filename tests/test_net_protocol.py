@@ -146,7 +146,7 @@ def test_thousands_of_fuzzed_packets_on_the_board_end() -> None:
 def test_thousands_of_fuzzed_packets_on_the_stack_end() -> None:
     """A NetBackend flooded with 3,000 malformed datagrams from its peer drops and counts them."""
     from softarm.backends.net import NetBackend
-    from softarm.config import load_config
+    from softarm.simconfig import load_config
     from softarm.timing import Clock
 
     peer = free_socket()

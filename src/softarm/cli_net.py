@@ -39,9 +39,9 @@ def sim_server(
     """Serve the twin as a networked valve board and motion capture, in real time."""
 
     def go() -> None:
-        from softarm.config import load_config
         from softarm.net.board import BoardCrash, VirtualBoard
         from softarm.net.linkfaults import LinkFaults
+        from softarm.simconfig import load_config
 
         cfg = load_config(config, set_ or [])
         try:

@@ -68,7 +68,7 @@ class VirtualBoard:
 
     Parameters
     ----------
-    cfg : SoftarmConfig
+    cfg : SimConfig
         Simulation config (``twin.*``, timing, pressure loops, ``net``).
     seed : int
         Seed of the twin (as :class:`TwinCell`).
