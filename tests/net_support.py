@@ -21,6 +21,9 @@ from softarm.simconfig import SimConfig, load_config
 from softarm.supervisor import Supervisor, SupervisorConfig
 
 HOLD_BAR = np.array([1.2, 1.0, 1.1])
+# Both loops at SCHED_FIFO 10 where permitted (they sleep between steps), so that the behaviour
+# tested is the link's and not the host's load; without the permission they run as usual.
+RT_PRIORITY = "net.rt_priority=10"
 
 
 def free_socket() -> socket.socket:
@@ -46,7 +49,7 @@ def served_board(
     """Serve a :class:`VirtualBoard` on a free port until the block ends."""
     sock = free_socket()
     port = sock.getsockname()[1]
-    cfg = load_config(overrides=[f"net.port={port}", *(overrides or [])])
+    cfg = load_config(overrides=[f"net.port={port}", RT_PRIORITY, *(overrides or [])])
     board = VirtualBoard(cfg, seed, faults, sock=sock)
     stop, crashed = threading.Event(), threading.Event()
 
