@@ -25,7 +25,7 @@ from typing import Any
 
 from softarm import pipeline
 from softarm.backends.net import NetCell
-from softarm.backends.twin_cell import TwinCell
+from softarm.sim.cell import TwinCell
 from softarm.simconfig import load_config
 
 OUT = Path(__file__).parent / "results" / "net_realtime.json"

@@ -14,9 +14,9 @@ import numpy as np
 
 from softarm.backends.base import Command, Measurement
 from softarm.backends.net import NetCell
-from softarm.net.board import BoardCrash, VirtualBoard
-from softarm.net.linkfaults import LinkFaults
 from softarm.runner import RunLog, run
+from softarm.sim.board import BoardCrash, VirtualBoard
+from softarm.sim.linkfaults import LinkFaults
 from softarm.simconfig import SimConfig, load_config
 from softarm.supervisor import Supervisor, SupervisorConfig
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import pytest
 
-from softarm.net.linkfaults import LinkFaults
+from softarm.sim.linkfaults import LinkFaults
 from tests.net_support import served_board, stop_time, supervised_run
 
 AT_S = 0.4

@@ -168,7 +168,7 @@ def test_thousands_of_fuzzed_packets_on_the_stack_end() -> None:
 def test_stack_side_imports_nothing_of_the_twin() -> None:
     code = (
         "import sys, softarm.backends.net, softarm.runner, softarm.realtime;"
-        "bad=[m for m in sys.modules if m.startswith(('softarm.twin','softarm.backends.sim'))];"
+        "bad=[m for m in sys.modules if m.startswith(('softarm.twin','softarm.sim'))];"
         "print(bad); sys.exit(1 if bad else 0)"
     )
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)

@@ -1,10 +1,10 @@
 """``softarm sim-server``: the twin as a virtual valve board and motion-capture stream on UDP,
-in real time (protocol: docs/protocol.md; a thin caller of :mod:`softarm.net.board`).
+in real time (protocol: docs/protocol.md; a thin caller of :mod:`softarm.sim.board`).
 
 It binds to ``net.host:net.port`` (loopback by default), prints one ``listening`` line once
 the twin is compiled and ready, serves until ``--duration`` passed, Ctrl-C or SIGTERM, and then
 prints a JSON summary (counts, heartbeat vents, peak pressure). ``--link-fault NAME=VALUE``
-injects seeded link faults (:class:`softarm.net.linkfaults.LinkFaults`); the ``crash_at_s``
+injects seeded link faults (:class:`softarm.sim.linkfaults.LinkFaults`); the ``crash_at_s``
 fault ends the process at once with exit code 70.
 """
 
@@ -39,8 +39,8 @@ def sim_server(
     """Serve the twin as a networked valve board and motion capture, in real time."""
 
     def go() -> None:
-        from softarm.net.board import BoardCrash, VirtualBoard
-        from softarm.net.linkfaults import LinkFaults
+        from softarm.sim.board import BoardCrash, VirtualBoard
+        from softarm.sim.linkfaults import LinkFaults
         from softarm.simconfig import load_config
 
         cfg = load_config(config, set_ or [])

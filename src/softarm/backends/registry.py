@@ -2,7 +2,8 @@
 
 A backend is named by one of
 
-* a built-in name: ``sim`` (the twin, the default) or ``fake`` (the paper's linear model);
+* a built-in name: ``sim`` (the twin, the default), ``fake`` (the paper's linear model) or
+  ``net`` (a valve board on the UDP link, :mod:`softarm.backends.net`);
 * an entry point of the group ``softarm.backends`` (a third-party package declares
   ``[project.entry-points."softarm.backends"] myarm = "myarm.softarm:MyArm"``);
 * ``module.path:Name`` (an importable module);

@@ -1,3 +1,2 @@
-"""The link to a valve board and a motion-capture stream: wire protocol (control side), the
-stack's configuration of the link, and (simulation side, :mod:`softarm.net.board`) the twin
-served as a virtual board in real time."""
+"""The link to a valve board and a motion-capture stream (control side): the wire protocol and
+the stack's configuration of the link. The simulated board is :mod:`softarm.sim.board`."""

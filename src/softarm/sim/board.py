@@ -1,8 +1,8 @@
 """The twin served as a virtual valve board and motion-capture stream, in real time (simulation
 side of the link; the stack's side is :mod:`softarm.backends.net`).
 
-The board advances the twin (:class:`~softarm.backends.sim.SimBackend`, built like
-:class:`~softarm.backends.twin_cell.TwinCell` builds it) in wall-clock-paced chunks of one
+The board advances the twin (:class:`~softarm.sim.backend.SimBackend`, built like
+:class:`~softarm.sim.cell.TwinCell` builds it) in wall-clock-paced chunks of one
 motion-capture period (5 inner ticks = 5 ms at 1 kHz / 200 Hz): the 1 kHz pressure loops run
 inside each chunk on the newest accepted setpoint. After each chunk it sends a ``st`` state
 message and a ``mc`` frame (the twin's newest available frame, so its capture latency is the
@@ -29,11 +29,11 @@ from typing import Any
 import numpy as np
 
 from softarm.backends.base import Command, Measurement, Vacuum
-from softarm.backends.sim import SimBackend
-from softarm.backends.twin_cell import TwinCell
 from softarm.net import protocol as P
-from softarm.net.linkfaults import LinkFaults, Shaper
 from softarm.realtime import fifo_priority
+from softarm.sim.backend import SimBackend
+from softarm.sim.cell import TwinCell
+from softarm.sim.linkfaults import LinkFaults, Shaper
 
 MAX_LAG_S = 0.1  # a board further behind the wall clock than this skips ahead (resync)
 
