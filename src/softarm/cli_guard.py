@@ -48,6 +48,7 @@ def guarded(fn: Callable[[], T]) -> T:
     opened by ``fn`` and not completed gets a ``stopped`` record with the cause, and is closed
     (its lock released) when ``fn`` ends.
     """
+    from softarm.backends.net import LinkError
     from softarm.runner import UnsafeCommandError
 
     before = {id(st) for st in open_stores()}
@@ -61,7 +62,7 @@ def guarded(fn: Callable[[], T]) -> T:
     except (ConfigError, RunDirError, UserError, StorageError) as exc:
         _stop_opened(before, stop_cause(exc))
         _fail(str(exc), 2, stop_cause(exc))
-    except (RunFailedError, UnsafeCommandError) as exc:
+    except (RunFailedError, UnsafeCommandError, LinkError) as exc:
         _stop_opened(before, stop_cause(exc))
         _fail(str(exc), 3, stop_cause(exc))
     except KeyboardInterrupt as exc:

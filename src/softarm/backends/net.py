@@ -29,14 +29,14 @@ from numpy.typing import NDArray
 from softarm.backends.base import Command, Measurement
 from softarm.net import protocol as P
 from softarm.net.config import Net
-from softarm.pipeline.errors import RunFailedError
 from softarm.timing import Clock
 
 RESET_RETRY_S = 0.25  # a lost reset (or its acknowledgement) is sent again after this
 
 
-class LinkError(RunFailedError):
-    """The valve board did not acknowledge a reset in time (no run can start; exit code 3)."""
+class LinkError(RuntimeError):
+    """The valve board did not acknowledge a reset in time (no run can start; the command line
+    exits with code 3)."""
 
 
 class NetBackend:
