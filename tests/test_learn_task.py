@@ -53,7 +53,7 @@ def test_pure_lifted_plant_error_decreases_at_every_iteration(tmp_path: Path) ->
         for a in P
     }
 
-    def trial(u: dict[str, np.ndarray]) -> TrialOutcome:
+    def trial(u: dict[str, np.ndarray], index: int) -> TrialOutcome:
         d = {a: refs[a][1][0] + P[a] @ (refs[a][1] - refs[a][1][0]) for a in P}
         return TrialOutcome({a: P[a] @ u[a] + d[a] for a in P})
 

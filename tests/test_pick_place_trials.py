@@ -30,7 +30,8 @@ class _StubTrial:
         self.ran: list[int] = []
         self.fail = fail or {}
 
-    def run(self, correction: Any) -> tuple[TrialOutcome, dict[str, Any]]:
+    def run(self, correction: Any, index: int) -> tuple[TrialOutcome, dict[str, Any]]:
+        self.index = index
         self.ran.append(self.index)
         cause = self.fail.get(self.index)
         e = {"alpha": 0.1 * (self.index % 7), "beta": 0.2}
@@ -83,8 +84,7 @@ def test_summary_counts_causes_and_runs() -> None:
     t = _StubTrial({2: "missed_box", 5: "tray_collision", 6: "missed_box"})
     recs = []
     for i in range(10):
-        t.index = i
-        recs.append(t.run({})[1])
+        recs.append(t.run({}, i)[1])
     s = pp.summarize(recs)
     assert s["trials"] == 10 and s["successes"] == 7
     assert s["failures"] == {"missed_box": 2, "tray_collision": 1}

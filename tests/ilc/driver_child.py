@@ -51,7 +51,7 @@ def build(run_dir: str, n_trials: int, delay: float, resume: bool) -> LearningDr
         certs[k] = certify(Q, L, {TRUE[k].label: TRUE[k]})
     axes = {k: AxisProblem(output_window(R[k], N), solvers[k]) for k in solvers}
 
-    def trial(correction: dict[str, np.ndarray]) -> TrialOutcome:
+    def trial(correction: dict[str, np.ndarray], index: int) -> TrialOutcome:
         time.sleep(delay)
         out = {k: serial_output(P_TRUE[k], R[k], correction[k]) + BUMP for k in correction}
         mask = {k: np.abs(v) < np.radians(61.0) for k, v in out.items()}  # "saturation"

@@ -47,7 +47,7 @@ def setup(plant, P, reference, true_P=None):
 
 
 def plain_trial(outputs):
-    return lambda u: TrialOutcome(outputs(u))
+    return lambda u, index: TrialOutcome(outputs(u))
 
 
 def test_certificate_gate(plant, P, reference, tmp_path):
@@ -70,7 +70,7 @@ def test_bad_trials_are_skipped_and_masked_samples_do_not_learn(plant, P, refere
     axes, cert, outputs = setup(plant, P, reference)
     calls = []
 
-    def trial(u):
+    def trial(u, index):
         calls.append({k: v.copy() for k, v in u.items()})
         i = len(calls)
         y = outputs(u)
@@ -103,7 +103,9 @@ def test_bad_trials_are_skipped_and_masked_samples_do_not_learn(plant, P, refere
 def test_consecutive_bad_trials_abort_with_state_saved(plant, P, reference, tmp_path):
     axes, cert, outputs = setup(plant, P, reference)
     cfg = DriverConfig(n_trials=10, max_consecutive_invalid=3)
-    d = LearningDriver(axes, lambda u: TrialOutcome(outputs(u), valid=False), tmp_path, cfg, cert)
+    d = LearningDriver(
+        axes, lambda u, index: TrialOutcome(outputs(u), valid=False), tmp_path, cfg, cert
+    )
     with pytest.raises(LearningAborted):
         d.run()
     assert [r["trial"] for r in read_records(tmp_path / "manifest.jsonl")] == [1, 2, 3]
@@ -124,7 +126,7 @@ def test_divergence_guard_reverts_to_best_and_slows_learning(plant, P, reference
     axes, cert, outputs = setup(plant, P, reference, true_P=-P)
     calls = []
 
-    def trial(u):
+    def trial(u, index):
         calls.append(u["a"].copy())
         return TrialOutcome(outputs(u))
 
@@ -243,7 +245,7 @@ def test_initial_correction_is_the_first_trial_input_also_on_an_empty_resume(
     axes, cert, outputs = setup(plant, P, reference)
     seen = []
 
-    def trial(u):
+    def trial(u, index):
         seen.append(u["a"].copy())
         return TrialOutcome(outputs(u))
 

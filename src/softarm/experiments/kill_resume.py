@@ -44,7 +44,7 @@ def _child(run_dir: str, n_trials: int, delay_s: float) -> None:
     r = np.radians(30.0) * np.sin(np.linspace(0, np.pi, n + 1)) ** 2
     p_true = lifted_matrix(true, n)
 
-    def trial(corr: dict[str, np.ndarray]) -> TrialOutcome:
+    def trial(corr: dict[str, np.ndarray], index: int) -> TrialOutcome:
         time.sleep(delay_s)
         return TrialOutcome({"alpha": p_true @ (corr["alpha"] + r[:n])})
 

@@ -14,9 +14,19 @@ Rules
   ``max_masked_fraction`` masked samples is skipped: no update, counted, the same correction is
   retried. Masked samples (``mask`` False) carry no learning signal (their error is set to 0) and
   are excluded from the metrics.
-* Divergence guard: if the error norm grows by more than ``growth_limit`` (10 %) in
-  ``growth_patience`` (2) consecutive valid trials, the next correction is the best one so far and
-  :math:`W_{\Delta u}` is multiplied by ``du_scale_factor`` (solvers refactored).
+* Judging and keeping the best: each valid trial is scored by what the stack measured — the
+  trial's own ``score`` when it gives one (e.g. errors in the phases that matter, grip events),
+  else the :math:`W_e`-weighted norm of its error. The best-scored correction so far is kept
+  (:attr:`LearningDriver.best_correction`, the one to use afterwards). A trial scoring worse
+  than ``growth_limit`` (10 %) times the *best* (not merely the last) in ``growth_patience`` (2)
+  consecutive valid trials makes the next correction the best one, and
+  :math:`W_{\Delta u}` is multiplied by ``du_scale_factor`` (solvers refactored, at most
+  ``max_du_scale``): a slow drift away from the best is caught, not only a jump.
+* Trial index: the driver calls ``trial_fn(correction, index)`` with
+  ``index = index_offset + trial`` (the backend's reset uses it for its disturbances).
+* Constraints: with a ``constrained`` update (:mod:`softarm.ilc.constrained`) and a trial that
+  reports its ``actuation``, the update is the constrained minimiser (the closed form when no
+  limit would be hit); the record holds what the QP did.
 * After every trial the learning state is written atomically to ``states/trial_NNNNN.json`` and a
   line with its checksum is appended to ``manifest.jsonl``. ``resume=True`` restarts from the
   state of the last complete manifest line: a trial killed before its line was written is run
@@ -29,12 +39,13 @@ import shutil
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
 
 from softarm.ilc.certificate import Certificate, CertificateError
+from softarm.ilc.constrained import ConstrainedSolveError, ConstrainedStep
 from softarm.ilc.norm_optimal import ILCSolver
 from softarm.ilc.storage import (
     StorageError,
@@ -46,6 +57,7 @@ from softarm.ilc.storage import (
     sha256,
     truncate_fragment,
 )
+from softarm.ilc.weights import ILCWeights
 
 FloatArray = npt.NDArray[np.float64]
 MANIFEST = "manifest.jsonl"
@@ -75,12 +87,19 @@ class TrialOutcome:
         True where a sample is usable (False e.g. in saturation or a motion-capture dropout).
     info : mapping
         JSON-serialisable notes stored in the manifest (e.g. the reason for ``valid=False``).
+    actuation : mapping axis -> ndarray, optional
+        Controller output Δp [bar] at samples 0..N-1 (for the constrained update).
+    score : float, optional
+        The trial's own figure of merit from what the stack measured (lower is better); the
+        driver judges the trial by it instead of the weighted error norm.
     """
 
     outputs: Mapping[str, npt.ArrayLike]
     valid: bool = True
     mask: Mapping[str, npt.ArrayLike] | None = None
     info: Mapping[str, Any] = field(default_factory=dict)
+    actuation: Mapping[str, npt.ArrayLike] | None = None
+    score: float | None = None
 
 
 @dataclass(frozen=True)
@@ -111,6 +130,8 @@ class DriverConfig:
         Fraction of masked samples above which a trial is treated as invalid.
     max_consecutive_invalid : int
         Consecutive bad trials after which :class:`LearningAborted` is raised.
+    max_du_scale : float
+        Largest factor on :math:`W_{\Delta u}` the reverts may reach.
     """
 
     n_trials: int
@@ -120,6 +141,7 @@ class DriverConfig:
     du_scale_factor: float = 4.0
     max_masked_fraction: float = 0.2
     max_consecutive_invalid: int = 5
+    max_du_scale: float = 256.0
 
     def __post_init__(self) -> None:
         checks = {
@@ -130,6 +152,7 @@ class DriverConfig:
             "du_scale_factor": self.du_scale_factor > 1.0,
             "max_masked_fraction": 0.0 <= self.max_masked_fraction < 1.0,
             "max_consecutive_invalid": self.max_consecutive_invalid >= 1,
+            "max_du_scale": self.max_du_scale >= 1.0,
         }
         for name, ok in checks.items():
             if not ok:
@@ -143,7 +166,7 @@ class LearningState:
     trial: int
     correction: dict[str, list[float]]
     best_correction: dict[str, list[float]]
-    best_norm: float | None = None
+    best_norm: float | None = None  # best score (see LearningDriver._score)
     best_trial: int | None = None
     du_scale: float = 1.0
     growth_count: int = 0
@@ -158,7 +181,22 @@ class LearningState:
         return {k: np.asarray(v, dtype=float) for k, v in self.correction.items()}
 
 
-TrialFn = Callable[[dict[str, FloatArray]], TrialOutcome]
+TrialFn = Callable[[dict[str, FloatArray], int], TrialOutcome]
+
+
+class ConstrainedLike(Protocol):
+    """What the driver needs from :class:`~softarm.ilc.constrained.ConstrainedNormOptimalILC`."""
+
+    def update(
+        self,
+        u: Mapping[str, FloatArray],
+        e: Mapping[str, FloatArray],
+        actuation: Mapping[str, npt.ArrayLike],
+        weights: Mapping[str, ILCWeights],
+        *,
+        bound: float | None = None,
+        candidate: Mapping[str, FloatArray] | None = None,
+    ) -> ConstrainedStep: ...
 
 
 class LearningDriver:
@@ -169,7 +207,8 @@ class LearningDriver:
     axes : mapping axis -> AxisProblem
         Independent per-axis problems (α and β are decoupled).
     trial_fn : callable
-        ``trial_fn(correction) -> TrialOutcome`` with ``correction[axis]`` the lifted correction.
+        ``trial_fn(correction, index) -> TrialOutcome`` with ``correction[axis]`` the lifted
+        correction and ``index`` the trial index (``index_offset`` + trials run so far).
     run_dir : path
         Directory for ``driver.json``, ``manifest.jsonl`` and ``states/``.
     config : DriverConfig
@@ -184,6 +223,10 @@ class LearningDriver:
         Discard an existing run in ``run_dir`` (only the driver's own files).
     initial_correction : mapping axis -> ndarray, optional
         Warm start :math:`u^0` (default zero).
+    index_offset : int
+        Index of the first trial handed to ``trial_fn``.
+    constrained : ConstrainedLike, optional
+        Constrained update of all axes (used when the trial reports its actuation).
     """
 
     def __init__(
@@ -198,6 +241,8 @@ class LearningDriver:
         resume: bool = False,
         force: bool = False,
         initial_correction: Mapping[str, npt.ArrayLike] | None = None,
+        index_offset: int = 0,
+        constrained: ConstrainedLike | None = None,
     ) -> None:
         if not axes:
             raise ValueError("at least one axis is required")
@@ -208,6 +253,8 @@ class LearningDriver:
             if np.asarray(p.reference).shape != (p.solver.n,):
                 raise ValueError(f"reference of axis {k!r} must have length {p.solver.n}")
         self._trial_fn = trial_fn
+        self.index_offset = int(index_offset)
+        self._constrained = constrained
         self._dir = Path(run_dir)
         self._cfg = config
         self._check_certificate(certificate, override_certificate)
@@ -334,13 +381,56 @@ class LearningDriver:
             }
         return errors, metrics
 
+    def _score(self, out: TrialOutcome, errors: Mapping[str, FloatArray]) -> float:
+        r"""The trial's own score, else :math:`\sqrt{\sum_a e_a^T W_{e,a} e_a}` (base weights)."""
+        if out.score is not None:
+            return float(out.score)
+        return float(
+            np.sqrt(sum(float(e @ self._base[k].weights.w_e.matvec(e)) for k, e in errors.items()))
+        )
+
+    def _judge(self, score: float, u: Mapping[str, FloatArray]) -> bool:
+        """Keep the best; True when the patience for trials worse than the best ran out."""
+        st = self.state
+        if st.best_norm is None or score < st.best_norm:
+            st.best_norm, st.best_trial = score, st.trial + 1
+            st.best_correction = {k: v.tolist() for k, v in u.items()}
+        worse = score > self._cfg.growth_limit * st.best_norm
+        st.growth_count = st.growth_count + 1 if worse else 0
+        st.last_norm = score
+        return st.growth_count >= self._cfg.growth_patience
+
+    def _next(
+        self, u: dict[str, FloatArray], errors: dict[str, FloatArray], out: TrialOutcome
+    ) -> tuple[dict[str, FloatArray], dict[str, Any]]:
+        """Next correction (closed form, or the constrained minimiser) and notes for the record."""
+        bound = self._cfg.correction_bound
+        unc = {k: self._solvers[k].update(u[k], errors[k]) for k in u}
+        if self._constrained is None:
+            return {k: self._clamp(v) for k, v in unc.items()}, {}
+        if out.actuation is None:
+            return {k: self._clamp(v) for k, v in unc.items()}, {
+                "constraints": {"status": "no actuation reported: unconstrained update"}
+            }
+        weights = {k: s.weights for k, s in self._solvers.items()}
+        try:
+            res = self._constrained.update(
+                u, errors, out.actuation, weights, bound=bound, candidate=unc
+            )
+        except ConstrainedSolveError as exc:  # keep the correction rather than violate limits
+            return {k: v.copy() for k, v in u.items()}, {"constraints": {"status": str(exc)}}
+        return {k: self._clamp(v) for k, v in res.corrections.items()}, {
+            "constraints": res.record()
+        }
+
     def step(self) -> dict[str, Any]:
         """Run one trial, update, save; returns the trial's manifest record."""
         st = self.state
         u = st.correction_arrays()
-        outcome = self._trial_fn({k: v.copy() for k, v in u.items()})
+        index = self.index_offset + st.trial
+        outcome = self._trial_fn({k: v.copy() for k, v in u.items()}, index)
         res = self._errors(outcome)
-        rec: dict[str, Any] = {"trial": st.trial + 1, "du_scale": st.du_scale}
+        rec: dict[str, Any] = {"trial": st.trial + 1, "index": index, "du_scale": st.du_scale}
         if isinstance(res, str):
             st.n_invalid += 1
             st.consecutive_invalid += 1
@@ -349,22 +439,18 @@ class LearningDriver:
             errors, metrics = res
             st.consecutive_invalid = 0
             norm = float(np.sqrt(sum(float(e @ e) for e in errors.values())))
-            rec |= {"valid": True, "error_norm": norm, "axes": metrics}
-            if st.best_norm is None or norm < st.best_norm:
-                st.best_norm, st.best_trial = norm, st.trial + 1
-                st.best_correction = {k: v.tolist() for k, v in u.items()}
-            grew = st.last_norm is not None and norm > self._cfg.growth_limit * st.last_norm
-            st.growth_count = st.growth_count + 1 if grew else 0
-            st.last_norm = norm
-            if st.growth_count >= self._cfg.growth_patience:
+            score = self._score(outcome, errors)
+            rec |= {"valid": True, "error_norm": norm, "score": score, "axes": metrics}
+            if self._judge(score, u):
                 st.correction = {k: list(v) for k, v in st.best_correction.items()}
-                st.du_scale *= self._cfg.du_scale_factor
+                st.du_scale = min(st.du_scale * self._cfg.du_scale_factor, self._cfg.max_du_scale)
                 st.growth_count, st.last_norm = 0, None
                 st.n_reverts += 1
                 self._refactor()
                 rec["action"] = "revert"
             else:
-                nxt = {k: self._clamp(self._solvers[k].update(u[k], errors[k])) for k in u}
+                nxt, notes = self._next(u, errors, outcome)
+                rec |= notes
                 rec["clamped"] = int(
                     sum(np.sum(np.abs(v) >= self._cfg.correction_bound) for v in nxt.values())
                 )

@@ -65,9 +65,8 @@ class SimFaultCell:
         from softarm.sim.cell import SimCell
 
         cell = SimCell(with_faults(self.cfg, twin_faults), seed, model, cycle)
-        cell.trial.index = 0
         zero = {str(a): np.zeros(cycle.trajectory.n_samples) for a in AXES}
-        _, rec = cell.trial.run(zero)
+        _, rec = cell.trial.run(zero, 0)
         log = cell.trial.last_log
         assert log is not None
         return TaskRun(log, rec, self.readout(cell.backend))

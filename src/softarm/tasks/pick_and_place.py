@@ -360,10 +360,12 @@ class CycleTrial:
     def index(self, value: int) -> None:
         self.tracking.index = value
 
-    def measure(self, correction: Mapping[str, Array]) -> tuple[TrialOutcome, dict[str, Any]]:
-        """One cycle with ``correction`` [rad]: the learning outcome (validity and mask from
-        the measurements only) and the measured part of the trial record."""
-        out = self.tracking(dict(correction))
+    def measure(
+        self, correction: Mapping[str, Array], index: int
+    ) -> tuple[TrialOutcome, dict[str, Any]]:
+        """Cycle ``index`` with ``correction`` [rad]: the learning outcome (validity and mask
+        from the measurements only) and the measured part of the trial record."""
+        out = self.tracking(dict(correction), index)
         log = self.tracking.last_log
         assert log is not None
         grip = measure_grip(log, self.cycle, *self.grip)
@@ -385,19 +387,21 @@ class CycleTrial:
         rec["measured"] = {**grip.__dict__, "deviation": deviation, "learning_valid": valid}
         self.last, self.last_log = rec, log
         info = {**out.info, "measured_deviation": deviation}
-        return TrialOutcome(out.outputs, valid, mask, info), rec
+        return TrialOutcome(out.outputs, valid, mask, info, out.actuation), rec
 
-    def run(self, correction: Mapping[str, Array]) -> tuple[TrialOutcome, dict[str, Any]]:
+    def run(
+        self, correction: Mapping[str, Array], index: int
+    ) -> tuple[TrialOutcome, dict[str, Any]]:
         """:meth:`measure`, then the score (if a judge is given) added to the record and to the
         outcome's notes (for the learning curves' per-iteration score)."""
-        out, rec = self.measure(correction)
+        out, rec = self.measure(correction, index)
         scored = score_record(self.score() if self.score is not None else None)
         rec.update(scored)
         info = {**out.info, "success": scored["success"], "cause": scored["cause"]}
-        return TrialOutcome(out.outputs, out.valid, out.mask, info), rec
+        return TrialOutcome(out.outputs, out.valid, out.mask, info, out.actuation), rec
 
-    def __call__(self, correction: Mapping[str, Array]) -> TrialOutcome:
-        return self.run(correction)[0]
+    def __call__(self, correction: Mapping[str, Array], index: int) -> TrialOutcome:
+        return self.run(correction, index)[0]
 
 
 def run_trials(
@@ -420,8 +424,7 @@ def run_trials(
             raise ValueError(f"{manifest}: line {i + 1} is trial {r['trial']}, expected {i}")
     records = list(done[:n_trials])
     for i in range(len(records), n_trials):
-        trial.index = first_index + i
-        _, rec = trial.run(correction)
+        _, rec = trial.run(correction, first_index + i)
         rec = {"trial": i, **rec}
         append_manifest(manifest, rec)
         records.append(rec)

@@ -1,0 +1,99 @@
+"""Learning keeps its best: the trial index from the driver, judging against the best, the
+trial's own score, and the constrained update in the loop."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from softarm.ilc import (
+    AxisProblem,
+    DriverConfig,
+    ILCWeights,
+    LearningDriver,
+    NormOptimalILC,
+    TrialOutcome,
+    closed_loop_example,
+    lifted_matrix,
+)
+from softarm.ilc.constrained import ActuationLimits, ConstrainedNormOptimalILC, LoopModel
+
+N, DT = 40, 0.02
+
+
+def axis() -> tuple[AxisProblem, np.ndarray]:
+    sys = closed_loop_example(20.0, 0.05, DT)
+    w = ILCWeights.create(N, DT, 1.0, 0.05, 0.0)
+    ref = np.radians(20.0) * np.sin(np.linspace(0, np.pi, N)) ** 2
+    return AxisProblem(ref, NormOptimalILC.from_system(sys, w)), lifted_matrix(sys, N)
+
+
+def test_driver_hands_the_trial_index_with_its_offset(tmp_path: Path) -> None:
+    prob, P = axis()
+    seen: list[int] = []
+
+    def trial(u: dict[str, np.ndarray], index: int) -> TrialOutcome:
+        seen.append(index)
+        return TrialOutcome({"a": P @ u["a"]})
+
+    LearningDriver(
+        {"a": prob}, trial, tmp_path, DriverConfig(4), None, override_certificate=True,
+        index_offset=1000,
+    ).run()  # fmt: skip
+    assert seen == [1000, 1001, 1002, 1003]
+
+
+def test_slow_drift_away_from_the_best_is_reverted(tmp_path: Path) -> None:
+    """Scores 1.0, then +6 % per trial: never +10 % over the last, but over the best by trial 3;
+    with patience 2 the driver reverts to the best correction at trial 4 and raises W_Δu."""
+    prob, P = axis()
+    scores = iter([1.0, 1.06, 1.12, 1.19, 1.26, 1.0, 1.0])
+    inputs: list[np.ndarray] = []
+
+    def trial(u: dict[str, np.ndarray], index: int) -> TrialOutcome:
+        inputs.append(u["a"].copy())
+        return TrialOutcome({"a": P @ u["a"]}, score=next(scores))
+
+    d = LearningDriver(
+        {"a": prob}, trial, tmp_path, DriverConfig(6), None, override_certificate=True
+    )
+    d.run()
+    actions = [h["action"] for h in d.state.history]
+    assert actions[:4] == ["update", "update", "update", "revert"]
+    assert d.state.du_scale == 4.0 and d.state.best_trial == 1
+    assert np.array_equal(inputs[4], inputs[0])  # the best (trial 1) correction is re-applied
+    assert np.array_equal(d.best_correction["a"], inputs[0])
+
+
+def test_constrained_update_is_used_when_the_trial_reports_its_actuation(tmp_path: Path) -> None:
+    sys_a, sys_b = closed_loop_example(20.0, 0.05, DT), closed_loop_example(15.0, 0.05, DT)
+    w = ILCWeights.create(N, DT, 1.0, 0.05, 0.0)
+    loops = {
+        "alpha": LoopModel(sys_a, np.array([[-1.0, 0.0]]), 1.0),
+        "beta": LoopModel(sys_b, np.array([[-1.0, 0.0]]), 1.0),
+    }
+    P = {a: lifted_matrix(m.angle, N) for a, m in loops.items()}
+    G = {a: m.actuation_matrix(N) for a, m in loops.items()}
+    t = np.arange(N + 1) * DT
+    r = {"alpha": np.radians(40) * np.clip(t / 0.2, 0, 1), "beta": np.zeros(N + 1)}
+    axes = {a: AxisProblem(r[a][1:], NormOptimalILC(P[a], w)) for a in loops}
+    lim = ActuationLimits(np.full(N, 1.0), 3.0, 2.5, 3.0, 0.0, DT)
+    con = ConstrainedNormOptimalILC(loops, lim)
+    dps = []
+
+    def trial(u: dict[str, np.ndarray], index: int) -> TrialOutcome:
+        dp = {a: G[a] @ (r[a][:N] + u[a]) for a in loops}
+        dps.append(dp)
+        return TrialOutcome({a: P[a] @ (r[a][:N] + u[a]) for a in loops}, actuation=dp)
+
+    d = LearningDriver(
+        axes, trial, tmp_path, DriverConfig(6), None, override_certificate=True, constrained=con
+    )
+    d.run()
+    recs = d.state.history
+    assert all(h["constraints"]["status"] for h in recs)
+    assert any(h["constraints"]["active"] for h in recs)
+    # every trial after the first (exact actuation model) respects the rate limit
+    for dp in dps[1:]:
+        assert lim.violation(dp)["rate"] <= 1e-6
