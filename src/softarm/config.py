@@ -267,6 +267,26 @@ class Learning(_Frozen):
     uncertainty_sigmas: float = Field(2.0, ge=0, le=10, description="parameter ±kσ corners")
     mass_max_kg: float = Field(0.3, ge=0, le=5, description="certified load range [0, m]")
     pick_hold_after_s: float = Field(1.0, ge=0, le=30, description="hold after the pick [s]")
+    constraints: bool = Field(
+        False,
+        description="constrained update: bellows pressure ≤ safety.max_pressure_bar, "
+        "|Δp| ≤ control.dp_limit_bar and the valve rate, as a QP (softarm.ilc.constrained)",
+    )
+    valve_rate_bar_s: float = Field(
+        4.0, ge=0, le=1000, description="venting limit of a bellows pressure [bar/s]; 0: none"
+    )
+    valve_fill_rate_bar_s: float = Field(
+        8.0, gt=0, le=1000, description="filling limit of a bellows pressure [bar/s]"
+    )
+    constraint_margin_bar: float = Field(
+        0.05, ge=0, le=1, description="back-off from the pressure and Δp limits [bar]"
+    )
+    robust_du_max_factor: float = Field(
+        64.0, ge=1, le=1e4, description="raise W_Δu up to this until the certificate is monotone"
+    )
+    qp_solver: str = Field(
+        "piqp", pattern="^(piqp|clarabel|osqp)$", description="QP solver of the constraints"
+    )
 
 
 class PickAndPlace(_Frozen):

@@ -3,8 +3,10 @@
 One trial is a reset of the cell's backend (trial index j, slow state kept) and the closed-loop
 tracking policy with the current correction. Before learning, the certificate (ρ, σ_max of
 Q − L·P over the LPV grid and the identified model's uncertainty) must pass, unless
-``override_certificate``. After learning the final correction is repeated
-``learning.repeats`` times to measure the non-repetitive floor.
+``override_certificate``. After learning the best correction (the driver's judgement, see
+:mod:`softarm.ilc.driver`) is repeated ``learning.repeats`` times to measure the non-repetitive
+floor; it is the step's value. With ``learning.constraints`` the update respects the bellows
+pressure, Δp and valve-rate limits (:mod:`softarm.ilc.constrained`).
 
 Files in ``workdir``: ``certificate.json``, ``learning/`` (the driver's durable state, so a
 killed run resumes), ``trials/iter_NNNNN.json`` (one per iteration).
@@ -59,7 +61,9 @@ def learn_phase(
     n_iter = ls.iterations if iterations is None else iterations
     fb = te.feedback_config(cfg, model)
     traj, load = lt.task_trajectory(task, model, cfg)
-    problem = certified_problem(model, fb, traj, ls, workdir, override_certificate)
+    problem = certified_problem(
+        model, fb, traj, ls, workdir, override_certificate, cfg.safety.max_pressure_bar
+    )
     cert = problem.summary
     backend, trial = _tracking_trial(cfg, cell, model, fb, traj, load, workdir)
     dcfg = DriverConfig(
@@ -77,13 +81,13 @@ def learn_phase(
             override_certificate=override_certificate,
             resume=resume,
             force=not resume,
+            constrained=problem.constrained,
         )
     except FileExistsError as exc:
         raise UserError(f"--out: {exc}") from None
     arm = CellState(cell, backend, workdir / "learning" / "cell_state.json")
     arm.restore(driver.state.trial)
     while driver.state.trial < dcfg.n_trials:
-        trial.index = driver.state.trial
         try:
             driver.step()
         except LearningAborted as exc:
@@ -92,10 +96,11 @@ def learn_phase(
         if progress is not None:
             progress(driver.state.trial, dcfg.n_trials)
     trial.on_trial = None
-    floor = lt.repeat_floor(trial, driver.corrections, ls.repeats, FLOOR_INDEX)
+    best = driver.best_correction  # the best-judged correction, not merely the last
+    floor = lt.repeat_floor(trial, best, ls.repeats, FLOOR_INDEX)
     backend.close()
     metrics = learning_metrics(driver.state.history, floor, cert, task, model, traj)
-    res = StepResult(f"learn_{task}", metrics, value=driver.corrections)
+    res = StepResult(f"learn_{task}", metrics, value=best)
     res.figures.update(_figures(workdir, task, traj, metrics))
     return res
 
@@ -128,14 +133,22 @@ def _tracking_trial(
 
 
 def certified_problem(
-    model: Any, fb: Any, traj: Any, settings: Any, workdir: Path, override: bool
+    model: Any,
+    fb: Any,
+    traj: Any,
+    settings: Any,
+    workdir: Path,
+    override: bool,
+    p_max_bar: float | None = None,
 ) -> Any:
     """The learning problem of ``traj`` with its certificate saved in
-    ``workdir/certificate.json``; a failed certificate refuses learning unless ``override``."""
+    ``workdir/certificate.json``; a failed certificate refuses learning unless ``override``.
+    ``p_max_bar`` [bar] is the bellows limit of the constrained update (``learning.constraints``).
+    """
     from softarm.results import write_json
     from softarm.tasks import learning as lt
 
-    problem = lt.ilc_problem(model, fb, traj, settings)
+    problem = lt.ilc_problem(model, fb, traj, settings, p_max_bar=p_max_bar)
     cert = problem.summary
     plants = {a: c.summary() for a, c in problem.certificates.items()}
     write_json(workdir / "certificate.json", {**cert, "plants": plants})

@@ -46,6 +46,8 @@ from softarm.control.closed_loop import (
 from softarm.control.feedback import (
     FeedbackConfig,
     LPVModelLike,
+    controller_matrices,
+    scheduled_gains,
 )
 from softarm.ilc import (
     AxisProblem,
@@ -61,6 +63,12 @@ from softarm.ilc import (
     input_window,
     lifted_matrix,
     output_window,
+)
+from softarm.ilc.constrained import (
+    ActuationLimits,
+    ConstrainedNormOptimalILC,
+    LoopModel,
+    projected_certificate,
 )
 from softarm.model.params import AXES, AxisParams
 from softarm.runner import RunLog, run
@@ -357,15 +365,17 @@ class TrialRecord:
 class TrackingTrial:
     """Trial function for :class:`softarm.ilc.LearningDriver`: one closed-loop run per call.
 
-    Each call resets the backend with ``reset(setpoints, settle_s, index)`` (trial index
-    ``self.index``, set by the caller before the driver's step), runs N + 1 outer steps of
+    Each call ``trial(correction, index)`` resets the backend with
+    ``reset(setpoints, settle_s, index)`` (the driver hands the index), runs N + 1 outer steps of
     :class:`~softarm.tasks.tracking.TrackingPolicy` with the correction and returns the measured
     angles y_1..y_N; ``vacuum`` is the gripper command per trajectory sample (default OFF);
     ``make_policy(correction)`` replaces the default :class:`TrackingPolicy` (e.g. a policy that
     schedules the load from the measured grip).
     Samples with an invalid or non-finite frame, and the pre-roll, are masked
     (give the driver ``max_masked_fraction`` above the pre-roll fraction); the trial is invalid
-    when the backend tripped (protective stop) or a non-finite command was replaced.
+    when the backend tripped (protective stop) or a non-finite command was replaced. The
+    outcome carries the controller output Δp [bar] at samples 0..N-1 (``actuation``, for the
+    constrained update); :attr:`index` is the index of the last call.
     """
 
     def __init__(
@@ -398,7 +408,8 @@ class TrackingTrial:
         self.index = 0
         self.last_log: RunLog | None = None
 
-    def __call__(self, correction: Mapping[str, Array]) -> TrialOutcome:
+    def __call__(self, correction: Mapping[str, Array], index: int) -> TrialOutcome:
+        self.index = index
         n = self.traj.n_samples
         if self.make_policy is not None:
             policy = self.make_policy(correction)
@@ -458,7 +469,8 @@ class TrackingTrial:
                     None if truth is None else output_window(truth, n).tolist(),
                 )
             )
-        return TrialOutcome(outputs, valid, mask, info)
+        actuation: dict[str, Array] = {a: input_window(log.info[f"dp_{a}_bar"], n) for a in AXES}
+        return TrialOutcome(outputs, valid, mask, info, actuation)
 
 
 def repeat_floor(
@@ -475,8 +487,7 @@ def repeat_floor(
     per: dict[str, dict[str, list[float]]] = {"rms_error_deg": {}, "max_error_deg": {}}
     refs = {a: lifted_reference(trial.traj, a)[0] for a in AXES}
     for j in range(repeats):
-        trial.index = first_index + j
-        out = trial(correction)
+        out = trial(correction, first_index + j)
         for a in AXES:
             assert out.mask is not None
             y = np.where(np.asarray(out.mask[a]), np.asarray(out.outputs[a], dtype=float), np.nan)
@@ -506,12 +517,16 @@ class ILCProblem:
     certificates : dict
         :class:`~softarm.ilc.Certificate` per axis over :func:`certificate_plants`.
     summary : dict
-        :func:`certificate_summary` (JSON-ready; ``converges`` says whether learning may run).
+        :func:`certificate_summary` (JSON-ready; ``converges`` says whether learning may run);
+        with constraints also ``constrained`` (:func:`constrained_certificate`).
+    constrained : ConstrainedNormOptimalILC or None
+        The constrained update (``learning.constraints``), handed to the driver.
     """
 
     axes: dict[str, AxisProblem]
     certificates: dict[str, Certificate]
     summary: dict[str, Any]
+    constrained: ConstrainedNormOptimalILC | None = None
 
 
 def ilc_problem(
@@ -521,12 +536,18 @@ def ilc_problem(
     settings: Learning,
     w_e: Array | float | None = None,
     w_du: Array | float | None = None,
+    p_max_bar: float | None = None,
+    robust: bool = True,
 ) -> ILCProblem:
-    """The norm-optimal learning problem of ``traj`` per axis, certified over the plant set.
+    r"""The norm-optimal learning problem of ``traj`` per axis, certified over the plant set.
 
     The nominal lifted model is :func:`nominal_systems`; the weights are the config's unless
     ``w_e``/``w_du`` are given (:func:`make_weights`); the certificate uses the dense law
     (the structured solver gives the same update and is used when ``settings.solver`` says so).
+    With ``settings.constraints`` and a bellows limit ``p_max_bar`` [bar] the problem also holds
+    the constrained update (:func:`constrained_update`) and its certificate. When the
+    certificate is not monotone (σ_max ≥ 1 on a plant), :func:`robust_problem` raises
+    :math:`W_{\Delta u}` until it is (``robust=False`` skips that).
     """
     n = traj.n_samples
     nominal = nominal_systems(model, fb)
@@ -542,4 +563,125 @@ def ilc_problem(
             dense if settings.solver == "dense" else make_solver(nominal[a], w, settings.solver)
         )
         axes[a] = AxisProblem(ref[0], solver)
-    return ILCProblem(axes, certs, certificate_summary(certs, "nominal"))
+    summary = certificate_summary(certs, "nominal")
+    if robust and not summary["monotone"] and settings.robust_du_max_factor > 1:
+        return robust_problem(model, fb, traj, settings, w_e, w_du, p_max_bar, summary)
+    constrained = constrained_update(model, fb, traj, settings, p_max_bar)
+    if constrained is not None:
+        summary["constrained"] = constrained_certificate(model, fb, traj, settings, w_e, w_du)
+    return ILCProblem(axes, certs, summary, constrained)
+
+
+# --- constrained learning (issue #16) -----------------------------------------------------------
+def loop_model(model: LPVModelLike, fb: FeedbackConfig, axis: str) -> LoopModel:
+    r"""Nominal closed loop of ``axis`` with both outputs: angle and controller output Δp.
+
+    The realised loop of :func:`nominal_systems` (p̄ = 1.10 bar, m = 0, no delay) has state
+    :math:`z = (x_p, c)` and controller output :math:`\Delta p = C_c c + D_c (r - C_p x_p)`, so
+    :math:`C_u = [-D_c C_p,\ C_c]`, :math:`D_u = D_c` [bar/rad] (same A, B as the angle map).
+    """
+    cl = realised_closed_loop(model, fb, axis, NOMINAL_PBAR_BAR, 0.0, 0)  # type: ignore[arg-type]
+    gains = scheduled_gains(model, fb, axis, NOMINAL_PBAR_BAR, 0.0)  # type: ignore[arg-type]
+    _, _, Ck, Dk = controller_matrices(gains, fb)
+    n_plant = cl.A.shape[0] - Ck.shape[1]
+    C_u = np.hstack([-Dk[0, 0] * cl.C[:, :n_plant], Ck])
+    return LoopModel(to_siso(cl, f"{axis} nominal"), C_u, float(Dk[0, 0]))
+
+
+def actuation_limits(
+    traj: tr.Trajectory, fb: FeedbackConfig, settings: Learning, p_max_bar: float
+) -> ActuationLimits:
+    """Limits of the constrained update along ``traj`` (``learning.constraint_*`` settings)."""
+    rate = settings.valve_rate_bar_s if settings.valve_rate_bar_s > 0 else None
+    return ActuationLimits(
+        np.asarray(traj.pbar_bar, dtype=float),
+        p_max_bar,
+        fb.dp_limit_bar,
+        rate,
+        settings.constraint_margin_bar,
+        traj.dt_s,
+        settings.valve_fill_rate_bar_s if rate is not None else None,
+    )
+
+
+def constrained_update(
+    model: LPVModelLike,
+    fb: FeedbackConfig,
+    traj: tr.Trajectory,
+    settings: Learning,
+    p_max_bar: float | None,
+) -> ConstrainedNormOptimalILC | None:
+    """The constrained update of ``traj`` when ``learning.constraints`` is on (else None)."""
+    if not settings.constraints or p_max_bar is None:
+        return None
+    loops: dict[str, LoopModel] = {a: loop_model(model, fb, a) for a in AXES}
+    return ConstrainedNormOptimalILC(
+        loops, actuation_limits(traj, fb, settings, p_max_bar), settings.qp_solver
+    )
+
+
+def constrained_certificate(
+    model: LPVModelLike,
+    fb: FeedbackConfig,
+    traj: tr.Trajectory,
+    settings: Learning,
+    w_e: Array | float | None = None,
+    w_du: Array | float | None = None,
+) -> dict[str, Any]:
+    """:func:`~softarm.ilc.constrained.projected_certificate` per axis over the plant set."""
+    n = traj.n_samples
+    nominal = nominal_systems(model, fb)
+    out: dict[str, Any] = {}
+    for a in AXES:
+        w = make_weights(n, fb.dt_s, settings, w_e=w_e, w_du=w_du)
+        dense = NormOptimalILC.from_system(nominal[a], w)
+        Q, L = dense.learning_matrices()
+        P = dense.P
+        M = P.T @ (w.w_e.matrix() @ P) + w.w_du.matrix() + w.derivative_penalty()
+        plants = {"nominal": nominal[a], **certificate_plants(model, fb, a, settings)}
+        lifted = {k: lifted_matrix(s, n) for k, s in plants.items()}
+        cert = projected_certificate(Q, L, M, lifted)
+        out[a] = {k: v for k, v in cert.items() if k != "sigma_M"}
+    out["monotone"] = all(out[a]["monotone"] for a in AXES)
+    return out
+
+
+def robust_problem(
+    model: LPVModelLike,
+    fb: FeedbackConfig,
+    traj: tr.Trajectory,
+    settings: Learning,
+    w_e: Array | float | None,
+    w_du: Array | float | None,
+    p_max_bar: float | None,
+    first: dict[str, Any],
+) -> ILCProblem:
+    r"""The problem with :math:`W_{\Delta u}` raised by 2, 4, … up to
+    ``learning.robust_du_max_factor`` until the certificate is monotone (σ_max < 1 on every
+    plant: a smaller, more averaging step).
+
+    The certificate's verdict then changes the update instead of only being reported. If no
+    factor makes it monotone, the most robust one tried is used if it still converges (ρ < 1),
+    else the original weights; ``summary["robust_weights"]`` records what was done.
+    """
+    base = settings.w_du if w_du is None else w_du
+    f, last = 2.0, None
+    while f <= settings.robust_du_max_factor:
+        p = ilc_problem(model, fb, traj, settings, w_e, np.asarray(base) * f, p_max_bar, False)
+        last = (f, p)
+        if p.summary["monotone"]:
+            break
+        f *= 2.0
+    assert last is not None
+    f, p = last
+    use = p.summary["monotone"] or p.summary["converges"]
+    if not use:
+        p = ilc_problem(model, fb, traj, settings, w_e, w_du, p_max_bar, False)
+    p.summary["robust_weights"] = {
+        "w_du_factor": f if use else 1.0,
+        "monotone": p.summary["monotone"],
+        "sigma_max_before": first["sigma_max"],
+        "sigma_max_after": p.summary["sigma_max"],
+        "rule": "W_du doubled until sigma_max < 1 on every certified plant",
+    }
+    return p

@@ -93,7 +93,9 @@ def joint_learning(
     write_json(run_dir / "warm_start_correction.json", {a: warm[a] for a in AXES})
     w_e = joint_error_weight(cycle, ls.w_e, ppc.seal_weight)
     w_du = ls.w_du * w_e / ls.w_e if ls.w_e > 0 else None
-    problem = lt.ilc_problem(model, fb, traj, ls, w_e=w_e, w_du=w_du)
+    problem = lt.ilc_problem(
+        model, fb, traj, ls, w_e=w_e, w_du=w_du, p_max_bar=cfg.safety.max_pressure_bar
+    )
     axes, certs, cert = problem.axes, problem.certificates, problem.summary
     write_json(run_dir / "certificate.json", cert)
     if not cert["converges"] and not override_certificate:
@@ -116,13 +118,14 @@ def joint_learning(
         override_certificate=override_certificate,
         resume=True,
         initial_correction=warm,
+        index_offset=JOINT_INDEX,
+        constrained=problem.constrained,
     )
     it_file = run_dir / "iterations.jsonl"
     done_iters = {r["iteration"] for r in read_manifest(it_file)}
     ran = False
     while driver.state.trial < dcfg.n_trials:
         j = driver.state.trial
-        trial.index = JOINT_INDEX + j
         try:
             driver.step()
         except LearningAborted as exc:
