@@ -46,7 +46,8 @@ def test_driver_hands_the_trial_index_with_its_offset(tmp_path: Path) -> None:
 
 def test_slow_drift_away_from_the_best_is_reverted(tmp_path: Path) -> None:
     """Scores 1.0, then +6 % per trial: never +10 % over the last, but over the best by trial 3;
-    with patience 2 the driver reverts to the best correction at trial 4 and raises W_Δu."""
+    with ``best_growth_limit`` 1.10 and patience 2 the driver reverts to the best correction at
+    trial 4 and raises W_Δu (with the default, judged against the last only, it never would)."""
     prob, P = axis()
     scores = iter([1.0, 1.06, 1.12, 1.19, 1.26, 1.0, 1.0])
     inputs: list[np.ndarray] = []
@@ -55,9 +56,8 @@ def test_slow_drift_away_from_the_best_is_reverted(tmp_path: Path) -> None:
         inputs.append(u["a"].copy())
         return TrialOutcome({"a": P @ u["a"]}, score=next(scores))
 
-    d = LearningDriver(
-        {"a": prob}, trial, tmp_path, DriverConfig(6), None, override_certificate=True
-    )
+    cfg = DriverConfig(6, best_growth_limit=1.10)
+    d = LearningDriver({"a": prob}, trial, tmp_path, cfg, None, override_certificate=True)
     d.run()
     actions = [h["action"] for h in d.state.history]
     assert actions[:4] == ["update", "update", "update", "revert"]

@@ -16,12 +16,14 @@ Rules
   are excluded from the metrics.
 * Judging and keeping the best: each valid trial is scored by what the stack measured — the
   trial's own ``score`` when it gives one (e.g. errors in the phases that matter, grip events),
-  else the :math:`W_e`-weighted norm of its error. The best-scored correction so far is kept
-  (:attr:`LearningDriver.best_correction`, the one to use afterwards). A trial scoring worse
-  than ``growth_limit`` (10 %) times the *best* (not merely the last) in ``growth_patience`` (2)
-  consecutive valid trials makes the next correction the best one, and
-  :math:`W_{\Delta u}` is multiplied by ``du_scale_factor`` (solvers refactored, at most
-  ``max_du_scale``): a slow drift away from the best is caught, not only a jump.
+  else the norm of its error. The best-scored correction so far is kept
+  (:attr:`LearningDriver.best_correction`, the one to use afterwards). A trial scoring above
+  ``growth_limit`` (10 %) times the last one — or, with ``best_growth_limit``, above that factor
+  times the *best* (a slow drift) — in ``growth_patience`` (2) consecutive valid trials makes
+  the next correction the best one, and :math:`W_{\Delta u}` is multiplied by
+  ``du_scale_factor`` (solvers refactored, at most ``max_du_scale``). Judging against the best
+  with a tight factor freezes the learning near the non-repetitive floor (measured on the joint
+  learning: 11 reverts in 33 iterations, 34 of 50 trials), so it is off by default.
 * Trial index: the driver calls ``trial_fn(correction, index)`` with
   ``index = index_offset + trial`` (the backend's reset uses it for its disturbances).
 * Constraints: with a ``constrained`` update (:mod:`softarm.ilc.constrained`) and a trial that
@@ -132,6 +134,10 @@ class DriverConfig:
         Consecutive bad trials after which :class:`LearningAborted` is raised.
     max_du_scale : float
         Largest factor on :math:`W_{\Delta u}` the reverts may reach.
+    best_growth_limit : float or None
+        Also count a trial as worse when it scores above this factor × the best score (a slow
+        drift); None: off. Set it well above the trial-to-trial spread of the score: near the
+        non-repetitive floor a lucky best trial would otherwise freeze the learning.
     """
 
     n_trials: int
@@ -142,6 +148,7 @@ class DriverConfig:
     max_masked_fraction: float = 0.2
     max_consecutive_invalid: int = 5
     max_du_scale: float = 256.0
+    best_growth_limit: float | None = None
 
     def __post_init__(self) -> None:
         checks = {
@@ -153,6 +160,7 @@ class DriverConfig:
             "max_masked_fraction": 0.0 <= self.max_masked_fraction < 1.0,
             "max_consecutive_invalid": self.max_consecutive_invalid >= 1,
             "max_du_scale": self.max_du_scale >= 1.0,
+            "best_growth_limit": self.best_growth_limit is None or self.best_growth_limit > 1.0,
         }
         for name, ok in checks.items():
             if not ok:
@@ -381,24 +389,22 @@ class LearningDriver:
             }
         return errors, metrics
 
-    def _score(self, out: TrialOutcome, errors: Mapping[str, FloatArray]) -> float:
-        r"""The trial's own score, else :math:`\sqrt{\sum_a e_a^T W_{e,a} e_a}` (base weights)."""
-        if out.score is not None:
-            return float(out.score)
-        return float(
-            np.sqrt(sum(float(e @ self._base[k].weights.w_e.matvec(e)) for k, e in errors.items()))
-        )
-
     def _judge(self, score: float, u: Mapping[str, FloatArray]) -> bool:
-        """Keep the best; True when the patience for trials worse than the best ran out."""
-        st = self.state
+        """Keep the best; True when the patience for worse trials ran out.
+
+        Worse: above ``growth_limit`` × the last score, or, with ``best_growth_limit``, above
+        that factor × the best score (a slow drift away from the best).
+        """
+        st, cfg = self.state, self._cfg
         if st.best_norm is None or score < st.best_norm:
             st.best_norm, st.best_trial = score, st.trial + 1
             st.best_correction = {k: v.tolist() for k, v in u.items()}
-        worse = score > self._cfg.growth_limit * st.best_norm
+        worse = st.last_norm is not None and score > cfg.growth_limit * st.last_norm
+        if cfg.best_growth_limit is not None:
+            worse = worse or score > cfg.best_growth_limit * st.best_norm
         st.growth_count = st.growth_count + 1 if worse else 0
         st.last_norm = score
-        return st.growth_count >= self._cfg.growth_patience
+        return st.growth_count >= cfg.growth_patience
 
     def _next(
         self, u: dict[str, FloatArray], errors: dict[str, FloatArray], out: TrialOutcome
@@ -439,7 +445,7 @@ class LearningDriver:
             errors, metrics = res
             st.consecutive_invalid = 0
             norm = float(np.sqrt(sum(float(e @ e) for e in errors.values())))
-            score = self._score(outcome, errors)
+            score = norm if outcome.score is None else float(outcome.score)
             rec |= {"valid": True, "error_norm": norm, "score": score, "axes": metrics}
             if self._judge(score, u):
                 st.correction = {k: list(v) for k, v in st.best_correction.items()}
