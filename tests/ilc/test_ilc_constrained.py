@@ -122,7 +122,9 @@ def kkt_residual(M, b, G, lo, hi, x, act_tol):  # type: ignore[no-untyped-def]
 def test_qp_solution_satisfies_kkt_of_the_dense_condensed_problem(solver: str) -> None:
     lp, lim = loops(), limits()
     u, e, dp, w = problem()
-    c = ConstrainedNormOptimalILC(lp, lim, solver, tol=1e-9)
+    # OSQP (first order) reports "inaccurate" at 1e-9 on this problem; it is polished onto
+    # its active set, so 1e-7 is enough for the same KKT check
+    c = ConstrainedNormOptimalILC(lp, lim, solver, tol=1e-7 if solver == "osqp" else 1e-9)
     bound = 0.5
     step = c.update(u, e, dp, w, bound=bound)
     x = np.concatenate([step.corrections[a] - u[a] for a in AXES])
@@ -142,7 +144,8 @@ def test_solvers_agree_and_minimise_the_cost_among_feasible_points() -> None:
     u, e, dp, w = problem(1)
     sols = {}
     for s in ("clarabel", "osqp", "piqp"):
-        st = ConstrainedNormOptimalILC(lp, lim, s, tol=1e-9).update(u, e, dp, w)
+        tol = 1e-7 if s == "osqp" else 1e-9
+        st = ConstrainedNormOptimalILC(lp, lim, s, tol=tol).update(u, e, dp, w)
         sols[s] = np.concatenate([st.corrections[a] for a in AXES])
     ref = sols["piqp"]
     for s, x in sols.items():
