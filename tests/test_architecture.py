@@ -199,7 +199,7 @@ def test_cycle_trial_decides_without_the_judge(fault: str | None) -> None:
     cell = SimCell(cfg, 0, _model(), cycle)
     judge, cell.trial.score = cell.trial.score, _raise  # type: ignore[assignment]
     zero = {a: np.zeros(cycle.trajectory.n_samples) for a in ("alpha", "beta")}
-    out, rec = cell.trial.measure(zero)
+    out, rec = cell.trial.measure(zero, 0)
     assert judge is not None
     verdict = judge()  # the twin's judgement of the same trial, asked only now
     stop = cycle.trajectory.phase("I").stop - 1  # first lifted output after phase I
@@ -215,4 +215,4 @@ def test_cycle_trial_decides_without_the_judge(fault: str | None) -> None:
         assert verdict.cause == "no_seal"
     assert math.isfinite(rec["eject_max_error_deg"]["alpha"])
     with pytest.raises(AssertionError, match="judge was asked"):
-        cell.trial.run(zero)  # the judge is wired: only the decision never asks it
+        cell.trial.run(zero, 0)  # the judge is wired: only the decision never asks it
