@@ -130,5 +130,5 @@ def test_a_trajectory_at_another_rate_than_the_backend_is_refused() -> None:
         lt.TrackingTrial(fake, model, fb50, traj100, **kw)
     with pytest.raises(TrajectoryError, match="outer period"):
         run_tracking(fake, model, fb100, traj50, settle_s=0.0, preroll_s=0.0)
-    out = lt.TrackingTrial(fake, model, fb100, traj100, **kw)({})
+    out = lt.TrackingTrial(fake, model, fb100, traj100, **kw)({}, 0)
     assert out.valid and np.all(np.isfinite(np.asarray(out.outputs["alpha"])))

@@ -546,8 +546,9 @@ def ilc_problem(
     (the structured solver gives the same update and is used when ``settings.solver`` says so).
     With ``settings.constraints`` and a bellows limit ``p_max_bar`` [bar] the problem also holds
     the constrained update (:func:`constrained_update`) and its certificate. When the
-    certificate is not monotone (σ_max ≥ 1 on a plant), :func:`robust_problem` raises
-    :math:`W_{\Delta u}` until it is (``robust=False`` skips that).
+    certificate converges but is not monotone (ρ < 1 ≤ σ_max on a plant),
+    :func:`robust_problem` raises :math:`W_{\Delta u}` until it is monotone (``robust=False``
+    skips that); a law that does not converge is left for the caller to refuse.
     """
     n = traj.n_samples
     nominal = nominal_systems(model, fb)
@@ -564,7 +565,10 @@ def ilc_problem(
         )
         axes[a] = AxisProblem(ref[0], solver)
     summary = certificate_summary(certs, "nominal")
-    if robust and not summary["monotone"] and settings.robust_du_max_factor > 1:
+    # a convergent but non-monotone law is made more robust; a non-convergent one is refused
+    # by the caller as before (the user changes the weights or overrides)
+    robustify = summary["converges"] and not summary["monotone"]
+    if robust and robustify and settings.robust_du_max_factor > 1:
         return robust_problem(model, fb, traj, settings, w_e, w_du, p_max_bar, summary)
     constrained = constrained_update(model, fb, traj, settings, p_max_bar)
     if constrained is not None:
@@ -660,9 +664,10 @@ def robust_problem(
     ``learning.robust_du_max_factor`` until the certificate is monotone (σ_max < 1 on every
     plant: a smaller, more averaging step).
 
-    The certificate's verdict then changes the update instead of only being reported. If no
-    factor makes it monotone, the most robust one tried is used if it still converges (ρ < 1),
-    else the original weights; ``summary["robust_weights"]`` records what was done.
+    Called for a law that converges (ρ < 1) but is not monotone: the certificate's verdict then
+    changes the update instead of only being reported. If no factor makes it monotone, the most
+    robust one tried is used if it still converges, else the original weights;
+    ``summary["robust_weights"]`` records what was done.
     """
     base = settings.w_du if w_du is None else w_du
     f, last = 2.0, None
