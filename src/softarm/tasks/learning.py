@@ -665,9 +665,11 @@ def robust_problem(
     plant: a smaller, more averaging step).
 
     Called for a law that converges (ρ < 1) but is not monotone: the certificate's verdict then
-    changes the update instead of only being reported. If no factor makes it monotone, the most
-    robust one tried is used if it still converges, else the original weights;
-    ``summary["robust_weights"]`` records what was done.
+    changes the update instead of only being reported. If no factor makes it monotone, the
+    original weights are kept: a larger :math:`W_{\Delta u}` that buys no guarantee only slows
+    the learning (on the default cycle, σ_max 1.002 → 1.039 at ×64, and the worst ejection
+    error over 50 trials rose from 0.84° to 0.98° in α); ``summary["robust_weights"]`` records
+    what was tried.
     """
     base = settings.w_du if w_du is None else w_du
     f, last = 2.0, None
@@ -679,7 +681,7 @@ def robust_problem(
         f *= 2.0
     assert last is not None
     f, p = last
-    use = p.summary["monotone"] or p.summary["converges"]
+    use = bool(p.summary["monotone"])
     if not use:
         p = ilc_problem(model, fb, traj, settings, w_e, w_du, p_max_bar, False)
     p.summary["robust_weights"] = {
