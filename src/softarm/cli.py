@@ -14,6 +14,7 @@ import typer
 
 from softarm import (
     __version__,
+    cli_campaign,
     cli_experiments,
     cli_identify,
     cli_learn,
@@ -57,6 +58,7 @@ for _module in (
     cli_learn,
     cli_pick_place,
     cli_net,
+    cli_campaign,
 ):
     _module.register(app)
 

@@ -61,7 +61,8 @@ def build_report(run_dir: Path, out: Path | None = None, embed: bool = True) -> 
     Parameters
     ----------
     run_dir : Path
-        A run directory (any part may be missing).
+        A run directory (any part may be missing), or a campaign directory
+        (:mod:`softarm.report.campaign`).
     out : Path, optional
         The HTML file to write.
     embed : bool
@@ -78,6 +79,10 @@ def build_report(run_dir: Path, out: Path | None = None, embed: bool = True) -> 
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise FileNotFoundError(f"run directory {run_dir} does not exist")
+    from softarm.report.campaign import build_campaign_report, is_campaign
+
+    if is_campaign(run_dir):  # a campaign directory (softarm campaign): its own page
+        return ReportResult(html=build_campaign_report(run_dir, out, embed))
     out = Path(out) if out is not None else run_dir / "report.html"
     paper = load_paper_figures()
     times = dig(paper, "pick_and_place", "image_sequence_times_s", "value")
