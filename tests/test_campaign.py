@@ -134,6 +134,11 @@ def test_random_sample_is_deterministic_and_in_range(tmp_path: Path) -> None:
         ({"variants": {"x": {"twin.joint.flex_freq_hz": -1.0}}}, "flex_freq_hz"),
         ({"variants": {"x": {"twin.joint.nope": {"scale": 2}}}}, "not a configuration field"),
         ({"studies": [{"name": "t", "kind": "trials", "trials": 1}]}, "from_run or from_cell"),
+        ({"studies": [{"name": "t", "kind": "learn"}]}, "kind learn needs from_run"),
+        (
+            {"studies": [{"name": "t", "kind": "pipeline", "from_run": "x"}]},
+            "takes no from_run",
+        ),
         (
             {"studies": [{"name": "t", "kind": "trials", "from_cell": "a/b/seed0"}]},
             "not a pipeline cell",
