@@ -89,8 +89,8 @@ def bound_ns(ticks: int = 200_000, repeats: int = 5) -> float:
 
 def batch_ns(cfg: Any, arms: int, seconds: float, repeats: int = 5) -> float:
     """CPU time per arm-tick of :meth:`SimBatch.run_schedule` on one thread [ns]."""
-    from softarm.backends.sim import SimBatch
     from softarm.bench import _setpoint_schedule
+    from softarm.sim.backend import SimBatch
 
     nb.set_num_threads(1)
     sim = SimBatch(cfg, arms, seed=0)
@@ -111,8 +111,8 @@ def batch_ns(cfg: Any, arms: int, seconds: float, repeats: int = 5) -> float:
 def single_ns(cfg: Any, seconds: float, repeats: int = 5) -> tuple[float, float]:
     """CPU time per tick [ns] of one arm: through ``SimBackend.step``, and of the kernel alone."""
     from softarm.backends.base import Command
-    from softarm.backends.sim import SimBackend
     from softarm.bench import _setpoint_schedule
+    from softarm.sim.backend import SimBackend
 
     b = SimBackend(cfg, seed=0)
     n = round(seconds * cfg.timing.outer_rate_hz)
@@ -137,7 +137,7 @@ def single_ns(cfg: Any, seconds: float, repeats: int = 5) -> tuple[float, float]
 
 
 def main() -> None:
-    from softarm.config import load_config
+    from softarm.simconfig import load_config
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--arms", type=int, default=16)

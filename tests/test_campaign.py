@@ -20,7 +20,7 @@ from typer.testing import CliRunner
 from softarm.campaign import SpecError, expand, read_spec, run_campaign
 from softarm.campaign.cell import cell_dir, finished_row
 from softarm.campaign.spec import CampaignSpec, cell_seeds
-from softarm.config import config_to_dict, load_config
+from softarm.config import config_to_dict
 from softarm.model.lpv import AxisModel, LPVModel, ParamPolynomial
 
 pq = pytest.importorskip("pyarrow.parquet")
@@ -33,6 +33,7 @@ FAST = ["pick_and_place.settle_s=0.1", "pick_and_place.preroll_s=0.4"]
 def _source(path: Path) -> Path:
     """A tiny saved learning state: config, a parameter-sheet model, a zero correction."""
     from softarm import pipeline
+    from softarm.simconfig import load_config
 
     cfg = load_config(overrides=FAST)
     ax = AxisModel(
@@ -46,7 +47,7 @@ def _source(path: Path) -> Path:
     (path / "joint").mkdir()
     model.save(path / "identify" / "model.json")
     (path / "config.yaml").write_text(yaml.safe_dump(config_to_dict(cfg)))
-    n = pipeline.build_cycle(cfg, model).trajectory.n_samples
+    n = pipeline.build_cycle(cfg.stack(), model).trajectory.n_samples
     corr = {"trial": 0, "alpha": [0.0] * n, "beta": [0.0] * n}
     (path / "joint" / "learnt_correction.json").write_text(json.dumps(corr))
     return path

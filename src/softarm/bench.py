@@ -119,7 +119,13 @@ def run_benchmarks(
         "single_trial_samples": singles,
         "batch_samples": batches,
         "peer_status": status,
-        "machine": {"cpus": os.cpu_count(), "python": platform.python_version()},
+        "machine": {
+            "cpus": os.cpu_count(),
+            "python": platform.python_version(),
+            # other processes' load during the run (1-minute average): the ratios to the peer
+            # are measured side by side, the absolute factors shrink on a shared machine
+            "load_average_1min": os.getloadavg()[0],
+        },
         "targets": {"single_trial_real_time_factor": 100.0, "batch_real_time_factor": 1000.0},
     }
     if peers:

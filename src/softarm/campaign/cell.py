@@ -43,7 +43,7 @@ def warm_up() -> float:
     import numpy as np
 
     from softarm.backends.base import Command
-    from softarm.backends.sim import SimBackend
+    from softarm.sim.backend import SimBackend
 
     t0 = time.perf_counter()
     b = SimBackend(load_cell_config(None, []), seed=0)
@@ -64,11 +64,11 @@ def run_cell(cell: CellSpec, campaign_dir: str, replace: bool = False) -> dict[s
     run_dir = cell_dir(Path(campaign_dir), cell.id)
     if not replace and (row := finished_row(run_dir, cell.digest())) is not None:
         return row
-    cfg = load_cell_config(cell.config, cell.overrides)
+    sim = load_cell_config(cell.config, cell.overrides)
     t0 = time.perf_counter()
-    with _open(run_dir, cfg, cell, replace) as store:
+    with _open(run_dir, sim, cell, replace) as store:
         try:
-            records, extra = _run(cfg, cell, run_dir, Path(campaign_dir))
+            records, extra = _run(sim, cell, run_dir, Path(campaign_dir))
             status, error = "ok", None
         except (UserError, RunFailedError, UnsafeCommandError) as exc:
             records, extra, status, error = [], {}, "error", f"{type(exc).__name__}: {exc}"
@@ -78,7 +78,7 @@ def run_cell(cell: CellSpec, campaign_dir: str, replace: bool = False) -> dict[s
     return row
 
 
-def _open(run_dir: Path, cfg: Any, cell: CellSpec, replace: bool) -> Any:
+def _open(run_dir: Path, sim: Any, cell: CellSpec, replace: bool) -> Any:
     """The cell's run store: fresh, resumed (a killed attempt), or replaced (``replace``)."""
     from softarm.config import config_to_dict
     from softarm.results import provenance
@@ -86,7 +86,7 @@ def _open(run_dir: Path, cfg: Any, cell: CellSpec, replace: bool) -> Any:
 
     command = ["campaign", cell.id]
     kw: dict[str, Any] = {
-        "config": config_to_dict(cfg),
+        "config": config_to_dict(sim),
         "seed": cell.seed,
         "provenance": provenance(cell.seed, command),
         "command": command,
@@ -101,14 +101,17 @@ def _open(run_dir: Path, cfg: Any, cell: CellSpec, replace: bool) -> Any:
 
 
 def _run(
-    cfg: Any, cell: CellSpec, run_dir: Path, campaign_dir: Path
+    sim: Any, cell: CellSpec, run_dir: Path, campaign_dir: Path
 ) -> tuple[list[dict[str, Any]], dict[str, Any]]:
-    """The cell's trial records and extra columns (learning and iteration 0, the source)."""
-    from softarm import pipeline
-    from softarm.backends.twin_cell import TwinCell
-    from softarm.results import read_manifest
+    """The cell's trial records and extra columns (learning and iteration 0, the source).
 
-    twin = TwinCell(cfg, seed=cell.seed)
+    The stack gets the stack's sections only (``sim.stack()``); the twin, the whole ``sim``.
+    """
+    from softarm import pipeline
+    from softarm.results import read_manifest
+    from softarm.sim.cell import TwinCell
+
+    cfg, twin = sim.stack(), TwinCell(sim, seed=cell.seed)
     start: dict[str, Any] = {}
     label = None
     if cell.kind != "pipeline":  # from a learnt state: trials, or learning from it
@@ -147,23 +150,26 @@ def trials_from(
 ) -> list[dict[str, Any]]:
     """``n_trials`` cycles on ``twin`` with the model and learnt correction of run ``source``.
 
-    The model is :func:`source_model`; the correction,
-    ``source/joint/learnt_correction.json``, is resampled phase by phase onto this config's
-    cycle (:func:`softarm.pipeline.resampled_correction`). Trials already in
-    ``run_dir/trials/manifest.jsonl`` are kept. The source is recorded in ``source.json``.
+    The model is :func:`source_model`; the correction, ``source/joint/learnt_correction.json``,
+    is resampled phase by phase onto this config's cycle
+    (:func:`softarm.pipeline.resampled_correction`) and stored as this cell's
+    ``joint/learnt_correction.json``, so the trials are the pipeline's own trial stage
+    (:func:`softarm.pipeline.run_trials`: trials already in ``trials/manifest.jsonl`` are kept,
+    the arm's state restored). The source is recorded in ``source.json``.
     """
     from softarm import pipeline
-    from softarm.pipeline.cycle_trial import cycle_trial
+    from softarm.model.params import AXES
     from softarm.store import write_json
-    from softarm.tasks import pick_and_place_run as pr
 
     model = source_model(source)
     cycle = pipeline.build_cycle(cfg, model)
     corr = pipeline.resampled_correction(source, cycle)
     write_json(run_dir / "source.json", {"run": str(source)})
-    trial = cycle_trial(cfg, twin, model, cycle)
-    manifest = run_dir / "trials" / "manifest.jsonl"
-    return pr.trials_stage(manifest, trial, corr, n_trials, pr.TRIAL_INDEX)
+    write_json(
+        run_dir / "joint" / "learnt_correction.json",
+        {"trial": None, **{a: [float(v) for v in corr[a]] for a in AXES}},
+    )
+    return pipeline.run_trials(cfg, twin, model, cycle, run_dir, "trials", n_trials)
 
 
 def _axis(d: Any, axis: str) -> float | None:

@@ -202,14 +202,15 @@ def read_spec(path: Path) -> CampaignSpec:
 
 
 def load_cell_config(config: str | None, overrides: list[str] | tuple[str, ...]) -> Any:
-    """The configuration of a cell: the ONE place the campaign loads configs.
+    """The simulation config of a cell (stack sections and ``twin``): the ONE place the
+    campaign loads configs (:func:`softarm.simconfig.load_config`).
 
     Raises
     ------
     SpecError
         If the file or an override is invalid (the message names the field).
     """
-    from softarm.config import load_config
+    from softarm.simconfig import load_config
 
     try:
         return load_config(Path(config) if config else None, list(overrides))
