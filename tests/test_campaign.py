@@ -12,7 +12,6 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pytest
 import yaml
 from typer.testing import CliRunner
@@ -247,7 +246,7 @@ def test_killing_a_worker_loses_no_finished_cell(tmp_path: Path, dask_client: An
     for c in cells:  # every cell has its trials exactly once, in order
         recs = (cell_dir(out, c.id) / "trials" / "manifest.jsonl").read_text().splitlines()
         assert [json.loads(x)["trial"] for x in recs] == [0, 1, 2]
-    assert np.isfinite([r["eject_max_error_deg_alpha_worst"] for r in rows.values()]).all()
+    assert all(r["status"] == "ok" and r["trials"] == 3 for r in rows.values())
     # the cluster got its worker back (the nanny restarts it, warmed up again)
     deadline = time.monotonic() + 60
     while len(dask_client.scheduler_info()["workers"]) < 2 and time.monotonic() < deadline:
