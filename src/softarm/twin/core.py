@@ -32,12 +32,9 @@ from softarm.twin.mechanics import angular_offset, contact_force, rhs
 from softarm.twin.packing import BAR
 
 F64 = NDArray[np.float64]
-WS_RK = 5  # scratch rows of the RK4 stages (k1..k4, tmp)
-WS_SMALL = 6  # scratch rows of 3: valve commands, measured pressures, clamped setpoints, tip
-# position and velocity, summed valve commands
 
 
-@nb.njit(cache=True, error_model="numpy", inline="always")
+@nb.njit(cache=True, error_model="numpy")
 def rand_u01(rng: NDArray[np.uint64]) -> float:
     """Uniform (0, 1) from the arm's xorshift64* state (updated in place)."""
     s = rng[0]
@@ -49,7 +46,7 @@ def rand_u01(rng: NDArray[np.uint64]) -> float:
     return (float(v) + 0.5) / 9007199254740992.0
 
 
-@nb.njit(cache=True, error_model="numpy", inline="always")
+@nb.njit(cache=True, error_model="numpy")
 def rand_normal(rng: NDArray[np.uint64]) -> float:
     """Standard normal by Box–Muller."""
     u1 = rand_u01(rng)
@@ -213,12 +210,6 @@ def capture_frame(x: F64, d: F64, ring: F64, p: F64, rng: NDArray[np.uint64], ti
 
 
 @nb.njit(cache=True, error_model="numpy")
-def workspace(nx: int) -> F64:
-    """Scratch rows for :func:`advance_ws`: 5 for the RK4 stages, 6 for 3-vectors."""
-    return np.empty((WS_RK + WS_SMALL, max(nx, 3)))
-
-
-@nb.njit(cache=True, error_model="numpy")
 def advance(
     x: F64,
     d: F64,
@@ -242,43 +233,24 @@ def advance(
     ``meas`` and ``truth`` receive the vectors at tick ``tick0 + n_ticks`` (layout in
     :mod:`softarm.twin.layout`); ``log`` (n_ticks × NL) the per-tick signals if ``do_log``.
     """
-    ws = workspace(x.shape[0])
-    advance_ws(
-        x, d, pid, ring, rng, p, gains, sp, vac_cmd, n_ticks, tick0, meas, truth, log, do_log, ws
-    )
-
-
-@nb.njit(cache=True, error_model="numpy")
-def advance_ws(
-    x: F64,
-    d: F64,
-    pid: F64,
-    ring: F64,
-    rng: NDArray[np.uint64],
-    p: F64,
-    gains: F64,
-    sp: F64,
-    vac_cmd: float,
-    n_ticks: int,
-    tick0: int,
-    meas: F64,
-    truth: F64,
-    log: F64,
-    do_log: bool,
-    ws: F64,
-) -> None:
-    """:func:`advance` with its scratch arrays in ``ws`` (:func:`workspace`), so that a batch
-    allocates them once per arm rather than once per outer step (same results)."""
-    # whole rows (C-contiguous like the arrays they replace); the RK4 loops run over x's length
-    k1, k2, k3, k4, tmp = ws[0], ws[1], ws[2], ws[3], ws[4]
-    ws[WS_RK:] = 0.0
-    u, pm, spc, pos, vel, u_sum = ws[5], ws[6], ws[7], ws[8], ws[9], ws[10]
+    nx = x.shape[0]
+    k1 = np.empty(nx)
+    k2 = np.empty(nx)
+    k3 = np.empty(nx)
+    k4 = np.empty(nx)
+    tmp = np.empty(nx)
+    u = np.zeros(3)
+    pm = np.zeros(3)
+    spc = np.zeros(3)
+    pos = np.zeros(3)
+    vel = np.zeros(3)
     h = p[P.H]
     nsub = int(p[P.NSUB])
     hs = h / nsub
     d[Ly.D_VAC_CMD] = vac_cmd
     every = int(p[P.MOCAP_EVERY])
     sat_count = 0
+    u_sum = np.zeros(3)
     for j in range(n_ticks):
         tick = tick0 + j
         # 1. pressure sensors
@@ -433,9 +405,8 @@ def advance_batch_schedule(
     n_steps = sp.shape[0]
     for i in nb.prange(n_arms):
         log = np.zeros((1, Ly.NL))
-        ws = workspace(x.shape[1])
         for k in range(n_steps):
-            advance_ws(
+            advance(
                 x[i],
                 d[i],
                 pid[i],
@@ -451,5 +422,4 @@ def advance_batch_schedule(
                 truth[k, i],
                 log,
                 False,
-                ws,
             )

@@ -60,7 +60,7 @@ CA = np.array([0.0, S3, -S3])
 CB = np.array([-1.0, 0.5, 0.5])
 
 
-@nb.njit(cache=True, error_model="numpy", inline="always")
+@nb.njit(cache=True, error_model="numpy")
 def joint_torque(theta: float, dtheta: float, k: float, p: NDArray[np.float64]) -> float:
     """Elastic, damping and limit torque of one axis of the silicone joint [N·m]."""
     cubic = 1.0 + p[P.C3] * p[P.E_CUBIC] * (theta / p[P.QLIM]) ** 2

@@ -30,7 +30,7 @@ import numba as nb
 from softarm.twin.packing import R_AIR, RHO0, T0
 
 
-@nb.njit(cache=True, error_model="numpy", inline="always")
+@nb.njit(cache=True, error_model="numpy")
 def flow_phi(x: float, b: float, x_lam: float) -> float:
     """Flow function φ(p_down/p_up) of ISO 6358 with a laminar end region."""
     if x <= b:
@@ -43,7 +43,7 @@ def flow_phi(x: float, b: float, x_lam: float) -> float:
     return phi_l * max(0.0, 1.0 - x) / (1.0 - x_lam)
 
 
-@nb.njit(cache=True, error_model="numpy", inline="always")
+@nb.njit(cache=True, error_model="numpy")
 def mass_flow(c: float, p1: float, p2: float, temp: float, b: float, x_lam: float) -> float:
     """Signed mass flow from port 1 to port 2 [kg/s] through conductance c [m³/(s·Pa)]."""
     if c <= 0.0:
@@ -53,7 +53,7 @@ def mass_flow(c: float, p1: float, p2: float, temp: float, b: float, x_lam: floa
     return -c * RHO0 * p2 * math.sqrt(T0 / temp) * flow_phi(p1 / p2, b, x_lam)
 
 
-@nb.njit(cache=True, error_model="numpy", inline="always")
+@nb.njit(cache=True, error_model="numpy")
 def chamber_rate(
     p: float,
     vol: float,
@@ -72,7 +72,7 @@ def chamber_rate(
     return R_AIR * temp / vol * net - k_vol * p / vol * dvol
 
 
-@nb.njit(cache=True, error_model="numpy", inline="always")
+@nb.njit(cache=True, error_model="numpy")
 def spool_opening(x: float, deadband: float) -> float:
     """Signed effective opening of the proportional valve after the deadband, in [-1, 1]."""
     ax = abs(x)
