@@ -15,11 +15,18 @@ allowed range; :class:`ConfigError` carries the message for the command line.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Self, TypeVar
+from typing import Any, Literal, Self, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from softarm import fileload
+from softarm.arm_spec import (
+    PAPER_ANGLES_DEG,
+    PRESSURE_UNITS,
+    check_bellows_angles,
+    gravity_direction,
+    to_bar,
+)
 from softarm.net.config import Net
 
 M = TypeVar("M", bound=BaseModel)
@@ -58,7 +65,14 @@ class Timing(_Frozen):
 
 
 class Arm(_Frozen):
-    """What the user knows about the arm without identification (weighed, measured)."""
+    """What the user knows about the arm without identification (weighed, measured, mounted).
+
+    Pressures are in bar internally. ``pressure_unit`` (bar, kPa or psi) is the unit of the
+    unit-free pressure keys of this section (``pbar_range``); keys ending in ``_bar`` are always
+    bar. Both are input only: the saved configuration holds ``pbar_range_bar`` in bar.
+    ``orientation`` is the direction of gravity in the arm's base frame, a name or a vector
+    (:mod:`softarm.arm_spec` states which axis gravity loads for each name).
+    """
 
     link_mass_kg: float = Field(0.2, gt=0, le=5, description="M, weighed; paper Sec. II")
     radius_m: float = Field(0.3479, gt=0.05, le=2, description="R0, measured; paper Fig. 9")
@@ -66,12 +80,51 @@ class Arm(_Frozen):
     pbar_range_bar: tuple[float, float] = Field(
         (1.0, 1.2), description="operating range of p̄ [bar]; paper Sec. V-B"
     )
+    pressure_unit: Literal["bar", "kPa", "psi"] = Field(
+        "bar", exclude=True, description="unit of pbar_range (input only; internally bar)"
+    )
+    pbar_range: tuple[float, float] | None = Field(
+        None, exclude=True, description="p̄ range in pressure_unit (input only); sets pbar_range_bar"
+    )
+    bellows_angles_deg: tuple[float, float, float] = Field(
+        PAPER_ANGLES_DEG,
+        description="φ_A, φ_B, φ_C around the joint axis [deg]; paper Fig. 2: 0, 120, 240",
+    )
+    orientation: str | tuple[float, float, float] = Field(
+        "upright",
+        description="gravity direction in the base frame: upright (paper), hanging, lying, "
+        "pointing_down, pointing_up, or a vector [x, y, z]",
+    )
+    gravity_m_s2: float = Field(9.81, ge=0, le=30, description="g [m/s²], stored in model.json")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _units(cls, data: Any) -> Any:
+        if not isinstance(data, dict) or data.get("pbar_range") is None:
+            return data
+        if "pbar_range_bar" in data:
+            raise ValueError("give arm.pbar_range (in arm.pressure_unit) or arm.pbar_range_bar")
+        unit = data.get("pressure_unit", "bar")
+        if unit not in PRESSURE_UNITS:
+            return data  # the field validator names the allowed units
+        rng = data["pbar_range"]
+        if not isinstance(rng, list | tuple) or len(rng) != 2:
+            raise ValueError(f"arm.pbar_range must be two numbers [{unit}], got {rng!r}")
+        return {**data, "pbar_range_bar": tuple(to_bar(v, unit) for v in rng)}
 
     @model_validator(mode="after")
     def _range(self) -> Arm:
         lo, hi = self.pbar_range_bar
         if not 0 <= lo < hi <= 5:
             raise ValueError(f"arm.pbar_range_bar must satisfy 0 <= lo < hi <= 5, got {lo}, {hi}")
+        for key, check in (
+            ("bellows_angles_deg", check_bellows_angles),
+            ("orientation", gravity_direction),
+        ):
+            try:
+                check(getattr(self, key))
+            except ValueError as exc:
+                raise ValueError(f"arm.{key}: {exc}") from None
         return self
 
 
