@@ -72,6 +72,8 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from softarm.allocation import PAPER_GEOMETRY, BellowsGeometry
+from softarm.arm_spec import UPRIGHT
 from softarm.model.params import AXES, Axis, AxisParams
 
 Pair = tuple[float, float]
@@ -122,6 +124,12 @@ class FeedbackConfig:
         Controller period [s], in (0, 1]; the paper runs at 50 Hz.
     anti_windup : bool
         Conditional integration while saturated. Switch off only to study windup.
+    gravity_dir : (float, float, float)
+        Unit gravity direction in the arm's base frame for the gravity feedforward
+        (:mod:`softarm.control.feedforward`); default the paper's upright arm (−e_x).
+    bellows : BellowsGeometry
+        Bellows placement for the Delta Representation ξ that turns the controller's output into
+        the three setpoints; default the paper's 120°.
     """
 
     kappa_alpha: float = 1.0
@@ -130,6 +138,8 @@ class FeedbackConfig:
     dp_limit_bar: float = 2.5
     dt_s: float = 0.02
     anti_windup: bool = True
+    gravity_dir: tuple[float, float, float] = UPRIGHT
+    bellows: BellowsGeometry = PAPER_GEOMETRY
 
     def __post_init__(self) -> None:
         _check_range("dt_s", self.dt_s, 0.0, 1.0, lo_open=True)

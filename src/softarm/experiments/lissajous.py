@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from softarm.allocation import xi
+from softarm.allocation import PAPER_GEOMETRY, BellowsGeometry, xi
 from softarm.backends.base import Backend, Command, Measurement
 from softarm.config import Lissajous
 from softarm.runner import RunLog, run
@@ -40,9 +40,13 @@ from softarm.runner import RunLog, run
 
 @dataclass(frozen=True)
 class LissajousSignal:
-    """The open-loop input of the experiment (a Policy for the runner)."""
+    """The open-loop input of the experiment (a Policy for the runner).
+
+    ``geometry`` is the bellows placement the arm description states (ξ uses it).
+    """
 
     spec: Lissajous
+    geometry: BellowsGeometry = PAPER_GEOMETRY
 
     @property
     def f_alpha(self) -> float:
@@ -71,7 +75,8 @@ class LissajousSignal:
         self, step: int, time_s: float, meas: Measurement
     ) -> tuple[Command, dict[str, float]]:
         dpa, dpb = self.inputs(time_s)
-        p = np.array(xi(self.spec.pbar_bar, float(dpa), float(dpb)), dtype=float).reshape(3)
+        sp = xi(self.spec.pbar_bar, float(dpa), float(dpb), self.geometry)
+        p = np.array(sp, dtype=float).reshape(3)
         return Command(p), {"dp_alpha_bar": float(dpa), "dp_beta_bar": float(dpb)}
 
 
@@ -127,10 +132,15 @@ def analyse(log: RunLog, signal: LissajousSignal, steps_per_period: int) -> dict
 
 
 def run_lissajous(
-    backend: Backend, spec: Lissajous, observer: Any = None, settle_s: float = 2.0
+    backend: Backend,
+    spec: Lissajous,
+    observer: Any = None,
+    settle_s: float = 2.0,
+    geometry: BellowsGeometry = PAPER_GEOMETRY,
 ) -> tuple[RunLog, dict[str, Any], LissajousSignal]:
-    """Run the experiment on ``backend``; returns the log, the metrics and the signal."""
-    sig = LissajousSignal(spec)
+    """Run the experiment on ``backend`` with the bellows placement ``geometry``; returns the
+    log, the metrics and the signal."""
+    sig = LissajousSignal(spec, geometry)
     rate = backend.clock.outer_rate_hz
     steps_per_period = round(sig.period_s * rate)
     if abs(steps_per_period - sig.period_s * rate) > 1e-9:
@@ -139,6 +149,6 @@ def run_lissajous(
             f"number of outer steps at {rate} Hz"
         )
     n = steps_per_period * (spec.periods + spec.settle_periods)
-    p0 = np.array(xi(spec.pbar_bar, 0.0, 0.0), dtype=float).reshape(3)
+    p0 = np.array(xi(spec.pbar_bar, 0.0, 0.0, geometry), dtype=float).reshape(3)
     log = run(backend, sig, n, p0, settle_s=settle_s, observer=observer)
     return log, analyse(log, sig, steps_per_period), sig

@@ -48,7 +48,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from softarm.allocation import max_pressure, xi
+from softarm.allocation import PAPER_GEOMETRY, BellowsGeometry, amplitude_limit, xi
 from softarm.backends.base import Backend, Command, Measurement
 from softarm.config import Arm, Identification, Safety
 from softarm.model.params import AXES, Axis, AxisParams, inertia
@@ -82,11 +82,15 @@ def pbar_levels(ident: Identification, arm: Arm) -> tuple[float, ...]:
     return levels
 
 
-def amplitude_limit_bar(axis: Axis, pbar_bar: float, max_pressure_bar: float) -> float:
+def amplitude_limit_bar(
+    axis: Axis,
+    pbar_bar: float,
+    max_pressure_bar: float,
+    geometry: BellowsGeometry = PAPER_GEOMETRY,
+) -> float:
     """Largest Δp amplitude [bar] on ``axis`` keeping every bellows at or below the limit."""
-    e = np.array([1.0, 0.0]) if axis == "alpha" else np.array([0.0, 1.0])
-    c = max(float(max_pressure(0.0, *(sgn * e))) for sgn in (1.0, -1.0))
-    return (max_pressure_bar - pbar_bar) / c
+    e = (1.0, 0.0) if axis == "alpha" else (0.0, 1.0)
+    return amplitude_limit(pbar_bar, e, max_pressure_bar, geometry)
 
 
 @dataclass
@@ -99,6 +103,7 @@ class SinePolicy:
     fs_hz: float
     gap_steps: int
     angle_limit_rad: float
+    geometry: BellowsGeometry = PAPER_GEOMETRY
 
     def dp(self, step: int) -> float:
         """Δp [bar] of the excited axis at outer step ``step``."""
@@ -119,7 +124,7 @@ class SinePolicy:
             )
         d = self.dp(step)
         dpa, dpb = (d, 0.0) if self.axis == "alpha" else (0.0, d)
-        p = np.array(xi(self.pbar_bar, dpa, dpb), dtype=float).reshape(3)
+        p = np.array(xi(self.pbar_bar, dpa, dpb, self.geometry), dtype=float).reshape(3)
         return Command(p), {"dp_alpha_bar": dpa, "dp_beta_bar": dpb, "pbar_bar": self.pbar_bar,
                             "freq_hz": self.seg.freq_hz}  # fmt: skip
 
@@ -275,6 +280,7 @@ def run_stepped_sine(
         jj=inertia(0.0, arm.link_mass_kg, arm.radius_m), gap=round(ident.gap_s * fs),
         angle_limit_rad=math.radians(safety.angle_limit_deg - safety.angle_margin_deg),
         est_kw=estimate_kwargs(ident, fs), t_s=t0_s,
+        geometry=BellowsGeometry(arm.bellows_angles_deg),
     )  # fmt: skip
     last_fit: dict[Axis, AxisParams | None] = {ax: None for ax in AXES}
     for pb in levels:
@@ -309,6 +315,7 @@ class _Experiment:
     angle_limit_rad: float
     est_kw: dict[str, Any]
     t_s: float
+    geometry: BellowsGeometry = PAPER_GEOMETRY
     first: bool = True  # the next segment starts with a reset
     rec: Recording = field(default_factory=Recording)
 
@@ -317,9 +324,9 @@ class _Experiment:
     ) -> list[FrequencyPoint]:
         """One axis at one level: every frequency of the design (``keep``: record segments)."""
         ident = self.ident
-        p0 = np.array(xi(pb, 0.0, 0.0), dtype=float).reshape(3)
+        p0 = np.array(xi(pb, 0.0, 0.0, self.geometry), dtype=float).reshape(3)
         a_lim = amplitude_limit_bar(
-            ax, pb, self.safety.max_pressure_bar - ident.pressure_margin_bar
+            ax, pb, self.safety.max_pressure_bar - ident.pressure_margin_bar, self.geometry
         )
         design = design_for(ident, self.fs, a_lim, prior, self.jj)
         pts: list[FrequencyPoint] = []
@@ -340,7 +347,7 @@ class _Experiment:
     ) -> Segment:
         """Run one sine (after its gap) and return its excitation part on the common time base."""
         gap, fs, tap = self.gap, self.fs, self.tap
-        pol = SinePolicy(pb, ax, seg, fs, gap, self.angle_limit_rad)
+        pol = SinePolicy(pb, ax, seg, fs, gap, self.angle_limit_rad, self.geometry)
         reset = None if self.first else (lambda: _last(tap))
         log = run(tap, pol, gap + seg.n_samples, p0, settle_s=self.ident.settle_s,
                   observer=self.observer, reset=reset)  # fmt: skip

@@ -13,13 +13,17 @@ def decouple(cfg: Any, cell: Cell, seed: int = 0) -> StepResult:
     Returns the cross-coupling and repeatability metrics (:mod:`softarm.experiments.lissajous`),
     the signals and the figures ``lissajous`` (paper Fig. 3) and ``signals``.
     """
+    from softarm.allocation import BellowsGeometry
     from softarm.experiments.lissajous import run_lissajous
     from softarm.plots import lissajous_figure, time_series_figure
 
     backend = cell.backend()
     try:
         log, metrics, sig = run_lissajous(
-            backend, cfg.experiments.lissajous, observer=cell.observer(backend)
+            backend,
+            cfg.experiments.lissajous,
+            observer=cell.observer(backend),
+            geometry=BellowsGeometry(cfg.arm.bellows_angles_deg),
         )
     finally:
         backend.close()

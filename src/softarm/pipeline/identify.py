@@ -237,7 +237,9 @@ def _fit(
     if ident.T_fixed_s is not None or ident.T_prior_s is not None:
         est.update(lag)
     meta = {**result.model.metadata, "source": source, "estimator": est}
-    return LPVModel(**{**result.model.__dict__, "metadata": meta}), result
+    # g is the arm description's (arm.gravity_m_s2), stored in model.json
+    fields = {**result.model.__dict__, "metadata": meta, "gravity_m_s2": arm.gravity_m_s2}
+    return LPVModel(**fields), result
 
 
 def _holdout(

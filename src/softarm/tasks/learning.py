@@ -417,7 +417,7 @@ class TrackingTrial:
             policy = TrackingPolicy(
                 self.model, self.fb, self.traj, correction, self.vacuum, self.p_max_bar
             )
-        sp0 = start_setpoints(self.model, self.traj)
+        sp0 = start_setpoints(self.model, self.traj, self.fb)
         if self._reset is None:
             reset = None
         else:

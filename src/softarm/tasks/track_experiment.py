@@ -8,12 +8,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from softarm.allocation import BellowsGeometry
+from softarm.arm_spec import gravity_direction
 from softarm.backends.base import Backend
 from softarm.config import StackConfig
 from softarm.control import trajectories as tr
@@ -37,9 +39,13 @@ GRID_MASS_KG = (0.0, 0.1, 0.2, 0.3)
 
 
 def feedback_config(cfg: StackConfig, model: LPVModelLike) -> FeedbackConfig:
-    """Controller configuration from ``cfg.control`` with κ_i = ω_c / η_i(p̄_nom)."""
+    """Controller configuration from ``cfg.control`` with κ_i = ω_c / η_i(p̄_nom).
+
+    The gravity direction of the feedforward and the bellows placement of ξ come from the arm
+    description (``arm.orientation``, ``arm.bellows_angles_deg``).
+    """
     c = cfg.control
-    return tuned_config(
+    fb = tuned_config(
         model,
         crossover_rad_s=c.crossover_rad_s,
         tau_f_s=c.tau_f_s,
@@ -47,6 +53,11 @@ def feedback_config(cfg: StackConfig, model: LPVModelLike) -> FeedbackConfig:
         dt_s=1.0 / cfg.timing.outer_rate_hz,
         kappa=(c.kappa_alpha, c.kappa_beta),
         pbar_nominal_bar=NOMINAL_PBAR_BAR,
+    )
+    return replace(
+        fb,
+        gravity_dir=gravity_direction(cfg.arm.orientation),
+        bellows=BellowsGeometry(cfg.arm.bellows_angles_deg),
     )
 
 

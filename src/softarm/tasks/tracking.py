@@ -12,9 +12,10 @@ At outer step n (t_n = n·dt) the policy
    (counted in :attr:`TrackingPolicy.n_invalid`);
 4. runs :class:`~softarm.control.feedback.FeedbackController` scheduled on
    :math:`(\\bar p_n, m_n)` with the gravity feedforward
-   :math:`\\Delta p_{\\beta,ff}(\\beta_{SP,n}, \\bar p_n, m_n)` (on the set point, not the
-   correction);
-5. maps :math:`(\\bar p_n, \\Delta p_\\alpha, \\Delta p_\\beta)` by ξ to the three setpoints,
+   :math:`\\Delta p_{i,ff}(\\alpha_{SP,n}, \\beta_{SP,n}, \\bar p_n, m_n)` for the gravity
+   direction ``feedback.gravity_dir`` (on the set point, not the correction);
+5. maps :math:`(\\bar p_n, \\Delta p_\\alpha, \\Delta p_\\beta)` by ξ with the bellows placement
+   ``feedback.bellows`` to the three setpoints,
    clipped to [0, ``p_max_bar``]. A non-finite command is never emitted: the previous one is
    repeated.
 
@@ -57,16 +58,23 @@ def _correction_arrays(correction: Mapping[str, Array] | None, n: int) -> tuple[
     return out[0], out[1]
 
 
-def start_setpoints(model: LPVModelLike, traj: Trajectory) -> Array:
-    """Setpoints [bar] that hold the trajectory's first pose on the identified static model."""
+def start_setpoints(
+    model: LPVModelLike, traj: Trajectory, feedback: FeedbackConfig | None = None
+) -> Array:
+    """Setpoints [bar] that hold the trajectory's first pose on the identified static model.
+
+    ``feedback`` supplies the gravity direction and the bellows placement (default the paper's).
+    """
+    fb = feedback if feedback is not None else FeedbackConfig()
     dpa, dpb = static_hold_dp(
         model,
         float(traj.alpha_rad[0]),
         float(traj.beta_rad[0]),
         float(traj.pbar_bar[0]),
         float(traj.mass_kg[0]),
+        gravity_dir=fb.gravity_dir,
     )
-    return np.array(xi(float(traj.pbar_bar[0]), dpa, dpb), dtype=float).reshape(3)
+    return np.array(xi(float(traj.pbar_bar[0]), dpa, dpb, fb.bellows), dtype=float).reshape(3)
 
 
 class TrackingPolicy:
@@ -110,7 +118,7 @@ class TrackingPolicy:
         self.state = self.controller.initial_state()
         self.started = False
         self.last_meas: tuple[float, float] | None = None
-        self.last_sp = start_setpoints(model, trajectory)
+        self.last_sp = start_setpoints(model, trajectory, feedback)
         self.n_invalid = 0
         self.n_nonfinite = 0
 
@@ -138,9 +146,10 @@ class TrackingPolicy:
         else:
             self.n_invalid += 1
         y = self.last_meas if self.last_meas is not None else (sp_a, sp_b)
-        ff = feedforward_pair(self.model, sp_b, pbar, mass)
+        g_dir, bellows = self.controller.config.gravity_dir, self.controller.config.bellows
+        ff = feedforward_pair(self.model, sp_b, pbar, mass, alpha_sp_rad=sp_a, gravity_dir=g_dir)
         if not self.started:
-            hold = static_hold_dp(self.model, sp_a, sp_b, pbar, mass)
+            hold = static_hold_dp(self.model, sp_a, sp_b, pbar, mass, gravity_dir=g_dir)
             self.state = self.controller.initial_state(
                 error_rad=(ref_a - y[0], ref_b - y[1]),
                 integ_bar=(hold[0] - ff[0], hold[1] - ff[1]),
@@ -155,7 +164,8 @@ class TrackingPolicy:
                 beta=replace(new.beta, integ_bar=old.beta.integ_bar),
             )
         self.state = new
-        sp = np.clip(np.array(xi(pbar, dp[0], dp[1]), dtype=float).reshape(3), 0.0, self.p_max_bar)
+        sp = np.array(xi(pbar, dp[0], dp[1], bellows), dtype=float).reshape(3)
+        sp = np.clip(sp, 0.0, self.p_max_bar)
         if not np.all(np.isfinite(sp)):
             self.n_nonfinite += 1
             sp = self.last_sp
@@ -170,6 +180,7 @@ class TrackingPolicy:
             "mass_kg": mass,
             "dp_alpha_bar": dp[0],
             "dp_beta_bar": dp[1],
+            "ff_alpha_bar": ff[0],
             "ff_beta_bar": ff[1],
             "integ_alpha_bar": new.alpha.integ_bar,
             "integ_beta_bar": new.beta.integ_bar,
@@ -278,7 +289,11 @@ def run_tracking(
         if vacuum is not None:
             vac = [vacuum[0]] * n_pre + list(vacuum)
     policy = TrackingPolicy(model, feedback, full, corr, vac, p_max_bar)
-    sp0 = start_setpoints(model, full) if initial_setpoints_bar is None else initial_setpoints_bar
+    sp0 = (
+        start_setpoints(model, full, feedback)
+        if initial_setpoints_bar is None
+        else initial_setpoints_bar
+    )
     sup = supervisor or Supervisor(
         SupervisorConfig(max_pressure_bar=p_max_bar, outer_dt_s=trajectory.dt_s)
     )

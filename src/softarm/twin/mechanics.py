@@ -55,9 +55,25 @@ from softarm.twin.layout import (
 from softarm.twin.pneumatics import chamber_rate, mass_flow, spool_opening
 
 S3 = math.sqrt(3.0) / 2.0
-# Direction of each bellows' torque in (α, β): τ = η Σ p_i c_i (paper eqs. 6-7).
-CA = np.array([0.0, S3, -S3])
-CB = np.array([-1.0, 0.5, 0.5])
+# The bellows' torque in (α, β) is τ = η Σ p_i c_i with the packed lever directions
+# c_i = (LEV_A[i], LEV_B[i]); the paper's placement evaluates eqs. 6-7 as written (bit for bit).
+
+
+@nb.njit(cache=True, error_model="numpy")
+def gravity_factors(a: float, b: float, p: NDArray[np.float64]) -> tuple[float, float, float]:
+    """n·ĝ, ∂n/∂α·ĝ and ∂n/∂β·ĝ for the packed gravity direction ĝ [-].
+
+    With the potential V = −(M/2 + m) g R (n·ĝ), gravity's generalised forces on (α, β, r) are
+    (M/2 + m) g (R ∂n/∂α·ĝ, R ∂n/∂β·ĝ, n·ĝ); for ĝ = −e_x they are the paper's
+    (0, −(M/2 + m) g R cos β, −(M/2 + m) g sin β).
+    """
+    gx, gy, gz = p[P.GDIR], p[P.GDIR + 1], p[P.GDIR + 2]
+    sa, ca = math.sin(a), math.cos(a)
+    sb, cb = math.sin(b), math.cos(b)
+    n_dot = sb * gx - cb * sa * gy + cb * ca * gz
+    d_alpha = -cb * (ca * gy + sa * gz)
+    d_beta = cb * gx + sb * (sa * gy - ca * gz)
+    return n_dot, d_alpha, d_beta
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -114,8 +130,15 @@ def rhs(
         k = p[P.KM] + p[P.KAPPA] * p[P.AX_PREF]
     q2 = (a * a + b * b) / (p[P.QLIM] * p[P.QLIM])
     eta = p[P.ETA] * p[P.ETA_FACTOR] * (1.0 - p[P.ETA_SHRINK] * p[P.E_SHRINK] * q2)
-    tau_a = eta * S3 * (pg_b - pg_c) + joint_torque(a, da, k, p) + tn_a
-    tau_b = eta * (-pg_a + 0.5 * (pg_b + pg_c)) + joint_torque(b, db, k, p) + tn_b
+    if p[P.BELLOWS_PAPER] > 0.0:
+        tau_a = eta * S3 * (pg_b - pg_c) + joint_torque(a, da, k, p) + tn_a
+        tau_b = eta * (-pg_a + 0.5 * (pg_b + pg_c)) + joint_torque(b, db, k, p) + tn_b
+    else:
+        la, lb = P.LEV_A, P.LEV_B
+        tq_a = p[la] * pg_a + p[la + 1] * pg_b + p[la + 2] * pg_c
+        tq_b = p[lb] * pg_a + p[lb + 1] * pg_b + p[lb + 2] * pg_c
+        tau_a = eta * tq_a + joint_torque(a, da, k, p) + tn_a
+        tau_b = eta * tq_b + joint_torque(b, db, k, p) + tn_b
 
     # Prony branches (viscoelastic joint states)
     ve = p[P.E_VE]
@@ -135,8 +158,18 @@ def rhs(
         tau_a += f_a
         tau_b += f_b
 
+    upright = p[P.GRAV_UPRIGHT] > 0.0
+    if upright:
+        g_ax = -sb  # n·ĝ for ĝ = -e_x
+    else:
+        g_ax, g_a, g_b = gravity_factors(a, b, p)
+        tau_a += grav * rad * g_a
+        tau_b += grav * rad * g_b
     dda = (tau_a - djr * cb * cb * da + 2.0 * jr * sb * cb * da * db) / (jr * cb * cb)
-    ddb = (tau_b - djr * db - jr * sb * cb * da * da - grav * rad * cb) / jr
+    if upright:
+        ddb = (tau_b - djr * db - jr * sb * cb * da * da - grav * rad * cb) / jr
+    else:
+        ddb = (tau_b - djr * db - jr * sb * cb * da * da) / jr
     dx[X_ALPHA] = da
     dx[X_BETA] = db
     dx[X_DALPHA] = dda
@@ -161,7 +194,7 @@ def rhs(
             contact = contact_force(a, b, rad, p)
         ddr = (
             jc_coef * rad * (db * db + cb * cb * da * da)
-            - grav * sb
+            + grav * g_ax
             - p[P.AX_K] * (r - r_rest)
             - p[P.AX_C] * dr
             - contact
@@ -176,8 +209,9 @@ def rhs(
     for i in range(3):
         if p[P.E_PNEU] > 0.0:
             if p[P.E_VOL] > 0.0:
-                vol = p[P.V0] + p[P.ETA] * (CA[i] * a + CB[i] * b) + p[P.A_AX] * r
-                dvol = p[P.ETA] * (CA[i] * da + CB[i] * db) + p[P.A_AX] * dr
+                ca_i, cb_i = p[P.LEV_A + i], p[P.LEV_B + i]
+                vol = p[P.V0] + p[P.ETA] * (ca_i * a + cb_i * b) + p[P.A_AX] * r
+                dvol = p[P.ETA] * (ca_i * da + cb_i * db) + p[P.A_AX] * dr
             else:
                 vol = p[P.V0]
                 dvol = 0.0

@@ -10,6 +10,12 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from softarm.arm_spec import (
+    PAPER_ANGLES_DEG,
+    UPRIGHT,
+    gravity_direction,
+    lever_directions,
+)
 from softarm.twin import pidx
 from softarm.twin.params import (
     Actuation,
@@ -81,7 +87,23 @@ def _mechanics(m: Mechanics) -> dict[str, float]:
         "QLIM": math.radians(m.joint_limit_deg),
         "KLIM": m.limit_stiffness_nm_rad,
         "CLIM": m.limit_damping_nms_rad,
+        **_geometry(m),
     }
+
+
+def _geometry(m: Mechanics) -> dict[str, float]:
+    """Bellows lever directions c_i = (sin φ_i, −cos φ_i) and the unit gravity direction."""
+    lev = lever_directions(m.bellows_angles_deg)
+    g_dir = gravity_direction(m.orientation)
+    out = {
+        "BELLOWS_PAPER": float(tuple(m.bellows_angles_deg) == PAPER_ANGLES_DEG),
+        "GRAV_UPRIGHT": float(g_dir == UPRIGHT),
+    }
+    for i in range(3):
+        out[f"LEV_A{i}"] = float(lev[0, i])
+        out[f"LEV_B{i}"] = float(lev[1, i])
+        out["GDIR_" + "XYZ"[i]] = g_dir[i]
+    return out
 
 
 def _joint(j: Joint, m: Mechanics) -> dict[str, float]:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from softarm.arm_spec import PAPER_ANGLES_DEG, check_bellows_angles, gravity_direction
 from softarm.twin.faults import FaultSpec
 
 
@@ -49,6 +50,28 @@ class Mechanics(_Frozen):
     limit_damping_nms_rad: float = Field(
         1.0, ge=0, le=100, description="damping of the limit spring; estimate"
     )
+    bellows_angles_deg: tuple[float, float, float] = Field(
+        PAPER_ANGLES_DEG,
+        description="φ_A, φ_B, φ_C of the bellows around the joint axis [deg] "
+        "(softarm.arm_spec); paper Fig. 2: 0, 120, 240",
+    )
+    orientation: str | tuple[float, float, float] = Field(
+        "upright",
+        description="gravity direction in the base frame: upright (paper), hanging, lying, "
+        "pointing_down, pointing_up, or a vector [x, y, z] (softarm.arm_spec)",
+    )
+
+    @model_validator(mode="after")
+    def _geometry(self) -> Mechanics:
+        for key, check in (
+            ("bellows_angles_deg", check_bellows_angles),
+            ("orientation", gravity_direction),
+        ):
+            try:
+                check(getattr(self, key))
+            except ValueError as exc:
+                raise ValueError(f"twin.mechanics.{key}: {exc}") from None
+        return self
 
 
 class Joint(_Frozen):
@@ -102,7 +125,7 @@ class Joint(_Frozen):
 
 
 class Actuation(_Frozen):
-    """Three bellows at 120° (paper Fig. 2, eqs. 6-7)."""
+    """Three bellows (paper Fig. 2, eqs. 6-7; their angles: ``mechanics.bellows_angles_deg``)."""
 
     eta_nm_per_bar: float = Field(
         10.0, gt=0, le=100, description="η_g, effective area × moment arm [N·m/bar]; estimate"

@@ -99,7 +99,13 @@ SAT_T1 = 95
 PNAN_CH = 96
 PNAN_T0 = 97
 PNAN_T1 = 98
-NP = 99
+# bellows geometry and gravity direction (softarm.arm_spec)
+BELLOWS_PAPER = 99  # 1: the paper's 120° placement, eqs. 6-7 evaluated as written
+LEV_A = 100  # 100-102: α component of the lever directions c_A, c_B, c_C
+LEV_B = 103  # 103-105: β component
+GRAV_UPRIGHT = 106  # 1: gravity along -e_x (the paper), evaluated as written
+GDIR = 107  # 107-109: unit gravity direction in the base frame
+NP = 110
 
 NAMES: tuple[str, ...] = (
     "M",
@@ -201,4 +207,15 @@ NAMES: tuple[str, ...] = (
     "PNAN_CH",
     "PNAN_T0",
     "PNAN_T1",
+    "BELLOWS_PAPER",
+    "LEV_A0",
+    "LEV_A1",
+    "LEV_A2",
+    "LEV_B0",
+    "LEV_B1",
+    "LEV_B2",
+    "GRAV_UPRIGHT",
+    "GDIR_X",
+    "GDIR_Y",
+    "GDIR_Z",
 )
