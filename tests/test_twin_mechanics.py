@@ -68,6 +68,9 @@ def test_small_angle_limit_is_the_paper_linear_model() -> None:
 
 
 def _energy(x: np.ndarray, p: np.ndarray, load: float) -> float:
+    """Kinetic + elastic + gravity energy; gravity along the packed direction ĝ (V = −G R n·ĝ),
+    and the potential −τ·q of the constant bellows torque τ = η C p (zero for equal pressures
+    on the paper's placement)."""
     a, b, da, db = x[Ly.X_ALPHA], x[Ly.X_BETA], x[Ly.X_DALPHA], x[Ly.X_DBETA]
     r, dr = x[Ly.X_R], x[Ly.X_DR]
     big_m = p[P.M]
@@ -80,15 +83,18 @@ def _energy(x: np.ndarray, p: np.ndarray, load: float) -> float:
     pot = 0.0
     for th in (a, b):
         pot += 0.5 * k * th**2 + k * p[P.C3] * th**4 / (4 * q**2)
-    pot += (big_m / 2 + load) * p[P.G] * rad * math.sin(b)
+    n = np.array([math.sin(b), -math.cos(b) * math.sin(a), math.cos(b) * math.cos(a)])
+    pot -= (big_m / 2 + load) * p[P.G] * rad * float(n @ p[P.GDIR : P.GDIR + 3])
+    tau = p[P.ETA] * np.array([p[P.LEV_A : P.LEV_A + 3] @ pg, p[P.LEV_B : P.LEV_B + 3] @ pg])
+    pot -= float(tau @ [a, b])
     r_rest = p[P.AX_GAIN] * (pg.min() - p[P.AX_PREF])
     pot += 0.5 * p[P.AX_K] * (r - r_rest) ** 2
     return kin + pot
 
 
-def test_energy_is_conserved_without_damping() -> None:
-    """Spherical mechanics with gravity, cubic stiffening and the axial slide, no damping and
-    constant equal pressures: the total energy stays constant (the equations are Lagrangian)."""
+def energy_drift(extra: list[str], angles: tuple[float, float]) -> tuple[float, SimBackend]:
+    """Largest relative change of :func:`_energy` over 5 s with damping off and constant equal
+    pressures, from the pose ``angles`` [rad] with a velocity kick; ``extra`` overrides."""
     cfg = load_config(
         overrides=[
             *quiet_overrides(),
@@ -98,13 +104,14 @@ def test_energy_is_conserved_without_damping() -> None:
             "twin.effects.flex_mode=false",
             "twin.effects.joint_limits=false",
             "twin.mechanics.axial_zeta=0",
+            *extra,
         ]
     )
     sim = SimBackend(cfg)
     sp = np.array([1.1, 1.1, 1.1])
     sim.mount_load(0.2)
     sim.reset(sp, settle_s=0.0)
-    sim.x[Ly.X_ALPHA], sim.x[Ly.X_BETA] = 0.6, 0.3
+    sim.x[Ly.X_ALPHA], sim.x[Ly.X_BETA] = angles
     sim.x[Ly.X_DALPHA], sim.x[Ly.X_DBETA], sim.x[Ly.X_DR] = 1.5, -2.0, 0.05
     load = sim.d[Ly.D_LOAD]
     e0 = _energy(sim.x, sim.p, load)
@@ -112,10 +119,17 @@ def test_energy_is_conserved_without_damping() -> None:
     for _ in range(250):  # 5 s
         sim.step(Command(sp))
         energies.append(_energy(sim.x, sim.p, load))
+    return float(np.max(np.abs(np.array(energies) - e0)) / abs(e0)), sim
+
+
+def test_energy_is_conserved_without_damping() -> None:
+    """Spherical mechanics with gravity, cubic stiffening and the axial slide, no damping and
+    constant equal pressures: the total energy stays constant (the equations are Lagrangian)."""
+    drift, sim = energy_drift([], (0.6, 0.3))
     # RK4 with h = 1 ms: energy error O(h^4) per unit time; relative 1e-6 over 5 s is ~100x
     # the observed drift and far below any modelling error (a missing Coriolis or J̇ term
     # changes the energy by percent).
-    assert np.max(np.abs(np.array(energies) - e0)) / abs(e0) < 1e-6
+    assert drift < 1e-6
     assert sim.truth.load_kg == pytest.approx(0.2)  # the mounted load stayed on
     assert abs(sim.x[Ly.X_DALPHA]) + abs(sim.x[Ly.X_DBETA]) > 0.1
 

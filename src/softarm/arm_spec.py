@@ -29,7 +29,8 @@ name               :math:`\hat g`      what gravity loads
                                        :math:`Q_\beta = +(M/2+m) g R \cos\beta`; α none
 ``lying``          :math:`+e_y`        on its side: α, :math:`Q_\alpha = -(M/2+m) g R
                                        \cos\alpha\cos\beta`; β only through
-                                       :math:`-(M/2+m) g R \sin\alpha \sin\beta` (none at α = 0)
+                                       :math:`Q_\beta = (M/2+m) g R \sin\alpha\sin\beta`
+                                       (none at α = 0)
 ``pointing_down``  :math:`+e_z`        the link hangs along gravity: a restoring torque on both
                                        axes, none at α = β = 0
 ``pointing_up``    :math:`-e_z`        the link stands against gravity: destabilising on both

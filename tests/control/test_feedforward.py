@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 from _control_standin import AxisPlant, StandInModel
 
+from softarm.arm_spec import ORIENTATIONS, gravity_direction
 from softarm.control.feedback import FeedbackController
 from softarm.control.feedforward import (
     feedforward_pair,
@@ -78,3 +80,47 @@ def test_feedforward_leaves_only_the_stiffness_to_the_integrator() -> None:
     assert dp_beta == pytest.approx(
         integ + gravity_feedforward(MODEL, beta_sp, 1.1, mass), abs=1e-5
     )
+
+
+def test_upright_is_the_paper_formula_bit_for_bit() -> None:
+    m, pbar, beta = 0.2, 1.1, math.radians(-17.0)
+    eta = MODEL.axis_params("beta", pbar).eta
+    paper = gravity_torque_amplitude(MODEL, m) * math.cos(beta) / eta
+    assert feedforward_pair(MODEL, beta, pbar, m, alpha_sp_rad=0.4) == (0.0, paper)
+    assert feedforward_pair(MODEL, beta, pbar, m, gravity_dir=ORIENTATIONS["hanging"]) == (
+        0.0,
+        -paper,
+    )
+
+
+def test_lying_loads_alpha() -> None:
+    m, pbar, a, b = 0.1, 1.05, math.radians(20.0), math.radians(-10.0)
+    amp = gravity_torque_amplitude(MODEL, m)
+    ff = feedforward_pair(MODEL, b, pbar, m, alpha_sp_rad=a, gravity_dir=ORIENTATIONS["lying"])
+    eta_a, eta_b = (MODEL.axis_params(ax, pbar).eta for ax in ("alpha", "beta"))
+    assert ff[0] == pytest.approx(amp * math.cos(a) * math.cos(b) / eta_a, rel=1e-14)
+    assert ff[1] == pytest.approx(-amp * math.sin(a) * math.sin(b) / eta_b, rel=1e-14)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_any_orientation_cancels_the_potential_gradient(seed: int) -> None:
+    """η_i Δp_i,ff = ∂V/∂q_i with V = −(M/2 + m) g R0 (n·ĝ): checked by central differences
+    (step 1e-6 rad: truncation ~1e-12, round-off ~1e-10 relative to the O(1) torque)."""
+    rng = np.random.default_rng(seed)
+    g_dir = gravity_direction(tuple(rng.standard_normal(3)))
+    a, b = rng.uniform(-1.0, 1.0, 2)
+    m, pbar = 0.2, 1.1
+    amp = gravity_torque_amplitude(MODEL, m)
+
+    def pot(al: float, be: float) -> float:
+        n = np.array([math.sin(be), -math.cos(be) * math.sin(al), math.cos(be) * math.cos(al)])
+        return -amp * float(n @ g_dir)
+
+    h = 1e-6
+    grad = (
+        (pot(a + h, b) - pot(a - h, b)) / (2 * h),
+        (pot(a, b + h) - pot(a, b - h)) / (2 * h),
+    )
+    ff = feedforward_pair(MODEL, b, pbar, m, alpha_sp_rad=a, gravity_dir=g_dir)
+    for i, ax in enumerate(("alpha", "beta")):
+        assert ff[i] * MODEL.axis_params(ax, pbar).eta == pytest.approx(grad[i], abs=1e-8)

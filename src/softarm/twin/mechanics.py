@@ -3,7 +3,7 @@
 Mechanics (extrinsic Euler angles α about the vertical axis, β elevation; link direction
 n = (sin β, −cos β sin α, cos β cos α), e_x up). With J = (m + M/4) R², R = R0 + r and the
 rigid part J_r = J − μ (M/4) R² when the flexible mode carries the fraction μ of the link's
-inertia:
+inertia, written here for the paper's upright arm (gravity along −e_x):
 
 .. math::
 
@@ -15,12 +15,17 @@ inertia:
     (M + m)\\ddot r &= (m + M/4) R(\\dot\\beta^2 + \\cos^2\\!\\beta\\,\\dot\\alpha^2)
         - (M/2 + m) g\\sin\\beta - k_r (r - r_{rest}) - c_r \\dot r - F_{contact}
 
-τ_i collects the bellows torque η_g(q)·Δp_i (eqs. 6-7 of the paper in gauge pressure), the joint
+τ_i collects the bellows torque η_g(q)·Σ_j c_j p_j in gauge pressure, with the lever
+directions c_j = (sin φ_j, −cos φ_j) of ``twin.mechanics.bellows_angles_deg`` (eqs. 6-7 of the
+paper for 0°, 120°, 240°, evaluated there as written), the joint
 spring −k(p_mean)(1 + c₃ (θ/θ_lim)²) θ, damping −d θ̇, the Prony branches −Σ z_j
 (ż_j = k_j θ̇ − z_j/τ_j), the joint-limit spring, the flexible-mode reaction k_f φ + c_f φ̇
-and band-limited torque noise. The flexible mode (distal inertia J_f = μ (M/4) R² at θ + φ)
-obeys J_f(θ̈ + φ̈) = −k_f φ − c_f φ̇. The rest length r_rest grows with the lower pressure
-bound p̄ = min(p_A, p_B, p_C), the parametrisation of the paper's Fig. 9 (R0 = 347.9 mm at
+and band-limited torque noise. For another gravity direction ĝ (``twin.mechanics.orientation``)
+the gravity terms are the generalised forces of V = −(M/2 + m) g R (n·ĝ), i.e.
+(M/2 + m) g (R ∂n/∂α·ĝ, R ∂n/∂β·ĝ, n·ĝ) on (α, β, r) (:func:`gravity_factors`).
+The flexible mode (distal inertia J_f = μ (M/4) R² at θ + φ) obeys
+J_f(θ̈ + φ̈) = −k_f φ − c_f φ̇. The rest length r_rest grows with the lower pressure bound
+p̄ = min(p_A, p_B, p_C), the parametrisation of the paper's Fig. 9 (R0 = 347.9 mm at
 p̄ = 1.0 bar to 353.9 mm at 1.2 bar at any pose), while the joint stiffness follows the mean.
 Bellows volumes V_i = V0 + η(c_i·q) + A_ax r follow from virtual work (τ·dq = Σ p_i dV_i).
 """
