@@ -127,6 +127,27 @@ def balance_weights(levers: NDArray[np.float64]) -> NDArray[np.float64]:
     return n / float(n[np.argmax(np.abs(n))])
 
 
+def check_geometry_keys(
+    bellows_angles_deg: Sequence[float], orientation: str | Sequence[float], section: str
+) -> None:
+    """Validate a section's ``bellows_angles_deg`` and ``orientation``, naming the key.
+
+    Raises
+    ------
+    ValueError
+        ``<section>.<key>: <reason>`` for the first invalid key.
+    """
+    checks = (
+        ("bellows_angles_deg", lambda: check_bellows_angles(bellows_angles_deg)),
+        ("orientation", lambda: gravity_direction(orientation)),
+    )
+    for key, check in checks:
+        try:
+            check()
+        except ValueError as exc:
+            raise ValueError(f"{section}.{key}: {exc}") from None
+
+
 def gravity_direction(orientation: str | Sequence[float]) -> tuple[float, float, float]:
     """Unit gravity direction in the base frame from a preset name or a vector.
 

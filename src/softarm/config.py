@@ -20,13 +20,7 @@ from typing import Any, Literal, Self, TypeVar
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from softarm import fileload
-from softarm.arm_spec import (
-    PAPER_ANGLES_DEG,
-    PRESSURE_UNITS,
-    check_bellows_angles,
-    gravity_direction,
-    to_bar,
-)
+from softarm.arm_spec import PAPER_ANGLES_DEG, PRESSURE_UNITS, check_geometry_keys, to_bar
 from softarm.net.config import Net
 
 M = TypeVar("M", bound=BaseModel)
@@ -117,14 +111,7 @@ class Arm(_Frozen):
         lo, hi = self.pbar_range_bar
         if not 0 <= lo < hi <= 5:
             raise ValueError(f"arm.pbar_range_bar must satisfy 0 <= lo < hi <= 5, got {lo}, {hi}")
-        for key, check in (
-            ("bellows_angles_deg", check_bellows_angles),
-            ("orientation", gravity_direction),
-        ):
-            try:
-                check(getattr(self, key))
-            except ValueError as exc:
-                raise ValueError(f"arm.{key}: {exc}") from None
+        check_geometry_keys(self.bellows_angles_deg, self.orientation, "arm")
         return self
 
 

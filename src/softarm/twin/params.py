@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from softarm.arm_spec import PAPER_ANGLES_DEG, check_bellows_angles, gravity_direction
+from softarm.arm_spec import PAPER_ANGLES_DEG, check_geometry_keys
 from softarm.twin.faults import FaultSpec
 
 
@@ -63,14 +63,7 @@ class Mechanics(_Frozen):
 
     @model_validator(mode="after")
     def _geometry(self) -> Mechanics:
-        for key, check in (
-            ("bellows_angles_deg", check_bellows_angles),
-            ("orientation", gravity_direction),
-        ):
-            try:
-                check(getattr(self, key))
-            except ValueError as exc:
-                raise ValueError(f"twin.mechanics.{key}: {exc}") from None
+        check_geometry_keys(self.bellows_angles_deg, self.orientation, "twin.mechanics")
         return self
 
 
