@@ -173,6 +173,7 @@ def test_flexible_mode_rings_near_its_frequency() -> None:
             sim.p,
             sim._gains,
             np.array([1.0, 1.0, 1.0]),
+            sim.line,
             0.0,
             1,
             k,

@@ -121,6 +121,9 @@ class SimBackend:
         self.d = np.zeros(Ly.ND)
         self.pid = np.zeros((3, STATE_SIZE))
         self.ring = np.full((Ly.RING, Ly.NR), -1.0)
+        # transport delay line of the setpoints: D ticks, D + 1 rows (core.advance)
+        line_ticks = round(cfg.twin.pneumatics.line_delay_s * cfg.timing.inner_rate_hz)
+        self.line = np.zeros((line_ticks + 1, 3))
         self.rng = np.ones(1, dtype=np.uint64)
         self.p = self._nominal.copy()
         self._meas = np.zeros(Ly.NM)
@@ -195,6 +198,7 @@ class SimBackend:
         self.d[Ly.D_ON_TRAY] = 1.0 if self.object_on_tray else 0.0
         self.x[Ly.X_PVAC] = 0.0
         self.pid[:] = 0.0
+        self.line[:] = sp  # the line is full of the rest setpoints when the settling starts
         every = self.clock.inner_rate_hz // self.cfg.twin.mocap.rate_hz
         settle_ticks = round(settle_s * self.clock.inner_rate_hz / every) * every
         self._advance(sp, Vacuum.OFF, settle_ticks, -settle_ticks, None)
@@ -238,6 +242,7 @@ class SimBackend:
             self.p,
             self._gains,
             sp,
+            self.line,
             float(int(vacuum)),
             n_ticks,
             tick0,
@@ -307,6 +312,7 @@ class SimBatch:
         self.d = np.stack([a.d for a in self._arms])
         self.pid = np.stack([a.pid for a in self._arms])
         self.ring = np.stack([a.ring for a in self._arms])
+        self.line = np.stack([a.line for a in self._arms])
         self.rng = np.stack([a.rng for a in self._arms])
         self.p = np.stack([a.p for a in self._arms])
         self.meas = np.zeros((self.n, Ly.NM))
@@ -341,6 +347,7 @@ class SimBatch:
             self.p,
             self._gains,
             sp,
+            self.line,
             vac,
             self.clock.ratio,
             self.tick,

@@ -3,8 +3,10 @@
 Per inner tick k (see :mod:`softarm.timing`):
 
 1. the pressure sensors sample the chambers (noise, quantisation);
-2. the valve board clamps the setpoints to [0, p_max], trips to vent (latched) if a measured
-   pressure exceeds the trip level, and runs the three PID loops;
+2. the setpoints pass the transport delay line (``line``, a ring buffer of D + 1 rows of
+   three setpoints: the board uses at tick k the setpoints given at tick k − D; D = 0 with one
+   row, no delay), then the valve board clamps them to [0, p_max], trips to vent (latched) if
+   a measured pressure exceeds the trip level, and runs the three PID loops;
 3. the band-limited torque noise is updated;
 4. the continuous state is integrated over [k h, (k+1) h) with the valve commands held
    (``NSUB`` classical RK4 steps);
@@ -219,6 +221,7 @@ def advance(
     p: F64,
     gains: F64,
     sp: F64,
+    line: F64,
     vac_cmd: float,
     n_ticks: int,
     tick0: int,
@@ -229,7 +232,9 @@ def advance(
 ) -> None:
     """Advance one arm by ``n_ticks`` inner ticks from tick ``tick0`` (in place).
 
-    ``sp`` holds the three pressure setpoints [bar gauge], ``vac_cmd`` the gripper command;
+    ``sp`` holds the three pressure setpoints [bar gauge], ``line`` ((D + 1) × 3) the transport
+    delay line of D ticks (row ``tick mod (D + 1)`` is written with ``sp`` and the row of
+    ``tick + 1``, written D ticks earlier, is read), ``vac_cmd`` the gripper command;
     ``meas`` and ``truth`` receive the vectors at tick ``tick0 + n_ticks`` (layout in
     :mod:`softarm.twin.layout`); ``log`` (n_ticks × NL) the per-tick signals if ``do_log``.
     """
@@ -249,6 +254,7 @@ def advance(
     hs = h / nsub
     d[Ly.D_VAC_CMD] = vac_cmd
     every = int(p[P.MOCAP_EVERY])
+    n_line = line.shape[0]
     sat_count = 0
     u_sum = np.zeros(3)
     for j in range(n_ticks):
@@ -268,9 +274,12 @@ def advance(
                 pm[i] = pid[i][S_PREV] if pid[i][S_INIT] > 0.0 else 0.0
             if pm[i] * BAR > p[P.PTRIP]:
                 d[Ly.D_TRIPPED] = 1.0
-        # 2. valve board: clamp, trip, PID
+        # 2. transport delay line, then the valve board: clamp, trip, PID
+        if n_line > 1:
+            for i in range(3):
+                line[tick % n_line, i] = sp[i]
         for i in range(3):
-            s = sp[i]
+            s = sp[i] if n_line == 1 else line[(tick + 1) % n_line, i]
             if not (s == s):  # NaN setpoint: vent
                 s = 0.0
             spc[i] = min(max(s, 0.0), p[P.PMAX] / BAR)
@@ -388,14 +397,16 @@ def advance_batch_schedule(
     p: F64,
     gains: F64,
     sp: F64,
+    line: F64,
     vac_cmd: F64,
     ratio: int,
     tick0: int,
     meas: F64,
     truth: F64,
 ) -> None:
-    """A whole open-loop schedule for a batch: ``sp`` (steps, arms, 3), ``vac_cmd`` (steps,
-    arms); ``meas`` (steps, arms, NM) and ``truth`` (steps, arms, NT) receive every outer step.
+    """A whole open-loop schedule for a batch: ``sp`` (steps, arms, 3), ``line`` (arms, D + 1,
+    3) the delay lines, ``vac_cmd`` (steps, arms); ``meas`` (steps, arms, NM) and ``truth``
+    (steps, arms, NT) receive every outer step.
 
     Each thread runs its arms through all steps, so there is no synchronisation per step (the
     Monte-Carlo campaigns and the batch benchmark use this; a closed-loop batch runs schedules
@@ -415,6 +426,7 @@ def advance_batch_schedule(
                 p[i],
                 gains,
                 sp[k, i],
+                line[i],
                 vac_cmd[k, i],
                 ratio,
                 tick0 + k * ratio,

@@ -155,6 +155,13 @@ class Pneumatics(_Frozen):
     sensor_noise_bar: float = Field(0.002, ge=0, le=0.1, description="σ pressure sensor; estimate")
     sensor_range_bar: float = Field(10.0, gt=0, le=50, description="sensor full scale")
     sensor_bits: int = Field(12, ge=4, le=24, description="sensor quantisation; estimate")
+    line_delay_s: float = Field(
+        0.0,
+        ge=0,
+        le=1,
+        description="transport delay of the pressure setpoints to the valve board [s] (long "
+        "pneumatic lines, valve dead time, fieldbus); whole inner ticks (rounded)",
+    )
 
 
 class MotionCapture(_Frozen):
