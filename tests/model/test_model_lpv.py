@@ -65,7 +65,7 @@ def test_json_round_trip(tmp_path: Path) -> None:
     path = tmp_path / "model.json"
     m.save(path)
     doc = json.loads(path.read_text())
-    assert doc["format"] == "softarm.lpv_model" and doc["version"] == 1
+    assert doc["format"] == "softarm.lpv_model" and doc["version"] == 2
     assert doc["link_mass"] == {"value": 0.2, "unit": "kg"}
     assert doc["axes"]["alpha"]["k"]["unit"] == "N*m/rad"
     back = LPVModel.load(path)
@@ -85,7 +85,7 @@ def _mutate(tmp_path: Path, edit) -> Path:  # type: ignore[no-untyped-def]
     ("edit", "field"),
     [
         (lambda d: d.update(format="other"), "'format'"),
-        (lambda d: d.update(version=2), "'version'"),
+        (lambda d: d.update(version=3), "'version'"),
         (lambda d: d.pop("radius"), "'radius'"),
         (lambda d: d["link_mass"].update(unit="g"), "'link_mass.unit'"),
         (lambda d: d["link_mass"].update(value="heavy"), "'link_mass.value'"),
@@ -112,3 +112,29 @@ def test_unreadable_and_invalid_json(tmp_path: Path) -> None:
     with pytest.raises(ModelFileError, match=r"bad.json:1:\d+: invalid JSON"):
         LPVModel.load(bad)
     assert issubclass(ModelFileError, ValueError)
+
+
+def test_transport_delay_in_frf_file_and_version_1() -> None:
+    """τ multiplies the FRF by e^{-iωτ} (the rational realisations exclude it), round-trips in
+    the version-2 file, and a version-1 file (no delay) loads with τ = 0."""
+    from dataclasses import replace
+
+    m0 = _model()
+    m = replace(m0, transport_delay_s=0.3, transport_delay_std_s=0.01)
+    f = np.array([0.5, 3.0])
+    np.testing.assert_allclose(
+        m.frf("alpha", f, 1.0), m0.frf("alpha", f, 1.0) * np.exp(-2j * np.pi * f * 0.3), rtol=1e-13
+    )
+    doc = m.to_dict()
+    assert doc["transport_delay"] == {"value": 0.3, "std": 0.01, "unit": "s"}
+    back = LPVModel.from_dict(json.loads(json.dumps(doc)))
+    assert (back.transport_delay_s, back.transport_delay_std_s) == (0.3, 0.01)
+    old = m0.to_dict()
+    old["version"] = 1
+    del old["transport_delay"]
+    assert LPVModel.from_dict(old).transport_delay_s == 0.0
+    old["transport_delay"] = doc["transport_delay"]
+    with pytest.raises(ModelFileError, match="transport_delay"):
+        LPVModel.from_dict(old)  # version 1 has no such field
+    with pytest.raises(ValueError, match="transport_delay_s"):
+        replace(m0, transport_delay_s=-0.1)

@@ -11,11 +11,18 @@ with each parameter a polynomial in p̄ [bar] in **ascending powers**,
 :math:`q(\bar p) = \sum_j c_j \bar p^{\,j}` (coefficient ``c_j`` in [unit of q / bar^j]). Units:
 η [N·m/bar], T [s], d [N·m·s/rad], k [N·m/rad]; M link mass [kg], R0 radius [m], m load mass [kg].
 The mass enters only through :math:`J = (m + M/4) R_0^2`; gravity [m/s²] is stored for the
-feed-forward. The optional coefficient covariance of each polynomial gives the standard deviation
-of its prediction, :math:`\sigma_q(\bar p)^2 = v^\top \Sigma_c v` with
+feed-forward. An input-to-output *transport delay* τ [s] (pneumatic lines, valve dead time; not
+the motion-capture latency, which the identification removes from the data) multiplies the
+frequency response, :math:`G_i(s)\,e^{-s\tau}` (:meth:`LPVModel.G`, :meth:`LPVModel.frf`); the
+rational realisations (:meth:`LPVModel.to_state_space`, ``to_transfer_function``,
+``discretize``) exclude it, and the controller and the learning add it as whole samples. Its
+standard deviation ``transport_delay_std_s`` [s] is the identification's uncertainty of τ.
+The optional coefficient covariance of each polynomial gives the standard deviation of its
+prediction, :math:`\sigma_q(\bar p)^2 = v^\top \Sigma_c v` with
 :math:`v = (1, \bar p, \bar p^2, ...)`.
 
-Files: versioned JSON (``"format": "softarm.lpv_model"``, ``"version": 1``) with explicit units,
+Files: versioned JSON (``"format": "softarm.lpv_model"``, ``"version": 2``; version 2 adds
+``transport_delay`` (value and std in s); version-1 files load with τ = 0) with explicit units,
 written atomically (temporary file, fsync, rename); :meth:`LPVModel.load` validates every field and
 raises :class:`ModelFileError` naming it.
 """
@@ -40,7 +47,8 @@ from softarm.model.errors import ModelFileError
 from softarm.model.params import AXES, Axis, AxisParams, inertia
 
 FORMAT = "softarm.lpv_model"
-VERSION = 1
+VERSION = 2
+SUPPORTED_VERSIONS = (1, 2)
 PARAM_UNITS: dict[str, str] = {"eta": "N*m/bar", "T": "s", "d": "N*m*s/rad", "k": "N*m/rad"}
 _SCALARS: dict[str, tuple[str, str]] = {
     "link_mass": ("link_mass_kg", "kg"),
@@ -116,6 +124,10 @@ class LPVModel:
         Parameter polynomials per axis.
     gravity_m_s2 : float
         Gravitational acceleration [m/s²].
+    transport_delay_s : float
+        Input-to-output transport delay τ [s], in [0, 10]; default 0.
+    transport_delay_std_s : float
+        Standard deviation of τ [s] (≥ 0; 0 when stated by the user or unknown).
     metadata : dict
         Free-form, JSON-serialisable provenance (data files, date, fit report...).
     """
@@ -127,6 +139,8 @@ class LPVModel:
     beta: AxisModel
     gravity_m_s2: float = 9.81
     metadata: Mapping[str, Any] = field(default_factory=dict)
+    transport_delay_s: float = 0.0
+    transport_delay_std_s: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("link_mass_kg", "radius_m"):
@@ -135,6 +149,14 @@ class LPVModel:
                 raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
         if not (math.isfinite(self.gravity_m_s2) and self.gravity_m_s2 >= 0):
             raise ValueError(f"gravity_m_s2 must be finite and >= 0, got {self.gravity_m_s2!r}")
+        if not (math.isfinite(self.transport_delay_s) and 0.0 <= self.transport_delay_s <= 10.0):
+            raise ValueError(
+                f"transport_delay_s must be in [0, 10] s, got {self.transport_delay_s!r}"
+            )
+        if not (math.isfinite(self.transport_delay_std_s) and self.transport_delay_std_s >= 0):
+            raise ValueError(
+                f"transport_delay_std_s must be finite and >= 0, got {self.transport_delay_std_s!r}"
+            )
         lo, hi = self.pbar_range_bar
         if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
             raise ValueError(
@@ -184,11 +206,14 @@ class LPVModel:
     def G(
         self, s: npt.ArrayLike, axis: Axis, pbar_bar: float, mass_kg: float = 0.0, **kw: bool
     ) -> npt.NDArray[np.complex128]:
-        """:math:`G_i(s, \\bar p, m)` at complex ``s`` [rad/s] [rad/bar]."""
+        """:math:`G_i(s, \\bar p, m)\\,e^{-s\\tau}` at complex ``s`` [rad/s] [rad/bar]."""
         p = self.axis_params(axis, pbar_bar, **kw)
         j = self.inertia(mass_kg)
         ss = np.asarray(s, dtype=complex)
-        return np.asarray(p.eta / ((p.T * ss + 1.0) * (j * ss**2 + p.d * ss + p.k)), dtype=complex)
+        g = p.eta / ((p.T * ss + 1.0) * (j * ss**2 + p.d * ss + p.k))
+        if self.transport_delay_s > 0.0:
+            g = g * np.exp(-ss * self.transport_delay_s)
+        return np.asarray(g, dtype=complex)
 
     def frf(
         self, axis: Axis, freq_hz: npt.ArrayLike, pbar_bar: float, mass_kg: float = 0.0, **kw: bool
@@ -229,6 +254,11 @@ class LPVModel:
         for key, (attr, unit) in _SCALARS.items():
             doc[key] = {"value": float(getattr(self, attr)), "unit": unit}
         doc["pbar_range"] = {"value": [float(v) for v in self.pbar_range_bar], "unit": "bar"}
+        doc["transport_delay"] = {
+            "value": float(self.transport_delay_s),
+            "std": float(self.transport_delay_std_s),
+            "unit": "s",
+        }
         doc["axes"] = {
             ax: {
                 n: {
@@ -352,9 +382,13 @@ def _parse(cls: type[LPVModel], doc: Any, source: str) -> LPVModel:
     if fmt != FORMAT:
         raise _fail(source, "format", f"expected {FORMAT!r}, got {fmt!r}")
     version = _get(doc, "version", "", source)
-    if version != VERSION:
-        raise _fail(source, "version", f"unsupported version {version!r} (supported: {VERSION})")
+    if isinstance(version, bool) or version not in SUPPORTED_VERSIONS:
+        raise _fail(
+            source, "version", f"unsupported version {version!r} (supported: {SUPPORTED_VERSIONS})"
+        )
     known = {"format", "version", "pbar_range", "axes", "metadata", *_SCALARS}
+    if version >= 2:
+        known.add("transport_delay")
     extra = sorted(set(doc) - known)
     if extra:
         raise _fail(source, extra[0], "unknown field")
@@ -376,6 +410,11 @@ def _parse(cls: type[LPVModel], doc: Any, source: str) -> LPVModel:
                 for n in PARAM_UNITS
             }
         )
+    if version >= 2:
+        tau = _quantity(doc, "transport_delay", "s", source)
+        kwargs["transport_delay_s"] = _number(tau, "transport_delay.value", source)
+        std = _get(doc["transport_delay"], "std", "transport_delay", source)
+        kwargs["transport_delay_std_s"] = _number(std, "transport_delay.std", source)
     meta = doc.get("metadata", {})
     if not isinstance(meta, dict):
         raise _fail(source, "metadata", "expected an object")
