@@ -214,6 +214,7 @@ def design_for(
         dp_amp_min_bar=ident.dp_amp_min_bar, dp_amp_max_bar=amp_max, prior=prior,
         inertia_kg_m2=jj if prior is not None else None,
         target_amp_rad=math.radians(ident.target_amp_deg) if prior is not None else None,
+        delay_s=ident.transport_delay_s or 0.0,
     ).build()  # fmt: skip
 
 

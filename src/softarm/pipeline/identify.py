@@ -215,8 +215,9 @@ def _fit(
 
     try:
         result = run_identify(
-            segments, arm.link_mass_kg, arm.radius_m, max_degree=ident.max_degree, **kw, **lag
-        )
+            segments, arm.link_mass_kg, arm.radius_m, max_degree=ident.max_degree,
+            transport_delay_s=ident.transport_delay_s, **kw, **lag,
+        )  # fmt: skip
     except ImplausibleModelError as exc:
         note = ""
         if exc.model is not None and rejected_dir is not None:

@@ -43,6 +43,7 @@ def resonance_hz(p: AxisParams, jj: float) -> float:
 def identification_metrics(result: IdentificationResult) -> dict[str, Any]:
     """Fitted parameters per p̄ with std, degrees, resonances and the linearity of k(p̄)."""
     out: dict[str, Any] = {"inertia_kg_m2": result.inertia_kg_m2, "axes": {}}
+    out["transport_delay"] = result.summary.get("transport_delay")
     for ax in AXES:
         summ = result.summary[ax]
         levels = sorted(result.fits[ax])

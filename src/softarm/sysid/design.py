@@ -123,6 +123,8 @@ class SteppedSineSpec:
         Minimum periods discarded (paper: 4); ``n_periods - n_discard_min >= 2`` are measured.
     n_decay : float
         Decay times :math:`1/\sigma_{min}` of the prior to discard (≈ 5).
+    delay_s : float
+        Known transport delay τ [s]: :math:`\lceil \tau f \rceil` more periods are discarded.
     dp_amp_min_bar, dp_amp_max_bar : float
         Bounds of the Δp amplitude [bar], ``0 < min <= max``.
     prior : AxisParams, optional
@@ -140,6 +142,7 @@ class SteppedSineSpec:
     n_periods: int = 10
     n_discard_min: int = 4
     n_decay: float = 5.0
+    delay_s: float = 0.0
     dp_amp_min_bar: float = 0.05
     dp_amp_max_bar: float = 0.5
     prior: AxisParams | None = None
@@ -186,6 +189,7 @@ class SteppedSineSpec:
             settle = self.n_discard_min
             if sigma is not None:
                 settle = max(settle, math.ceil(self.n_decay * f / sigma - 1e-9))
+            settle += math.ceil(self.delay_s * f - 1e-9)  # the response starts τ late
             amp = self.dp_amp_max_bar
             if self.prior is not None and self.target_amp_rad is not None:
                 assert self.inertia_kg_m2 is not None

@@ -192,6 +192,24 @@ def fit_axis(
     )
 
 
+def linear_fit_cost(
+    points: Sequence[FrequencyPoint], inertia_kg_m2: float, *, n_sk: int = 5, var_floor_rel: float
+) -> float:
+    r"""Weighted output error :math:`\sum_k w_k^2 |\hat G_k - G(i\omega_k)|^2` of the best linear
+    (Levy, Sanathanan–Koerner) candidate, without the output-error stage; ``inf`` without a
+    physical candidate. A cheap cost for searches over a parameter outside the model (e.g. a
+    delay, :mod:`softarm.sysid.delay`); ``var_floor_rel`` as in :func:`fit_axis`.
+    """
+    f = np.array([p.freq_hz for p in points], dtype=float)
+    g = np.array([p.G for p in points], dtype=complex)
+    var = np.maximum(np.array([p.var for p in points], dtype=float), (var_floor_rel * abs(g)) ** 2)
+    w = np.sqrt(2.0 / var)
+    s = 2j * np.pi * f
+    cands = _linear_candidates(s, g, w, inertia_kg_m2, None, n_sk)
+    costs = [float(np.sum((w * np.abs(g - lti.frf(c, inertia_kg_m2, s))) ** 2)) for c in cands]
+    return min(costs, default=math.inf)
+
+
 def params_from_poles(
     poles: npt.ArrayLike, dc_gain: float, inertia_kg_m2: float, prior_T: float | None = None
 ) -> list[AxisParams]:

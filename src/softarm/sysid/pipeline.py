@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import partial
 from typing import Any
 
@@ -22,6 +22,7 @@ from softarm.model.lpv import PARAM_UNITS, LPVModel
 from softarm.model.params import AXES, Axis, inertia
 from softarm.model.plausibility import ImplausibleModelError, check_model
 from softarm.sysid.csvdata import Segment
+from softarm.sysid.delay import compensate, resolve_transport_delay
 from softarm.sysid.estimator import FrequencyPoint, correlate, samples_per_period, sine_fit
 from softarm.sysid.fit import AxisFit, fit_axis
 from softarm.sysid.lag import fit_axis_lag
@@ -126,6 +127,7 @@ def identify(
     max_measure_periods: int | None = None,
     model_error_rel: float | str | None = "auto",
     check: bool = True,
+    transport_delay_s: float | None = 0.0,
 ) -> IdentificationResult:
     """Identify the LPV model from recorded segments.
 
@@ -155,6 +157,10 @@ def identify(
         :func:`estimate_segment`).
     model_error_rel : float, "auto" or None
         Relative model-error floor on the variances (see :func:`fit_with_model_error`).
+    transport_delay_s : float or None
+        The arm's transport delay τ [s] if known (stated; 0 by default), or None: estimated
+        from the phase (:mod:`softarm.sysid.delay`; a τ below half a hold period stays in T).
+        The points and fits are of the data with τ removed; the model carries τ.
     check : bool
         Run the plausibility gate of :func:`softarm.model.plausibility.check_model` on the model,
         with the data checks (T resolvable from the lowest frequency, gain at the lowest
@@ -188,6 +194,9 @@ def identify(
             )  # fmt: skip
             points[ax].setdefault(pb, []).append(pt)
     check_sign(points, segments, pbar_decimals)
+    hold_hz = next((s.timing[0] for s in segments if s.timing is not None), zoh_rate_hz)
+    delay = resolve_transport_delay(points, jj, transport_delay_s, hold_hz)
+    points = compensate(points, delay.delay_s) if delay.delay_s > 0 else points
     fits: dict[Axis, dict[float, AxisFit]] = {ax: {} for ax in AXES}
     model_err: dict[Axis, float] = {}
     dropped: dict[Axis, list[float]] = {}
@@ -208,7 +217,9 @@ def identify(
         )  # fmt: skip
         if check:
             _gate(model, points)
+        model = replace(model, transport_delay_s=delay.delay_s, transport_delay_std_s=delay.std_s)
     summary = _summary(points, fits, polys)
+    summary["transport_delay"] = delay.as_dict()
     for ax in AXES:
         summary[ax]["model_error_rel"] = model_err[ax]
         summary[ax]["dropped_freq_hz"] = dropped[ax]
