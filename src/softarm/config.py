@@ -209,6 +209,14 @@ class Identification(_Frozen):
     delay_s: float = Field(
         0.005, ge=0, le=0.5, description="measurement delay (motion-capture spec) [s]"
     )
+    transport_delay_s: float | None = Field(
+        None,
+        ge=0,
+        le=5,
+        description="input-to-output transport delay of the arm (pneumatic lines, valve dead "
+        "time) [s], not the motion-capture latency; None: estimated from the phase. A stated "
+        "value also lengthens the settling of each sine by τ",
+    )
     zoh_correction: bool = Field(True, description="divide by the ZOH factor at the outer rate")
     max_degree: int = Field(2, ge=0, le=4, description="highest polynomial degree in p̄")
     data_input_hold_hz: float | None = Field(
@@ -263,8 +271,18 @@ class Identification(_Frozen):
 class Control(_Frozen):
     """Gain-scheduled angle controller (paper Sec. V-A); see :mod:`softarm.control.tuning`."""
 
-    crossover_rad_s: float = Field(
-        10.0, gt=0, le=60, description="loop crossover ω_c = κ_i η_i(p̄_nom) [rad/s]"
+    crossover_rad_s: float | None = Field(
+        None,
+        gt=0,
+        le=60,
+        description="loop crossover ω_c = κ_i η_i(p̄_nom) [rad/s]; None: from phase_margin_deg",
+    )
+    phase_margin_deg: float = Field(
+        74.0,
+        gt=0,
+        lt=90,
+        description="phase margin the crossover is chosen for, with the identified lag and "
+        "transport delay (softarm.control.tuning); 74° gives 10 rad/s on the default twin",
     )
     kappa_alpha: float | None = Field(None, gt=0, le=1000, description="κ_α; else ω_c/η_α")
     kappa_beta: float | None = Field(None, gt=0, le=1000, description="κ_β; else ω_c/η_β")

@@ -139,7 +139,7 @@ def test_measurement_delay_costs_exactly_wc_dt_of_phase() -> None:
         assert a.phase_margin_deg - b.phase_margin_deg == pytest.approx(drop, abs=0.2)
 
 
-@pytest.mark.parametrize("bad", [-1, 51, 1.5])
+@pytest.mark.parametrize("bad", [-1, 2001, 1.5, True])
 def test_delay_out_of_range_is_rejected(bad) -> None:
     with pytest.raises(ValueError, match="delay_samples"):
         realised_closed_loop(MODEL, CFG, "alpha", delay_samples=bad)

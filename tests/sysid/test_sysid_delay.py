@@ -26,7 +26,9 @@ def _points(tau: float, rel_noise: float, seed: int = 0):
             s = 2j * np.pi * FREQS
             g = lti.frf(p, J, s) * np.exp(-s * tau)
             sd = rel_noise * np.abs(g)
-            g = g + sd / np.sqrt(2) * (rng.standard_normal(g.size) + 1j * rng.standard_normal(g.size))
+            g = g + sd / np.sqrt(2) * (
+                rng.standard_normal(g.size) + 1j * rng.standard_normal(g.size)
+            )
             out[ax][pb] = [
                 FrequencyPoint(float(f), complex(x), float(max(v, 1e-30) ** 2), 6, DIAG)
                 for f, x, v in zip(FREQS, g, sd, strict=True)

@@ -40,7 +40,19 @@ from softarm.model.params import AXES, Axis
 
 Array = NDArray[np.float64]
 _N_FREQ = 600
-NOMINAL_PBAR_BAR = 1.10  # paper Sec. V-B: the middle of p̄ ∈ [1.0, 1.2] bar
+MAX_DELAY_SAMPLES = 2000  # state dimension bound of the delay line (40 s at 50 Hz)
+
+
+def nominal_pbar_bar(model: LPVModelLike) -> float:
+    """Nominal p̄ [bar]: the middle of ``model.pbar_range_bar`` (paper Sec. V-B: 1.10 bar for
+    the range 1.0–1.2 bar)."""
+    lo, hi = model.pbar_range_bar
+    return 0.5 * (lo + hi)
+
+
+def pbar_grid_bar(model: LPVModelLike, n: int = 5) -> list[float]:
+    """``n`` values of p̄ [bar] evenly over ``model.pbar_range_bar`` (ends included)."""
+    return [float(v) for v in np.linspace(*model.pbar_range_bar, n)]
 
 
 def plant_matrices(
@@ -126,15 +138,18 @@ def _plant_with_delay(
 
 
 def _check_delay(delay_samples: int) -> None:
-    if not isinstance(delay_samples, int) or not 0 <= delay_samples <= 50:
-        raise ValueError(f"delay_samples must be an integer in [0, 50], got {delay_samples!r}")
+    ok = isinstance(delay_samples, int) and not isinstance(delay_samples, bool)
+    if not ok or not 0 <= delay_samples <= MAX_DELAY_SAMPLES:
+        raise ValueError(
+            f"delay_samples must be an integer in [0, {MAX_DELAY_SAMPLES}], got {delay_samples!r}"
+        )
 
 
 def realised_closed_loop(
     model: LPVModelLike,
     config: FeedbackConfig,
     axis: Axis,
-    pbar_bar: float = NOMINAL_PBAR_BAR,
+    pbar_bar: float | None = None,
     mass_kg: float = 0.0,
     delay_samples: int = 0,
     controller_mass_kg: float | None = None,
@@ -156,6 +171,7 @@ def realised_closed_loop(
     a perturbed "true" plant (the learning certificate's uncertainty set).
     """
     _check_delay(delay_samples)
+    pbar_bar = nominal_pbar_bar(model) if pbar_bar is None else pbar_bar
     dt = config.dt_s
     m_ctrl = mass_kg if controller_mass_kg is None else controller_mass_kg
     Ap, Bp, Cp = _plant_with_delay(model, axis, pbar_bar, mass_kg, dt, delay_samples)
@@ -175,11 +191,11 @@ def realised_closed_loop(
 def nominal_closed_loop(
     model: LPVModelLike,
     config: FeedbackConfig,
-    pbar_bar: float = NOMINAL_PBAR_BAR,
+    pbar_bar: float | None = None,
     mass_kg: float = 0.0,
     delay_samples: int = 0,
 ) -> dict[Axis, DiscreteClosedLoop]:
-    """Realised closed loop of both axes at the nominal p̄ = 1.10 bar (paper Sec. V-B)."""
+    """Realised closed loop of both axes at p̄ (default: :func:`nominal_pbar_bar`)."""
     return {
         axis: realised_closed_loop(model, config, axis, pbar_bar, mass_kg, delay_samples)
         for axis in AXES
@@ -187,16 +203,17 @@ def nominal_closed_loop(
 
 
 def ideal_closed_loop(
-    model: LPVModelLike, config: FeedbackConfig, axis: Axis, pbar_bar: float = NOMINAL_PBAR_BAR
+    model: LPVModelLike, config: FeedbackConfig, axis: Axis, pbar_bar: float | None = None
 ) -> ct.TransferFunction:
-    """Continuous κη/(T s² + s + κη) of ``axis`` at ``pbar_bar`` (independent of the load)."""
-    p = model.axis_params(axis, pbar_bar)
+    """Continuous κη/(T s² + s + κη) of ``axis`` at ``pbar_bar`` (independent of the load;
+    default :func:`nominal_pbar_bar`)."""
+    p = model.axis_params(axis, nominal_pbar_bar(model) if pbar_bar is None else pbar_bar)
     ke = config.kappa(axis) * p.eta
     return ct.tf([ke], [p.T, 1.0, ke])
 
 
 def ideal_closed_loop_discrete(
-    model: LPVModelLike, config: FeedbackConfig, axis: Axis, pbar_bar: float = NOMINAL_PBAR_BAR
+    model: LPVModelLike, config: FeedbackConfig, axis: Axis, pbar_bar: float | None = None
 ) -> ct.StateSpace:
     """Ideal closed loop ZOH-discretised at ``config.dt_s`` (the paper's 2-state A_i, B_i, C_i)."""
     sys = ct.ss(ideal_closed_loop(model, config, axis, pbar_bar))
@@ -260,7 +277,7 @@ def stability_grid(
     600 log-spaced frequencies from 0.01 rad/s to the Nyquist frequency.
     """
     if pbar_values_bar is None:
-        pbar_values_bar = list(np.linspace(*model.pbar_range_bar, 5))
+        pbar_values_bar = pbar_grid_bar(model)
     if mass_values_kg is None:
         mass_values_kg = [0.0, 0.1, 0.2, 0.3]
     # Margins from a dense frequency response, not from python-control's polynomial method: the

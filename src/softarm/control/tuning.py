@@ -19,11 +19,34 @@ in the closed loop, and with the load (resonance ≈ 3 Hz, close to crossover) a
 the assumed inertia pushes them out of the unit circle (see ``realised_closed_loop`` with
 ``controller_mass_kg``). On the twin with 0.2 kg mounted, ω_c ≥ 7 rad/s oscillates divergently,
 5 rad/s does not. Off the nominal p̄, κη varies only as much as η does over the range.
+
+Crossover from a phase margin
+-----------------------------
+With the arm's transport delay τ (:attr:`LPVModel.transport_delay_s`), the motion-capture latency
+τ_m and half a sample of hold, the loop gain is, per axis,
+
+.. math:: L(i\\omega) = \frac{\\kappa\\eta}{i\\omega (T i\\omega + 1)(\tau_f i\\omega + 1)}
+    e^{-i\\omega (\tau + \tau_m + dt/2)},
+
+so its phase margin at the gain crossover ω is
+
+.. math:: \varphi_m(\\omega) = 90° - \arctan(\\omega T) - \arctan(\\omega \tau_f)
+    - \\omega (\tau + \tau_m + dt/2) \\cdot 180°/\\pi,
+
+strictly decreasing in ω. :func:`crossover_for_phase_margin` solves :math:`\varphi_m(\\omega) =
+\varphi_{target}` by bisection (T the larger of the two axes at p̄_nom) and returns
+:math:`\\omega_c = \\kappa\\eta = \\omega \\sqrt{1 + \\omega^2 T^2} \\sqrt{1 + \\omega^2 \tau_f^2}`,
+the κη that puts the gain crossover there. On the default twin (T ≈ 3 ms, τ = 0, τ_m = 5 ms,
+τ_f = 10 ms, dt = 20 ms) the default ``control.phase_margin_deg`` = 74° gives ω_c ≈ 10 rad/s, the
+crossover the stack was tuned at; a 0.3 s transport delay gives ≈ 1 rad/s.
 """
 
 from __future__ import annotations
 
+import math
+
 from softarm.control.feedback import FeedbackConfig, LPVModelLike
+from softarm.model.params import AXES
 
 
 def kappa_from_crossover(
@@ -49,6 +72,52 @@ def kappa_from_crossover(
     if not (eta_a > 0.0 and eta_b > 0.0):
         raise ValueError(f"identified η must be > 0, got η_α = {eta_a!r}, η_β = {eta_b!r}")
     return crossover_rad_s / eta_a, crossover_rad_s / eta_b
+
+
+def transport_delay_s(model: object) -> float:
+    """τ [s] of a model (0 for model-likes without the attribute)."""
+    return float(getattr(model, "transport_delay_s", 0.0) or 0.0)
+
+
+def crossover_for_phase_margin(
+    model: LPVModelLike,
+    phase_margin_deg: float,
+    *,
+    tau_f_s: float,
+    dt_s: float,
+    measurement_delay_s: float,
+    pbar_nominal_bar: float | None = None,
+) -> float:
+    """ω_c = κη [rad/s] whose loop has the phase margin ``phase_margin_deg`` (module docstring).
+
+    Parameters
+    ----------
+    model : LPVModelLike
+        Identified model (T at p̄_nom, default mid-range; τ from ``transport_delay_s``).
+    phase_margin_deg : float
+        Target φ_m [°], in (0, 90).
+    tau_f_s, dt_s, measurement_delay_s : float
+        Roll-off τ_f, controller period and motion-capture latency [s].
+    """
+    if not 0.0 < phase_margin_deg < 90.0:
+        raise ValueError(f"phase_margin_deg must be in (0, 90), got {phase_margin_deg!r}")
+    lo, hi = model.pbar_range_bar
+    p = 0.5 * (lo + hi) if pbar_nominal_bar is None else min(max(pbar_nominal_bar, lo), hi)
+    lag = max(model.axis_params(a, p).T for a in AXES)
+    dead = transport_delay_s(model) + measurement_delay_s + 0.5 * dt_s
+
+    def margin(w: float) -> float:
+        return 90.0 - math.degrees(math.atan(w * lag) + math.atan(w * tau_f_s) + w * dead)
+
+    w_lo, w_hi = 0.0, math.pi / dt_s  # the margin falls from 90° at ω → 0
+    if margin(w_hi) >= phase_margin_deg:
+        w = w_hi
+    else:
+        for _ in range(100):
+            w = 0.5 * (w_lo + w_hi)
+            w_lo, w_hi = (w, w_hi) if margin(w) > phase_margin_deg else (w_lo, w)
+        w = 0.5 * (w_lo + w_hi)
+    return w * math.sqrt(1.0 + (w * lag) ** 2) * math.sqrt(1.0 + (w * tau_f_s) ** 2)
 
 
 def tuned_config(

@@ -44,7 +44,9 @@ def track(
         "trajectory": trajectory,
         "mass_kg": m,
         "kappa": {"alpha": fb.kappa_alpha, "beta": fb.kappa_beta},
-        "crossover_rad_s": cfg.control.crossover_rad_s,
+        "crossover_rad_s": te.crossover_rad_s(cfg, model),
+        "phase_margin_target_deg": cfg.control.phase_margin_deg,
+        "transport_delay_s": float(getattr(model, "transport_delay_s", 0.0)),
     }
     res = StepResult("track", metrics, value=fb)
     for case, r in results.items():
@@ -63,11 +65,11 @@ def track(
         metrics["realtime"] = report()
     title = f"Tracking, trajectory {trajectory}, feedback only (ILC iteration 0)"
     res.figures["tracking"] = tp.tracking_figure(results, title)
-    delay = te.delay_samples(cfg)
-    stab = te.stability_summary(model, fb, delay)
+    delay, masses = te.delay_samples(cfg, model), te.mass_grid_kg(cfg)
+    stab = te.stability_summary(model, fb, delay, masses)
     metrics["stability"] = {
         **stab["summary"],
-        "without_delay": te.stability_summary(model, fb, 0)["summary"],
+        "without_delay": te.stability_summary(model, fb, 0, masses)["summary"],
     }
     res.figures["stability"] = tp.stability_figure(stab["rows"], delay)
     if closed_loop_sine:

@@ -2,8 +2,9 @@
 
 For each frequency :math:`f = f_s / N_p` (integer samples per period at the 50 Hz outer rate) the
 reference of one axis is :math:`r_n = A \\sin(2\\pi f t_n)` [rad] about the origin (the other axis
-held at 0), p̄ fixed at the nominal 1.10 bar, no load; the loop is the tracking policy of
-:mod:`softarm.tasks.tracking`. The frequency response :math:`\\hat T(e^{i\\omega dt})` from the
+held at 0), p̄ fixed at the nominal p̄ (the middle of the model's range), no load; the loop is
+the tracking policy of :mod:`softarm.tasks.tracking`. The frequency response
+:math:`\\hat T(e^{i\\omega dt})` from the
 reference samples to the measured angle samples is estimated by
 :func:`softarm.sysid.estimator.correlate` on whole periods after the settling periods. No hold
 or delay correction is applied: the discrete closed-loop model maps samples to samples, and its
@@ -15,6 +16,7 @@ The comparison metric per frequency is the relative error
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -22,9 +24,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from softarm.backends.base import Backend
-from softarm.control.closed_loop import NOMINAL_PBAR_BAR, DiscreteClosedLoop
+from softarm.control.closed_loop import DiscreteClosedLoop, nominal_pbar_bar
 from softarm.control.feedback import FeedbackConfig, LPVModelLike
 from softarm.control.trajectories import Trajectory
+from softarm.control.tuning import transport_delay_s
 from softarm.model.params import AXES, Axis
 from softarm.sysid.estimator import correlate
 from softarm.tasks.tracking import run_tracking
@@ -73,15 +76,19 @@ def measure_closed_loop(
     samples_per_period: Sequence[int] = DEFAULT_SAMPLES_PER_PERIOD,
     n_periods: int = 8,
     n_discard: int = 3,
-    pbar_bar: float = NOMINAL_PBAR_BAR,
+    pbar_bar: float | None = None,
     settle_s: float = 2.0,
     p_max_bar: float = 3.0,
 ) -> ClosedLoopFRF:
-    """Closed-loop stepped sine on ``axis`` (one tracking run per frequency)."""
+    """Closed-loop stepped sine on ``axis`` (one tracking run per frequency) at ``pbar_bar``
+    (default the middle of the model's range); the model's transport delay τ adds
+    ⌈τ f⌉ discarded periods."""
     fs = 1.0 / feedback.dt_s
+    pbar_bar = nominal_pbar_bar(model) if pbar_bar is None else pbar_bar
     freqs, gains, stds = [], [], []
     for n_p in samples_per_period:
-        n = n_p * n_periods
+        late = math.ceil(transport_delay_s(model) * fs / n_p - 1e-9)
+        n = n_p * (n_periods + late)
         k = np.arange(n)
         r = amplitude_rad * np.sin(2 * np.pi * k / n_p)
         zero = np.zeros(n)
@@ -89,7 +96,7 @@ def measure_closed_loop(
         traj = Trajectory(feedback.dt_s, alpha, beta, np.full(n, pbar_bar), zero)
         res = run_tracking(backend, model, feedback, traj, settle_s=settle_s, p_max_bar=p_max_bar)
         y = fill_invalid(res.log.measured[f"{axis}_rad"], res.log.measured["valid"])
-        pt = correlate(r, y, fs, fs / n_p, n_discard_periods=n_discard)
+        pt = correlate(r, y, fs, fs / n_p, n_discard_periods=n_discard + late)
         freqs.append(fs / n_p)
         gains.append(pt.G)
         stds.append(pt.std)

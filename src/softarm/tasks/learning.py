@@ -5,7 +5,9 @@ Lifted model
 The learning sees the closed loop from the reference :math:`r = SP + \delta r` to the measured
 angle. Its nominal model per axis is the realised closed loop
 (:func:`softarm.control.closed_loop.realised_closed_loop`) of the *identified* LPV model at
-:math:`\bar p = 1.10` bar, m = 0, exactly (ZOH) discretised at the outer rate (50 Hz), α and β
+:math:`\bar p` in the middle of the identified range (1.10 bar for the paper's 1.0–1.2 bar),
+m = 0, with the loop delay D = round(τ f_outer) of the model's transport delay τ (plus a stated
+measurement latency), exactly (ZOH) discretised at the outer rate (50 Hz), α and β
 decoupled. It is lifted with the one-sample shift of :mod:`softarm.ilc.lifted`: the correction
 samples :math:`\delta r_0..\delta r_{N-1}` of an N-sample trajectory act on the measured
 :math:`y_1..y_N`, so a trial runs N + 1 outer steps (the last set point is held).
@@ -14,10 +16,12 @@ Certificate
 -----------
 :math:`\rho` and :math:`\sigma_{\max}` of :math:`Q - L P_t` (:mod:`softarm.ilc.certificate`) for
 true plants :math:`P_t` over (i) the LPV grid: p̄ at 5 points of the identified range × m ∈
-{0, m_max/3, 2 m_max/3, m_max}, each with the controller scheduled on (p̄, m), with a measurement
-delay of 0 and 1 sample; (ii) the identified model's uncertainty: every corner of
-(η, T, d, k) ± kσ (polynomial prediction std, :meth:`LPVModel.param_std`) at p̄ ∈ {lo, 1.10, hi}
-and m ∈ {0, m_max} with the controller on the *nominal* parameters. The predicted converged
+{0, m_max/3, 2 m_max/3, m_max}, each with the controller scheduled on (p̄, m), with loop delays
+D − s … D + s + 1 samples (s = ⌈2σ_τ/dt⌉, at least 1 with a transport delay, 0 without: the
+uncertainty of τ, and one more sample of measurement latency); (ii) the identified model's
+uncertainty: every corner of (η, T, d, k) ± kσ (polynomial prediction std,
+:meth:`LPVModel.param_std`) at p̄ ∈ {lo, mid-range, hi} and m ∈ {0, m_max} with the controller on
+the *nominal* parameters, at the delay D. The predicted converged
 error is :math:`e^* = y_{SP} - d - P_t u^*` with :math:`d = P_t [SP_0..SP_{N-1}]`.
 
 This module never sees the twin: trials run on any backend through ``reset`` (the CLI passes the
@@ -39,8 +43,8 @@ from softarm.backends.base import Backend, Measurement, Vacuum
 from softarm.config import Learning, StackConfig
 from softarm.control import trajectories as tr
 from softarm.control.closed_loop import (
-    NOMINAL_PBAR_BAR,
     DiscreteClosedLoop,
+    nominal_pbar_bar,
     realised_closed_loop,
 )
 from softarm.control.feedback import (
@@ -49,6 +53,7 @@ from softarm.control.feedback import (
     controller_matrices,
     scheduled_gains,
 )
+from softarm.control.tuning import transport_delay_s
 from softarm.ilc import (
     AxisProblem,
     Certificate,
@@ -101,9 +106,10 @@ def task_trajectory(
     The phases are those of the pick-and-place cycle (:mod:`softarm.tasks.cycle`, config
     ``pick_and_place``: locations, durations × ``time_scale``, lift). ``carry``: the paper's phase
     II with the object mass mounted and scheduled; ``return``: phase III without load; ``pick``:
-    phase I, the axial approach — p̄ ramps 1.0 → 1.2 bar (R
-    347.9 → 353.9 mm) at held angles, dwell, ramp back, then ``learning.pick_hold_after_s`` of
-    hold; no object, so the scheduled load stays 0. Every task starts with a *pre-roll* of
+    phase I, the axial approach — p̄ ramps over the model's range, low → high (1.0 → 1.2 bar on
+    the paper's arm: R 347.9 → 353.9 mm) at held angles, dwell, ramp back, then
+    ``learning.pick_hold_after_s`` of hold; no object, so the scheduled load stays 0. Every task
+    starts with a *pre-roll* of
     ``learning.preroll_s`` holding the start pose under feedback, so the task begins from the
     pose the controller holds (as on the arm between repetitions); the pre-roll samples are
     masked (no error weight, not in the metrics) — see :func:`preroll_samples`.
@@ -181,12 +187,28 @@ def to_siso(cl: DiscreteClosedLoop, label: str = "") -> DiscreteSISO:
     return DiscreteSISO(cl.A, cl.B, cl.C, float(cl.D[0, 0]), cl.dt_s, label)
 
 
-def nominal_systems(model: LPVModelLike, fb: FeedbackConfig) -> dict[str, DiscreteSISO]:
-    """Nominal closed loop per axis: realised, p̄ = 1.10 bar, m = 0, no delay, 50 Hz ZOH."""
-    return {
-        a: to_siso(realised_closed_loop(model, fb, a, NOMINAL_PBAR_BAR, 0.0, 0), f"{a} nominal")
-        for a in AXES
-    }
+def loop_delay_samples(model: LPVModelLike, fb: FeedbackConfig, latency_samples: int = 0) -> int:
+    """Delay of the learning's loop [outer samples]: round(τ / dt) of the model's transport delay
+    plus the measurement latency ``latency_samples``."""
+    return round(transport_delay_s(model) / fb.dt_s) + latency_samples
+
+
+def delay_spread_samples(model: LPVModelLike, fb: FeedbackConfig) -> int:
+    """± samples of the certificate's delay set: ⌈2 σ_τ / dt⌉ (σ_τ the identified std of τ),
+    at least 1 when the model has a transport delay (its rounding to whole samples)."""
+    std = float(getattr(model, "transport_delay_std_s", 0.0) or 0.0)
+    if transport_delay_s(model) <= 0.0 and std <= 0.0:
+        return 0
+    return max(1, math.ceil(2.0 * std / fb.dt_s - 1e-9))
+
+
+def nominal_systems(
+    model: LPVModelLike, fb: FeedbackConfig, latency_samples: int = 0
+) -> dict[str, DiscreteSISO]:
+    """Nominal closed loop per axis: realised, p̄ mid-range, m = 0, the loop delay of
+    :func:`loop_delay_samples`, ZOH at the outer rate."""
+    p, d = nominal_pbar_bar(model), loop_delay_samples(model, fb, latency_samples)
+    return {a: to_siso(realised_closed_loop(model, fb, a, p, 0.0, d), f"{a} nominal") for a in AXES}
 
 
 def lifted_reference(traj: tr.Trajectory, axis: str) -> tuple[Array, Array]:
@@ -270,23 +292,25 @@ def true_closed_loop(
 
 
 def certificate_plants(
-    model: LPVModelLike, fb: FeedbackConfig, axis: str, settings: Learning
+    model: LPVModelLike, fb: FeedbackConfig, axis: str, settings: Learning, latency_samples: int = 0
 ) -> dict[str, DiscreteSISO]:
     """The set of true closed loops the certificate covers (see module docstring)."""
     lo, hi = model.pbar_range_bar
     mmax = settings.mass_max_kg
     masses = sorted({0.0, mmax / 3, 2 * mmax / 3, mmax})
+    d0, spread = loop_delay_samples(model, fb, latency_samples), delay_spread_samples(model, fb)
+    delays = sorted({max(0, d0 + k) for k in range(-spread, spread + 2)})  # the ±, and +1 latency
     out: dict[str, DiscreteSISO] = {}
     for p in np.linspace(lo, hi, 5):
         for m in masses:
-            for d in (0, 1):
+            for d in delays:
                 lab = f"grid p={p:.3f}bar m={m:.2f}kg delay={d}"
                 out[lab] = true_closed_loop(model, model, fb, axis, float(p), m, d, lab)
     k = settings.uncertainty_sigmas
     std = getattr(model, "param_std", None)
     if k <= 0 or std is None:
         return out
-    for p in sorted({lo, NOMINAL_PBAR_BAR, hi}):
+    for p in sorted({lo, nominal_pbar_bar(model), hi}):
         nom, sd = model.axis_params(axis, p), std(axis, p)  # type: ignore[arg-type]
         rel = {n: getattr(sd, n) / getattr(nom, n) for n in PARAMS}
         rel = {n: (v if math.isfinite(v) else 0.0) for n, v in rel.items()}
@@ -298,7 +322,7 @@ def certificate_plants(
             for m in (0.0, mmax):
                 lab = f"uncertainty p={p:.3f}bar m={m:.2f}kg {k:g}sigma {tag}"
                 out[lab] = true_closed_loop(
-                    _PerturbedModel(model, f), model, fb, axis, p, m, 0, lab
+                    _PerturbedModel(model, f), model, fb, axis, p, m, d0, lab
                 )
     return out
 
@@ -551,6 +575,13 @@ def ilc_problem(
     skips that); a law that does not converge is left for the caller to refuse.
     """
     n = traj.n_samples
+    delay = loop_delay_samples(model, fb)
+    if delay + delay_spread_samples(model, fb) + 1 >= n:
+        raise ValueError(
+            f"the loop delay of {delay} samples (transport delay "
+            f"{transport_delay_s(model):g} s) leaves nothing to learn in {n} samples: lengthen "
+            "the task (e.g. learning.preroll_s or experiments.tracking.hold_after_s)"
+        )
     nominal = nominal_systems(model, fb)
     axes: dict[str, AxisProblem] = {}
     certs: dict[str, Certificate] = {}

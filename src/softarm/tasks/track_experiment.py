@@ -20,13 +20,14 @@ from softarm.backends.base import Backend
 from softarm.config import StackConfig
 from softarm.control import trajectories as tr
 from softarm.control.closed_loop import (
-    NOMINAL_PBAR_BAR,
+    nominal_pbar_bar,
+    pbar_grid_bar,
     realised_closed_loop,
     stability_grid,
     stability_table,
 )
 from softarm.control.feedback import FeedbackConfig, LPVModelLike
-from softarm.control.tuning import tuned_config
+from softarm.control.tuning import crossover_for_phase_margin, transport_delay_s, tuned_config
 from softarm.model.params import AXES
 from softarm.tasks.closed_loop_sine import ClosedLoopFRF, measure_closed_loop, model_response
 from softarm.tasks.tracking import TrackingResult, run_tracking
@@ -34,12 +35,26 @@ from softarm.tasks.tracking import TrackingResult, run_tracking
 BackendFactory = Callable[[float], Backend]
 # Paper Sec. VI (ILC iteration 0 = feedback only), aggressive trajectory with the load, α.
 PAPER_ITERATION0_WITH_LOAD = {"alpha": {"rms_error_deg": 3.3, "max_error_deg": 18.9}}
-GRID_PBAR_BAR = (1.0, 1.05, 1.1, 1.15, 1.2)
-GRID_MASS_KG = (0.0, 0.1, 0.2, 0.3)
+
+
+def crossover_rad_s(cfg: StackConfig, model: LPVModelLike) -> float:
+    """``control.crossover_rad_s`` if set, else the crossover of ``control.phase_margin_deg``
+    (:func:`softarm.control.tuning.crossover_for_phase_margin`, with the model's τ)."""
+    c = cfg.control
+    if c.crossover_rad_s is not None:
+        return c.crossover_rad_s
+    return crossover_for_phase_margin(
+        model,
+        c.phase_margin_deg,
+        tau_f_s=c.tau_f_s,
+        dt_s=1.0 / cfg.timing.outer_rate_hz,
+        measurement_delay_s=c.measurement_delay_s,
+    )
 
 
 def feedback_config(cfg: StackConfig, model: LPVModelLike) -> FeedbackConfig:
-    """Controller configuration from ``cfg.control`` with κ_i = ω_c / η_i(p̄_nom).
+    """Controller configuration from ``cfg.control`` with κ_i = ω_c / η_i(p̄_nom), p̄_nom the
+    middle of the model's range and ω_c from :func:`crossover_rad_s`.
 
     The gravity direction of the feedforward and the bellows placement of ξ come from the arm
     description (``arm.orientation``, ``arm.bellows_angles_deg``).
@@ -47,12 +62,12 @@ def feedback_config(cfg: StackConfig, model: LPVModelLike) -> FeedbackConfig:
     c = cfg.control
     fb = tuned_config(
         model,
-        crossover_rad_s=c.crossover_rad_s,
+        crossover_rad_s=crossover_rad_s(cfg, model),
         tau_f_s=c.tau_f_s,
         dp_limit_bar=c.dp_limit_bar,
         dt_s=1.0 / cfg.timing.outer_rate_hz,
         kappa=(c.kappa_alpha, c.kappa_beta),
-        pbar_nominal_bar=NOMINAL_PBAR_BAR,
+        pbar_nominal_bar=nominal_pbar_bar(model),
     )
     return replace(
         fb,
@@ -61,9 +76,12 @@ def feedback_config(cfg: StackConfig, model: LPVModelLike) -> FeedbackConfig:
     )
 
 
-def delay_samples(cfg: StackConfig) -> int:
-    """Measurement delay rounded *up* to whole outer samples (conservative for the margins)."""
-    return math.ceil(cfg.control.measurement_delay_s * cfg.timing.outer_rate_hz - 1e-9)
+def delay_samples(cfg: StackConfig, model: LPVModelLike | None = None) -> int:
+    """Loop delay in whole outer samples: the measurement delay rounded *up* (conservative for
+    the margins) plus the model's transport delay τ rounded, ``round(τ f_outer)``."""
+    f = cfg.timing.outer_rate_hz
+    tau = 0.0 if model is None else transport_delay_s(model)
+    return math.ceil(cfg.control.measurement_delay_s * f - 1e-9) + round(tau * f)
 
 
 def limits(cfg: StackConfig) -> tr.TrajectoryLimits:
@@ -78,7 +96,8 @@ def limits(cfg: StackConfig) -> tr.TrajectoryLimits:
 def build_trajectory(
     spec: str, mass_kg: float, model: LPVModelLike, cfg: StackConfig
 ) -> tr.Trajectory:
-    """``carry``, ``return`` or a waypoint file, checked against the limits with the model.
+    """``carry``, ``return`` (at the lowest p̄ of the model's range) or a waypoint file, checked
+    against the limits with the model (a move outside them is refused naming the limit).
 
     Raises
     ------
@@ -86,10 +105,11 @@ def build_trajectory(
         Naming the waypoint/sample and field.
     """
     hold_after, dt = cfg.experiments.tracking.hold_after_s, cfg.timing.outer_dt_s
+    lo = model.pbar_range_bar[0]  # the built-in moves run at the softest identified p̄
     if spec == "carry":
-        traj = tr.carry(load_kg=mass_kg, hold_after_s=hold_after, dt_s=dt)
+        traj = tr.carry(load_kg=mass_kg, hold_after_s=hold_after, dt_s=dt, pbar_bar=lo)
     elif spec == "return":
-        traj = tr.return_move(hold_after_s=hold_after, dt_s=dt)
+        traj = tr.return_move(hold_after_s=hold_after, dt_s=dt, pbar_bar=lo)
     else:
         path = Path(spec)
         if not path.is_file():
@@ -137,11 +157,20 @@ def run_cases(
     return out
 
 
-def stability_summary(model: LPVModelLike, fb: FeedbackConfig, delay: int) -> dict[str, Any]:
-    """Poles and margins over the (p̄, m) grid at the given measurement delay [samples]."""
-    lo, hi = model.pbar_range_bar
-    pbar = [p for p in GRID_PBAR_BAR if lo - 1e-9 <= p <= hi + 1e-9] or [lo, hi]
-    rows = stability_grid(model, fb, pbar, GRID_MASS_KG, delay)
+def mass_grid_kg(cfg: StackConfig) -> list[float]:
+    """Loads of the stability grid [kg]: 4 evenly over [0, m], m = the larger of
+    ``learning.mass_max_kg`` and ``arm.load_mass_kg``."""
+    m = max(cfg.learning.mass_max_kg, cfg.arm.load_mass_kg)
+    return sorted({float(v) for v in np.linspace(0.0, m, 4)})
+
+
+def stability_summary(
+    model: LPVModelLike, fb: FeedbackConfig, delay: int, masses_kg: list[float] | None = None
+) -> dict[str, Any]:
+    """Poles and margins over the (p̄, m) grid at the given loop delay [samples]: p̄ at 5 points
+    evenly over the model's range, m over ``masses_kg`` (default 0, 0.1, 0.2, 0.3 kg)."""
+    masses = [0.0, 0.1, 0.2, 0.3] if masses_kg is None else masses_kg
+    rows = stability_grid(model, fb, pbar_grid_bar(model), masses, delay)
     finite_gm = [r.gain_margin for r in rows if math.isfinite(r.gain_margin)]
     return {
         "rows": rows,
@@ -179,7 +208,8 @@ def compare_closed_loop(
     cfg: StackConfig,
     delays: tuple[int, ...] = (0, 1),
 ) -> ClosedLoopComparison:
-    """Closed-loop stepped sine on each axis vs the realised closed loop at p̄ = 1.10 bar."""
+    """Closed-loop stepped sine on each axis vs the realised closed loop at the nominal p̄ (the
+    middle of the model's range), with ``delays`` + round(τ f) samples."""
     tcfg = cfg.experiments.tracking
     measured: dict[str, ClosedLoopFRF] = {
         axis: measure_closed_loop(
@@ -197,11 +227,12 @@ def compare_closed_loop(
     }
     models: dict[str, dict[str, np.ndarray]] = {}
     errs: dict[str, dict[str, np.ndarray]] = {}
-    for d in delays:
+    n_tau = round(transport_delay_s(model) / fb.dt_s)
+    for d in (n_tau + d0 for d0 in delays):
         name = f"realised, delay {d} sample(s)"
         models[name], errs[name] = {}, {}
         for axis in AXES:
-            cl = realised_closed_loop(model, fb, axis, NOMINAL_PBAR_BAR, 0.0, d)
+            cl = realised_closed_loop(model, fb, axis, nominal_pbar_bar(model), 0.0, d)
             g = model_response(cl, measured[axis].freq_hz)
             models[name][axis] = g
             errs[name][axis] = np.abs(g - measured[axis].T) / np.abs(measured[axis].T)

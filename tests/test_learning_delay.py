@@ -1,0 +1,57 @@
+"""The learning's nominal system and certificate use the model's transport delay in samples."""
+
+from __future__ import annotations
+
+import re
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from softarm.config import load_config
+from softarm.model.lpv import AxisModel, LPVModel, ParamPolynomial
+from softarm.tasks import learning as lrn
+from softarm.tasks import track_experiment as te
+
+
+def _model(tau: float, std: float = 0.0, pbar=(0.2, 0.4)) -> LPVModel:
+    ax = AxisModel(
+        eta=ParamPolynomial((8.0,)),
+        T=ParamPolynomial((0.004,)),
+        d=ParamPolynomial((0.15,)),
+        k=ParamPolynomial((1.0, 9.0)),
+    )
+    m = LPVModel(0.2, 0.3479, pbar, ax, ax)
+    return replace(m, transport_delay_s=tau, transport_delay_std_s=std)
+
+
+@pytest.mark.parametrize("tau", [0.0, 0.1, 0.3])
+def test_nominal_system_has_the_delay_in_samples(tau: float) -> None:
+    """D = round(τ · 50 Hz) leading zero Markov parameters after the lifting's one-sample shift
+    (the closed loop has D + 1 samples of pure delay before the first non-zero response)."""
+    cfg = load_config()
+    m = _model(tau)
+    fb = te.feedback_config(cfg, m)
+    d = round(tau * 50)
+    cl = lrn.nominal_systems(m, fb)["alpha"]
+    h = lrn.lifted_matrix(cl, 40)[:, 0]
+    assert np.all(h[:d] == 0.0) and abs(h[d]) > 1e-6
+
+
+def test_certificate_covers_the_delay_uncertainty() -> None:
+    """σ_τ = 25 ms at 50 Hz: ±⌈2σ/dt⌉ = ±3 samples around D = 15, and one more (latency)."""
+    cfg = load_config()
+    m = _model(0.3, std=0.025)
+    fb = te.feedback_config(cfg, m)
+    plants = lrn.certificate_plants(m, fb, "alpha", cfg.learning)
+    delays = {int(x) for lab in plants for x in re.findall(r"delay=(\d+)", lab)}
+    assert delays == set(range(12, 20))
+    assert "p=0.300bar" in " ".join(plants)  # the grid and the uncertainty points follow the model
+    assert all(re.search(r"p=(1\.\d+)bar", lab) is None for lab in plants)
+
+
+def test_no_delay_is_the_previous_set() -> None:
+    cfg = load_config()
+    m = _model(0.0, pbar=(1.0, 1.2))
+    plants = lrn.certificate_plants(m, te.feedback_config(cfg, m), "alpha", cfg.learning)
+    assert {int(x) for lab in plants for x in re.findall(r"delay=(\d+)", lab)} == {0, 1}
