@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import replace
 
@@ -48,7 +49,7 @@ def test_the_margin_is_met_at_the_gain_crossover(tau: float) -> None:
 
 def test_longer_delay_lower_crossover_and_bad_margin() -> None:
     ws = [crossover_for_phase_margin(_model(tau=t), 60.0, **KW) for t in (0.0, 0.1, 0.3, 0.6)]
-    assert all(a > b for a, b in zip(ws, ws[1:], strict=False))
+    assert all(a > b for a, b in itertools.pairwise(ws))
     assert ws[2] == pytest.approx(math.radians(30.0) / 0.315, rel=0.05)  # ≈ 30° of dead time
     with pytest.raises(ValueError, match="phase_margin_deg"):
         crossover_for_phase_margin(_model(), 90.0, **KW)
