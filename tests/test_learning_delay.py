@@ -55,3 +55,21 @@ def test_no_delay_is_the_previous_set() -> None:
     m = _model(0.0, pbar=(1.0, 1.2))
     plants = lrn.certificate_plants(m, te.feedback_config(cfg, m), "alpha", cfg.learning)
     assert {int(x) for lab in plants for x in re.findall(r"delay=(\d+)", lab)} == {0, 1}
+
+
+def test_a_fixed_point_beyond_the_clamp_is_not_certified() -> None:
+    """ρ < 1 but the converged correction max |u*| exceeds the driver's clamp: learning would
+    stall at the bound (the 0.1 s arm at a 2 rad/s crossover did, at 5° instead of 0.2°), so
+    the summary says so and names the size."""
+    from softarm.ilc.certificate import Certificate, PlantCertificate
+
+    u = np.radians(np.array([10.0, -75.0, 20.0]))
+    e = np.zeros(3)
+    certs = {
+        a: Certificate((PlantCertificate("nominal", 0.5, 0.6, 0.6, u, e),))
+        for a in ("alpha", "beta")
+    }
+    s = lrn.certificate_summary(certs, "nominal", 60.0)
+    assert s["converges"] and not s["within_correction_bound"]
+    assert s["predicted_max_correction_deg"]["alpha"] == pytest.approx(75.0)
+    assert lrn.certificate_summary(certs, "nominal", 80.0)["within_correction_bound"]

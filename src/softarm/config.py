@@ -278,11 +278,18 @@ class Control(_Frozen):
         description="loop crossover ω_c = κ_i η_i(p̄_nom) [rad/s]; None: from phase_margin_deg",
     )
     phase_margin_deg: float = Field(
-        74.0,
+        50.0,
         gt=0,
         lt=90,
         description="phase margin the crossover is chosen for, with the identified lag and "
-        "transport delay (softarm.control.tuning); 74° gives 10 rad/s on the default twin",
+        "transport delay (softarm.control.tuning)",
+    )
+    crossover_max_rad_s: float = Field(
+        10.0,
+        gt=0,
+        le=60,
+        description="upper bound of the crossover chosen from the phase margin [rad/s]: what the "
+        "pole-zero cancellation tolerates with the load (softarm.control.tuning)",
     )
     kappa_alpha: float | None = Field(None, gt=0, le=1000, description="κ_α; else ω_c/η_α")
     kappa_beta: float | None = Field(None, gt=0, le=1000, description="κ_β; else ω_c/η_β")

@@ -152,12 +152,22 @@ def certified_problem(
     cert = problem.summary
     plants = {a: c.summary() for a, c in problem.certificates.items()}
     write_json(workdir / "certificate.json", {**cert, "plants": plants})
-    if not cert["converges"] and not override:
+    if not (cert["converges"] and cert.get("within_correction_bound", True)) and not override:
         raise UserError(_refusal(cert, workdir))
     return problem
 
 
 def _refusal(cert: dict[str, Any], workdir: Path) -> str:
+    if cert["converges"]:  # converges, but to a correction beyond the clamp
+        u = cert["predicted_max_correction_deg"]
+        desc = ", ".join(f"{a}: {v:.0f}°" for a, v in u.items())
+        return (
+            f"certificate failed, learning refused: the converged correction needs |δr| up to "
+            f"{desc}, beyond learning.correction_bound_deg = {cert['correction_bound_deg']:g}°; "
+            f"the loop is too slow for this task (transport delay, crossover): slow the task "
+            f"(pick_and_place.time_scale) or pass --override-certificate "
+            f"(see {workdir / 'certificate.json'})"
+        )
     bad = {a: (cert["spectral_radius"][a], cert["worst_plant"][a]) for a in AXES}
     desc = "; ".join(f"{a}: rho={r:.3f} at {p}" for a, (r, p) in bad.items() if r >= 1)
     return (

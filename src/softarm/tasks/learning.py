@@ -346,8 +346,15 @@ def certify_axis(
     return Certificate(tuple(certs))
 
 
-def certificate_summary(certs: Mapping[str, Certificate], nominal: str) -> dict[str, Any]:
-    """Worst ρ, σ_max and predicted converged RMS/max error [deg] per axis (JSON-ready)."""
+def certificate_summary(
+    certs: Mapping[str, Certificate], nominal: str, correction_bound_deg: float | None = None
+) -> dict[str, Any]:
+    """Worst ρ, σ_max and predicted converged RMS/max error [deg] per axis (JSON-ready).
+
+    With ``correction_bound_deg``, also the largest predicted converged correction
+    max |u*| [deg] over the plants and ``within_correction_bound``: a fixed point beyond the
+    driver's clamp cannot be reached, so learning would stall there although ρ < 1.
+    """
 
     def err(p: PlantCertificate) -> dict[str, float | None]:
         if p.e_star is None:
@@ -370,6 +377,15 @@ def certificate_summary(certs: Mapping[str, Certificate], nominal: str) -> dict[
         out.setdefault("n_plants", {})[axis] = len(c.plants)
     out["converges"] = all(c.converges for c in certs.values())
     out["monotone"] = all(c.monotone for c in certs.values())
+    if correction_bound_deg is not None:
+        u_max = {
+            a: max((float(np.max(np.abs(np.degrees(p.u_star)))) for p in c.plants
+                    if p.u_star is not None), default=0.0)
+            for a, c in certs.items()
+        }  # fmt: skip
+        out["predicted_max_correction_deg"] = u_max
+        out["correction_bound_deg"] = correction_bound_deg
+        out["within_correction_bound"] = all(v <= correction_bound_deg for v in u_max.values())
     return out
 
 
@@ -595,7 +611,7 @@ def ilc_problem(
             dense if settings.solver == "dense" else make_solver(nominal[a], w, settings.solver)
         )
         axes[a] = AxisProblem(ref[0], solver)
-    summary = certificate_summary(certs, "nominal")
+    summary = certificate_summary(certs, "nominal", settings.correction_bound_deg)
     # a convergent but non-monotone law is made more robust; a non-convergent one is refused
     # by the caller as before (the user changes the weights or overrides)
     robustify = summary["converges"] and not summary["monotone"]
@@ -611,12 +627,13 @@ def ilc_problem(
 def loop_model(model: LPVModelLike, fb: FeedbackConfig, axis: str) -> LoopModel:
     r"""Nominal closed loop of ``axis`` with both outputs: angle and controller output Δp.
 
-    The realised loop of :func:`nominal_systems` (p̄ = 1.10 bar, m = 0, no delay) has state
+    The realised loop of :func:`nominal_systems` (p̄ mid-range, m = 0, its delay) has state
     :math:`z = (x_p, c)` and controller output :math:`\Delta p = C_c c + D_c (r - C_p x_p)`, so
     :math:`C_u = [-D_c C_p,\ C_c]`, :math:`D_u = D_c` [bar/rad] (same A, B as the angle map).
     """
-    cl = realised_closed_loop(model, fb, axis, NOMINAL_PBAR_BAR, 0.0, 0)  # type: ignore[arg-type]
-    gains = scheduled_gains(model, fb, axis, NOMINAL_PBAR_BAR, 0.0)  # type: ignore[arg-type]
+    p, d = nominal_pbar_bar(model), loop_delay_samples(model, fb)
+    cl = realised_closed_loop(model, fb, axis, p, 0.0, d)  # type: ignore[arg-type]
+    gains = scheduled_gains(model, fb, axis, p, 0.0)  # type: ignore[arg-type]
     _, _, Ck, Dk = controller_matrices(gains, fb)
     n_plant = cl.A.shape[0] - Ck.shape[1]
     C_u = np.hstack([-Dk[0, 0] * cl.C[:, :n_plant], Ck])

@@ -39,17 +39,19 @@ PAPER_ITERATION0_WITH_LOAD = {"alpha": {"rms_error_deg": 3.3, "max_error_deg": 1
 
 def crossover_rad_s(cfg: StackConfig, model: LPVModelLike) -> float:
     """``control.crossover_rad_s`` if set, else the crossover of ``control.phase_margin_deg``
-    (:func:`softarm.control.tuning.crossover_for_phase_margin`, with the model's τ)."""
+    (:func:`softarm.control.tuning.crossover_for_phase_margin`, with the model's τ), at most
+    ``control.crossover_max_rad_s``."""
     c = cfg.control
     if c.crossover_rad_s is not None:
         return c.crossover_rad_s
-    return crossover_for_phase_margin(
+    w = crossover_for_phase_margin(
         model,
         c.phase_margin_deg,
         tau_f_s=c.tau_f_s,
         dt_s=1.0 / cfg.timing.outer_rate_hz,
         measurement_delay_s=c.measurement_delay_s,
     )
+    return min(w, c.crossover_max_rad_s)
 
 
 def feedback_config(cfg: StackConfig, model: LPVModelLike) -> FeedbackConfig:
