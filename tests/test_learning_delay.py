@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from softarm.config import load_config
+from softarm.config import load_stack_config as load_config
 from softarm.model.lpv import AxisModel, LPVModel, ParamPolynomial
 from softarm.tasks import learning as lrn
 from softarm.tasks import track_experiment as te

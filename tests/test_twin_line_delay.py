@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from softarm.backends.base import Command, Vacuum
-from softarm.backends.sim import SimBackend
-from softarm.config import load_config
+from softarm.sim.backend import SimBackend
+from softarm.simconfig import load_config
 from softarm.twin import layout as Ly
 from tests.conftest import quiet_overrides
 

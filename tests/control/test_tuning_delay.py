@@ -33,7 +33,7 @@ def test_default_twin_keeps_its_10_rad_s() -> None:
     """The default twin's identified lag (T ≈ 3.2 ms, no transport delay): the default 50°
     allows more than the 10 rad/s bound, so the stack keeps 10 rad/s exactly (74° alone would
     give it within 1 %)."""
-    from softarm.config import load_config
+    from softarm.config import load_stack_config as load_config
     from softarm.tasks.track_experiment import crossover_rad_s
 
     assert crossover_for_phase_margin(_model(), 50.0, **KW) > 20.0
