@@ -73,3 +73,38 @@ def test_a_fixed_point_beyond_the_clamp_is_not_certified() -> None:
     assert s["converges"] and not s["within_correction_bound"]
     assert s["predicted_max_correction_deg"]["alpha"] == pytest.approx(75.0)
     assert lrn.certificate_summary(certs, "nominal", 80.0)["within_correction_bound"]
+
+
+def test_built_in_moves_follow_the_model_range() -> None:
+    """An arm identified at 0.2–0.4 bar: the built-in carry and return run at 0.2 bar and pass
+    the checks (the builders no longer assume 1.0–1.2 bar); p̄ above the model's range is
+    refused naming the limit."""
+    from softarm.control import trajectories as tr
+
+    cfg = load_config(overrides=["arm.pbar_range_bar=[0.2, 0.4]"])
+    m = _model(0.0)
+    for spec in ("carry", "return"):
+        traj = te.build_trajectory(spec, 0.2, m, cfg)
+        assert np.all(traj.pbar_bar == 0.2)
+    high = tr.carry(pbar_bar=1.1, dt_s=cfg.timing.outer_dt_s)
+    with pytest.raises(tr.TrajectoryError, match=r"pbar_bar = 1.1 outside \[0.2, 0.4\] bar"):
+        tr.check_trajectory(high, m)
+
+
+def test_an_arm_range_alone_moves_the_experiments_p_bar() -> None:
+    """``arm.pbar_range_bar`` alone is a valid configuration: the Lissajous and hold-out p̄
+    follow it (a quarter and 0.35 into the range), the paper's values are unchanged, stated
+    values win."""
+    cfg = load_config(overrides=["arm.pbar_range_bar=[0.2, 0.4]"])
+    assert cfg.experiments.lissajous.pbar_bar == pytest.approx(0.25)
+    assert cfg.experiments.identification.holdout_pbar_bar == pytest.approx(0.27)
+    paper = load_config(overrides=["arm.pbar_range_bar=[1.0, 1.2]"])
+    assert paper.experiments.lissajous.pbar_bar == pytest.approx(1.05)
+    assert paper.experiments.identification.holdout_pbar_bar == pytest.approx(1.07)
+    off = load_config(
+        overrides=[
+            "arm.pbar_range_bar=[0.2, 0.4]",
+            "experiments.identification.holdout_pbar_bar=null",
+        ]
+    )
+    assert off.experiments.identification.holdout_pbar_bar is None

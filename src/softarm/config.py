@@ -150,7 +150,10 @@ class PressureLoop(_Frozen):
 class Lissajous(_Frozen):
     """Decoupling experiment (paper Fig. 3): open-loop sinusoids in (Δp_α, Δp_β)."""
 
-    pbar_bar: float = Field(1.05, description="fixed p̄; paper Fig. 3 caption")
+    pbar_bar: float = Field(
+        1.05,
+        description="fixed p̄ [bar]; paper Fig. 3 caption; default: a quarter into the arm range",
+    )
     amplitude_alpha_bar: float = Field(0.35, gt=0, le=2)
     amplitude_beta_bar: float = Field(0.35, gt=0, le=2)
     base_freq_hz: float = Field(0.25, gt=0, le=5, description="α frequency")
@@ -173,7 +176,9 @@ class Identification(_Frozen):
     )
     n_levels: int = Field(5, ge=2, le=20, description="p̄ levels when pbar_levels_bar is None")
     holdout_pbar_bar: float | None = Field(
-        1.07, description="p̄ of the hold-out measurement [bar]; None: no hold-out"
+        1.07,
+        description="p̄ of the hold-out measurement [bar]; None: no hold-out; default 0.35 of the "
+        "way into arm.pbar_range_bar (between two of the default levels)",
     )
     f_min_hz: float = Field(0.3, gt=0, le=100, description="lowest frequency [Hz]")
     f_max_hz: float = Field(
@@ -434,6 +439,28 @@ class StackSections(_Frozen):
     learning: Learning = Learning()
     pick_and_place: PickAndPlace = PickAndPlace()
     net: Net = Net()
+
+    @model_validator(mode="before")
+    @classmethod
+    def _from_arm_range(cls, data: Any) -> Any:
+        """Unset p̄ values of the experiments follow a stated ``arm.pbar_range_bar``: the
+        Lissajous p̄ a quarter into the range and the hold-out 0.35 into it (1.05 and 1.07 bar for
+        the paper's 1.0–1.2 bar, the field defaults)."""
+        arm = data.get("arm") if isinstance(data, dict) else None
+        rng = arm.get("pbar_range_bar") if isinstance(arm, dict) else None
+        try:
+            lo, hi = (float(v) for v in rng)  # type: ignore[union-attr]
+        except (TypeError, ValueError):
+            return data  # no range stated (or a bad one, reported by the field's validation)
+        exp = data.get("experiments", {})
+        if not isinstance(exp, dict):
+            return data
+        lis, ident = exp.get("lissajous", {}), exp.get("identification", {})
+        if not (isinstance(lis, dict) and isinstance(ident, dict)):
+            return data
+        lis = {"pbar_bar": round(lo + 0.25 * (hi - lo), 9), **lis}
+        ident = {"holdout_pbar_bar": round(lo + 0.35 * (hi - lo), 9), **ident}
+        return {**data, "experiments": {**exp, "lissajous": lis, "identification": ident}}
 
     @model_validator(mode="after")
     def _cross(self) -> Self:

@@ -197,7 +197,8 @@ class TrajectoryLimits:
     Angles: |α|, |β| ≤ ``angle_limit_deg − angle_margin_deg`` (joint range ±75°, paper). Pressure:
     the largest bellows pressure for the static Δp that holds each sample's pose (stiffness
     k(p̄)θ/η plus gravity feedforward) must be ≤ ``p_max_bar``. ``pbar_range_bar`` None: the
-    model's identified range (or 1.0–1.2 bar without a model).
+    model's identified range (without a model only 0 ≤ p̄ ≤ ``p_max_bar``: the builders check
+    their output before any model is known, and the range is the arm's).
     """
 
     angle_limit_deg: float = 75.0
@@ -227,7 +228,7 @@ def _bellows_pressures(pbar: Array, dp_alpha: Array, dp_beta: Array) -> tuple[Ar
 def _pbar_range(model: LPVModelLike | None, limits: TrajectoryLimits) -> tuple[float, float]:
     if limits.pbar_range_bar is not None:
         return limits.pbar_range_bar
-    return model.pbar_range_bar if model is not None else (1.0, 1.2)
+    return model.pbar_range_bar if model is not None else (0.0, limits.p_max_bar)
 
 
 def check_trajectory(
