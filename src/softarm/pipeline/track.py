@@ -79,5 +79,6 @@ def track(
             {a: f.freq_hz for a, f in cmp.measured.items()},
             {a: f.T for a, f in cmp.measured.items()},
             cmp.models,
+            pbar_bar=0.5 * sum(model.pbar_range_bar),
         )
     return res

@@ -84,10 +84,12 @@ def closed_loop_figure(
     freq_hz: Mapping[str, NDArray[np.float64]],
     measured: Mapping[str, NDArray[np.complex128]],
     models: Mapping[str, Mapping[str, NDArray[np.complex128]]],
+    pbar_bar: float = 1.10,
 ) -> Figure:
     """Bode plot of the measured closed loop (points) against the model(s) (lines), per axis.
 
-    ``models[name][axis]`` holds each model's response at ``freq_hz[axis]``.
+    ``models[name][axis]`` holds each model's response at ``freq_hz[axis]``; ``pbar_bar`` [bar]
+    is the p̄ of the measurement (for the title).
     """
     fig = Figure(figsize=(11, 6.4), layout="constrained")
     axs = fig.subplots(2, 2, sharex=True)
@@ -108,5 +110,5 @@ def closed_loop_figure(
         for r in (0, 1):
             axs[r][col].grid(alpha=0.3, which="both")
     axs[0][0].legend(fontsize=8)
-    fig.suptitle("Closed-loop stepped sine at p̄ = 1.10 bar, no load")
+    fig.suptitle(f"Closed-loop stepped sine at p̄ = {pbar_bar:.3g} bar, no load")
     return fig
