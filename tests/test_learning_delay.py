@@ -108,3 +108,12 @@ def test_an_arm_range_alone_moves_the_experiments_p_bar() -> None:
         ]
     )
     assert off.experiments.identification.holdout_pbar_bar is None
+
+
+def test_no_delay_with_a_std_adds_no_delay_plants() -> None:
+    """A model without delay but with a std (e.g. written by hand) keeps the set {0, 1}: the
+    default twin's learning weights do not converge with 2 samples (ρ ≈ 1.2 in joint learning)."""
+    cfg = load_config()
+    m = _model(0.0, std=0.002, pbar=(1.0, 1.2))
+    plants = lrn.certificate_plants(m, te.feedback_config(cfg, m), "alpha", cfg.learning)
+    assert {int(x) for lab in plants for x in re.findall(r"delay=(\d+)", lab)} == {0, 1}

@@ -50,7 +50,7 @@ def test_no_delay_stays_zero_and_is_not_mistaken_for_the_lag() -> None:
     """Without a delay the estimate is within noise of 0: reported 0 below 2 σ_τ or half a 50 Hz
     hold period, and the lag T is not converted into a delay."""
     est = resolve_transport_delay(_points(0.0, 0.01), J, None, hold_rate_hz=50.0)
-    assert est.delay_s == 0.0
+    assert est.delay_s == 0.0 and est.std_s == 0.0
     assert abs(est.estimate_s) < 3e-3
 
 

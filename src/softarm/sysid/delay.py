@@ -52,7 +52,8 @@ class DelayEstimate:
     delay_s : float
         τ [s] used by the model (0 when not supported by the data, see module docstring).
     std_s : float
-        σ_τ [s] from the profile curvature (0 when τ is stated).
+        σ_τ [s] from the profile curvature (0 when τ is stated or reported as 0: the model then
+        has no delay, the lag T carries the raw estimate).
     estimate_s : float
         Raw minimiser of the profile [s].
     source : str
@@ -184,7 +185,7 @@ def estimate_transport_delay(
     keep = tau_hat >= MIN_DELAY_S and tau_hat >= 2.0 * std
     return DelayEstimate(
         delay_s=tau_hat if keep else 0.0,
-        std_s=std if math.isfinite(std) else tau_max,
+        std_s=(std if math.isfinite(std) else tau_max) if keep else 0.0,
         estimate_s=tau_hat,
         source="estimated",
         chi2_ratio=full(0.0) / c_hat if c_hat > 0 else math.inf,
@@ -206,5 +207,5 @@ def resolve_transport_delay(
         return DelayEstimate(float(stated_s), 0.0, float(stated_s), "stated")
     est = estimate_transport_delay(points, inertia_kg_m2)
     if hold_rate_hz is not None and est.delay_s < 0.5 / hold_rate_hz:
-        return replace(est, delay_s=0.0)
+        return replace(est, delay_s=0.0, std_s=0.0)
     return est

@@ -195,10 +195,11 @@ def loop_delay_samples(model: LPVModelLike, fb: FeedbackConfig, latency_samples:
 
 def delay_spread_samples(model: LPVModelLike, fb: FeedbackConfig) -> int:
     """± samples of the certificate's delay set: ⌈2 σ_τ / dt⌉ (σ_τ the identified std of τ),
-    at least 1 when the model has a transport delay (its rounding to whole samples)."""
-    std = float(getattr(model, "transport_delay_std_s", 0.0) or 0.0)
-    if transport_delay_s(model) <= 0.0 and std <= 0.0:
+    at least 1 when the model has a transport delay (its rounding to whole samples); 0 without
+    one (the set is then the previous 0 and 1 sample of measurement latency)."""
+    if transport_delay_s(model) <= 0.0:
         return 0
+    std = float(getattr(model, "transport_delay_std_s", 0.0) or 0.0)
     return max(1, math.ceil(2.0 * std / fb.dt_s - 1e-9))
 
 
