@@ -1,30 +1,44 @@
-"""Progress bars on stderr for long steps: ``with bar(label, total) as b: b(done, total)``."""
+"""Progress bars on stderr for long steps (rich; off when stderr is not a terminal).
+
+Two ways to drive the same bar: :func:`bar` gives ``update(done, total)`` (the pipeline's
+progress callbacks), :func:`progress_bar` gives ``advance(n)`` (the stepped-sine experiment).
+"""
 
 from __future__ import annotations
 
 import sys
-from types import TracebackType
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 
-import typer
+Advance = Callable[[int], None]
+Update = Callable[[int, int], None]
 
 
-class bar:
-    """Progress bar on stderr whose ``__call__(done, total)`` moves it to ``done``."""
+@contextmanager
+def bar(label: str, total: int, enabled: bool | None = None) -> Iterator[Update]:
+    """A bar of ``total`` steps; the yielded ``update(done, total)`` moves it to ``done``."""
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-    def __init__(self, label: str, total: int) -> None:
-        self._cm = typer.progressbar(length=max(total, 1), label=label, file=sys.stderr)
-        self._pos = 0
+    on = sys.stderr.isatty() if enabled is None else enabled
+    cols = (TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"))
+    with Progress(*cols, TimeElapsedColumn(), console=Console(stderr=True), disable=not on) as prog:
+        task = prog.add_task(label, total=max(total, 1))
 
-    def __enter__(self) -> bar:
-        self._bar = self._cm.__enter__()
-        return self
+        def update(done: int, total_: int) -> None:
+            prog.update(task, total=max(total_, done, 1), completed=done)
 
-    def __exit__(
-        self, t: type[BaseException] | None, e: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        self._cm.__exit__(t, e, tb)
+        yield update
 
-    def __call__(self, done: int, total: int) -> None:
-        if done > self._pos:
-            self._bar.update(done - self._pos)
-            self._pos = done
+
+@contextmanager
+def progress_bar(total: int, description: str, enabled: bool | None = None) -> Iterator[Advance]:
+    """The same bar, driven by increments: the yielded ``advance(n)`` adds ``n`` steps."""
+    with bar(description, total, enabled) as update:
+        done = [0]
+
+        def advance(n: int) -> None:
+            done[0] += n
+            update(done[0], max(total, done[0]))
+
+        yield advance

@@ -39,9 +39,7 @@ time base. Gravity sags β (a DC offset), which the estimators ignore.
 from __future__ import annotations
 
 import math
-import sys
-from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -377,24 +375,3 @@ def _follow_gain(ident: Identification, g_prev: complex | None) -> float:
 def _last(tap: _Tap) -> Measurement:
     assert tap.last is not None
     return tap.last
-
-
-@contextmanager
-def progress_bar(total: int, description: str, enabled: bool | None = None) -> Iterator[Advance]:
-    """A rich progress bar on stderr (off when stderr is not a TTY); yields ``advance(n)``."""
-    from rich.console import Console
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
-    on = sys.stderr.isatty() if enabled is None else enabled
-    cols = (TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"))
-    with Progress(*cols, TimeElapsedColumn(), console=Console(stderr=True), disable=not on) as prog:
-        task = prog.add_task(description, total=total)
-        state = {"done": 0}
-
-        def advance(n: int) -> None:
-            state["done"] += n
-            if state["done"] > total:
-                prog.update(task, total=state["done"])
-            prog.update(task, completed=state["done"])
-
-        yield advance

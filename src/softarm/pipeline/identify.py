@@ -27,6 +27,7 @@ from softarm.pipeline.identify_report import (
     holdout_figure,
     identification_metrics,
 )
+from softarm.progress import progress_bar
 
 
 def identify(
@@ -187,7 +188,7 @@ def _experiment(cfg: Any, cell: Cell, backend: Any) -> Any:
         total = ss.planned_steps(ident, float(cfg.timing.outer_rate_hz), len(levels))
     except ValueError as exc:
         raise UserError(str(exc)) from None
-    with ss.progress_bar(total, "identify: stepped sine") as adv:
+    with progress_bar(total, "identify: stepped sine") as adv:
         return guard_run(
             lambda: ss.run_stepped_sine(
                 backend,
@@ -267,7 +268,7 @@ def _holdout(
         )
     t_h = time.perf_counter()
     n_hold = ss.planned_steps(ident, float(cfg.timing.outer_rate_hz), 1, pilot=False)
-    with ss.progress_bar(n_hold, "identify: hold-out") as adv:
+    with progress_bar(n_hold, "identify: hold-out") as adv:
         hold = guard_run(
             lambda: ss.run_stepped_sine(
                 backend,
