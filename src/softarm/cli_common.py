@@ -25,14 +25,13 @@ from softarm.cli_run import (
     echo_metrics,
     finish_run,
     open_cell,
-    open_command_run,
     setup_run,
 )
 from softarm.pipeline.errors import RunFailedError, UserError
 
 __all__ = [
     "RunFailedError", "RunOptions", "UserError", "echo_metrics", "finish_run", "guarded",
-    "open_cell", "open_command_run", "setup_run",
+    "open_cell", "setup_run",
 ]  # fmt: skip
 
 OutOpt = Annotated[Path, typer.Option("--out", help="Run directory to create.")]

@@ -31,7 +31,7 @@ from softarm.config import ConfigError, config_to_dict
 from softarm.pipeline.errors import UserError
 from softarm.results import append_manifest, provenance
 from softarm.simconfig import SimConfig, load_config
-from softarm.store import RunStore, open_run, store_of
+from softarm.store import open_run, store_of
 
 
 def setup_run(
@@ -64,14 +64,6 @@ def setup_run(
             err=True,
         )  # fmt: skip
     return cfg, store.dir
-
-
-def open_command_run(*args: Any, **kwargs: Any) -> tuple[SimConfig, RunStore]:
-    """:func:`setup_run` (same arguments), returning the open :class:`RunStore`."""
-    cfg, run_dir = setup_run(*args, **kwargs)
-    store = store_of(run_dir)
-    assert store is not None and store.dir == run_dir
-    return cfg, store
 
 
 def finish_run(run_dir: Path, **info: Any) -> None:
