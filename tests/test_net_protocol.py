@@ -71,6 +71,10 @@ def test_each_rejection_reason_is_named() -> None:
         with pytest.raises(P.ProtocolError) as exc:
             P.decode(data)
         assert exc.value.reason == reason
+    # found by the mutation fuzz below: an unhashable type field raised TypeError
+    with pytest.raises(P.ProtocolError) as exc:
+        P.decode(_crc(msgpack.packb({"v": 1, "t": [1, 2]})))
+    assert exc.value.reason == "type"
     nan_sp = {"v": 1, "t": "sp", "seq": 1, "ts": 0.0, "p": [1.0, math.nan, 1.0], "vac": 0}
     with pytest.raises(P.ProtocolError, match="p\\[1\\]"):
         P.decode(_crc(msgpack.packb(nan_sp)))

@@ -230,7 +230,8 @@ def decode(data: bytes) -> Message:
     obj = _body(data)
     if obj.get("v") != VERSION or isinstance(obj.get("v"), bool):
         raise ProtocolError("version", repr(obj.get("v"))[:20])
-    cls = _TYPES.get(obj.get("t"))  # type: ignore[arg-type]
+    kind = obj.get("t")
+    cls = _TYPES.get(kind) if isinstance(kind, str) else None  # a list or map is no type name
     if cls is None:
         raise ProtocolError("type", repr(obj.get("t"))[:20])
     names = [f for f in cls.__dataclass_fields__ if f in obj or f != "r"]
