@@ -3,11 +3,8 @@ hold policy, and a supervised real-time run over the link."""
 
 from __future__ import annotations
 
-import socket
-import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -15,10 +12,15 @@ import numpy as np
 from softarm.backends.base import Command, Measurement
 from softarm.backends.net import NetCell
 from softarm.runner import RunLog, run
-from softarm.sim.board import BoardCrash, VirtualBoard
 from softarm.sim.linkfaults import LinkFaults
+from softarm.sim.served import Served, free_socket
+from softarm.sim.served import served_board as sim_served_board
 from softarm.simconfig import SimConfig, load_config
 from softarm.supervisor import Supervisor, SupervisorConfig
+
+__all__ = [
+    "HOLD_BAR", "RT_PRIORITY", "Hold", "free_socket", "served_board", "stop_time", "supervised_run",
+]  # fmt: skip
 
 HOLD_BAR = np.array([1.2, 1.0, 1.1])
 # Both loops at SCHED_FIFO 10 where permitted (they sleep between steps), so that the behaviour
@@ -26,48 +28,15 @@ HOLD_BAR = np.array([1.2, 1.0, 1.1])
 RT_PRIORITY = "net.rt_priority=10"
 
 
-def free_socket() -> socket.socket:
-    """A UDP socket bound to a free loopback port."""
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    return s
-
-
-@dataclass
-class Served:
-    """A board serving in a thread, its config (``net.port`` set) and a stop switch."""
-
-    board: VirtualBoard
-    cfg: SimConfig
-    crashed: threading.Event
-
-
 @contextmanager
 def served_board(
     faults: LinkFaults | None = None, overrides: list[str] | None = None, seed: int = 0
 ) -> Iterator[Served]:
-    """Serve a :class:`VirtualBoard` on a free port until the block ends."""
-    sock = free_socket()
-    port = sock.getsockname()[1]
-    cfg = load_config(overrides=[f"net.port={port}", RT_PRIORITY, *(overrides or [])])
-    board = VirtualBoard(cfg, seed, faults, sock=sock)
-    stop, crashed = threading.Event(), threading.Event()
-
-    def serve() -> None:
-        try:
-            board.serve(stop=stop.is_set)
-        except BoardCrash:
-            crashed.set()
-
-    th = threading.Thread(target=serve, daemon=True)
-    th.start()
-    try:
-        yield Served(board, cfg, crashed)
-    finally:
-        stop.set()
-        th.join(timeout=5)
-        if sock.fileno() >= 0:
-            sock.close()
+    """Serve a :class:`VirtualBoard` on a free port until the block ends
+    (:func:`softarm.sim.served.served_board` on the default config with ``overrides``)."""
+    cfg = load_config(overrides=[RT_PRIORITY, *(overrides or [])])
+    with sim_served_board(cfg, seed, faults) as s:
+        yield s
 
 
 class Hold:

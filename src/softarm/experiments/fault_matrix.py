@@ -17,6 +17,10 @@ Rows come in four kinds:
     A pick-and-place cycle with the controller and an identified model (no learning).
 ``process``
     A learning process killed with SIGKILL and resumed.
+``link``
+    The held pose of ``hold`` in real time over the link (protocol v1, docs/protocol.md) to a
+    virtual valve board with the row's link faults (:mod:`softarm.sim.linkfaults`); the
+    reaction must show within the row's stated bound (``bound``, from the configured time-outs).
 
 This module is control-side: it never imports the twin. The arms come from a :class:`FaultCell`
 (the simulated one is :class:`softarm.sim.fault_matrix.SimFaultCell`), which turns a
@@ -31,6 +35,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Sequence
+from contextlib import AbstractContextManager
 from dataclasses import dataclass, field
 from typing import Any, Literal, Protocol
 
@@ -48,9 +53,14 @@ HOLD_SETPOINTS_BAR = np.array(xi(1.1, 0.25, 0.1), dtype=float).reshape(3)
 HOLD_SETTLE_S = 0.5
 """Rest at the held pose before a ``hold`` row starts [s]."""
 
-RowKind = Literal["hold", "stream", "task", "process"]
+RowKind = Literal["hold", "stream", "task", "process", "link"]
 IMMEDIATE = "immediate"
 """``FaultRow.reaction`` of a fault rejected in the outer step it arrives (time 0)."""
+BOARD_VENT = "board_vent"
+"""``FaultRow.reaction`` of the valve board's heartbeat vent (timed from the last setpoint)."""
+LINK_RT_PRIORITY = 10
+"""SCHED_FIFO priority of both loops in the ``link`` rows when ``net.rt_priority`` is 0 (where
+permitted), so that the rows measure the link's behaviour and not the host's load."""
 
 
 @dataclass(frozen=True)
@@ -68,6 +78,7 @@ class Row:
     non_finite_commands: int
     wall_s: float
     trials_lost: int = 0  # completed trials lost or duplicated (process rows)
+    time_bound_s: float | None = None  # the stated bound on the time to reaction (link rows)
 
 
 @dataclass(frozen=True)
@@ -82,11 +93,18 @@ class Readout:
         Chamber pressures at the end [bar gauge] (ground truth), shape (3,).
     rejected_pressure_samples : int
         Pressure samples the valve board rejected as non-finite.
+    vent_after_s : float or None
+        A networked board's first heartbeat vent: wall time since the last valid setpoint [s]
+        (None: it did not vent, or no link).
+    link_counts : dict
+        Link faults the board injected and the datagrams the stack dropped, by kind (link rows).
     """
 
     max_pressure_bar: float
     pressure_now_bar: NDArray[np.float64]
     rejected_pressure_samples: int
+    vent_after_s: float | None = None
+    link_counts: dict[str, int] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -96,6 +114,19 @@ class TaskRun:
     log: RunLog
     record: dict[str, Any]
     readout: Readout
+
+
+class LinkArm(Protocol):
+    """An arm on the far end of the link: the stack's backend and the board's readout."""
+
+    @property
+    def backend(self) -> Backend:
+        """The stack's backend on the link."""
+        ...
+
+    def readout(self) -> Readout:
+        """The board's and the twin's figures so far, with the link's counts."""
+        ...
 
 
 class FaultCell(Protocol):
@@ -115,6 +146,14 @@ class FaultCell(Protocol):
         """One pick-and-place ``cycle`` with the controller of ``model``, without learning."""
         ...
 
+    def link_arm(
+        self, twin_faults: str, link_faults: Sequence[str], seed: int, rt_priority: int
+    ) -> AbstractContextManager[LinkArm]:
+        """A valve board serving on the link with ``link_faults`` (``NAME=VALUE``, as
+        ``softarm sim-server --link-fault``) and ``twin_faults``, both loops at ``rt_priority``,
+        for the block."""
+        ...
+
 
 @dataclass(frozen=True)
 class StackFault:
@@ -123,9 +162,10 @@ class StackFault:
     ``controller_exception``: the policy raises at that outer step (``hold`` rows).
     ``angle_drift``: the measured α drifts ``rate_deg_per_step`` per outer step from
     ``start_deg`` (``stream`` rows); the fault is the crossing of limit + margin.
+    ``stack_silent``: the stack stops sending setpoints (it died; ``link`` rows).
     """
 
-    kind: Literal["controller_exception", "angle_drift"]
+    kind: Literal["controller_exception", "angle_drift", "stack_silent"]
     at_s: float = 0.0
     start_deg: float = 0.0
     rate_deg_per_step: float = 0.0
@@ -198,7 +238,13 @@ class FaultRow:
     limit_s : float
         Time limit: the scenario runs this long [s], and the reaction must show within it.
     kind : str
-        ``hold``, ``stream``, ``task`` or ``process`` (module docstring).
+        ``hold``, ``stream``, ``task``, ``process`` or ``link`` (module docstring).
+    link_faults : tuple of str
+        Link faults (``NAME=VALUE``, :class:`softarm.sim.linkfaults.LinkFaults`) of a ``link``
+        row; a ``*_at_s`` value is the fault's onset [s, board time since the reset].
+    bound : callable, optional
+        ``bound(observed) -> s``: the stated bound on the time to reaction, from the configured
+        time-outs (``link`` rows; the check compares the time to it).
     """
 
     name: str
@@ -210,13 +256,16 @@ class FaultRow:
     reaction: str | None = None
     limit_s: float = 1.5
     kind: RowKind = "hold"
+    link_faults: tuple[str, ...] = ()
+    bound: Callable[[Observed], float] | None = None
 
     def onset_s(self) -> float | None:
         """When the fault starts [s after the start of the scenario]."""
         if self.stack_fault is not None:
             return self.stack_fault.at_s
+        at = [float(v) for k, _, v in (f.partition("=") for f in self.link_faults) if "_at_s" in k]
         specs = yaml.safe_load(self.twin_faults) or []
-        return min((float(f.get("start_s", 0.0)) for f in specs), default=None)
+        return min([*at, *(float(f.get("start_s", 0.0)) for f in specs)], default=None)
 
 
 class _Hold:
@@ -325,11 +374,37 @@ def _run_process(row: FaultRow, cell: FaultCell, cfg: Any, model: Any, seed: int
     return Observed(cfg, record={"lost": lost, "duplicated": dup, "detail": detail})
 
 
+def _run_link(row: FaultRow, cell: FaultCell, cfg: Any, model: Any, seed: int) -> Observed:
+    """Hold the pose in real time over the link with the row's link faults, the supervisor in
+    the loop; a ``stack_silent`` row stops sending at its ``at_s`` and lets the board run alone
+    for the rest of ``limit_s``."""
+    prio = cfg.net.rt_priority or LINK_RT_PRIORITY
+    with cell.link_arm(row.twin_faults, row.link_faults, seed, prio) as arm:
+        backend = arm.backend
+        rate = backend.clock.outer_rate_hz
+        silent = row.stack_fault is not None and row.stack_fault.kind == "stack_silent"
+        run_s = row.stack_fault.at_s if silent and row.stack_fault is not None else row.limit_s
+        sup = supervisor_for(cfg)
+        log, err = None, ""
+        try:
+            log = run(
+                backend, _Hold(HOLD_SETPOINTS_BAR), round(run_s * rate), HOLD_SETPOINTS_BAR,
+                HOLD_SETTLE_S, supervisor=sup,
+            )  # fmt: skip
+        except RuntimeError as exc:  # e.g. the link's reset was never acknowledged
+            err = str(exc)
+        if silent:
+            time.sleep(row.limit_s - run_s)  # the stack is silent; the board runs on its own
+        readout = arm.readout()
+    return Observed(cfg, sup, log, err, readout)
+
+
 _RUNNERS: dict[RowKind, Callable[[FaultRow, FaultCell, Any, Any, int], Observed]] = {
     "hold": _run_hold,
     "stream": _run_stream,
     "task": _run_task,
     "process": _run_process,
+    "link": _run_link,
 }
 
 
@@ -339,6 +414,8 @@ def _time_to_reaction(row: FaultRow, o: Observed) -> float | None:
         return None
     if row.reaction == IMMEDIATE:
         return 0.0
+    if row.reaction == BOARD_VENT:
+        return o.board.vent_after_s
     t = o.event_time(row.reaction)
     onset = o.onset_s if o.onset_s is not None else row.onset_s()
     return None if t is None or onset is None else t - onset
@@ -381,6 +458,7 @@ def run_row(row: FaultRow, cell: FaultCell, cfg: Any, model: Any = None, seed: i
         o.non_finite_commands(),
         time.perf_counter() - t0,
         int(o.record.get("lost", 0) + o.record.get("duplicated", 0)),
+        row.bound(o) if row.bound is not None else None,
     )
 
 

@@ -55,6 +55,8 @@ class BoardStats:
     vents: int = 0
     peak_pressure_bar: float = 0.0
     vent_times_s: list[float] = field(default_factory=list)
+    vent_after_s: list[float] = field(default_factory=list)
+    scores: list[dict[str, Any]] = field(default_factory=list)
 
 
 def board_config(cfg: Any) -> Any:
@@ -98,6 +100,8 @@ class VirtualBoard:
         self.peer: Any = None
         self._scene: tuple[float, bool] | None = None
         self._rst = -1
+        self._trial = -1
+        self._to_score = False
         self._sp_seq = -1
         self._sp_ts = 0.0
         self._sp = np.zeros(3)
@@ -149,6 +153,7 @@ class VirtualBoard:
             if msg.seq == self._rst:
                 self._send_state()  # the acknowledgement was lost: repeat it
             return
+        self.score_trial()  # the previous trial, before its arm is reset or replaced
         scene = (msg.load, msg.obj)
         if msg.new or self.arm is None or scene != self._scene:
             self.arm = self.cell.backend(load_kg=msg.load, with_object=msg.obj)
@@ -156,7 +161,8 @@ class VirtualBoard:
         sp = np.asarray(msg.p, dtype=float)
         gc.collect()  # between trials; the loop itself runs with the collector off
         self._meas = self.arm.reset(sp, msg.settle, trial=msg.trial, keep_state=msg.keep)
-        self.peer, self._rst = addr, msg.seq
+        self.peer, self._rst, self._trial = addr, msg.seq, msg.trial
+        self._to_score = msg.obj
         self._sp, self._vac, self._sp_seq, self._sp_ts = sp, Vacuum.OFF, -1, 0.0
         self._vented, self._stalled = False, False
         self._window.clear()
@@ -209,13 +215,37 @@ class VirtualBoard:
         )  # fmt: skip
         self._emit(fr)
 
+    # --- the experiment's score (never sent to the stack) ------------------------------------
+    def score_trial(self) -> None:
+        """Judge the trial since the last reset once, if its scene has the object and it ran
+        (the twin's verdict, :meth:`softarm.sim.cell.TwinCell.score`, kept in
+        ``stats.scores`` and the server's summary; the stack never receives it). Called when the
+        setpoints stop (the heartbeat vent: the stack has ended the trial), at the next reset and
+        at the summary."""
+        if not self._to_score or self.arm is None or self.arm.tick == 0:
+            return
+        self._to_score = False
+        sc = self.cell.score(self.arm)
+        if sc is None:
+            return
+        self.stats.scores.append(
+            {
+                "trial": self._trial,
+                "success": sc.success,
+                "cause": sc.cause,
+                "landing_offset_m": sc.landing_offset_m,
+            }
+        )
+
     # --- the real-time loop -----------------------------------------------------------------
     def _heartbeat(self, now: float) -> None:
         if not self._vented and now - self._last_sp_wall > self.net.heartbeat_timeout_s:
+            self.score_trial()  # before the vent moves the arm: the trial ended with its setpoints
             self._vented = True
             self.stats.vents += 1
             assert self._meas is not None
             self.stats.vent_times_s.append(self._meas.time_s)
+            self.stats.vent_after_s.append(now - self._last_sp_wall)
 
     def _chunk(self) -> None:
         """One motion-capture period of the twin on the current (or vented) setpoints."""
@@ -293,6 +323,7 @@ class VirtualBoard:
 
     def summary(self) -> dict[str, Any]:
         """Counts and the peak pressure, for the server's exit report."""
+        self.score_trial()
         s = self.stats
         return {
             "chunks": s.chunks,
@@ -303,7 +334,9 @@ class VirtualBoard:
             "setpoints_accepted": s.setpoints,
             "heartbeat_vents": s.vents,
             "vent_times_s": s.vent_times_s,
+            "vent_after_s": s.vent_after_s,
             "peak_pressure_bar": s.peak_pressure_bar,
             "received": dict(self.counter.counts),
             "link_faults_injected": dict(self.shaper.injected),
+            "scores": s.scores,
         }

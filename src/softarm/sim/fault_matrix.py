@@ -8,16 +8,22 @@ in the simulated pick-and-place cell, and reads the simulated valve board afterw
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import yaml
 
 from softarm.backends.base import Backend
+from softarm.backends.net import NetBackend, NetCell
 from softarm.experiments.fault_matrix import Readout, Row, TaskRun, run_table, summarise
+from softarm.experiments.link_rows import FULL_TABLE
 from softarm.runner import sim_observer
 from softarm.sim.backend import SimBackend
+from softarm.sim.linkfaults import LinkFaults
+from softarm.sim.served import Served, served_board
 from softarm.simconfig import SimConfig
 from softarm.twin.faults import FaultSpec
 
@@ -28,6 +34,30 @@ def with_faults(cfg: SimConfig, faults: str) -> SimConfig:
     """``cfg`` with ``twin.faults`` replaced by the YAML list ``faults`` (validated)."""
     specs = tuple(FaultSpec.model_validate(f) for f in (yaml.safe_load(faults) or []))
     return cfg.model_copy(update={"twin": cfg.twin.model_copy(update={"faults": specs})})
+
+
+@dataclass
+class SimLinkArm:
+    """A virtual valve board serving in a thread and the stack's backend on the link to it."""
+
+    served: Served
+    backend: NetBackend
+
+    def readout(self) -> Readout:
+        """The board's peak and final true chamber pressures, its first heartbeat vent, the
+        link faults it injected and the datagrams either end dropped or ignored."""
+        board = self.served.board
+        arm = board.arm
+        now = np.zeros(3) if arm is None else np.array(arm.truth.p_bar, dtype=float)
+        counts = {**board.shaper.injected, **self.backend.counter.counts}
+        vents = board.stats.vent_after_s
+        return Readout(
+            board.stats.peak_pressure_bar,
+            now,
+            0 if arm is None else arm.rejected_pressure_samples,
+            vents[0] if vents else None,
+            counts,
+        )
 
 
 class SimFaultCell:
@@ -71,6 +101,22 @@ class SimFaultCell:
         assert log is not None
         return TaskRun(log, rec, self.readout(cell.backend))
 
+    @contextmanager
+    def link_arm(
+        self, twin_faults: str, link_faults: Sequence[str], seed: int, rt_priority: int
+    ) -> Iterator[SimLinkArm]:
+        """A :class:`~softarm.sim.board.VirtualBoard` with ``twin_faults`` and ``link_faults``
+        serving on a free loopback port for the block, both loops at ``rt_priority``."""
+        cfg = with_faults(self.cfg, twin_faults)
+        net = cfg.net.model_copy(update={"rt_priority": rt_priority})
+        cfg = cfg.model_copy(update={"net": net})
+        with served_board(cfg, seed, LinkFaults.parse(list(link_faults))) as served:
+            backend = NetCell.from_config(served.cfg).backend()
+            try:
+                yield SimLinkArm(served, backend)
+            finally:
+                backend.close()
+
 
 def run_matrix(
     cfg: SimConfig,
@@ -78,9 +124,12 @@ def run_matrix(
     on_row: Callable[[Row], None] | None = None,
     model: Any = None,
 ) -> list[Row]:
-    """Run the whole fault matrix on the twin; returns the rows (``handled``: it passed).
+    """Run the whole fault matrix on the twin, then the link rows over loopback to a virtual
+    valve board (:data:`softarm.experiments.link_rows.LINK_TABLE`); returns the rows
+    (``handled``: it passed).
 
     With an identified ``model`` the task rows (heavier object, missed pick) run a
     pick-and-place cycle with the controller; without one they are left out.
     """
-    return run_table(SimFaultCell(cfg), cfg.stack(), model=model, seed=seed, on_row=on_row)
+    cell = SimFaultCell(cfg)
+    return run_table(cell, cfg.stack(), model=model, seed=seed, table=FULL_TABLE, on_row=on_row)
