@@ -90,6 +90,9 @@ def pick_and_place(
 
     metrics = pr.run_metrics(run_dir, cycle, n_trials, st.seconds)
     metrics["session_seconds"] = time.perf_counter() - t_session
+    report = getattr(cell, "realtime_report", None)  # a cell on a real-time link
+    if report is not None:
+        metrics["realtime"] = report()  # this session's runs: deadline misses, latencies
     write_json(run_dir / "metrics.json", metrics)
     return metrics
 

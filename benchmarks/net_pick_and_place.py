@@ -1,0 +1,220 @@
+"""Pick-and-place over the link in real time against the in-process run (issue #15 acceptance).
+
+1. **Learn in simulated time** (in-process, seed 0): ``softarm pick-and-place --trials 0``, the
+   whole pipeline up to the joint correction (33 iterations), unless ``--learnt RUN`` names such
+   a run already.
+2. **In-process reference**, seeds ``--seeds`` (default 0-4): ``softarm pick-and-place --model
+   RUN/identify/model.json --warm-start-from RUN --iterations 3 --trials 20`` on the twin in
+   simulated time: 3 joint-learning iterations from the learnt correction, then 20 consecutive
+   trials. Their spread is the yardstick.
+3. **Over the link**, seeds ``--net-seeds`` (default 0): ``softarm sim-server --seed S`` in its
+   own process on loopback, and the same command with ``--backend net`` in another, in real
+   time (the 50 Hz loop paced by the wall clock, both loops at SCHED_FIFO ``--priority``). The
+   learning updates run between trials (after a trial's run, before the next reset), never in
+   the 50 Hz loop.
+
+Both use ``pick_and_place.iteration0_trials=0`` (the uncorrected trials are not part of this
+comparison). Success over the link is the sim-server's verdict (the twin judges each object
+trial when its setpoints stop; it is in the server's summary, never sent to the stack), joined
+to the stack's trial records by trial index. Writes ``benchmarks/results/net_pick_and_place.json``
+with successes, the (E), post-(E) and whole-cycle errors [deg], deadline misses, loop and
+end-to-end latency percentiles, the server's counts, the load average, and the in-process figures
+of every seed with their spread.
+
+Run: ``python benchmarks/net_pick_and_place.py [--learnt RUN]`` (about 20 minutes on 2 cores
+with the learning, 12 without).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+OUT = Path(__file__).parent / "results" / "net_pick_and_place.json"
+COMMON = ["--set", "pick_and_place.iteration0_trials=0"]
+AXES = ("alpha", "beta")
+
+
+def _cli(*args: str) -> list[str]:
+    return [sys.executable, "-m", "softarm.cli", *args]
+
+
+def _check(cmd: list[str]) -> None:
+    res = subprocess.run(cmd, capture_output=True, text=True, env=os.environ)
+    if res.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} failed ({res.returncode}): {res.stderr[-2000:]}")
+
+
+def _records(run: Path, kind: str) -> list[dict[str, Any]]:
+    return [json.loads(x) for x in (run / kind).read_text().splitlines() if x.strip()]
+
+
+def figures(records: list[dict[str, Any]]) -> dict[str, Any]:
+    """Successes and errors [deg] of trial records (the score in ``success``/``cause``)."""
+    ok = [r for r in records if r["success"]]
+    causes: dict[str, int] = {}
+    for r in records:
+        if not r["success"]:
+            c = "unscored" if r["success"] is None else str(r["cause"])
+            causes[c] = causes.get(c, 0) + 1
+
+    def worst(key: str, rs: list[dict[str, Any]]) -> dict[str, float | None]:
+        return {a: max((r[key][a] for r in rs), default=None) for a in AXES}
+
+    def mean(key: str, rs: list[dict[str, Any]]) -> dict[str, float | None]:
+        return {a: (sum(r[key][a] for r in rs) / len(rs) if rs else None) for a in AXES}
+
+    return {
+        "trials": len(records),
+        "successes": len(ok),
+        "failures": causes,
+        "eject_max_error_deg_worst": worst("eject_max_error_deg", ok),
+        "eject_max_error_deg_mean": mean("eject_max_error_deg", ok),
+        "post_eject_max_error_deg_worst": worst("post_eject_max_error_deg", ok),
+        "cycle_rms_error_deg_mean": mean("rms_error_deg", records),
+        "cycle_max_error_deg_worst": worst("max_error_deg", records),
+        "tripped": sum(bool(r["tripped"]) for r in records),
+        "detected": sorted({d for r in records for d in r["detected"]}),
+    }
+
+
+def run_figures(run: Path) -> dict[str, Any]:
+    """The trials' and the joint-learning trials' figures of a run directory (the joint ones:
+    the learnt correction's first trial, then one after each of the updates)."""
+    return {
+        "trials": figures(_records(run, "trials/manifest.jsonl")),
+        "joint_learning_trials": figures(_records(run, "joint/iterations.jsonl")),
+    }
+
+
+def _score(run: Path, scores: list[dict[str, Any]]) -> None:
+    """Write the server's verdicts into the run's records (by trial index), in place."""
+    by_index = {s["trial"]: s for s in scores}
+    for kind in ("trials/manifest.jsonl", "joint/iterations.jsonl"):
+        recs = _records(run, kind)
+        for r in recs:
+            s = by_index.get(r["index"])
+            r["success"] = None if s is None else s["success"]
+            r["cause"] = None if s is None else s["cause"]
+            r["score_source"] = "sim-server twin judgement" if s else None
+        (run / kind).write_text("".join(json.dumps(r) + "\n" for r in recs))
+
+
+def _start_server(port: int, seed: int, priority: int) -> subprocess.Popen[str]:
+    cmd = _cli("sim-server", "--seed", str(seed), "--set", f"net.port={port}")
+    cmd += ["--set", f"net.rt_priority={priority}"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, env=os.environ)
+    assert proc.stdout is not None
+    line = proc.stdout.readline()
+    if "listening" not in line:
+        proc.kill()
+        raise RuntimeError(f"sim-server did not start: {line!r}")
+    return proc
+
+
+def over_the_link(args: argparse.Namespace, learnt: Path, seed: int, work: Path) -> dict[str, Any]:
+    """One real-time run over loopback against a sim-server of twin seed ``seed``."""
+    run = work / f"net_seed{seed}"
+    load_before = os.getloadavg()[0]
+    server = _start_server(args.port, seed, args.priority)
+    t0 = time.perf_counter()
+    try:
+        _check(
+            _cli(
+                "pick-and-place", "--backend", "net", "--backend-option", f"port={args.port}",
+                "--set", f"net.rt_priority={args.priority}", "--seed", str(seed),
+                *_task(args, learnt), "--out", str(run),
+            )
+        )  # fmt: skip
+    finally:
+        server.terminate()
+        out, _ = server.communicate(timeout=60)
+    summary = json.loads(out.strip().splitlines()[-1])
+    _score(run, summary["scores"])
+    metrics = json.loads((run / "metrics.json").read_text())
+    return {
+        **run_figures(run),
+        "realtime": metrics.get("realtime"),
+        "wall_s": round(time.perf_counter() - t0, 1),
+        "load_average_1min": {"before": load_before, "after": os.getloadavg()[0]},
+        "server": {k: v for k, v in summary.items() if k != "scores"},
+    }
+
+
+def _task(args: argparse.Namespace, learnt: Path) -> list[str]:
+    return [
+        "--model", str(learnt / "identify" / "model.json"), "--warm-start-from", str(learnt),
+        "--iterations", str(args.iterations), "--trials", str(args.trials), *COMMON,
+    ]  # fmt: skip
+
+
+def in_process(args: argparse.Namespace, learnt: Path, seed: int, work: Path) -> dict[str, Any]:
+    """The same task on the twin in simulated time, seed ``seed``."""
+    run = work / f"local_seed{seed}"
+    _check(_cli("pick-and-place", "--seed", str(seed), *_task(args, learnt), "--out", str(run)))
+    return run_figures(run)
+
+
+def spread(local: dict[int, dict[str, Any]]) -> dict[str, Any]:
+    """[min, max] over the in-process seeds of the trials' headline figures."""
+
+    def rng(get: Any) -> list[float]:
+        v = [get(f["trials"]) for f in local.values()]
+        v = [x for x in v if x is not None]
+        return [min(v), max(v)] if v else []
+
+    out: dict[str, Any] = {"successes": rng(lambda t: t["successes"])}
+    for key in ("eject_max_error_deg_worst", "post_eject_max_error_deg_worst"):
+        for a in AXES:
+            out[f"{key}_{a}"] = rng(lambda t, k=key, a=a: t[k][a])
+    for a in AXES:
+        out[f"cycle_rms_error_deg_mean_{a}"] = rng(lambda t, a=a: t["cycle_rms_error_deg_mean"][a])
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--learnt", type=Path, help="a finished `pick-and-place --trials 0` run")
+    ap.add_argument("--trials", type=int, default=20)
+    ap.add_argument("--iterations", type=int, default=3)
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    ap.add_argument("--net-seeds", type=int, nargs="+", default=[0])
+    ap.add_argument("--port", type=int, default=47871)
+    ap.add_argument("--priority", type=int, default=50)
+    ap.add_argument("--work", type=Path, help="directory of the runs (default: a temporary one)")
+    ap.add_argument("--out", type=Path, default=OUT)
+    args = ap.parse_args()
+    work = args.work or Path(tempfile.mkdtemp(prefix="net_pick_and_place_"))
+    learnt = args.learnt
+    if learnt is None:
+        learnt = work / "learn"
+        _check(_cli("pick-and-place", "--trials", "0", "--seed", "0", "--out", str(learnt)))
+    net = {s: over_the_link(args, learnt, s, work) for s in args.net_seeds}
+    local = {s: in_process(args, learnt, s, work) for s in args.seeds}
+    result = {
+        "command": "python benchmarks/net_pick_and_place.py",
+        "cpus": os.cpu_count(),
+        "task": {
+            "trials": args.trials,
+            "joint_iterations_in_real_time": args.iterations,
+            "learnt_beforehand": "pick-and-place --trials 0 --seed 0 (simulated time)",
+            "overrides": COMMON[1::2],
+        },
+        "over_the_link": {f"seed{s}": m for s, m in net.items()},
+        "in_process": {f"seed{s}": m for s, m in local.items()},
+        "in_process_spread_over_seeds": spread(local),
+    }
+    print(json.dumps(result["over_the_link"], indent=1))
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
