@@ -179,6 +179,23 @@ def spread(local: dict[int, dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
+def outside(band: dict[str, Any], trials: dict[str, Any]) -> dict[str, float]:
+    """How far each headline figure of a link run's trials falls outside the in-process seeds'
+    [min, max] (0: inside), in the figure's unit."""
+
+    def value(key: str) -> float:
+        for a in AXES:
+            if key.endswith(f"_{a}"):
+                return float(trials[key[: -len(a) - 1]][a])
+        return float(trials[key])
+
+    out = {}
+    for k, lim in band.items():
+        if lim:
+            out[k] = round(max(lim[0] - value(k), value(k) - lim[1], 0.0), 4)
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--learnt", type=Path, help="a finished `pick-and-place --trials 0` run")
@@ -198,6 +215,9 @@ def main() -> None:
         _check(_cli("pick-and-place", "--trials", "0", "--seed", "0", "--out", str(learnt)))
     net = {s: over_the_link(args, learnt, s, work) for s in args.net_seeds}
     local = {s: in_process(args, learnt, s, work) for s in args.seeds}
+    band = spread(local)
+    for m in net.values():
+        m["outside_in_process_spread"] = outside(band, m["trials"])
     result = {
         "command": "python benchmarks/net_pick_and_place.py",
         "cpus": os.cpu_count(),
@@ -209,7 +229,7 @@ def main() -> None:
         },
         "over_the_link": {f"seed{s}": m for s, m in net.items()},
         "in_process": {f"seed{s}": m for s, m in local.items()},
-        "in_process_spread_over_seeds": spread(local),
+        "in_process_spread_over_seeds": band,
     }
     print(json.dumps(result["over_the_link"], indent=1))
     args.out.parent.mkdir(parents=True, exist_ok=True)
