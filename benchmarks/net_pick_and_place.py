@@ -21,8 +21,8 @@ with successes, the (E), post-(E) and whole-cycle errors [deg], deadline misses,
 end-to-end latency percentiles, the server's counts, the load average, and the in-process figures
 of every seed with their spread.
 
-Run: ``python benchmarks/net_pick_and_place.py [--learnt RUN]`` (about 20 minutes on 2 cores
-with the learning, 12 without).
+Run: ``python benchmarks/net_pick_and_place.py [--learnt RUN]`` (about 15 minutes on 2 cores
+with ``--learnt``, of which 3 in real time; the learning adds about 7).
 """
 
 from __future__ import annotations

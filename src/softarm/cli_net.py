@@ -3,9 +3,11 @@ in real time (protocol: docs/protocol.md; a thin caller of :mod:`softarm.sim.boa
 
 It binds to ``net.host:net.port`` (loopback by default), prints one ``listening`` line once
 the twin is compiled and ready, serves until ``--duration`` passed, Ctrl-C or SIGTERM, and then
-prints a JSON summary (counts, heartbeat vents, peak pressure). ``--link-fault NAME=VALUE``
-injects seeded link faults (:class:`softarm.sim.linkfaults.LinkFaults`); the ``crash_at_s``
-fault ends the process at once with exit code 70.
+prints a JSON summary (counts, heartbeat vents, peak pressure, and under ``scores`` the twin's
+verdict on each trial with the object: the experiment's score, which the stack never
+receives). ``--link-fault NAME=VALUE`` injects seeded link faults
+(:class:`softarm.sim.linkfaults.LinkFaults`); the ``crash_at_s`` fault ends the process at
+once with exit code 70.
 """
 
 from __future__ import annotations
