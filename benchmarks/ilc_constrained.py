@@ -32,7 +32,6 @@ from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from softarm.config import load_config  # noqa: E402
 from softarm.ilc import StructuredNormOptimalILC  # noqa: E402
 from softarm.ilc.constrained import (  # noqa: E402
     SOLVERS,
@@ -42,6 +41,7 @@ from softarm.ilc.constrained import (  # noqa: E402
 )
 from softarm.ilc.lifted import toeplitz_matvec  # noqa: E402
 from softarm.model.lpv import AxisModel, LPVModel, ParamPolynomial  # noqa: E402
+from softarm.simconfig import load_config  # noqa: E402
 from softarm.tasks import learning as lt  # noqa: E402
 from softarm.tasks import track_experiment as te  # noqa: E402
 
