@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml
 		{ echo "softarm needs Python >= 3.11 (found: $(PYTHON)); set PYTHON=..."; exit 2; }
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[dev]'
+	$(BIN)/pip install --quiet -e '.[dev,hardware]'
 	@touch $(STAMP)
 
 demo: $(STAMP)

@@ -75,13 +75,18 @@ BackendOptionOpt = Annotated[
 ]
 
 
+McapOpt = Annotated[
+    bool, typer.Option("--mcap", help="Also write each signals file as MCAP (Foxglove).")
+]
 ResumeOpt = Annotated[bool, typer.Option("--resume", help="Continue the run in --out.")]
 _COMMON = {
     "out": OutOpt, "force": ForceOpt, "seed": SeedOpt, "config": ConfigOpt, "set_": SetOpt,
+    "mcap": McapOpt,
 }  # fmt: skip
 _BACKEND = {"backend": BackendOpt, "backend_option": BackendOptionOpt}
 _RESUME = {"resume": ResumeOpt, "allow_changed_config": AllowChangedConfigOpt}
-_DEFAULTS = {"force": False, "seed": 0, "config": None, "set_": None, "backend": "sim",
+_DEFAULTS = {"force": False, "seed": 0, "config": None, "set_": None, "mcap": False,
+             "backend": "sim",
              "backend_option": None, "resume": False, "allow_changed_config": False}  # fmt: skip
 
 
@@ -92,9 +97,9 @@ def experiment(
     :func:`~softarm.cli_guard.guarded` (one-line errors, exit codes, stops recorded).
 
     The options ``--out`` (default ``default_out``), ``--force``, ``--seed``, ``--config``,
-    ``--set``, with ``backend`` also ``--backend``/``--backend-option``, with ``resume`` also
-    ``--resume``/``--allow-changed-config``, are appended to ``fn``'s own options and handed to
-    it as one :class:`RunOptions`.
+    ``--set``, ``--mcap``, with ``backend`` also ``--backend``/``--backend-option``, with
+    ``resume`` also ``--resume``/``--allow-changed-config``, are appended to ``fn``'s own options
+    and handed to it as one :class:`RunOptions`.
     """
     extra = {**_COMMON, **(_BACKEND if backend else {}), **(_RESUME if resume else {})}
 

@@ -42,6 +42,7 @@ def setup_run(
     overrides: list[str] | None,
     resume: bool = False,
     allow_changed_config: bool = False,
+    mcap: bool = False,
 ) -> tuple[SimConfig, Path]:
     """Validate the config, then open the run (see :func:`softarm.store.open_run`).
 
@@ -49,9 +50,14 @@ def setup_run(
     resumed one (``resume``) is compared with the stored settings (refused if they differ,
     unless ``allow_changed_config``) and gets a ``resumed`` line. Call it after every other
     input of the command was validated: ``force`` deletes at this point. The run stays locked
-    until the command's :func:`guarded` ends. Returns the config and the run directory.
+    until the command's :func:`guarded` ends. With ``mcap`` every signals file of the run is
+    also written as MCAP. Returns the config and the run directory.
     """
+    from softarm import logs_mcap
+
     cfg = load_config(config, overrides or [])
+    if mcap and not logs_mcap.available():
+        raise UserError("--mcap needs the mcap package: pip install 'softarm[mcap]'")
     store = open_run(
         out, force=force, resume=resume, allow_changed_config=allow_changed_config,
         config=config_to_dict(cfg), seed=seed, provenance=provenance(seed, sys.argv),
@@ -63,6 +69,8 @@ def setup_run(
             + ", ".join(store.kept[:3]) + more,
             err=True,
         )  # fmt: skip
+    if mcap:
+        logs_mcap.enable(store.dir)
     return cfg, store.dir
 
 
@@ -106,6 +114,7 @@ class RunOptions:
     seed: int
     config: Path | None
     set_: list[str] | None
+    mcap: bool = False
     backend: str = "sim"
     backend_option: list[str] | None = None
     resume: bool = False
@@ -115,7 +124,7 @@ class RunOptions:
         """:func:`setup_run` with these options (``overrides`` replace ``--set``)."""
         sets = self.set_ if overrides is None else overrides
         return setup_run(self.out, self.force, self.seed, self.config, sets, self.resume,
-                         self.allow_changed_config)  # fmt: skip
+                         self.allow_changed_config, self.mcap)  # fmt: skip
 
     def given_model(self, path: Path | None) -> Any:
         """``--model`` checked and loaded before the run directory is touched, or None."""

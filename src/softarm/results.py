@@ -7,6 +7,7 @@ Layout of a run directory::
       provenance.json    seed, command, package versions, code version
       metrics.json       headline figures of the run
       signals.h5         logged signals (see :func:`save_signals`)
+      signals.mcap       the same signals for Foxglove, with ``--mcap`` (:mod:`softarm.logs_mcap`)
       figures/*.png      figures
       manifest.jsonl     append-only record of completed steps (a line counts once complete)
 
@@ -28,7 +29,7 @@ from typing import Any
 import h5py
 import numpy as np
 
-from softarm import __version__
+from softarm import __version__, logs_mcap
 from softarm.runner import RunLog
 from softarm.store import (
     RunDirError,
@@ -143,6 +144,9 @@ def save_signals(path: Path, log: RunLog, attrs: dict[str, Any] | None = None) -
     Groups: ``measured`` (what the stack saw), ``command`` (what it sent), ``info`` (policy
     values such as references), ``truth`` (the twin's ground truth; absent on hardware). Each
     dataset has a ``unit`` attribute where known (names also end in their unit).
+
+    In a run opened with ``--mcap`` (:func:`softarm.logs_mcap.enable`) the same signals are
+    also written as ``<stem>.mcap`` beside the file (:func:`softarm.logs_mcap.write_mcap`).
     """
     with atomic_path(Path(path)) as tmp, h5py.File(tmp, "w") as f:
         f.attrs["format"] = "softarm.signals"
@@ -161,6 +165,8 @@ def save_signals(path: Path, log: RunLog, attrs: dict[str, Any] | None = None) -
                 ds = g.create_dataset(name, data=arr, compression="gzip", compression_opts=4)
                 if name in UNITS:
                     ds.attrs["unit"] = UNITS[name]
+    if logs_mcap.wanted(Path(path)):
+        logs_mcap.write_mcap(Path(path).with_suffix(".mcap"), log, attrs)
 
 
 def load_signals(path: Path) -> RunLog:
