@@ -21,6 +21,7 @@ from softarm import (
     cli_net,
     cli_pick_place,
     cli_report,
+    cli_serial,
     cli_track,
 )
 
@@ -58,6 +59,7 @@ for _module in (
     cli_learn,
     cli_pick_place,
     cli_net,
+    cli_serial,
     cli_campaign,
 ):
     _module.register(app)

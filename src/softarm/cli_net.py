@@ -5,7 +5,9 @@ It binds to ``net.host:net.port`` (loopback by default), prints one ``listening`
 the twin is compiled and ready, serves until ``--duration`` passed, Ctrl-C or SIGTERM, and then
 prints a JSON summary (counts, heartbeat vents, peak pressure). ``--link-fault NAME=VALUE``
 injects seeded link faults (:class:`softarm.sim.linkfaults.LinkFaults`); the ``crash_at_s``
-fault ends the process at once with exit code 70.
+fault ends the process at once with exit code 70. With ``--serial`` the board serves on a new
+pseudo-terminal instead (serial framing, docs/protocol.md) and prints its path; the stack then
+runs with ``--backend serial --backend-option port=PATH``.
 """
 
 from __future__ import annotations
@@ -35,6 +37,9 @@ def sim_server(
         float,
         typer.Option("--duration", min=0.0, help="Serve this many seconds (default: forever)."),
     ] = math.inf,
+    serial: Annotated[
+        bool, typer.Option("--serial", help="Serve on a new pseudo-terminal instead of UDP.")
+    ] = False,
 ) -> None:
     """Serve the twin as a networked valve board and motion capture, in real time."""
 
@@ -48,11 +53,18 @@ def sim_server(
             faults = LinkFaults.parse(link_fault or [])
         except ValueError as exc:
             raise UserError(str(exc)) from None
-        try:
-            board = VirtualBoard(cfg, seed, faults)
-        except OSError as exc:
-            raise UserError(f"net.host/net.port {cfg.net.host}:{cfg.net.port}: {exc}") from None
-        typer.echo(f"sim-server: listening on {cfg.net.host}:{cfg.net.port} (seed {seed})")
+        if serial:
+            from softarm.sim.serial_board import serial_board
+
+            board, port = serial_board(cfg, seed, faults)
+            where = port.slave_path
+        else:
+            try:
+                board = VirtualBoard(cfg, seed, faults)
+            except OSError as exc:
+                raise UserError(f"net.host/net.port {cfg.net.host}:{cfg.net.port}: {exc}") from None
+            where = f"{cfg.net.host}:{cfg.net.port}"
+        typer.echo(f"sim-server: listening on {where} (seed {seed})")
         sys.stdout.flush()
         try:
             board.serve(duration)

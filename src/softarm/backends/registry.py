@@ -2,8 +2,9 @@
 
 A backend is named by one of
 
-* a built-in name: ``sim`` (the twin, the default), ``fake`` (the paper's linear model) or
-  ``net`` (a valve board on the UDP link, :mod:`softarm.backends.net`);
+* a built-in name: ``sim`` (the twin, the default), ``fake`` (the paper's linear model),
+  ``net`` (a valve board on the UDP link, :mod:`softarm.backends.net`) or ``serial`` (the same
+  on a serial line, :mod:`softarm.backends.serial`);
 * an entry point of the group ``softarm.backends`` (a third-party package declares
   ``[project.entry-points."softarm.backends"] myarm = "myarm.softarm:MyArm"``);
 * ``module.path:Name`` (an importable module);
@@ -36,6 +37,7 @@ BUILT_IN = {
     "sim": "softarm.sim.cell:TwinCell",
     "fake": "softarm.backends.fake:fake_cell",
     "net": "softarm.backends.net:net_cell",
+    "serial": "softarm.backends.serial:serial_cell",
 }
 
 
