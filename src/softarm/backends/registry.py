@@ -3,8 +3,9 @@
 A backend is named by one of
 
 * a built-in name: ``sim`` (the twin, the default), ``fake`` (the paper's linear model),
-  ``net`` (a valve board on the UDP link, :mod:`softarm.backends.net`) or ``serial`` (the same
-  on a serial line, :mod:`softarm.backends.serial`);
+  ``net`` (a valve board on the UDP link, :mod:`softarm.backends.net`), ``serial`` (the same
+  on a serial line, :mod:`softarm.backends.serial`) or ``mocap`` (the UDP board with the
+  angles from a motion-capture system, :mod:`softarm.backends.mocap`);
 * an entry point of the group ``softarm.backends`` (a third-party package declares
   ``[project.entry-points."softarm.backends"] myarm = "myarm.softarm:MyArm"``);
 * ``module.path:Name`` (an importable module);
@@ -38,6 +39,7 @@ BUILT_IN = {
     "fake": "softarm.backends.fake:fake_cell",
     "net": "softarm.backends.net:net_cell",
     "serial": "softarm.backends.serial:serial_cell",
+    "mocap": "softarm.backends.mocap:mocap_cell",
 }
 
 

@@ -16,10 +16,11 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field
 
 from softarm.backends.base import Command
 from softarm.backends.net import NetBackend, NetCell
+from softarm.backends.options import split_options
 from softarm.net.config import Net
 from softarm.net.serial_link import SerialLink, open_serial
 from softarm.timing import Clock
@@ -91,13 +92,7 @@ def serial_cell(cfg: Any, seed: int = 0, **options: Any) -> SerialCell:
         A missing or unknown option, a value out of range, or a port that cannot be opened,
         naming it.
     """
-    own = {k: options.pop(k) for k in list(options) if k in SerialOptions.model_fields}
-    try:
-        opts = SerialOptions.model_validate(own)
-        net = Net.model_validate({**cfg.net.model_dump(), **options})
-    except ValidationError as exc:
-        bad = "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in exc.errors())
-        raise ValueError(f"serial option {bad}") from None
+    opts, net = split_options(SerialOptions, cfg, options, "serial")
     try:
         port = open_serial(opts.port, opts.baud, opts.write_timeout_s)
     except (OSError, RuntimeError) as exc:

@@ -1,0 +1,248 @@
+"""The motion-capture adapter: a rigid body's pose → (α, β, R) against known poses and the
+forward map (several calibrations and orientations), invalid and occluded bodies, and the live
+path: a :class:`MocapNetBackend` on a virtual board with the capture library replaced by a fake
+that has libmotioncapture's exact Python API (``connect(type, cfg)`` → an object with
+``waitForNextFrame()`` and ``rigidBodies``: name → ``RigidBody(name, position, rotation)``,
+``rotation`` a ``Quaternion`` with ``w, x, y, z``). The library's own clients (Vicon, OptiTrack,
+Qualisys, VRPN) need their vendors' servers, which no test here can run.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pytest
+
+from softarm.backends.mocap import MocapSource, mocap_cell
+from softarm.backends.mocap_pose import BaseFrame, link_rotation, matrix_quat, pose_of, spherical_of
+from softarm.runner import run
+from softarm.supervisor import Supervisor, SupervisorConfig
+from tests.net_support import HOLD_BAR, Hold, served_board, stop_time
+
+R0 = 0.3479  # arm.radius_m of the default arm description
+# float32 poses (the library reports Eigen floats): ~6e-8 relative, so 1e-6 rad / 1e-6 m
+F32_TOL = 1e-6
+
+
+def _rot(rng: np.random.Generator) -> tuple[float, float, float, float]:
+    q = rng.normal(size=4)
+    q /= np.linalg.norm(q)
+    return (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
+
+
+def _bases() -> list[BaseFrame]:
+    rng = np.random.default_rng(7)
+    z_up = matrix_quat(np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]).T)
+    return [
+        BaseFrame(),
+        BaseFrame(centre_m=(1.2, -0.4, 0.9), axes_quat=z_up),  # capture z up = arm e_x
+        BaseFrame(
+            centre_m=(0.3, 2.0, 1.1),
+            axes_quat=_rot(rng),
+            body_quat=_rot(rng),
+            tip_offset_m=(0.01, -0.02, 0.03),
+        ),
+        BaseFrame(centre_m=(-2, 0, 0.5), axes_quat=_rot(rng), body_quat=_rot(rng)),
+    ]
+
+
+@pytest.mark.parametrize("base", _bases(), ids=["identity", "z-up", "general", "rotated"])
+def test_round_trip_with_the_forward_map(base: BaseFrame) -> None:
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        a, b = rng.uniform(-math.radians(75), math.radians(75), 2)
+        r = R0 + rng.uniform(-0.01, 0.01)
+        p, q = pose_of(a, b, r, base)
+        s = spherical_of(p, q, base, R0)
+        assert s.ok, s
+        assert abs(s.alpha_rad - a) < 1e-9 and abs(s.beta_rad - b) < 1e-9
+        assert abs(s.radius_m - r) < 1e-9
+        s32 = spherical_of(np.float32(p), np.float32(q), base, R0)  # what the library hands out
+        assert abs(s32.alpha_rad - a) < F32_TOL and abs(s32.beta_rad - b) < F32_TOL
+        assert abs(s32.radius_m - r) < F32_TOL
+
+
+def test_the_angles_mean_what_the_twin_means() -> None:
+    """The tip position of the forward map is the twin's ``tip_position`` (R n with
+    n = (sin β, −cos β sin α, cos β cos α), e_x up)."""
+    from softarm.twin.core import tip_position
+
+    rng = np.random.default_rng(2)
+    out = np.zeros(3)
+    for _ in range(50):
+        a, b = rng.uniform(-1.2, 1.2, 2)
+        tip_position(a, b, R0, out)
+        p, _ = pose_of(a, b, R0, BaseFrame())
+        np.testing.assert_allclose(p, out, atol=1e-12)
+        np.testing.assert_allclose(link_rotation(a, b)[:, 2] * R0, out, atol=1e-12)
+
+
+def test_known_poses() -> None:
+    """Identity calibration: at rest the tip is R0 along e_z; +α turns it towards −e_y, +β up
+    (+e_x, against gravity)."""
+    base = BaseFrame()
+    s = spherical_of((0, 0, R0), (1, 0, 0, 0), base, R0)
+    assert s.ok and s.alpha_rad == 0 and s.beta_rad == 0 and s.radius_m == pytest.approx(R0)
+    a = math.radians(30)  # rotation by α about e_x: q = (cos α/2, sin α/2, 0, 0)
+    tip = (0.0, -R0 * math.sin(a), R0 * math.cos(a))
+    s = spherical_of(tip, (math.cos(a / 2), math.sin(a / 2), 0, 0), base, R0)
+    assert s.ok and s.alpha_rad == pytest.approx(a) and abs(s.beta_rad) < 1e-12
+    b = math.radians(20)  # β about e_y: q = (cos β/2, 0, sin β/2, 0)
+    tip = (R0 * math.sin(b), 0.0, R0 * math.cos(b))
+    s = spherical_of(tip, (math.cos(b / 2), 0, math.sin(b / 2), 0), base, R0)
+    assert s.ok and s.beta_rad == pytest.approx(b) and abs(s.alpha_rad) < 1e-12
+
+
+def test_invalid_poses_are_invalid() -> None:
+    base = BaseFrame()
+    p, q = pose_of(0.3, -0.2, R0, base)
+    assert spherical_of(p, q, base, R0).ok
+    bad = {
+        "nan position": ((math.nan, 0, 0), q),
+        "zero quaternion (occluded)": (p, (0, 0, 0, 0)),
+        "nan quaternion": (p, (math.nan, 0, 0, 0)),
+        "non-unit quaternion": (p, tuple(2 * np.asarray(q))),
+        "radius far from R0": (tuple(np.asarray(p) * 1.5), q),
+        "orientation disagrees": (p, pose_of(0.3 + math.radians(20), -0.2, R0, base)[1]),
+        "wrong shape": ((0, 0), q),
+    }
+    for name, (pp, qq) in bad.items():
+        s = spherical_of(pp, qq, base, R0)
+        assert not s.ok and s.why, name
+
+
+# --- a fake with libmotioncapture's exact API -------------------------------------------------
+
+
+@dataclass
+class Quaternion:
+    w: float
+    x: float
+    y: float
+    z: float
+
+
+@dataclass
+class RigidBody:
+    name: str
+    position: np.ndarray
+    rotation: Quaternion
+
+
+class FakeMotionCapture:
+    """Frames at ``rate_hz`` of one body following ``angles(t)`` (t [s] since creation);
+    the body is absent (occluded) while ``occluded(t)``; no frames after ``silent_after_s``."""
+
+    def __init__(
+        self, base: BaseFrame, angles: Any, rate_hz: float = 200.0,
+        occluded: Any = lambda t: False, silent_after_s: float = math.inf,
+    ) -> None:  # fmt: skip
+        self.base, self.angles, self.dt = base, angles, 1.0 / rate_hz
+        self.occluded, self.silent_after_s = occluded, silent_after_s
+        self.t0 = time.perf_counter()
+        self.k = 0
+        self._bodies: dict[str, RigidBody] = {}
+
+    def waitForNextFrame(self) -> None:
+        self.k += 1
+        t = self.k * self.dt
+        while t > self.silent_after_s:
+            time.sleep(1.0)
+        time.sleep(max(0.0, self.t0 + t - time.perf_counter()))
+        if self.occluded(t):
+            self._bodies = {}
+            return
+        a, b = self.angles(t)
+        p, q = pose_of(a, b, R0, self.base)
+        pos = np.asarray(p, dtype=np.float32)
+        self._bodies = {"arm": RigidBody("arm", pos, Quaternion(*np.float32(q)))}
+
+    @property
+    def rigidBodies(self) -> dict[str, RigidBody]:
+        return self._bodies
+
+
+def test_source_counts_frames_and_marks_occluded_bodies_invalid() -> None:
+    base = _bases()[2]
+    mc = FakeMotionCapture(base, lambda t: (0.2, -0.1), rate_hz=1000, occluded=lambda t: t > 0.01)
+    src = MocapSource(mc, "arm", base, R0)
+    first = [src.poll() for _ in range(10)]
+    assert [s.frame for s in first] == list(range(1, 11))
+    assert all(s.pose.ok for s in first)
+    assert first[-1].pose.alpha_rad == pytest.approx(0.2, abs=F32_TOL)
+    hidden = src.poll()
+    assert not hidden.pose.ok and hidden.frame == 11 and src.invalid == 1
+    other = MocapSource(mc, "no such body", base, R0)
+    assert not other.poll().pose.ok
+
+
+def _cell(cfg: Any, mc: FakeMotionCapture, base: BaseFrame) -> Any:
+    opts = {"system": "vicon", "body": "arm", "latency_s": 0.002, "port": cfg.net.port}
+    opts["base"] = base.model_dump()
+    return mocap_cell(cfg, connect=lambda system, host, timeout: mc, **opts)
+
+
+def test_live_path_takes_the_angles_from_the_capture_system() -> None:
+    """Hold run on the virtual board: the measured angles are the fake capture system's (a
+    known 0.5 Hz sine), not the board's own frames, with increasing frame numbers."""
+    base = _bases()[1]
+    with served_board() as s:
+        mc = FakeMotionCapture(base, lambda t: (0.3 * math.sin(math.pi * t), -0.1))
+        cell = _cell(s.cfg, mc, base)
+        backend = cell.backend()
+        sup = Supervisor(SupervisorConfig(max_pressure_bar=s.cfg.safety.max_pressure_bar))
+        log = run(backend, Hold(), 50, HOLD_BAR, 0.2, supervisor=sup)
+        last = backend.receive(time.perf_counter() + 0.01)
+        backend.close()
+        cell.source.stop()
+    assert not log.stopped, log.events
+    m = log.measured
+    ok = m["valid"] > 0
+    assert ok.mean() > 0.9 and np.all(np.diff(m["frame"][ok]) > 0)
+    np.testing.assert_allclose(m["beta_rad"][ok], -0.1, atol=F32_TOL)
+    assert np.ptp(m["alpha_rad"][ok]) > 0.3  # the sine, not the twin resting at its hold
+    age = last.time_s - last.capture_time_s  # the stated latency, plus up to a frame (5 ms)
+    assert last.valid and 0.002 <= age <= 0.002 + 0.005 + 0.02  # (+ scheduling slack)
+
+
+def test_a_silent_capture_system_ends_in_a_protective_stop() -> None:
+    """Frames stop coming: the frame number freezes and the supervisor stops within its hold
+    time (0.15 s) + a step + 0.05 s slack after the last frame arrived, as the capture-stream
+    rows of the fault matrix."""
+    base = BaseFrame()
+    with served_board() as s:
+        mc = FakeMotionCapture(base, lambda t: (0.0, 0.0), silent_after_s=0.8)
+        cell = _cell(s.cfg, mc, base)
+        backend = cell.backend()
+        sup = Supervisor(SupervisorConfig(max_pressure_bar=s.cfg.safety.max_pressure_bar))
+        log = run(backend, Hold(), 60, HOLD_BAR, 0.2, supervisor=sup)
+        backend.close()
+    t = stop_time(log)
+    assert log.stopped and t is not None, log.events
+    last_rx = float(np.max(log.measured["capture_time_s"])) + 0.002  # + the stated latency
+    assert last_rx < t <= last_rx + 0.15 + 0.02 + 0.05, (t, last_rx)
+    assert any("stale" in e["detail"] or "frame" in e["detail"] for e in log.events), log.events
+
+
+def test_bad_options_name_the_field() -> None:
+    from softarm.simconfig import load_config
+
+    cfg = load_config()
+    with pytest.raises(ValueError, match="body"):
+        mocap_cell(cfg, connect=lambda *a: None, system="vicon")
+    with pytest.raises(ValueError, match="latency_s"):
+        mocap_cell(cfg, connect=lambda *a: None, system="vicon", body="a", latency_s=3)
+    with pytest.raises(ValueError, match=r"base\.axes_quat"):
+        mocap_cell(cfg, connect=lambda *a: None, system="x", body="a", base={"axes_quat": [1]})
+
+
+def test_connect_failure_is_a_clear_error() -> None:
+    from softarm.simconfig import load_config
+
+    pytest.importorskip("motioncapture", reason="the mocap extra is not installed")
+    with pytest.raises(ValueError, match="system=nonsense"):
+        mocap_cell(load_config(), system="nonsense", body="arm", connect_timeout_s=2)
