@@ -6,9 +6,10 @@ session (:class:`softarm.net.serial_link.SerialChannel`) on the cell's one seria
 as in docs/protocol.md ("Serial link"). Options: ``port`` (e.g. ``/dev/ttyUSB0``), ``baud``,
 ``write_timeout_s`` and any field of the ``net`` section (time-outs, ``rt_priority``).
 
-Line rate: the board sends a ``st`` (≈ 230 bytes) and an ``mc`` (≈ 110 bytes) frame per
-capture period; at 200 Hz that is ≈ 70 kB/s, i.e. ≈ 700 kbit/s with 8N1 framing, so a UART
-needs ≥ 1 Mbaud (the default 2 Mbaud leaves a factor 2.8). A USB CDC-ACM board ignores it.
+Line rate: the board sends a ``st`` frame (≈ 190 bytes) and an ``mc`` frame (≈ 110 bytes) per
+capture period; at 200 Hz that is ≈ 60 kB/s, i.e. ≈ 0.6 Mbit/s with 8N1 (10 bits a byte), so
+a UART needs ≥ 1 Mbaud (the default 2 Mbaud leaves a factor 3.4). A USB CDC-ACM board ignores
+the rate.
 """
 
 from __future__ import annotations
