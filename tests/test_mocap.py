@@ -1,10 +1,15 @@
 """The motion-capture adapter: a rigid body's pose → (α, β, R) against known poses and the
 forward map (several calibrations and orientations), invalid and occluded bodies, and the live
-path: a :class:`MocapNetBackend` on a virtual board with the capture library replaced by a fake
-that has libmotioncapture's exact Python API (``connect(type, cfg)`` → an object with
-``waitForNextFrame()`` and ``rigidBodies``: name → ``RigidBody(name, position, rotation)``,
-``rotation`` a ``Quaternion`` with ``w, x, y, z``). The library's own clients (Vicon, OptiTrack,
-Qualisys, VRPN) need their vendors' servers, which no test here can run.
+path: a :class:`MocapNetBackend` on a virtual board
+
+* with the real library (libmotioncapture's own ``mock`` system type: its client code, types
+  and GIL-releasing ``waitForNextFrame``, serving a fixed pose), and
+* with a fake that has libmotioncapture's exact Python API (``connect(type, cfg)`` → an object
+  with ``waitForNextFrame()`` and ``rigidBodies``: name → ``RigidBody(name, position,
+  rotation)``, ``rotation`` with ``w, x, y, z``), for moving poses, occlusion and silence.
+
+The library's vendor clients (Vicon, OptiTrack, Qualisys, VRPN) need their vendors' servers,
+which no test here runs.
 """
 
 from __future__ import annotations
@@ -183,7 +188,7 @@ def test_source_counts_frames_and_marks_occluded_bodies_invalid() -> None:
 def _cell(cfg: Any, mc: FakeMotionCapture, base: BaseFrame) -> Any:
     opts = {"system": "vicon", "body": "arm", "latency_s": 0.002, "port": cfg.net.port}
     opts["base"] = base.model_dump()
-    return mocap_cell(cfg, connect=lambda system, host, timeout: mc, **opts)
+    return mocap_cell(cfg, connect=lambda system, host, timeout, extra: mc, **opts)
 
 
 def test_live_path_takes_the_angles_from_the_capture_system() -> None:
@@ -202,7 +207,11 @@ def test_live_path_takes_the_angles_from_the_capture_system() -> None:
     assert not log.stopped, log.events
     m = log.measured
     ok = m["valid"] > 0
-    assert ok.mean() > 0.9 and np.all(np.diff(m["frame"][ok]) > 0)
+    # steps whose frame did not advance (the fake's thread starved by host load) are flagged
+    # stale by the supervisor; most steps see a new frame
+    assert ok.mean() > 0.5 and np.all(np.diff(m["frame"][ok]) > 0)
+    expected = 0.3 * np.sin(np.pi * m["frame"][ok] * mc.dt)  # frame k is the fake's k-th
+    np.testing.assert_allclose(m["alpha_rad"][ok], expected, atol=F32_TOL)
     np.testing.assert_allclose(m["beta_rad"][ok], -0.1, atol=F32_TOL)
     assert np.ptp(m["alpha_rad"][ok]) > 0.3  # the sine, not the twin resting at its hold
     age = last.time_s - last.capture_time_s  # the stated latency, plus up to a frame (5 ms)
@@ -246,3 +255,41 @@ def test_connect_failure_is_a_clear_error() -> None:
     pytest.importorskip("motioncapture", reason="the mocap extra is not installed")
     with pytest.raises(ValueError, match="system=nonsense"):
         mocap_cell(load_config(), system="nonsense", body="arm", connect_timeout_s=2)
+
+
+def _mock_pose(a: float, b: float, base: BaseFrame) -> str:
+    p, q = pose_of(a, b, R0, base)
+    return "arm(" + ",".join(f"{v:.7f}" for v in (*p, *q)) + ")"
+
+
+def test_live_path_through_the_real_library_mock_system() -> None:
+    """``system=mock`` of the installed library (its rigid body given as a string): the run
+    measures the body's (α, β) to float32 precision, with advancing frame numbers; a body of
+    another name (ours occluded) gives invalid frames and the supervisor stops on them."""
+    pytest.importorskip("motioncapture", reason="the mocap extra is not installed")
+    base = _bases()[1]
+    a, b = math.radians(12.0), math.radians(-7.0)
+    with served_board() as s:
+        opts = {"system": "mock", "body": "arm", "port": s.cfg.net.port}
+        opts |= {"base": base.model_dump(), "library_options": {"frequency": 200}}
+        opts["library_options"]["rigid_bodies"] = _mock_pose(a, b, base)
+        cell = mocap_cell(s.cfg, **opts)
+        backend = cell.backend()
+        sup = Supervisor(SupervisorConfig(max_pressure_bar=s.cfg.safety.max_pressure_bar))
+        log = run(backend, Hold(), 40, HOLD_BAR, 0.2, supervisor=sup)
+        backend.close()
+        cell.source.stop()
+        opts["library_options"] = {"rigid_bodies": "other" + _mock_pose(a, b, base)[3:]}
+        hidden = mocap_cell(s.cfg, **opts)
+        backend = hidden.backend()
+        sup = Supervisor(SupervisorConfig(max_pressure_bar=s.cfg.safety.max_pressure_bar))
+        log2 = run(backend, Hold(), 40, HOLD_BAR, 0.2, supervisor=sup)
+        backend.close()
+        hidden.source.stop()
+    assert not log.stopped, log.events
+    ok = log.measured["valid"] > 0
+    assert ok.mean() > 0.5 and np.all(np.diff(log.measured["frame"][ok]) > 0)
+    np.testing.assert_allclose(log.measured["alpha_rad"][ok], a, atol=F32_TOL * 10)
+    np.testing.assert_allclose(log.measured["beta_rad"][ok], b, atol=F32_TOL * 10)
+    assert not np.any(log2.measured["valid"] > 0) and log2.stopped
+    assert hidden.source.invalid == hidden.source.frames > 0

@@ -44,19 +44,24 @@ class CaptureSample:
 class MocapOptions(BaseModel):
     """``--backend-option`` fields of the capture system (``base.*``: the calibration)."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid")
+    model_config = ConfigDict(frozen=True, extra="forbid", coerce_numbers_to_str=True)
 
     system: str = Field(min_length=1, max_length=40, description="libmotioncapture type")
     hostname: str = Field("127.0.0.1", min_length=1, max_length=253, description="server")
     body: str = Field(min_length=1, max_length=200, description="rigid body name")
     latency_s: float = Field(0.0, ge=0, le=0.5, description="capture → delivery latency [s]")
     connect_timeout_s: float = Field(5.0, gt=0, le=120, description="give up connecting [s]")
+    library_options: dict[str, str] = Field(
+        default_factory=dict, description="more settings of the library's client"
+    )
     base: BaseFrame = BaseFrame()
 
 
-def library_connect(system: str, hostname: str, timeout_s: float = 5.0) -> Any:
-    """``motioncapture.connect(system, {"hostname": hostname})``, given up after ``timeout_s``
-    [s] (some of the library's clients wait for their server forever).
+def library_connect(
+    system: str, hostname: str, timeout_s: float = 5.0, extra: dict[str, str] | None = None
+) -> Any:
+    """``motioncapture.connect(system, {"hostname": hostname, **extra})``, given up after
+    ``timeout_s`` [s] (some of the library's clients wait for their server forever).
 
     Raises
     ------
@@ -72,7 +77,7 @@ def library_connect(system: str, hostname: str, timeout_s: float = 5.0) -> Any:
 
     def go() -> None:
         try:
-            out.append(motioncapture.connect(system, {"hostname": hostname}))
+            out.append(motioncapture.connect(system, {"hostname": hostname, **(extra or {})}))
         except RuntimeError as exc:
             out.append(exc)
 
@@ -189,8 +194,10 @@ def mocap_cell(
     cfg: Any, seed: int = 0, connect: Callable[..., Any] = library_connect, **options: Any
 ) -> MocapCell:
     """The ``--backend mocap`` factory: ``system``, ``hostname``, ``body``, ``latency_s``,
-    ``connect_timeout_s``, ``base.*`` and ``net`` fields as options; ``connect(system,
-    hostname, timeout_s)`` opens the library (tests pass a fake with the library's API).
+    ``connect_timeout_s``, ``library_options.*`` (passed on to ``motioncapture.connect``, e.g.
+    ``port`` or ``interface_ip``, or ``rigid_bodies`` of its ``mock`` type), ``base.*`` and
+    ``net`` fields as options; ``connect(system, hostname, timeout_s, library_options)`` opens
+    the library (tests may pass a fake with the library's API).
 
     Raises
     ------
@@ -200,7 +207,7 @@ def mocap_cell(
     """
     opts, net = split_options(MocapOptions, cfg, options, "mocap")
     try:
-        mc = connect(opts.system, opts.hostname, opts.connect_timeout_s)
+        mc = connect(opts.system, opts.hostname, opts.connect_timeout_s, opts.library_options)
     except RuntimeError as exc:
         raise ValueError(f"mocap option system={opts.system}: {exc}") from None
     source = MocapSource(mc, opts.body, opts.base, cfg.arm.radius_m)
