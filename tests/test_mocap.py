@@ -185,6 +185,18 @@ def test_source_counts_frames_and_marks_occluded_bodies_invalid() -> None:
     assert not other.poll().pose.ok
 
 
+def _hold(cell: Any, cfg: Any, steps: int) -> tuple[Any, Any]:
+    """A supervised real-time hold run on a new backend of ``cell``; (log, last measurement)."""
+    backend = cell.backend()
+    sup = Supervisor(SupervisorConfig(max_pressure_bar=cfg.safety.max_pressure_bar))
+    try:
+        log = run(backend, Hold(), steps, HOLD_BAR, 0.2, supervisor=sup)
+        return log, backend.receive(time.perf_counter() + 0.01)
+    finally:
+        backend.close()
+        cell.source.stop()
+
+
 def _cell(cfg: Any, mc: FakeMotionCapture, base: BaseFrame) -> Any:
     opts = {"system": "vicon", "body": "arm", "latency_s": 0.002, "port": cfg.net.port}
     opts["base"] = base.model_dump()
@@ -198,12 +210,7 @@ def test_live_path_takes_the_angles_from_the_capture_system() -> None:
     with served_board() as s:
         mc = FakeMotionCapture(base, lambda t: (0.3 * math.sin(math.pi * t), -0.1))
         cell = _cell(s.cfg, mc, base)
-        backend = cell.backend()
-        sup = Supervisor(SupervisorConfig(max_pressure_bar=s.cfg.safety.max_pressure_bar))
-        log = run(backend, Hold(), 50, HOLD_BAR, 0.2, supervisor=sup)
-        last = backend.receive(time.perf_counter() + 0.01)
-        backend.close()
-        cell.source.stop()
+        log, last = _hold(cell, s.cfg, 50)
     assert not log.stopped, log.events
     m = log.measured
     ok = m["valid"] > 0
@@ -226,10 +233,7 @@ def test_a_silent_capture_system_ends_in_a_protective_stop() -> None:
     with served_board() as s:
         mc = FakeMotionCapture(base, lambda t: (0.0, 0.0), silent_after_s=0.8)
         cell = _cell(s.cfg, mc, base)
-        backend = cell.backend()
-        sup = Supervisor(SupervisorConfig(max_pressure_bar=s.cfg.safety.max_pressure_bar))
-        log = run(backend, Hold(), 60, HOLD_BAR, 0.2, supervisor=sup)
-        backend.close()
+        log, _ = _hold(cell, s.cfg, 60)
     t = stop_time(log)
     assert log.stopped and t is not None, log.events
     last_rx = float(np.max(log.measured["capture_time_s"])) + 0.002  # + the stated latency
@@ -274,18 +278,10 @@ def test_live_path_through_the_real_library_mock_system() -> None:
         opts |= {"base": base.model_dump(), "library_options": {"frequency": 200}}
         opts["library_options"]["rigid_bodies"] = _mock_pose(a, b, base)
         cell = mocap_cell(s.cfg, **opts)
-        backend = cell.backend()
-        sup = Supervisor(SupervisorConfig(max_pressure_bar=s.cfg.safety.max_pressure_bar))
-        log = run(backend, Hold(), 40, HOLD_BAR, 0.2, supervisor=sup)
-        backend.close()
-        cell.source.stop()
+        log, _ = _hold(cell, s.cfg, 40)
         opts["library_options"] = {"rigid_bodies": "other" + _mock_pose(a, b, base)[3:]}
         hidden = mocap_cell(s.cfg, **opts)
-        backend = hidden.backend()
-        sup = Supervisor(SupervisorConfig(max_pressure_bar=s.cfg.safety.max_pressure_bar))
-        log2 = run(backend, Hold(), 40, HOLD_BAR, 0.2, supervisor=sup)
-        backend.close()
-        hidden.source.stop()
+        log2, _ = _hold(hidden, s.cfg, 40)
     assert not log.stopped, log.events
     ok = log.measured["valid"] > 0
     assert ok.mean() > 0.5 and np.all(np.diff(log.measured["frame"][ok]) > 0)
