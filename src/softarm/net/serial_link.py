@@ -264,7 +264,8 @@ def echo_latency(
     """Latency self-test: ``count`` echo frames of ``size`` bytes, one at a time.
 
     Each round trip is timed from the write of the request to the arrival of its reply
-    (``time.perf_counter``); a reply later than ``timeout_s`` [s] counts as lost.
+    (``time.perf_counter``); a reply later than ``timeout_s`` [s], or a request the line did
+    not take (write time-out), counts as lost.
 
     Returns
     -------
@@ -276,7 +277,10 @@ def echo_latency(
     rtts: list[float] = []
     for i in range(count):
         t0 = time.perf_counter()
-        link.write(F.ECHO_REQ, 0, ECHO.pack(i, t0).ljust(size, b"\x55"))
+        try:
+            link.write(F.ECHO_REQ, 0, ECHO.pack(i, t0).ljust(size, b"\x55"))
+        except OSError:  # the line refused the request (write time-out): lost
+            link.counter.add("send_error")
         deadline = t0 + timeout_s
         while i not in link.echoes and time.perf_counter() < deadline:
             select.select([link.fileno()], [], [], max(0.0, deadline - time.perf_counter()))
