@@ -18,11 +18,11 @@ import argparse
 import json
 import os
 import subprocess
-import sys
 import time
 from pathlib import Path
 from typing import Any
 
+import sim_server
 from softarm import pipeline
 from softarm.backends.net import NetCell
 from softarm.sim.cell import TwinCell
@@ -37,15 +37,9 @@ def _errors(metrics: dict[str, Any]) -> dict[str, Any]:
 
 
 def _start_server(port: int, seed: int, priority: int) -> subprocess.Popen[str]:
-    cmd = [sys.executable, "-m", "softarm.cli", "sim-server", "--seed", str(seed)]
-    cmd += ["--set", f"net.port={port}", "--set", f"net.rt_priority={priority}"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, env=os.environ)
-    assert proc.stdout is not None
-    line = proc.stdout.readline()
-    if "listening" not in line:
-        proc.kill()
-        raise RuntimeError(f"sim-server did not start: {line!r}")
-    return proc
+    args = ["--seed", str(seed), "--set", f"net.port={port}"]
+    args += ["--set", f"net.rt_priority={priority}"]
+    return sim_server.start(*args)[0]
 
 
 def _over_the_link(cfg: Any, model: Any, seconds: float, priority: int) -> dict[str, Any]:

@@ -19,14 +19,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
-import sys
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+import sim_server
 from softarm.backends.base import Command
 from softarm.backends.serial import serial_cell
 from softarm.net.serial_link import echo_latency
@@ -58,14 +57,7 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=OUT)
     args = ap.parse_args()
     prio = f"net.rt_priority={args.priority}"
-    cmd = [sys.executable, "-m", "softarm.cli", "sim-server", "--serial", "--set", prio]
-    server = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, env=os.environ)
-    assert server.stdout is not None
-    line = server.stdout.readline()
-    if "listening on " not in line:
-        server.kill()
-        raise RuntimeError(f"sim-server --serial did not start: {line!r}")
-    path = line.split("listening on ")[1].split()[0]
+    server, path = sim_server.start("--serial", "--set", prio)
     load_before = os.getloadavg()[0]
     cfg = load_config(overrides=[prio])
     try:
