@@ -2,14 +2,16 @@
 forward map (several calibrations and orientations), invalid and occluded bodies, and the live
 path: a :class:`MocapNetBackend` on a virtual board
 
-* with the real library (libmotioncapture's own ``mock`` system type: its client code, types
-  and GIL-releasing ``waitForNextFrame``, serving a fixed pose), and
+* through the real library's VRPN network client against a VRPN tracker server simulated in
+  this process (``tests/vrpn_peer.py``), streaming a known trajectory,
+* with the real library's own ``mock`` system type (its types and GIL-releasing
+  ``waitForNextFrame``, serving a fixed pose), and
 * with a fake that has libmotioncapture's exact Python API (``connect(type, cfg)`` → an object
   with ``waitForNextFrame()`` and ``rigidBodies``: name → ``RigidBody(name, position,
   rotation)``, ``rotation`` with ``w, x, y, z``), for moving poses, occlusion and silence.
 
-The library's vendor clients (Vicon, OptiTrack, Qualisys, VRPN) need their vendors' servers,
-which no test here runs.
+The library's Vicon, OptiTrack and Qualisys clients need their vendors' servers, which no test
+here runs.
 """
 
 from __future__ import annotations
@@ -158,13 +160,14 @@ class FakeMotionCapture:
         while t > self.silent_after_s:
             time.sleep(1.0)
         time.sleep(max(0.0, self.t0 + t - time.perf_counter()))
+        wand = RigidBody("wand", np.zeros(3, dtype=np.float32), Quaternion(1.0, 0.0, 0.0, 0.0))
+        self._bodies = {"wand": wand}  # another body, always seen
         if self.occluded(t):
-            self._bodies = {}
             return
         a, b = self.angles(t)
         p, q = pose_of(a, b, R0, self.base)
         pos = np.asarray(p, dtype=np.float32)
-        self._bodies = {"arm": RigidBody("arm", pos, Quaternion(*np.float32(q)))}
+        self._bodies["arm"] = RigidBody("arm", pos, Quaternion(*np.float32(q)))
 
     @property
     def rigidBodies(self) -> dict[str, RigidBody]:
@@ -176,13 +179,16 @@ def test_source_counts_frames_and_marks_occluded_bodies_invalid() -> None:
     mc = FakeMotionCapture(base, lambda t: (0.2, -0.1), rate_hz=1000, occluded=lambda t: t > 0.01)
     src = MocapSource(mc, "arm", base, R0)
     first = [src.poll() for _ in range(10)]
-    assert [s.frame for s in first] == list(range(1, 11))
-    assert all(s.pose.ok for s in first)
-    assert first[-1].pose.alpha_rad == pytest.approx(0.2, abs=F32_TOL)
+    assert all(s is not None and s.pose.ok for s in first)
+    assert [s.frame for s in first if s is not None] == list(range(1, 11))
+    assert first[-1] is not None and first[-1].pose.alpha_rad == pytest.approx(0.2, abs=F32_TOL)
     hidden = src.poll()
-    assert not hidden.pose.ok and hidden.frame == 11 and src.invalid == 1
+    assert hidden is not None and not hidden.pose.ok and hidden.frame == 11 and src.invalid == 1
     other = MocapSource(mc, "no such body", base, R0)
     assert not other.poll().pose.ok
+    mc._bodies = {}
+    mc.waitForNextFrame = lambda: None  # a frame without any body (VRPN between updates)
+    assert src.poll() is None and src.empty == 1 and src.latest is hidden
 
 
 def _hold(cell: Any, cfg: Any, steps: int) -> tuple[Any, Any]:
@@ -289,3 +295,36 @@ def test_live_path_through_the_real_library_mock_system() -> None:
     np.testing.assert_allclose(log.measured["beta_rad"][ok], b, atol=F32_TOL * 10)
     assert not np.any(log2.measured["valid"] > 0) and log2.stopped
     assert hidden.source.invalid == hidden.source.frames > 0
+
+
+def test_live_path_through_the_library_vrpn_client_and_a_simulated_vrpn_server() -> None:
+    """The library's real network client (``system=vrpn``) against a VRPN tracker server in
+    this process (``tests/vrpn_peer.py``) streaming a known 200 Hz pose trajectory: the run
+    measures it to float32 precision (the library's type); when the server's body
+    disappears, frames stop and the supervisor stops."""
+    pytest.importorskip("motioncapture", reason="the mocap extra is not installed")
+    from tests.vrpn_peer import VrpnTracker
+
+    base = _bases()[2]
+    beta = math.radians(-4.0)
+
+    def alpha(t: float) -> float:
+        return 0.25 * math.sin(2.0 * t)
+
+    srv = VrpnTracker("arm", lambda t: pose_of(alpha(t), beta, R0, base) if t < 1.2 else None, 200)
+    try:
+        with served_board() as s:
+            opts = {"system": "vrpn", "hostname": srv.hostname, "body": "arm"}
+            cell = mocap_cell(s.cfg, **opts, base=base.model_dump(), port=s.cfg.net.port)
+            log, _ = _hold(cell, s.cfg, 100)
+    finally:
+        srv.close()
+    m = log.measured
+    ok = m["valid"] > 0
+    assert ok.sum() > 20 and np.all(np.diff(m["frame"][ok]) > 0)
+    np.testing.assert_allclose(m["beta_rad"][ok], beta, atol=F32_TOL)
+    sent = np.array([alpha(k / 200) for k in range(1, 241)])  # every pose the server sent
+    gap = np.min(np.abs(m["alpha_rad"][ok][:, None] - sent[None, :]), axis=1)
+    assert np.all(gap < F32_TOL) and np.ptp(m["alpha_rad"][ok]) > 0.1  # (poses 2.5 mrad apart)
+    assert srv.sent > 100 and cell.source.frames > 50
+    assert log.stopped and any("motion capture lost" in e["detail"] for e in log.events)

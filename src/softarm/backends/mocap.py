@@ -5,8 +5,9 @@ OptiTrack, Qualisys, VRPN, Nokov, …) instead of the board's ``mc`` stream (con
 :class:`MocapSource` runs the library's blocking ``waitForNextFrame()`` in a daemon thread and
 keeps the newest :class:`CaptureSample` of one rigid body: a frame number counted here (the
 library reports none), the receive time minus the stated ``latency_s`` as capture time, and
-(α, β, R) from :func:`softarm.backends.mocap_pose.spherical_of`. A body missing from the frame
-(occluded) or an implausible pose gives an invalid sample. :class:`MocapNetBackend` is a
+(α, β, R) from :func:`softarm.backends.mocap_pose.spherical_of`. Our body missing from a frame
+that has others (occluded) or an implausible pose gives an invalid sample; a frame without
+any body is no frame. :class:`MocapNetBackend` is a
 :class:`~softarm.backends.net.NetBackend` whose measurement takes its capture fields from the
 source; the board's own frames are ignored. A source that stops delivering leaves the frame
 number still, which the supervisor treats as a stale stream (degraded, then a stop; R4).
@@ -112,15 +113,27 @@ class MocapSource:
         self.latest: CaptureSample | None = None
         self.frames = 0
         self.invalid = 0
+        self.empty = 0
         self.errors = 0
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
-    def poll(self) -> CaptureSample:
-        """Wait for the library's next frame and take it (the thread's loop body)."""
+    def poll(self) -> CaptureSample | None:
+        """Wait for the library's next frame and take it (the thread's loop body).
+
+        A frame without any rigid body is no frame (None; counted ``empty``): libmotioncapture's
+        VRPN client polls at a fixed rate and reports nothing between updates, and its Vicon
+        client leaves occluded bodies out. The frame number then stays, so a stream that
+        delivers nothing is stale to the supervisor. A frame with other bodies but not ours
+        (ours occluded) is an invalid sample.
+        """
         self.mc.waitForNextFrame()
         rx = time.perf_counter()
-        rb = self.mc.rigidBodies.get(self.body)
+        bodies = self.mc.rigidBodies
+        if not bodies:
+            self.empty += 1
+            return None
+        rb = bodies.get(self.body)
         if rb is None:
             pose = Spherical(math.nan, math.nan, math.nan, False, "body not in frame")
         else:
