@@ -37,6 +37,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+import sim_server
+
 OUT = Path(__file__).parent / "results" / "net_pick_and_place.json"
 COMMON = ["--set", "pick_and_place.iteration0_trials=0"]
 AXES = ("alpha", "beta")
@@ -107,23 +109,14 @@ def _score(run: Path, scores: list[dict[str, Any]]) -> None:
         (run / kind).write_text("".join(json.dumps(r) + "\n" for r in recs))
 
 
-def _start_server(port: int, seed: int, priority: int) -> subprocess.Popen[str]:
-    cmd = _cli("sim-server", "--seed", str(seed), "--set", f"net.port={port}")
-    cmd += ["--set", f"net.rt_priority={priority}"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, env=os.environ)
-    assert proc.stdout is not None
-    line = proc.stdout.readline()
-    if "listening" not in line:
-        proc.kill()
-        raise RuntimeError(f"sim-server did not start: {line!r}")
-    return proc
-
-
 def over_the_link(args: argparse.Namespace, learnt: Path, seed: int, work: Path) -> dict[str, Any]:
     """One real-time run over loopback against a sim-server of twin seed ``seed``."""
     run = work / f"net_seed{seed}"
     load_before = os.getloadavg()[0]
-    server = _start_server(args.port, seed, args.priority)
+    server, _ = sim_server.start(
+        "--seed", str(seed), "--set", f"net.port={args.port}",
+        "--set", f"net.rt_priority={args.priority}",
+    )  # fmt: skip
     t0 = time.perf_counter()
     try:
         _check(
