@@ -4,6 +4,7 @@ unchanged; bad ``--backend`` values are one-line errors."""
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -13,8 +14,9 @@ from typer.testing import CliRunner
 
 from softarm.backends.registry import BackendCell, BackendSpecError, make_cell
 from softarm.cli import app
-from softarm.model.lpv import LPVModel
+from softarm.model.lpv import AxisModel, LPVModel, ParamPolynomial
 from softarm.simconfig import load_config
+from tests.test_learn_cli import FAST as LEARN_FAST
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "linear_arm_backend.py"
@@ -58,9 +60,8 @@ def test_module_path_and_options_reach_the_backend() -> None:
     assert b._latency == 2  # type: ignore[attr-defined]
 
 
-def test_entry_point_backend_runs_track(tmp_path: Path) -> None:
-    """A package that declares ``softarm.backends`` is found by name (in a subprocess whose
-    path holds a minimal installed distribution)."""
+def _entry_point_site(tmp_path: Path) -> Path:
+    """A minimal installed distribution ``myarm`` that declares ``softarm.backends``."""
     site = tmp_path / "site"
     dist = site / "myarm-0.1.dist-info"
     dist.mkdir(parents=True)
@@ -69,21 +70,43 @@ def test_entry_point_backend_runs_track(tmp_path: Path) -> None:
         "[softarm.backends]\nmyarm = linear_arm_backend:LinearArm\n"
     )
     (site / "linear_arm_backend.py").write_text(EXAMPLE.read_text())
-    model = tmp_path / "model.json"
-    res = runner.invoke(
-        app, ["identify", "--backend", "fake", "--out", str(tmp_path / "id"), *QUICK]
-    )
-    assert res.exit_code == 0, res.output
-    (tmp_path / "id" / "model.json").replace(model)
-    code = "from softarm.cli import app; app()"
-    out = subprocess.run(
-        [sys.executable, "-c", code, "track", "--backend", "myarm", "--model", str(model),
-         "--no-closed-loop-sine", "--load-only", "--out", str(tmp_path / "tr")],
-        capture_output=True, text=True, timeout=600,
-        env={**__import__("os").environ, "PYTHONPATH": f"{site}:{ROOT / 'src'}"},
+    return site
+
+
+def _example_arm_model(path: Path) -> Path:
+    """The example arm's parameter sheet (its documented defaults η 8, T 3 ms, d 0.135,
+    k 9.4 per axis) as the user would state it, over the configured p̄ range."""
+    cfg = load_config()
+    ax = AxisModel(
+        eta=ParamPolynomial((8.0,)), T=ParamPolynomial((0.003,)),
+        d=ParamPolynomial((0.135,)), k=ParamPolynomial((9.4,)),
     )  # fmt: skip
-    assert out.returncode == 0, out.stderr
+    pbar = tuple(cfg.arm.pbar_range_bar)
+    LPVModel(cfg.arm.link_mass_kg, cfg.arm.radius_m, pbar, ax, ax).save(path)  # type: ignore[arg-type]
+    return path
+
+
+def test_entry_point_backend_runs_track_and_learn(tmp_path: Path) -> None:
+    """A package that declares ``softarm.backends`` is found by name and runs ``track`` and
+    ``learn`` (in subprocesses whose path holds the minimal installed distribution)."""
+    site, model = _entry_point_site(tmp_path), _example_arm_model(tmp_path / "model.json")
+    env = {**os.environ, "PYTHONPATH": f"{site}{os.pathsep}{ROOT / 'src'}"}
+    code = "from softarm.cli import app; app()"
+    common = ["--backend", "myarm", "--model", str(model)]
+    commands = {
+        "tr": ["track", *common, "--no-closed-loop-sine", "--load-only"],
+        "le": ["learn", *common, "--task", "return", "--iterations", "2", *LEARN_FAST],
+    }
+    for name, args in commands.items():
+        out = subprocess.run(
+            [sys.executable, "-c", code, *args, "--out", str(tmp_path / name)],
+            capture_output=True, text=True, timeout=600, env=env,
+        )  # fmt: skip
+        assert out.returncode == 0, out.stderr
     assert (tmp_path / "tr" / "metrics.json").is_file()
+    m = json.loads((tmp_path / "le" / "metrics.json").read_text())
+    rms = m["rms_error_deg"]["alpha"]
+    assert len(rms) == 3 and rms[-1] < 0.5 * rms[0]  # learning works through the entry point
 
 
 @pytest.mark.parametrize(
