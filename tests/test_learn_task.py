@@ -81,7 +81,13 @@ def test_exact_model_on_fake_arm_decreases_at_every_iteration(tmp_path: Path) ->
     fb = te.feedback_config(cfg, model)
     # a 10° carry: far from the Δp limit and from the 0-bar clip, so the loop stays linear
     move = tr.carry(
-        alpha_start_deg=-5, alpha_end_deg=5, lift_deg=2, load_kg=0.0, hold_after_s=1, dt_s=DT
+        alpha_start_deg=-5,
+        alpha_end_deg=5,
+        lift_deg=2,
+        load_kg=0.0,
+        hold_after_s=1,
+        pbar_bar=1.0,
+        dt_s=DT,
     )
     traj = tr.concatenate([tr.hold(0.4, -5, 0, 1.0, name="preroll", dt_s=DT), move])
     n = traj.n_samples

@@ -88,7 +88,7 @@ def test_built_in_moves_follow_the_model_range() -> None:
         assert np.all(traj.pbar_bar == 0.2)
     high = tr.carry(pbar_bar=1.1, dt_s=cfg.timing.outer_dt_s)
     with pytest.raises(tr.TrajectoryError, match=r"pbar_bar = 1.1 outside \[0.2, 0.4\] bar"):
-        tr.check_trajectory(high, m)
+        tr.check_trajectory(high, m, te.limits(cfg))
 
 
 def test_an_arm_range_alone_moves_the_experiments_p_bar() -> None:

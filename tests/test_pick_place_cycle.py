@@ -129,9 +129,15 @@ def test_warm_start_aligns_each_phase_on_its_anchor() -> None:
     c = _cycle().with_preroll(1.0)
     t = c.trajectory
     srcs = {
-        "pick": _source(tr.pick(ramp_s=0.4, dwell_s=0.12, load_kg=0.0, dt_s=DT), "approach", 1.0),
-        "carry": _source(tr.carry(dt_s=DT), "carry", 2.0),
-        "return": _source(tr.return_move(dt_s=DT), "return", 3.0),
+        "pick": _source(
+            tr.pick(
+                pbar_low_bar=1.0, pbar_high_bar=1.2, ramp_s=0.4, dwell_s=0.12, load_kg=0.0, dt_s=DT
+            ),
+            "approach",
+            1.0,
+        ),
+        "carry": _source(tr.carry(pbar_bar=1.0, dt_s=DT), "carry", 2.0),
+        "return": _source(tr.return_move(pbar_bar=1.0, dt_s=DT), "return", 3.0),
     }
     u = cy.warm_start(c, srcs, 0, ("alpha", "beta"))
     assert u["alpha"].shape == (t.n_samples,)

@@ -75,7 +75,10 @@ def identify(
 def model_frf(
     model_file: Annotated[Path, typer.Argument(help="model.json written by softarm identify.")],
     axis: Annotated[str, typer.Option("--axis", help="alpha or beta.")] = "alpha",
-    pbar: Annotated[float, typer.Option("--pbar", help="Stiffness level p̄ in bar.")] = 1.1,
+    pbar: Annotated[
+        float | None,
+        typer.Option("--pbar", help="Stiffness level p̄ in bar (default: mid-range of the model)."),
+    ] = None,
     mass: Annotated[float, typer.Option("--mass", help="Load mass m in kg, >= 0.")] = 0.0,
     freq_hz: Annotated[
         str, typer.Option("--freq-hz", help="Comma-separated frequencies in Hz, each > 0.")
@@ -92,18 +95,19 @@ def model_frf(
         if axis not in AXES:
             raise UserError(f"--axis must be one of {', '.join(AXES)}, got {axis!r}")
         lo, hi = model.pbar_range_bar
-        if not (math.isfinite(pbar) and lo <= pbar <= hi):
-            raise UserError(f"--pbar {pbar} is outside the model's range [{lo}, {hi}] bar")
+        p_bar = 0.5 * (lo + hi) if pbar is None else pbar
+        if not (math.isfinite(p_bar) and lo <= p_bar <= hi):
+            raise UserError(f"--pbar {p_bar} is outside the model's range [{lo}, {hi}] bar")
         if not (math.isfinite(mass) and 0 <= mass <= 100):
             raise UserError(f"--mass must be a load mass in [0, 100] kg, got {mass}")
         freqs = parse_freqs(freq_hz)
         try:
-            p = model.axis_params(axis, pbar)  # type: ignore[arg-type]
+            p = model.axis_params(axis, p_bar)  # type: ignore[arg-type]
         except ValueError as exc:
             raise UserError(str(exc)) from None
         jj = model.inertia(mass)
         w = 2 * np.pi * np.array(freqs)
-        mag = np.abs(model.frf(axis, freqs, pbar, mass))  # type: ignore[arg-type]
+        mag = np.abs(model.frf(axis, freqs, p_bar, mass))  # type: ignore[arg-type]
         # Continuous phase of η/((Ts+1)(Js²+ds+k)) with η, T, d, k > 0: in (-270°, 0°].
         phase = -np.degrees(np.arctan(w * p.T) + np.arctan2(p.d * w, p.k - jj * w**2))
         if as_json:
@@ -112,7 +116,7 @@ def model_frf(
             )
         else:
             typer.echo(
-                f"G_{axis}(p̄={pbar:g} bar, m={mass:g} kg): freq [Hz], |G| [rad/bar], phase [deg]"
+                f"G_{axis}(p̄={p_bar:g} bar, m={mass:g} kg): freq [Hz], |G| [rad/bar], phase [deg]"
             )
             for f, m_, ph in zip(freqs, mag, phase, strict=True):
                 typer.echo(f"  {f:10.4g}  {m_:12.5g}  {ph:9.3f}")

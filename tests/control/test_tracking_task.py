@@ -54,7 +54,7 @@ def test_kappa_rule_gives_the_same_crossover_on_arm_variants() -> None:
 def test_tracking_converges_with_steady_state_accuracy() -> None:
     """After a 60° carry plus 2 s hold the error is below 0.05° (integral action, exact plant)."""
     fb = tuned_config(MODEL, 5.0)
-    traj = tr.carry(load_kg=0.2, hold_after_s=3.0, dt_s=DT)
+    traj = tr.carry(load_kg=0.2, hold_after_s=3.0, pbar_bar=1.0, dt_s=DT)
     res = run_tracking(_fake(0.2), MODEL, fb, traj, settle_s=0.0)
     for axis in ("alpha", "beta"):
         e = np.degrees(res.error_rad[axis])
@@ -67,10 +67,10 @@ def test_tracking_converges_with_steady_state_accuracy() -> None:
 def test_mass_schedule_switch_is_stable_and_bumpless() -> None:
     """Schedule 0 → 0.2 → 0 kg while holding a pose on an unloaded plant: no jump, bounded."""
     fb = tuned_config(MODEL, 5.0)
-    a = tr.hold(1.0, 10.0, 0.0, mass_kg=0.0, mass_end_kg=0.2, dt_s=DT)
-    b = tr.hold(1.0, 10.0, 0.0, mass_kg=0.2, dt_s=DT)
-    c = tr.hold(3.0, 10.0, 0.0, mass_kg=0.2, mass_end_kg=0.0, dt_s=DT)
-    traj = tr.concatenate([tr.hold(1.0, 10.0, 0.0, dt_s=DT), a, b, c])
+    a = tr.hold(1.0, 10.0, 0.0, 1.0, mass_kg=0.0, mass_end_kg=0.2, dt_s=DT)
+    b = tr.hold(1.0, 10.0, 0.0, 1.0, mass_kg=0.2, dt_s=DT)
+    c = tr.hold(3.0, 10.0, 0.0, 1.0, mass_kg=0.2, mass_end_kg=0.0, dt_s=DT)
+    traj = tr.concatenate([tr.hold(1.0, 10.0, 0.0, 1.0, dt_s=DT), a, b, c])
     res = run_tracking(_fake(0.0), MODEL, fb, traj, settle_s=0.0)
     dp = res.log.info["dp_beta_bar"]
     # the feedforward changes by (0.2 g R0)/η ≈ 0.065 bar over 50 samples (min-jerk peak slope
@@ -108,7 +108,7 @@ class _Dropouts:
 
 def test_invalid_frames_are_counted_and_commands_stay_finite() -> None:
     fb = tuned_config(MODEL, 5.0)
-    traj = tr.carry(load_kg=0.0, hold_after_s=2.0, dt_s=DT)
+    traj = tr.carry(load_kg=0.0, hold_after_s=2.0, pbar_bar=1.0, dt_s=DT)
     res = run_tracking(_Dropouts(_fake(0.0)), MODEL, fb, traj, settle_s=0.0)
     assert res.n_invalid == int(np.sum(res.log.measured["valid"] < 0.5)) > 5
     assert np.all(np.isfinite(res.log.command["p_sp_bar"]))
@@ -119,7 +119,7 @@ def test_invalid_frames_are_counted_and_commands_stay_finite() -> None:
 
 def test_integrator_frozen_on_invalid_frame() -> None:
     fb = tuned_config(MODEL, 5.0)
-    traj = tr.hold(0.2, 10.0, 0.0, dt_s=DT)
+    traj = tr.hold(0.2, 10.0, 0.0, 1.0, dt_s=DT)
     pol = TrackingPolicy(MODEL, fb, traj)
     good = Measurement(0, 0.0, 0, 0.0, 0.0, 0.0, True)
     bad = Measurement(20, 0.02, 1, 0.02, math.nan, math.nan, False)
@@ -132,7 +132,7 @@ def test_integrator_frozen_on_invalid_frame() -> None:
 
 def test_correction_is_added_to_the_reference_not_the_feedforward() -> None:
     fb = tuned_config(MODEL, 5.0)
-    traj = tr.hold(0.2, 0.0, 0.0, dt_s=DT)
+    traj = tr.hold(0.2, 0.0, 0.0, 1.0, dt_s=DT)
     n = traj.n_samples
     corr = {"alpha": np.full(n, 0.01), "beta": np.full(n, -0.02)}
     pol = TrackingPolicy(MODEL, fb, traj, correction=corr)

@@ -9,12 +9,15 @@ import numpy as np
 import pytest
 from _control_standin import StandInModel
 
+from softarm.allocation import PAPER_GEOMETRY, BellowsGeometry, max_pressure
+from softarm.arm_spec import UPRIGHT, gravity_direction
+from softarm.control.feedforward import static_hold_dp
 from softarm.control.trajectories import (
     Trajectory,
     TrajectoryError,
     TrajectoryLimits,
-    _bellows_pressures,
     carry,
+    check_trajectory,
     concatenate,
     hold,
     lift_bump,
@@ -28,6 +31,8 @@ from softarm.control.waypoints import from_waypoints, load_trajectory
 DT = 0.02  # the default outer period (timing.outer_rate_hz = 50)
 
 MODEL = StandInModel()
+PAPER_ARM = {"bellows": PAPER_GEOMETRY, "gravity_dir": UPRIGHT}  # the paper's placement, upright
+LIMITS = TrajectoryLimits(**PAPER_ARM)
 
 
 def _derivative_estimates(x: np.ndarray, dt: float) -> tuple[float, float, float]:
@@ -46,8 +51,15 @@ def test_min_jerk_and_bump_end_conditions_are_exact() -> None:
     )
 
 
-@pytest.mark.parametrize("builder", [carry, return_move, pick])
-def test_trajectories_are_c2_smooth(builder) -> None:
+@pytest.mark.parametrize(
+    ("builder", "pbar"),
+    [
+        (carry, {"pbar_bar": 1.0}),
+        (return_move, {"pbar_bar": 1.0}),
+        (pick, {"pbar_low_bar": 1.0, "pbar_high_bar": 1.2}),
+    ],
+)
+def test_trajectories_are_c2_smooth(builder, pbar: dict) -> None:
     # Sample the same trajectory at dt and dt/2. If velocity and acceleration are continuous,
     # the difference quotients up to third order converge (jerk is bounded) and the estimates
     # agree within the O(dt) discretisation change (10 %). An acceleration jump Δa would make the
@@ -56,7 +68,7 @@ def test_trajectories_are_c2_smooth(builder) -> None:
     dts = (1e-3, 5e-4)
     est = []
     for dt in dts:
-        tr = builder(dt_s=dt)
+        tr = builder(dt_s=dt, **pbar)
         est.append([_derivative_estimates(getattr(tr, f), dt) for f in ("alpha_rad", "beta_rad")])
     for axis in range(2):
         for k in range(3):
@@ -65,7 +77,7 @@ def test_trajectories_are_c2_smooth(builder) -> None:
 
 
 def test_carry_endpoints_timing_and_lift() -> None:
-    tr = carry(dt_s=DT)
+    tr = carry(pbar_bar=1.0, dt_s=DT)
     move = tr.phase("carry")
     i0, i1 = move.start - 1, move.stop - 1
     assert i0 * tr.dt_s == pytest.approx(0.1) and (i1 - i0) * tr.dt_s == pytest.approx(0.6)
@@ -80,11 +92,11 @@ def test_carry_endpoints_timing_and_lift() -> None:
 
 
 def test_return_and_pick() -> None:
-    r = return_move(dt_s=DT)
+    r = return_move(pbar_bar=1.0, dt_s=DT)
     sl = r.phase("return")
     assert (sl.stop - sl.start) * r.dt_s == pytest.approx(0.3)
     assert r.alpha_rad[-1] == math.radians(-30.0) and np.all(r.mass_kg == 0.0)
-    p = pick(ramp_s=0.5, dt_s=DT)
+    p = pick(pbar_low_bar=1.0, pbar_high_bar=1.2, ramp_s=0.5, dt_s=DT)
     up = p.phase("approach")
     assert (up.stop - up.start) * p.dt_s == pytest.approx(0.5)
     assert p.pbar_bar[up.start - 1] == 1.0 and p.pbar_bar[up.stop - 1] == 1.2
@@ -96,10 +108,10 @@ def test_return_and_pick() -> None:
 
 def test_pick_and_place_cycle_concatenates_with_shifted_phases() -> None:
     parts = [
-        pick(dt_s=DT),
-        carry(dt_s=DT),
+        pick(pbar_low_bar=1.0, pbar_high_bar=1.2, dt_s=DT),
+        carry(pbar_bar=1.0, dt_s=DT),
         hold(0.2, 30.0, 0.0, 1.0, 0.2, 0.0, name="release", dt_s=DT),
-        return_move(dt_s=DT),
+        return_move(pbar_bar=1.0, dt_s=DT),
     ]
     cycle = concatenate(parts)
     assert cycle.n_samples == sum(p.n_samples for p in parts) - 3
@@ -108,19 +120,48 @@ def test_pick_and_place_cycle_concatenates_with_shifted_phases() -> None:
     np.testing.assert_array_equal(cycle.alpha_rad[sl], parts[1].alpha_rad[parts[1].phase("carry")])
     assert cycle.mass_kg[cycle.phase("release").stop - 1] == 0.0
     with pytest.raises(TrajectoryError, match="alpha_rad jumps"):
-        concatenate([carry(dt_s=DT), carry(dt_s=DT)])
+        concatenate([carry(pbar_bar=1.0, dt_s=DT), carry(pbar_bar=1.0, dt_s=DT)])
     with pytest.raises(TrajectoryError, match="mass_kg jumps"):
-        concatenate([carry(dt_s=DT), return_move(dt_s=DT)])  # the load must be released first
+        concatenate(
+            [carry(pbar_bar=1.0, dt_s=DT), return_move(pbar_bar=1.0, dt_s=DT)]
+        )  # the load must be released first
 
 
-def test_bellows_pressure_map_matches_the_paper() -> None:
-    # Δp_α = (√3/2)Δp_BC, Δp_β = −Δp_AB − Δp_BC/2; min pressure is p̄, differences reproduced.
-    rng = np.random.default_rng(0)
-    dpa, dpb, pbar = rng.normal(size=50), rng.normal(size=50), 1.0 + 0.2 * rng.random(50)
-    pa, pb, pc = _bellows_pressures(pbar, dpa, dpb)
-    np.testing.assert_allclose(np.minimum.reduce([pa, pb, pc]), pbar, atol=1e-12)
-    np.testing.assert_allclose(np.sqrt(3) / 2 * (pb - pc), dpa, atol=1e-12)
-    np.testing.assert_allclose(-(pa - pb) - (pb - pc) / 2, dpb, atol=1e-12)
+@pytest.mark.parametrize("angles", [(0.0, 120.0, 240.0), (0.0, 100.0, 230.0)])
+@pytest.mark.parametrize("orientation", ["upright", "hanging", "lying"])
+def test_pressure_check_uses_the_arms_placement_and_gravity(angles, orientation: str) -> None:
+    # β to 40° with 0.5 kg at 1.2 bar: the peak bellows pressure of the static hold is ξ of the
+    # arm's placement applied to k θ/η + the feedforward along the arm's gravity direction; the
+    # check accepts a limit 5 mbar above that peak and refuses one 5 mbar below it.
+    geometry, g_dir = BellowsGeometry(angles), gravity_direction(orientation)
+    wps = [{"alpha_deg": 0, "beta_deg": 0, "pbar_bar": 1.2}, {"duration_s": 0.4, "alpha_deg": 0,
+           "beta_deg": 40, "pbar_bar": 1.2, "mass_kg": 0.5}]  # fmt: skip
+    dp = static_hold_dp(MODEL, 0.0, math.radians(40.0), 1.2, 0.5, gravity_dir=g_dir)
+    peak = float(max_pressure(1.2, *dp, geometry))
+    arm = {"bellows": geometry, "gravity_dir": g_dir}
+    from_waypoints(wps, model=MODEL, limits=TrajectoryLimits(p_max_bar=peak + 0.005, **arm))
+    with pytest.raises(TrajectoryError, match=r"waypoint 1 \(sample \d+\): pressure"):
+        from_waypoints(wps, model=MODEL, limits=TrajectoryLimits(p_max_bar=peak - 0.005, **arm))
+
+
+def test_peaks_differ_between_arms() -> None:
+    # the case above is not vacuous: placement and orientation move the peak by > 0.2 bar
+    dp_up = static_hold_dp(MODEL, 0.0, math.radians(40.0), 1.2, 0.5, gravity_dir=UPRIGHT)
+    dp_hang = static_hold_dp(
+        MODEL, 0.0, math.radians(40.0), 1.2, 0.5, gravity_dir=gravity_direction("hanging")
+    )
+    paper, other = PAPER_GEOMETRY, BellowsGeometry((0.0, 100.0, 230.0))
+    assert float(max_pressure(1.2, *dp_up, other) - max_pressure(1.2, *dp_up, paper)) > 0.2
+    assert float(max_pressure(1.2, *dp_up, paper) - max_pressure(1.2, *dp_hang, paper)) > 0.2
+
+
+def test_pressure_check_without_the_arm_is_refused() -> None:
+    traj = hold(0.2, 10.0, 0.0, 1.1, dt_s=DT)
+    check_trajectory(traj, MODEL, TrajectoryLimits(**PAPER_ARM))
+    for missing in ("bellows", "gravity_dir"):
+        arm = {k: v for k, v in PAPER_ARM.items() if k != missing}
+        with pytest.raises(ValueError, match=f"TrajectoryLimits.{missing}"):
+            check_trajectory(traj, MODEL, TrajectoryLimits(**arm))  # type: ignore[arg-type]
 
 
 WP = [
@@ -131,7 +172,7 @@ WP = [
 
 
 def test_waypoints_are_hit_exactly_at_their_time() -> None:
-    tr = from_waypoints(WP, model=MODEL)
+    tr = from_waypoints(WP, model=MODEL, limits=LIMITS)
     for i, t, a in ((1, 0.8, 40.0), (2, 1.2, -20.0)):
         n = round(t / tr.dt_s)
         assert tr.alpha_rad[n] == math.radians(a)
@@ -166,7 +207,7 @@ def test_invalid_waypoints_name_index_field_and_range(index: int, change: dict, 
     wps = [dict(w) for w in WP]
     wps[index].update(change)
     with pytest.raises(TrajectoryError, match=match):
-        from_waypoints(wps, model=MODEL)
+        from_waypoints(wps, model=MODEL, limits=LIMITS)
 
 
 def test_missing_field_and_pressure_limit() -> None:
@@ -177,11 +218,11 @@ def test_missing_field_and_pressure_limit() -> None:
     # 60° at p̄ = 1.2 bar needs k θ/η ≈ 1.26 bar in Δp_α → bellows p̄ + 2/√3 · 1.26 ≈ 2.65 bar
     far = [{"alpha_deg": 0, "beta_deg": 0, "pbar_bar": 1.2}, {"duration_s": 0.4, "alpha_deg": 60,
            "beta_deg": 0, "pbar_bar": 1.2}]  # fmt: skip
-    from_waypoints(far, model=MODEL, limits=TrajectoryLimits(p_max_bar=2.7))
+    from_waypoints(far, model=MODEL, limits=TrajectoryLimits(p_max_bar=2.7, **PAPER_ARM))
     with pytest.raises(
         TrajectoryError, match=r"waypoint 1 \(sample \d+\): pressure.*allowed \[1.2, 2.5\] bar"
     ):
-        from_waypoints(far, model=MODEL, limits=TrajectoryLimits(p_max_bar=2.5))
+        from_waypoints(far, model=MODEL, limits=TrajectoryLimits(p_max_bar=2.5, **PAPER_ARM))
 
 
 @pytest.mark.parametrize("suffix", [".yaml", ".json", ".toml"])
@@ -199,8 +240,8 @@ def test_load_from_file(tmp_path, suffix: str) -> None:
         import yaml
 
         path.write_text(yaml.safe_dump(WP))
-    tr = load_trajectory(path, model=MODEL)
-    ref = from_waypoints(WP, model=MODEL)
+    tr = load_trajectory(path, model=MODEL, limits=LIMITS)
+    ref = from_waypoints(WP, model=MODEL, limits=LIMITS)
     np.testing.assert_array_equal(tr.alpha_rad, ref.alpha_rad)
     bad = tmp_path / "bad.json"
     bad.write_text("{not json")
@@ -211,7 +252,7 @@ def test_load_from_file(tmp_path, suffix: str) -> None:
 
 
 def test_trajectory_arrays_are_read_only_and_validated() -> None:
-    tr = carry(dt_s=DT)
+    tr = carry(pbar_bar=1.0, dt_s=DT)
     with pytest.raises(ValueError):
         tr.alpha_rad[0] = 1.0
     with pytest.raises(TrajectoryError, match="beta_rad has 2 samples"):

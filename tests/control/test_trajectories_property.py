@@ -9,11 +9,14 @@ from _control_standin import StandInModel
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from softarm.allocation import PAPER_GEOMETRY
+from softarm.arm_spec import UPRIGHT
 from softarm.control.trajectories import TrajectoryError, TrajectoryLimits
 from softarm.control.waypoints import from_waypoints
 
 MODEL = StandInModel()
-LIMITS = TrajectoryLimits(p_max_bar=100.0)  # pressure not the subject here; angles, times are
+# pressure not the subject here; angles, times are
+LIMITS = TrajectoryLimits(p_max_bar=100.0, bellows=PAPER_GEOMETRY, gravity_dir=UPRIGHT)
 DT = 0.02
 AMAX = 65.0
 

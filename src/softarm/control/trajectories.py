@@ -6,8 +6,9 @@ minimum-jerk quintic :math:`s(\\tau) = 10\\tau^3 - 15\\tau^4 + 6\\tau^5`, τ ∈
 velocity and acceleration at both ends, so trajectories are C² (stop at every waypoint) and
 waypoints are hit exactly at their sample. Durations must be integer multiples of dt.
 
-Built-ins follow the paper's pick-and-place (Sec. VI): :func:`pick` (p̄ ramp 1.0 → 1.2 bar at held
-angles, which extends the arm radially from R0 = 347.9 to 353.9 mm, the load attached at the top),
+Built-ins follow the paper's pick-and-place (Sec. VI): :func:`pick` (p̄ ramp over the arm's range
+at held angles, on the paper's arm 1.0 → 1.2 bar, which extends it radially from R0 = 347.9 to
+353.9 mm, the load attached at the top),
 :func:`carry` (≈ 60° in α in 0.6 s with the load, β lifted on the way), :func:`return_move`
 (≈ 60° back in 0.3 s without load), :func:`hold` and :func:`pbar_ramp`; :func:`concatenate` joins
 them. User trajectories come from waypoints (:mod:`softarm.control.waypoints`).
@@ -22,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from softarm.allocation import BellowsGeometry, xi
 from softarm.control.feedback import LPVModelLike
 from softarm.control.feedforward import static_hold_dp
 
@@ -196,9 +198,15 @@ class TrajectoryLimits:
 
     Angles: |α|, |β| ≤ ``angle_limit_deg − angle_margin_deg`` (joint range ±75°, paper). Pressure:
     the largest bellows pressure for the static Δp that holds each sample's pose (stiffness
-    k(p̄)θ/η plus gravity feedforward) must be ≤ ``p_max_bar``. ``pbar_range_bar`` None: the
-    model's identified range (without a model only 0 ≤ p̄ ≤ ``p_max_bar``: the builders check
-    their output before any model is known, and the range is the arm's).
+    k(p̄)θ/η plus the gravity feedforward along ``gravity_dir``), mapped to the three bellows by
+    the arm's ξ (``bellows``), must be ≤ ``p_max_bar``. ``pbar_range_bar`` None: the model's
+    identified range (without a model only 0 ≤ p̄ ≤ ``p_max_bar``: the builders check their
+    output before any model is known, and the range is the arm's).
+
+    ``bellows`` and ``gravity_dir`` describe the arm (``arm.bellows_angles_deg``,
+    ``arm.orientation``; :func:`softarm.tasks.track_experiment.limits` fills them from the
+    configuration). There is no default: the pressure check with a model needs both, so that it
+    is right for any bellows placement and orientation.
     """
 
     angle_limit_deg: float = 75.0
@@ -207,6 +215,8 @@ class TrajectoryLimits:
     mass_max_kg: float = 1.0
     max_duration_s: float = 600.0
     pbar_range_bar: tuple[float, float] | None = None
+    bellows: BellowsGeometry | None = None
+    gravity_dir: tuple[float, float, float] | None = None
 
     @property
     def angle_max_deg(self) -> float:
@@ -214,15 +224,23 @@ class TrajectoryLimits:
         return self.angle_limit_deg - self.angle_margin_deg
 
 
-def _bellows_pressures(pbar: Array, dp_alpha: Array, dp_beta: Array) -> tuple[Array, Array, Array]:
-    """Inverse Delta Representation (paper eqs. (3)–(5), (8)): p_A, p_B, p_C [bar]."""
-    dp_bc = 2.0 * dp_alpha / math.sqrt(3.0)
-    dp_ab = -dp_beta - dp_bc / 2.0
-    zero = np.zeros_like(dp_ab)
-    p_a = pbar + np.maximum.reduce([zero, dp_ab, dp_ab + dp_bc])
-    p_b = pbar + np.maximum.reduce([zero, dp_bc, -dp_ab])
-    p_c = pbar + np.maximum.reduce([zero, -dp_bc, -dp_ab - dp_bc])
-    return p_a, p_b, p_c
+def _arm_maps(
+    limits: TrajectoryLimits, pressure_map: PressureMap | None
+) -> tuple[PressureMap, tuple[float, float, float]]:
+    """The arm's ξ (``pressure_map`` if given, else ``limits.bellows``) and gravity direction."""
+    if limits.gravity_dir is None or (pressure_map is None and limits.bellows is None):
+        raise ValueError(
+            "the pressure check needs the arm: TrajectoryLimits.bellows (or pressure_map) and "
+            "TrajectoryLimits.gravity_dir (from arm.bellows_angles_deg and arm.orientation)"
+        )
+    if pressure_map is not None:
+        return pressure_map, limits.gravity_dir
+    geometry = limits.bellows
+
+    def arm_xi(pbar: Array, dpa: Array, dpb: Array) -> tuple[Array, Array, Array]:
+        return xi(pbar, dpa, dpb, geometry)
+
+    return arm_xi, limits.gravity_dir
 
 
 def _pbar_range(model: LPVModelLike | None, limits: TrajectoryLimits) -> tuple[float, float]:
@@ -240,8 +258,18 @@ def check_trajectory(
 ) -> None:
     """Check every sample against the angle, p̄, mass and (with a model) pressure limits.
 
-    ``pressure_map(pbar, dp_alpha, dp_beta) -> (p_A, p_B, p_C)`` defaults to the Delta
-    Representation; ``where(n)`` names sample ``n`` in messages (default: its time).
+    With a model, the pressure check maps the static Δp of each pose to the bellows with
+    ``pressure_map(pbar, dp_alpha, dp_beta) -> (p_A, p_B, p_C)`` [bar] or, when it is None, the
+    arm's ξ for ``limits.bellows``; the gravity part of Δp acts along ``limits.gravity_dir``
+    (both required then: :class:`TrajectoryLimits`). ``where(n)`` names sample ``n`` in
+    messages (default: its time).
+
+    Raises
+    ------
+    TrajectoryError
+        A sample outside a limit (naming the sample, the field and the allowed range).
+    ValueError
+        A model without the arm's placement or gravity direction (a programming error).
     """
     lim = limits if limits is not None else TrajectoryLimits()
     name = where if where is not None else (lambda n: f"sample {n} (t = {n * traj.dt_s:.2f} s)")
@@ -261,14 +289,15 @@ def check_trajectory(
             )
     if model is None:
         return
+    pmap, g_dir = _arm_maps(lim, pressure_map)
     dps = [
-        static_hold_dp(model, a, b, p, m)
+        static_hold_dp(model, a, b, p, m, gravity_dir=g_dir)
         for a, b, p, m in zip(
             traj.alpha_rad, traj.beta_rad, traj.pbar_bar, traj.mass_kg, strict=True
         )
     ]
     dpa, dpb = np.array(dps).reshape(-1, 2).T
-    p_all = (pressure_map or _bellows_pressures)(traj.pbar_bar, dpa, dpb)
+    p_all = pmap(traj.pbar_bar, dpa, dpb)
     p_max = np.max(np.vstack(p_all), axis=0)
     bad = np.nonzero(p_max > lim.p_max_bar)[0]
     if bad.size:
@@ -310,7 +339,7 @@ def hold(
     duration_s: float,
     alpha_deg: float,
     beta_deg: float,
-    pbar_bar: float = 1.0,
+    pbar_bar: float,
     mass_kg: float = 0.0,
     mass_end_kg: float | None = None,
     name: str = "hold",
@@ -343,19 +372,20 @@ def pbar_ramp(
 def pick(
     alpha_deg: float = -30.0,
     beta_deg: float = 0.0,
-    pbar_low_bar: float = 1.0,
-    pbar_high_bar: float = 1.2,
+    *,
+    pbar_low_bar: float,
+    pbar_high_bar: float,
     ramp_s: float = 0.4,
     dwell_s: float = 0.2,
     load_kg: float = 0.2,
     hold_before_s: float = 0.1,
     ramp_down: bool = True,
-    *,
     dt_s: float,
 ) -> Trajectory:
     """Phase (I): angles held while p̄ ramps up (arm extends to the object), dwell, ramp down.
 
-    p̄ 1.0 → 1.2 bar extends the radius from 347.9 to 353.9 mm (paper Fig. 7). The assumed load
+    p̄ from ``pbar_low_bar`` to ``pbar_high_bar`` [bar] (the arm's range: there is no default);
+    on the paper's arm 1.0 → 1.2 bar extends the radius from 347.9 to 353.9 mm (Fig. 7). The load
     rises 0 → ``load_kg`` over the dwell (the cup adheres at the top). Phases: ``hold_before``,
     ``approach`` (ramp up), ``adhere`` (dwell), ``retract`` (ramp down, if ``ramp_down``).
     """
@@ -376,10 +406,10 @@ def carry(
     lift_deg: float = 10.0,
     lift_peak: float = 0.35,
     load_kg: float = 0.2,
-    pbar_bar: float = 1.0,
     hold_before_s: float = 0.1,
     hold_after_s: float = 0.2,
     *,
+    pbar_bar: float,
     dt_s: float,
 ) -> Trajectory:
     """Phase (II): ≈ 60° in α within 0.6 s with the load; β lifts, then lowers.
@@ -405,10 +435,10 @@ def return_move(
     beta_start_deg: float = 0.0,
     beta_end_deg: float = 0.0,
     duration_s: float = 0.3,
-    pbar_bar: float = 1.0,
     hold_before_s: float = 0.1,
     hold_after_s: float = 0.2,
     *,
+    pbar_bar: float,
     dt_s: float,
 ) -> Trajectory:
     """Phase (III): ≈ 60° back in α within 0.3 s without load (phase ``return``)."""

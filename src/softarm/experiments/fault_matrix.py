@@ -38,15 +38,44 @@ import numpy as np
 import yaml
 from numpy.typing import NDArray
 
-from softarm.allocation import xi
+from softarm.allocation import BellowsGeometry, amplitude_limit, xi
 from softarm.backends.base import Backend, Command, Measurement, Vacuum
 from softarm.runner import RunLog, run
 from softarm.supervisor import State, Supervisor, SupervisorConfig
 
-HOLD_SETPOINTS_BAR = np.array(xi(1.1, 0.25, 0.1), dtype=float).reshape(3)
-"""Setpoints of the held pose of the ``hold`` rows [bar]."""
+HOLD_DIRECTION = (5 / math.hypot(5, 2), 2 / math.hypot(5, 2))
+"""Direction of (Δp_α, Δp_β) of the held pose of the ``hold`` rows (unit vector, 5:2)."""
+HOLD_HEAD_FRACTION = 0.15
+"""The held pose's Δp is this fraction of the largest the pressure limit allows along it."""
 HOLD_SETTLE_S = 0.5
 """Rest at the held pose before a ``hold`` row starts [s]."""
+
+
+def hold_setpoints_bar(cfg: Any) -> NDArray[np.float64]:
+    """Setpoints of the held pose of the ``hold`` rows [bar], from the arm description.
+
+    p̄ is the middle of ``arm.pbar_range_bar``; Δp = a·:data:`HOLD_DIRECTION` with
+    a = :data:`HOLD_HEAD_FRACTION` · a_max, where a_max is the largest amplitude for which
+    Δp = ±a_max·:data:`HOLD_DIRECTION` keeps every bellows ≤ ``safety.max_pressure_bar``
+    through the arm's own ξ (``arm.bellows_angles_deg``,
+    :func:`softarm.allocation.amplitude_limit`). For the paper's placement, where ξ is p̄ plus
+    a function of Δp homogeneous of degree one, the highest bellows then sits that fraction of
+    the way from p̄ to the limit; on the paper's arm (1.0–1.2 bar, 3 bar) the pose is
+    (p̄, Δp_α, Δp_β) = (1.1, 0.247, 0.099) bar.
+    """
+    geometry = BellowsGeometry(tuple(cfg.arm.bellows_angles_deg))
+    lo, hi = cfg.arm.pbar_range_bar
+    pbar = 0.5 * (lo + hi)
+    a_max = amplitude_limit(pbar, HOLD_DIRECTION, cfg.safety.max_pressure_bar, geometry)
+    if not a_max > 0:
+        raise ValueError(
+            f"safety.max_pressure_bar={cfg.safety.max_pressure_bar} leaves no room above the "
+            f"middle of arm.pbar_range_bar ({pbar:g} bar) for the held pose"
+        )
+    a = HOLD_HEAD_FRACTION * a_max
+    dp = (a * HOLD_DIRECTION[0], a * HOLD_DIRECTION[1])
+    return np.array(xi(pbar, *dp, geometry), dtype=float).reshape(3)
+
 
 RowKind = Literal["hold", "stream", "task", "process"]
 IMMEDIATE = "immediate"
@@ -261,13 +290,12 @@ def _run_hold(row: FaultRow, cell: FaultCell, cfg: Any, model: Any, seed: int) -
     if row.stack_fault is not None and row.stack_fault.kind == "controller_exception":
         fail_at = round(row.stack_fault.at_s * rate)
     sup = supervisor_for(cfg)
-    policy = _Hold(HOLD_SETPOINTS_BAR, fail_at)
+    sp = hold_setpoints_bar(cfg)
+    policy = _Hold(sp, fail_at)
     steps = round(row.limit_s * rate)
     log, err = None, ""
     try:
-        log = run(
-            backend, policy, steps, HOLD_SETPOINTS_BAR, HOLD_SETTLE_S, observer, supervisor=sup
-        )
+        log = run(backend, policy, steps, sp, HOLD_SETTLE_S, observer, supervisor=sup)
     except RuntimeError as exc:
         err = str(exc)
     readout = cell.readout(backend)
@@ -455,7 +483,7 @@ def _mocap_nan(o: Observed) -> tuple[bool, str]:
 
 def _pressure_nan(o: Observed) -> tuple[bool, str]:
     b = o.board
-    held = abs(b.pressure_now_bar[1] - HOLD_SETPOINTS_BAR[1]) < 0.05
+    held = abs(b.pressure_now_bar[1] - hold_setpoints_bar(o.cfg)[1]) < 0.05
     ok = b.rejected_pressure_samples == 300 and held
     return ok, f"valve board rejected {b.rejected_pressure_samples} samples"
 
@@ -495,7 +523,7 @@ def _wrong_gain(o: Observed) -> tuple[bool, str]:
 
 
 def _controller_exception(o: Observed) -> tuple[bool, str]:
-    vented = o.board.pressure_now_bar.max() < HOLD_SETPOINTS_BAR.max()
+    vented = o.board.pressure_now_bar.max() < hold_setpoints_bar(o.cfg).max()
     ok = "injected" in o.error and o.sup.state is State.STOPPED and vented
     return ok, f"{o.error!r}; stop: {o.sup.stop_reason}"
 

@@ -152,8 +152,8 @@ def task_trajectory(
         p = tr.pick(
             pp.pick_alpha_deg,
             pp.pick_beta_deg,
-            lo,
-            hi,
+            pbar_low_bar=lo,
+            pbar_high_bar=hi,
             ramp_s=tm.pick_ramp_s,
             dwell_s=tm.pick_dwell_s,
             load_kg=0.0,

@@ -87,11 +87,14 @@ def delay_samples(cfg: StackConfig, model: LPVModelLike | None = None) -> int:
 
 
 def limits(cfg: StackConfig) -> tr.TrajectoryLimits:
-    """Trajectory limits from the safety section."""
+    """Trajectory limits from the safety section, with the arm's bellows placement and gravity
+    direction (``arm.bellows_angles_deg``, ``arm.orientation``) for the pressure check."""
     return tr.TrajectoryLimits(
         angle_limit_deg=cfg.safety.angle_limit_deg,
         angle_margin_deg=cfg.safety.angle_margin_deg,
         p_max_bar=cfg.safety.max_pressure_bar,
+        bellows=BellowsGeometry(cfg.arm.bellows_angles_deg),
+        gravity_dir=gravity_direction(cfg.arm.orientation),
     )
 
 
