@@ -25,6 +25,16 @@ The frequencies, settling periods and amplitudes come from
   measured at the same angle amplitude. The arm is not linear: on the twin the fitted k at
   1.0 bar moved by 10 % between 2° and 4° amplitude, enough to bend k(p̄) when one level differs.
 
+The settling grows with the arm's transport delay τ: every sine discards
+:math:`\lceil \tau_{prior} f \rceil` more periods (the response starts τ late), with
+:math:`\tau_{prior}` the stated ``transport_delay_s``; else a prior (an identified model's
+:math:`\tau + 2\sigma_\tau` for the hold-out); else, while τ is unknown, the running estimate
+:math:`\hat\tau + 2\sigma_\tau` (:func:`delay_prior`) from the points measured so far
+(0 until the first axis of the first level has been measured: its pilot pass is the only part
+designed without any knowledge of τ). The prior fits (pilot pass, previous level) are made
+after removing :math:`e^{-i\omega\tau}` with the stated τ or the running :math:`\hat\tau`
+(:func:`prior_fit`).
+
 Every amplitude is clipped to ``[dp_amp_min_bar, dp_amp_max_bar]`` and to the pressure limit:
 ξ is positively homogeneous, so :math:`\max_i p_i = \bar p + A\,c_{axis}` with
 :math:`c_{axis} = \max_\pm \max_i \xi_i(0, \pm e_{axis})` (:math:`2/\sqrt3` for α, 1 for β), and
@@ -52,11 +62,14 @@ from softarm.config import Arm, Identification, Safety
 from softarm.model.params import AXES, Axis, AxisParams, inertia
 from softarm.runner import RunLog, run
 from softarm.sysid.csvdata import Segment
+from softarm.sysid.delay import estimate_transport_delay
 from softarm.sysid.design import SineSegment, SteppedSineDesign, SteppedSineSpec
 from softarm.sysid.estimator import FrequencyPoint
 from softarm.sysid.pipeline import estimate_segment, fit_with_model_error
 
 Advance = Callable[[int], None]
+DELAY_PRIOR_GROUPS = 4
+"""Point lists (axis × level, newest first) the running τ prior is estimated from."""
 
 
 class ExperimentAbortedError(RuntimeError):
@@ -192,9 +205,18 @@ class Recording:
 
 
 def design_for(
-    ident: Identification, fs_hz: float, amp_max_bar: float, prior: AxisParams | None, jj: float
+    ident: Identification,
+    fs_hz: float,
+    amp_max_bar: float,
+    prior: AxisParams | None,
+    jj: float,
+    delay_prior_s: float = 0.0,
 ) -> SteppedSineDesign:
-    """Stepped-sine design of one axis at one level (prior: settling rule and amplitudes)."""
+    """Stepped-sine design of one axis at one level (prior: settling rule and amplitudes).
+
+    The settling of each sine grows by ⌈τ f⌉ periods with τ the stated
+    ``ident.transport_delay_s`` or, when it is None, ``delay_prior_s`` [s] (module docstring).
+    """
     if ident.f_max_hz > fs_hz / 4:
         raise ValueError(
             f"experiments.identification.f_max_hz={ident.f_max_hz} must be <= outer rate / 4 = "
@@ -212,8 +234,49 @@ def design_for(
         dp_amp_min_bar=ident.dp_amp_min_bar, dp_amp_max_bar=amp_max, prior=prior,
         inertia_kg_m2=jj if prior is not None else None,
         target_amp_rad=math.radians(ident.target_amp_deg) if prior is not None else None,
-        delay_s=ident.transport_delay_s or 0.0,
+        delay_s=delay_prior_s if ident.transport_delay_s is None else ident.transport_delay_s,
     ).build()  # fmt: skip
+
+
+def delay_prior(
+    groups: Sequence[Sequence[FrequencyPoint]], jj: float, fs_hz: float
+) -> tuple[float, float]:
+    """Running estimate of the transport delay from the points measured so far: (τ̂, τ̂ + 2σ_τ)
+    [s], the first to compensate the prior fits, the second for the settling rule.
+
+    τ̂ and σ_τ come from :func:`softarm.sysid.delay.estimate_transport_delay` over the last
+    :data:`DELAY_PRIOR_GROUPS` point lists (each one axis at one level; the delay is common to
+    all). (0, 0) when the estimate is not supported by the data (reported as 0), below half an
+    outer period 0.5/``fs_hz`` (it stays in the lag T, as in the identification), or at the top
+    of the search range (no minimum inside it); the prior is at most that range.
+    """
+    recent = [list(g) for g in groups if len(g) >= 4][-DELAY_PRIOR_GROUPS:]
+    freqs = sorted({p.freq_hz for g in recent for p in g})
+    if len(freqs) < 4:
+        return 0.0, 0.0
+    tau_max = min(5.0, 0.75 / freqs[0])
+    pts: dict[Axis, dict[float, list[FrequencyPoint]]] = {"alpha": {}}
+    for i, g in enumerate(recent):
+        pts["alpha"][float(i)] = g
+    try:
+        est = estimate_transport_delay(pts, jj, max_delay_s=tau_max)
+    except (ValueError, np.linalg.LinAlgError):
+        return 0.0, 0.0
+    if est.delay_s < 0.5 / fs_hz or est.estimate_s > 0.95 * tau_max:
+        return 0.0, 0.0
+    return est.delay_s, float(min(est.delay_s + 2.0 * est.std_s, tau_max))
+
+
+def prior_fit(pts: Sequence[FrequencyPoint], jj: float, delay_s: float) -> AxisParams | None:
+    """The rational model of ``pts`` after removing the delay e^{-iωτ} (None below 4 points).
+
+    Without the compensation a delay of a few tenths of a second is fitted as nearly undamped
+    poles, and the settling rule then asks for millions of periods.
+    """
+    if len(pts) < 4:
+        return None
+    comp = [replace(p, G=complex(p.G * np.exp(2j * np.pi * p.freq_hz * delay_s))) for p in pts]
+    return fit_with_model_error(comp, jj)[0].params
 
 
 def estimate_kwargs(ident: Identification, fs_hz: float) -> dict[str, Any]:
@@ -247,6 +310,7 @@ def run_stepped_sine(
     levels: Sequence[float],
     *,
     priors: Callable[[Axis, float], AxisParams | None] | None = None,
+    prior_delay_s: float | None = None,
     observer: Callable[[], dict[str, float]] | None = None,
     advance: Advance | None = None,
     t0_s: float = 0.0,
@@ -266,6 +330,10 @@ def run_stepped_sine(
         it the first level uses the fit of a gain-following pilot pass (``ident.pilot_pass``; else
         the gain-following amplitudes themselves) and each later level the fit of the level
         before.
+    prior_delay_s : float, optional
+        Prior transport delay [s] for the settling (e.g. τ + 2σ_τ of the identified model for
+        a hold-out). Ignored when ``ident.transport_delay_s`` is stated; without either, the
+        running estimate :func:`delay_prior` of the points measured so far is used.
     observer : callable, optional
         Ground-truth observer logged by the runner (simulation only).
     advance : callable, optional
@@ -282,6 +350,9 @@ def run_stepped_sine(
         geometry=BellowsGeometry(arm.bellows_angles_deg),
     )  # fmt: skip
     last_fit: dict[Axis, AxisParams | None] = {ax: None for ax in AXES}
+    stated = ident.transport_delay_s
+    learn_delay = stated is None and prior_delay_s is None
+    exp.delay_prior_s = exp.delay_hat_s = stated if stated is not None else (prior_delay_s or 0.0)
     for pb in levels:
         exp.first = True  # a reset (and settle_s of rest) at each level
         exp.t_s += ident.settle_s
@@ -290,11 +361,13 @@ def run_stepped_sine(
             prior = priors(ax, pb) if priors is not None else last_fit[ax]
             if prior is None and ident.pilot_pass:
                 pilot = exp.measure(pb, ax, None, keep=False)
-                prior = fit_with_model_error(pilot, exp.jj)[0].params if len(pilot) >= 4 else None
+                exp.learn_delay(pilot, learn_delay)
+                prior = prior_fit(pilot, exp.jj, exp.delay_hat_s)
             pts = exp.measure(pb, ax, prior, keep=True)
+            exp.learn_delay(pts, learn_delay)
             exp.rec.points[ax][pb] = pts
             if len(pts) >= 4:
-                last_fit[ax] = fit_with_model_error(pts, exp.jj)[0].params
+                last_fit[ax] = prior_fit(pts, exp.jj, exp.delay_hat_s)
     exp.rec.frame_ages_s = exp.tap.ages
     return exp.rec
 
@@ -317,6 +390,15 @@ class _Experiment:
     geometry: BellowsGeometry = PAPER_GEOMETRY
     first: bool = True  # the next segment starts with a reset
     rec: Recording = field(default_factory=Recording)
+    delay_prior_s: float = 0.0  # τ the settling allows for [s] (module docstring)
+    delay_hat_s: float = 0.0  # τ removed before the prior fits [s]
+    measured: list[list[FrequencyPoint]] = field(default_factory=list)
+
+    def learn_delay(self, pts: list[FrequencyPoint], update: bool) -> None:
+        """Keep ``pts`` and, with ``update``, re-estimate the settling's τ prior from them."""
+        self.measured.append(pts)
+        if update:
+            self.delay_hat_s, self.delay_prior_s = delay_prior(self.measured, self.jj, self.fs)
 
     def measure(
         self, pb: float, ax: Axis, prior: AxisParams | None, keep: bool
@@ -327,7 +409,7 @@ class _Experiment:
         a_lim = amplitude_limit_bar(
             ax, pb, self.safety.max_pressure_bar - ident.pressure_margin_bar, self.geometry
         )
-        design = design_for(ident, self.fs, a_lim, prior, self.jj)
+        design = design_for(ident, self.fs, a_lim, prior, self.jj, self.delay_prior_s)
         pts: list[FrequencyPoint] = []
         for seg in design.segments:
             if prior is None:

@@ -279,6 +279,7 @@ def _holdout(
                 t0_s=0.0,
                 advance=adv,
                 priors=lambda ax, pb: model.axis_params(ax, pb),
+                prior_delay_s=model.transport_delay_s + 2.0 * model.transport_delay_std_s,
             )
         )
     res.files["holdout.csv"] = partial(write_csv, segments=hold.segments, meta=twin_meta(cfg))
