@@ -9,6 +9,7 @@ from collections import deque
 import numpy as np
 import pytest
 from tests.sysid.test_sysid_delay import J, _points
+from tests.test_identify_experiment import FAST  # the small design (levels given here)
 
 from softarm.backends.base import Command, Measurement
 from softarm.backends.fake import FakeBackend
@@ -19,14 +20,6 @@ from softarm.sysid import lti
 
 TRUTH = AxisParams(eta=2.0, T=0.02, d=0.05, k=2.0)  # resonance ≈ 2.9 Hz, ζ ≈ 0.23
 DELAY_STEPS = 20  # 0.4 s at 50 Hz: longer than the 4 discarded periods above 10 Hz / 4 ≈ 2.5 Hz
-FAST = [
-    "experiments.identification.f_min_hz=0.5",
-    "experiments.identification.f_max_hz=6",
-    "experiments.identification.n_freq=9",
-    "experiments.identification.gap_s=0.2",
-    "experiments.identification.settle_s=0.5",
-    "experiments.identification.delay_s=0",
-]
 
 
 class DelayedFake:
