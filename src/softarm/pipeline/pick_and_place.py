@@ -74,6 +74,9 @@ def pick_and_place(
     n_trials = pp_cfg.trials if trials is None else trials
     n_iter = pp_cfg.joint_iterations if iterations is None else iterations
     build_cycle(cfg, model)  # refuse a bad cycle before any experiment runs
+    check_task = getattr(cell, "check_task", None)
+    if check_task is not None:  # a cell that cannot stage the task (e.g. a hanging twin)
+        check_task("pick_and_place")
     st = Stages(run_dir, lambda msg: echo(f"pick-and-place: {msg}"))
     st.run("lissajous", lambda: save_result(decouple(cfg, cell, seed), run_dir / "lissajous"))
     if model is None:

@@ -7,6 +7,11 @@ experiment's *score*. The stack (:mod:`softarm.pipeline`) never reads either to 
 
 :func:`cell_config` moves the twin's scene (tray, box, object) to the task's locations;
 :class:`SimCell` is one cycle trial of the stack on the twin, for the fault matrix.
+
+The scene is built for the upright arm (the paper's Fig. 1: tray and box below the tip, the
+object held up by the seal against gravity along −e_x). A twin with another
+``twin.mechanics.orientation`` can be identified, tracked and taught, but its pick-and-place is
+refused (:func:`check_scene`) rather than judged in a scene that does not fit it.
 """
 
 from __future__ import annotations
@@ -62,6 +67,11 @@ class TwinCell:
 
         return sim_observer(backend)
 
+    def check_task(self, task: str) -> None:
+        """Refuse ``task`` when the twin cannot stage it (pick_and_place: :func:`check_scene`)."""
+        if task == "pick_and_place":
+            check_scene(self.cfg)
+
     def score(self, backend: Backend) -> Any | None:
         """The twin's physical verdict on the last cycle (seal, tray, landing): a score."""
         from softarm.tasks.pick_and_place import Score
@@ -101,9 +111,32 @@ class TwinCell:
 TWIN_SCORE = "twin judgement (the simulator's verdict from its ground truth)"
 
 
+def check_scene(cfg: SimConfig) -> None:
+    """Refuse a pick-and-place scene on a twin that is not upright.
+
+    Raises
+    ------
+    UserError
+        ``twin.mechanics.orientation`` is not ``upright`` (exit code 2 on the command line).
+    """
+    from softarm.arm_spec import gravity_direction
+    from softarm.pipeline.errors import UserError
+
+    o = cfg.twin.mechanics.orientation
+    if gravity_direction(o) != gravity_direction("upright"):
+        raise UserError(
+            f"twin.mechanics.orientation={o!r}: the twin's pick-and-place scene (tray, box, "
+            "object on the seal) is built for the upright arm only; allowed: upright. "
+            "identify, track and learn run on any orientation"
+        )
+
+
 def cell_config(cfg: SimConfig) -> SimConfig:
-    """The config with the twin's scene moved to the task's pick/place locations and mass."""
+    """The config with the twin's scene moved to the task's pick/place locations and mass
+    (refused for a twin that is not upright: :func:`check_scene`)."""
     from softarm.tasks.cycle import object_mass_kg
+
+    check_scene(cfg)
 
     pp = cfg.pick_and_place
     scene = cfg.twin.scene.model_copy(
