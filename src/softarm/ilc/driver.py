@@ -14,6 +14,13 @@ Rules
   ``max_masked_fraction`` masked samples is skipped: no update, counted, the same correction is
   retried. Masked samples (``mask`` False) carry no learning signal (their error is set to 0) and
   are excluded from the metrics.
+* A lost frame (a masked run that starts after the first sample) is followed by the feedback
+  loop's reaction to it, a real but non-repetitive transient of the arm (on the twin a single
+  lost frame during the carry moved α by 6.4° and β by 3.6°). With ``dropout_guard_samples``
+  = K > 0 the K samples after each such run carry no learning signal either (error set to 0),
+  so the next correction does not learn the transient; they stay in the metrics (the error the
+  arm had). The learning of a phase sets K to the 1 % settling time of the nominal closed loop
+  (:func:`softarm.ilc.lifted.settling_samples`).
 * Judging and keeping the best: each valid trial is scored by what the stack measured — the
   trial's own ``score`` when it gives one (e.g. errors in the phases that matter, grip events),
   else the norm of its error. The best-scored correction so far is kept
@@ -138,6 +145,9 @@ class DriverConfig:
         Also count a trial as worse when it scores above this factor × the best score (a slow
         drift); None: off. Set it well above the trial-to-trial spread of the score: near the
         non-repetitive floor a lucky best trial would otherwise freeze the learning.
+    dropout_guard_samples : int
+        Samples after each lost frame (a masked run not at the start) without learning signal
+        (0: off); see the module docstring.
     """
 
     n_trials: int
@@ -149,6 +159,7 @@ class DriverConfig:
     max_consecutive_invalid: int = 5
     max_du_scale: float = 256.0
     best_growth_limit: float | None = None
+    dropout_guard_samples: int = 0
 
     def __post_init__(self) -> None:
         checks = {
@@ -161,6 +172,7 @@ class DriverConfig:
             "max_consecutive_invalid": self.max_consecutive_invalid >= 1,
             "max_du_scale": self.max_du_scale >= 1.0,
             "best_growth_limit": self.best_growth_limit is None or self.best_growth_limit > 1.0,
+            "dropout_guard_samples": self.dropout_guard_samples >= 0,
         }
         for name, ok in checks.items():
             if not ok:
@@ -205,6 +217,21 @@ class ConstrainedLike(Protocol):
         bound: float | None = None,
         candidate: Mapping[str, FloatArray] | None = None,
     ) -> ConstrainedStep: ...
+
+
+def dropout_guard(ok: npt.NDArray[np.bool_], k: int) -> npt.NDArray[np.bool_]:
+    """``ok`` with the ``k`` samples after each masked run that starts after sample 0 (a lost
+    frame, not the masked start of a task) also False: where the error may drive learning."""
+    out = ok.copy()
+    if k <= 0:
+        return out
+    bad = ~ok
+    ends = np.nonzero(bad[:-1] & ~bad[1:])[0] + 1  # first good sample after a masked run
+    starts = np.nonzero(~bad[:-1] & bad[1:])[0] + 1  # first masked sample after a good one
+    for end in ends:
+        if np.any(starts < end):  # the run began after sample 0: a dropout
+            out[end : end + k] = False
+    return out
 
 
 class LearningDriver:
@@ -380,7 +407,7 @@ class LearningDriver:
             if not np.all(np.isfinite(y[ok])):
                 return f"axis {k}: non-finite unmasked output"
             e = np.where(ok, p.reference - np.where(ok, y, 0.0), 0.0)
-            errors[k] = e
+            errors[k] = np.where(dropout_guard(ok, self._cfg.dropout_guard_samples), e, 0.0)
             e_deg = np.degrees(e[ok])
             metrics[k] = {
                 "rms_deg": float(np.sqrt(np.mean(e_deg**2))),

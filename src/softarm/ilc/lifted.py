@@ -309,3 +309,20 @@ def toeplitz_matvec(h: FloatArray, x: FloatArray) -> FloatArray:
 def toeplitz_rmatvec(h: FloatArray, x: FloatArray) -> FloatArray:
     """:math:`P^T x` for lower-triangular Toeplitz ``P`` with first column ``h``, by FFT."""
     return toeplitz_matvec(h, x[::-1])[::-1].copy()
+
+
+def settling_samples(h: npt.ArrayLike, tol: float = 0.01) -> int:
+    r"""Samples after an input step until the step response stays within ``tol`` of its end.
+
+    With the Markov parameters :math:`h_i` (first column of the lifted matrix), the step
+    response is :math:`s_k = \sum_{i \le k} h_i`; the result is the smallest :math:`K` with
+    :math:`|s_k - s_{N-1}| \le \mathrm{tol}\,|s_{N-1}|` for every :math:`k \ge K - 1`, i.e. how
+    long a disturbance of the loop lasts [samples] (``tol`` = 0.01: the 1 % settling time).
+    """
+    s = np.cumsum(_samples(h, "h"))
+    if s.size == 0:
+        raise ValueError("h must hold at least one Markov parameter")
+    if not (0.0 < tol < 1.0):
+        raise ValueError(f"tol must lie in (0, 1), got {tol!r}")
+    outside = np.nonzero(np.abs(s - s[-1]) > tol * abs(s[-1]))[0]
+    return int(outside[-1]) + 2 if outside.size else 1
