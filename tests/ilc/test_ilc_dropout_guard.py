@@ -87,14 +87,13 @@ def test_learn_step_guards_for_the_settling_time_of_its_nominal_loop(tmp_path: P
 
     from softarm.config import StackConfig
     from softarm.model.lpv import LPVModel
-    from softarm.pipeline.learn import dropout_guard_samples
     from softarm.tasks import learning as lt
     from softarm.tasks import track_experiment as te
 
     model = LPVModel.load(_model(tmp_path / "m.json"))
     cfg = StackConfig()
     fb = te.feedback_config(cfg, model)
-    g = dropout_guard_samples(model, fb, 150)
+    g = lt.dropout_guard_samples(model, fb, 150)
     nominal = lt.nominal_systems(model, fb)
     h = markov_parameters(nominal["beta"], 150)
     assert g == settling_samples(h) and 5 <= g <= 50  # 0.1-1 s at 50 Hz

@@ -46,6 +46,7 @@ from softarm.ilc.lifted import (
     markov_parameters,
     output_window,
     serial_disturbance,
+    settling_samples,
 )
 from softarm.ilc.norm_optimal import ILCSolver, NormOptimalILC
 from softarm.ilc.structured import StructuredNormOptimalILC
@@ -82,4 +83,5 @@ __all__ = [
     "markov_parameters",
     "output_window",
     "serial_disturbance",
+    "settling_samples",
 ]

@@ -70,7 +70,7 @@ def learn_phase(
         n_trials=n_iter + 1,
         correction_bound=math.radians(ls.correction_bound_deg),
         max_masked_fraction=min(0.95, lt.preroll_samples(traj) / traj.n_samples + 0.2),
-        dropout_guard_samples=dropout_guard_samples(model, fb, traj.n_samples),
+        dropout_guard_samples=lt.dropout_guard_samples(model, fb, traj.n_samples),
     )
     try:
         driver = LearningDriver(
@@ -104,17 +104,6 @@ def learn_phase(
     res = StepResult(f"learn_{task}", metrics, value=best)
     res.figures.update(_figures(workdir, task, traj, metrics))
     return res
-
-
-def dropout_guard_samples(model: Any, fb: Any, n: int) -> int:
-    """Samples after a lost frame that carry no learning signal: the 1 % settling time of the
-    nominal closed loop (slowest axis) over the horizon ``n``, the time the loop's reaction to
-    the lost frame lasts (18 samples, 0.36 s, on the default twin)."""
-    from softarm.ilc.lifted import markov_parameters, settling_samples
-    from softarm.tasks import learning as lt
-
-    nominal = lt.nominal_systems(model, fb)
-    return max(settling_samples(markov_parameters(s, n)) for s in nominal.values())
 
 
 def _tracking_trial(

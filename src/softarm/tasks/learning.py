@@ -67,7 +67,9 @@ from softarm.ilc import (
     certify_plant,
     input_window,
     lifted_matrix,
+    markov_parameters,
     output_window,
+    settling_samples,
 )
 from softarm.ilc.constrained import (
     ActuationLimits,
@@ -210,6 +212,16 @@ def nominal_systems(
     :func:`loop_delay_samples`, ZOH at the outer rate."""
     p, d = nominal_pbar_bar(model), loop_delay_samples(model, fb, latency_samples)
     return {a: to_siso(realised_closed_loop(model, fb, a, p, 0.0, d), f"{a} nominal") for a in AXES}
+
+
+def dropout_guard_samples(model: LPVModelLike, fb: FeedbackConfig, n: int) -> int:
+    """Samples after a lost frame that carry no learning signal (the driver's
+    ``dropout_guard_samples``): the 1 % settling time of the nominal closed loop (slowest axis)
+    over the horizon ``n``, how long the loop's reaction to the lost frame lasts (18 samples,
+    0.36 s, on the default twin)."""
+    return max(
+        settling_samples(markov_parameters(s, n)) for s in nominal_systems(model, fb).values()
+    )
 
 
 def lifted_reference(traj: tr.Trajectory, axis: str) -> tuple[Array, Array]:

@@ -108,6 +108,7 @@ def joint_learning(
         correction_bound=math.radians(ppc.correction_bound_deg),
         # a missed pick masks everything after phase I (it still teaches the pick)
         max_masked_fraction=0.95,
+        dropout_guard_samples=lt.dropout_guard_samples(model, fb, traj.n_samples),
     )
     driver = LearningDriver(
         axes,
