@@ -70,6 +70,7 @@ def learn_phase(
         n_trials=n_iter + 1,
         correction_bound=math.radians(ls.correction_bound_deg),
         max_masked_fraction=min(0.95, lt.preroll_samples(traj) / traj.n_samples + 0.2),
+        dropout_guard_samples=lt.dropout_guard_samples(model, fb, traj.n_samples),
     )
     try:
         driver = LearningDriver(
