@@ -18,7 +18,7 @@ from softarm.simconfig import SimConfig
 from softarm.timing import Clock
 from softarm.twin import disturbances as dist
 from softarm.twin import layout as Ly
-from softarm.twin.core import advance, advance_batch_schedule
+from softarm.twin.core import NWORK, advance_batch_schedule, advance_work
 from softarm.twin.faults import FaultInjector
 from softarm.twin.packing import BAR, pack
 
@@ -61,18 +61,21 @@ def _truth(t: NDArray[np.float64]) -> Truth:
 
 
 def _measurement(m: NDArray[np.float64], clock: Clock) -> Measurement:
+    # one conversion to Python floats (the 50 Hz boundary: a few µs per step matter here)
+    v = m.tolist()
+    tick = int(v[Ly.M_TICK])
     return Measurement(
-        tick=int(m[Ly.M_TICK]),
-        time_s=clock.tick_time(int(m[Ly.M_TICK])),
-        frame=int(m[Ly.M_FRAME]),
-        capture_time_s=clock.tick_time(int(m[Ly.M_CAPTURE_TICK])),
-        alpha_rad=float(m[Ly.M_ALPHA]),
-        beta_rad=float(m[Ly.M_BETA]),
-        valid=bool(m[Ly.M_VALID]),
+        tick=tick,
+        time_s=clock.tick_time(tick),
+        frame=int(v[Ly.M_FRAME]),
+        capture_time_s=clock.tick_time(int(v[Ly.M_CAPTURE_TICK])),
+        alpha_rad=v[Ly.M_ALPHA],
+        beta_rad=v[Ly.M_BETA],
+        valid=bool(v[Ly.M_VALID]),
         p_bar=m[Ly.M_P : Ly.M_P + 3].copy(),
-        vacuum_bar=float(m[Ly.M_PVAC]),
-        tripped=bool(m[Ly.M_TRIPPED]),
-        saturated_ticks=int(m[Ly.M_SAT]),
+        vacuum_bar=v[Ly.M_PVAC],
+        tripped=bool(v[Ly.M_TRIPPED]),
+        saturated_ticks=int(v[Ly.M_SAT]),
         valve_command=m[Ly.M_U : Ly.M_U + 3].copy(),
     )
 
@@ -129,6 +132,7 @@ class SimBackend:
         self._meas = np.zeros(Ly.NM)
         self._truth = np.zeros(Ly.NT)
         self._nolog = np.zeros((1, Ly.NL))
+        self._work = np.empty(NWORK)
         self.tick = 0
         self.trial = -1
         self.mounted_load_kg = 0.0
@@ -233,7 +237,7 @@ class SimBackend:
         log: NDArray[np.float64] | None,
     ) -> None:
         """Run the compiled 1 kHz loop for ``n_ticks`` from ``tick0`` (per-tick log if given)."""
-        advance(
+        advance_work(
             self.x,
             self.d,
             self.pid,
@@ -250,6 +254,7 @@ class SimBackend:
             self._truth,
             log if log is not None else self._nolog,
             log is not None,
+            self._work,
         )
 
     def close(self) -> None:

@@ -9,7 +9,7 @@ Per inner tick k (see :mod:`softarm.timing`):
    a measured pressure exceeds the trip level, and runs the three PID loops;
 3. the band-limited torque noise is updated;
 4. the continuous state is integrated over [k h, (k+1) h) with the valve commands held
-   (``NSUB`` classical RK4 steps);
+   (``NSUB`` steps of :func:`~softarm.twin.integrator.rk4_step`: spools and vacuum exact);
 5. the gripper's discrete logic runs (seal, attach, release, holding-force check, tray
    collision);
 6. if (k+1) is a motion-capture tick, a frame of the state at (k+1) h is captured into the
@@ -30,7 +30,8 @@ from numpy.typing import NDArray
 from softarm.control.pressure_pid import S_INIT, S_PREV, pid_step
 from softarm.twin import layout as Ly
 from softarm.twin import pidx as P
-from softarm.twin.mechanics import angular_offset, contact_force, rhs
+from softarm.twin.integrator import rk4_step, spool_constants
+from softarm.twin.mechanics import angular_offset, contact_force
 from softarm.twin.packing import BAR
 
 F64 = NDArray[np.float64]
@@ -76,45 +77,6 @@ def vacuum_dynamics(cmd: float, sealed: float, p: F64) -> tuple[float, float]:
     if sealed > 0.0:
         return 0.0, p[P.TAU_REL]
     return 0.0, p[P.TAU_EJ]
-
-
-@nb.njit(cache=True, error_model="numpy")
-def rk4(
-    x: F64,
-    p: F64,
-    u: F64,
-    d: F64,
-    p_sup: float,
-    h: float,
-    k1: F64,
-    k2: F64,
-    k3: F64,
-    k4: F64,
-    tmp: F64,
-) -> None:
-    """One classical RK4 step of length h, in place."""
-    load = d[Ly.D_LOAD] if d[Ly.D_ATTACHED] > 0.0 else 0.0
-    on_tray = d[Ly.D_ON_TRAY]
-    vt, vtau = vacuum_dynamics(d[Ly.D_VAC_CMD], d[Ly.D_SEALED], p)
-    tna, tnb = d[Ly.D_TN_A], d[Ly.D_TN_B]
-    n = x.shape[0]
-    rhs(x, k1, p, u, load, on_tray, p_sup, vt, vtau, tna, tnb)
-    for i in range(n):
-        tmp[i] = x[i] + 0.5 * h * k1[i]
-    rhs(tmp, k2, p, u, load, on_tray, p_sup, vt, vtau, tna, tnb)
-    for i in range(n):
-        tmp[i] = x[i] + 0.5 * h * k2[i]
-    rhs(tmp, k3, p, u, load, on_tray, p_sup, vt, vtau, tna, tnb)
-    for i in range(n):
-        tmp[i] = x[i] + h * k3[i]
-    rhs(tmp, k4, p, u, load, on_tray, p_sup, vt, vtau, tna, tnb)
-    for i in range(n):
-        x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-    for i in range(3):
-        s = x[Ly.X_SPOOL + i]
-        if s > 1.0 or s < -1.0:
-            x[Ly.X_SPOOL + i] = 1.0 if s > 0.0 else -1.0
-            x[Ly.X_DSPOOL + i] = 0.0
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -211,6 +173,11 @@ def capture_frame(x: F64, d: F64, ring: F64, p: F64, rng: NDArray[np.uint64], ti
     ring[row, Ly.R_ALPHA] = math.atan2(-ny, nz)
 
 
+#: Length of the scratch vector :func:`advance_work` uses (four RK stages and a trial state,
+#: the spool propagators over h/2 and h, six three-vectors and room to spare).
+NWORK = 5 * Ly.NX + 8 + 8 * 3
+
+
 @nb.njit(cache=True, error_model="numpy")
 def advance(
     x: F64,
@@ -237,26 +204,71 @@ def advance(
     ``tick + 1``, written D ticks earlier, is read), ``vac_cmd`` the gripper command;
     ``meas`` and ``truth`` receive the vectors at tick ``tick0 + n_ticks`` (layout in
     :mod:`softarm.twin.layout`); ``log`` (n_ticks × NL) the per-tick signals if ``do_log``.
+    Allocates its scratch; the hot callers keep one and call :func:`advance_work`.
     """
-    nx = x.shape[0]
-    k1 = np.empty(nx)
-    k2 = np.empty(nx)
-    k3 = np.empty(nx)
-    k4 = np.empty(nx)
-    tmp = np.empty(nx)
-    u = np.zeros(3)
-    pm = np.zeros(3)
-    spc = np.zeros(3)
-    pos = np.zeros(3)
-    vel = np.zeros(3)
+    work = np.empty(NWORK)
+    advance_work(
+        x,
+        d,
+        pid,
+        ring,
+        rng,
+        p,
+        gains,
+        sp,
+        line,
+        vac_cmd,
+        n_ticks,
+        tick0,
+        meas,
+        truth,
+        log,
+        do_log,
+        work,
+    )
+
+
+@nb.njit(cache=True, error_model="numpy")
+def advance_work(
+    x: F64,
+    d: F64,
+    pid: F64,
+    ring: F64,
+    rng: NDArray[np.uint64],
+    p: F64,
+    gains: F64,
+    sp: F64,
+    line: F64,
+    vac_cmd: float,
+    n_ticks: int,
+    tick0: int,
+    meas: F64,
+    truth: F64,
+    log: F64,
+    do_log: bool,
+    work: F64,
+) -> None:
+    """:func:`advance` with the caller's scratch ``work`` (length :data:`NWORK`): no
+    allocation per call."""
+    nx = Ly.NX
+    kst = work[0 : 4 * nx].reshape((4, nx))
+    tmp = work[4 * nx : 5 * nx]
+    o = 5 * nx
+    phi = work[o : o + 8]
+    o += 8
+    u, pm, spc = work[o : o + 3], work[o + 3 : o + 6], work[o + 6 : o + 9]
+    pos, vel, u_sum = work[o + 9 : o + 12], work[o + 12 : o + 15], work[o + 15 : o + 18]
+    u_sum[:] = 0.0
     h = p[P.H]
     nsub = int(p[P.NSUB])
     hs = h / nsub
+    spool_constants(p, hs, phi)
+    last_vtau = -1.0
+    vac_decay = 0.0
     d[Ly.D_VAC_CMD] = vac_cmd
     every = int(p[P.MOCAP_EVERY])
     n_line = line.shape[0]
     sat_count = 0
-    u_sum = np.zeros(3)
     for j in range(n_ticks):
         tick = tick0 + j
         # 1. pressure sensors
@@ -303,14 +315,22 @@ def advance(
         # 4. physics
         t = tick * h
         p_sup = p[P.PSUP] + p[P.RIPPLE_AMP] * math.sin(p[P.RIPPLE_W] * t + p[P.RIPPLE_PH])
+        load = d[Ly.D_LOAD] if d[Ly.D_ATTACHED] > 0.0 else 0.0
+        vt, vtau = vacuum_dynamics(d[Ly.D_VAC_CMD], d[Ly.D_SEALED], p)
+        if vtau != last_vtau:
+            last_vtau = vtau
+            vac_decay = math.exp(-hs / vtau)
+        tna, tnb = d[Ly.D_TN_A], d[Ly.D_TN_B]
         for _ in range(nsub):
-            rk4(x, p, u, d, p_sup, hs, k1, k2, k3, k4, tmp)
+            rk4_step(
+                x, p, u, load, d[Ly.D_ON_TRAY], p_sup, vt, vac_decay, tna, tnb, hs, phi, kst, tmp
+            )
         for i in range(3):
             gp = x[Ly.X_P + i] - p[P.PATM]
             if gp > d[Ly.D_PMAX]:
                 d[Ly.D_PMAX] = gp
-        # 5. gripper (k4: derivative at the end of the last RK4 substep)
-        gripper_logic(x, d, p, k4, tick + 1, pos, vel)
+        # 5. gripper (kst[3]: derivative at the end of the last substep)
+        gripper_logic(x, d, p, kst[3], tick + 1, pos, vel)
         # 6. motion capture of the state at tick + 1
         if (tick + 1) % every == 0:
             capture_frame(x, d, ring, p, rng, tick + 1)
@@ -416,8 +436,9 @@ def advance_batch_schedule(
     n_steps = sp.shape[0]
     for i in nb.prange(n_arms):
         log = np.zeros((1, Ly.NL))
+        work = np.empty(NWORK)
         for k in range(n_steps):
-            advance(
+            advance_work(
                 x[i],
                 d[i],
                 pid[i],
@@ -434,4 +455,5 @@ def advance_batch_schedule(
                 truth[k, i],
                 log,
                 False,
+                work,
             )
