@@ -18,7 +18,7 @@ from softarm.simconfig import SimConfig
 from softarm.timing import Clock
 from softarm.twin import disturbances as dist
 from softarm.twin import layout as Ly
-from softarm.twin.core import NWORK, advance_batch_schedule, advance_work
+from softarm.twin.core import NWORK, advance, advance_batch_schedule
 from softarm.twin.faults import FaultInjector
 from softarm.twin.packing import BAR, pack
 
@@ -237,7 +237,7 @@ class SimBackend:
         log: NDArray[np.float64] | None,
     ) -> None:
         """Run the compiled 1 kHz loop for ``n_ticks`` from ``tick0`` (per-tick log if given)."""
-        advance_work(
+        advance(
             self.x,
             self.d,
             self.pid,

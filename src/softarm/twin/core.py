@@ -31,7 +31,7 @@ from softarm.control.pressure_pid import S_INIT, S_PREV, pid_step
 from softarm.twin import layout as Ly
 from softarm.twin import pidx as P
 from softarm.twin.integrator import rk4_step, spool_constants
-from softarm.twin.mechanics import angular_offset, contact_force
+from softarm.twin.mechanics import NC, angular_offset, contact_force, derive
 from softarm.twin.packing import BAR
 
 F64 = NDArray[np.float64]
@@ -173,9 +173,10 @@ def capture_frame(x: F64, d: F64, ring: F64, p: F64, rng: NDArray[np.uint64], ti
     ring[row, Ly.R_ALPHA] = math.atan2(-ny, nz)
 
 
-#: Length of the scratch vector :func:`advance_work` uses (four RK stages and a trial state,
-#: the spool propagators over h/2 and h, six three-vectors and room to spare).
-NWORK = 5 * Ly.NX + 8 + 8 * 3
+#: Length of the scratch vector :func:`advance` uses (four RK stages and a trial state,
+#: the spool propagators over h/2 and h, six three-vectors and room to spare, the constants
+#: of :func:`~softarm.twin.mechanics.derive`).
+NWORK = 5 * Ly.NX + 8 + 8 * 3 + NC
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -196,6 +197,7 @@ def advance(
     truth: F64,
     log: F64,
     do_log: bool,
+    work: F64 | None = None,
 ) -> None:
     """Advance one arm by ``n_ticks`` inner ticks from tick ``tick0`` (in place).
 
@@ -204,60 +206,23 @@ def advance(
     ``tick + 1``, written D ticks earlier, is read), ``vac_cmd`` the gripper command;
     ``meas`` and ``truth`` receive the vectors at tick ``tick0 + n_ticks`` (layout in
     :mod:`softarm.twin.layout`); ``log`` (n_ticks × NL) the per-tick signals if ``do_log``.
-    Allocates its scratch; the hot callers keep one and call :func:`advance_work`.
+    ``work`` (length :data:`NWORK`) is the scratch; the hot callers keep one, so that a call
+    allocates nothing (otherwise it is allocated here).
     """
-    work = np.empty(NWORK)
-    advance_work(
-        x,
-        d,
-        pid,
-        ring,
-        rng,
-        p,
-        gains,
-        sp,
-        line,
-        vac_cmd,
-        n_ticks,
-        tick0,
-        meas,
-        truth,
-        log,
-        do_log,
-        work,
-    )
-
-
-@nb.njit(cache=True, error_model="numpy")
-def advance_work(
-    x: F64,
-    d: F64,
-    pid: F64,
-    ring: F64,
-    rng: NDArray[np.uint64],
-    p: F64,
-    gains: F64,
-    sp: F64,
-    line: F64,
-    vac_cmd: float,
-    n_ticks: int,
-    tick0: int,
-    meas: F64,
-    truth: F64,
-    log: F64,
-    do_log: bool,
-    work: F64,
-) -> None:
-    """:func:`advance` with the caller's scratch ``work`` (length :data:`NWORK`): no
-    allocation per call."""
+    if work is None:
+        wk = np.empty(NWORK)
+    else:
+        wk = work
     nx = Ly.NX
-    kst = work[0 : 4 * nx].reshape((4, nx))
-    tmp = work[4 * nx : 5 * nx]
+    kst = wk[0 : 4 * nx].reshape((4, nx))
+    tmp = wk[4 * nx : 5 * nx]
     o = 5 * nx
-    phi = work[o : o + 8]
+    phi = wk[o : o + 8]
     o += 8
-    u, pm, spc = work[o : o + 3], work[o + 3 : o + 6], work[o + 6 : o + 9]
-    pos, vel, u_sum = work[o + 9 : o + 12], work[o + 12 : o + 15], work[o + 15 : o + 18]
+    u, pm, spc = wk[o : o + 3], wk[o + 3 : o + 6], wk[o + 6 : o + 9]
+    pos, vel, u_sum = wk[o + 9 : o + 12], wk[o + 12 : o + 15], wk[o + 15 : o + 18]
+    cst = wk[o + 24 : o + 24 + NC]
+    derive(p, cst)
     u_sum[:] = 0.0
     h = p[P.H]
     nsub = int(p[P.NSUB])
@@ -323,7 +288,21 @@ def advance_work(
         tna, tnb = d[Ly.D_TN_A], d[Ly.D_TN_B]
         for _ in range(nsub):
             rk4_step(
-                x, p, u, load, d[Ly.D_ON_TRAY], p_sup, vt, vac_decay, tna, tnb, hs, phi, kst, tmp
+                x,
+                p,
+                cst,
+                u,
+                load,
+                d[Ly.D_ON_TRAY],
+                p_sup,
+                vt,
+                vac_decay,
+                tna,
+                tnb,
+                hs,
+                phi,
+                kst,
+                tmp,
             )
         for i in range(3):
             gp = x[Ly.X_P + i] - p[P.PATM]
@@ -438,7 +417,7 @@ def advance_batch_schedule(
         log = np.zeros((1, Ly.NL))
         work = np.empty(NWORK)
         for k in range(n_steps):
-            advance_work(
+            advance(
                 x[i],
                 d[i],
                 pid[i],

@@ -94,6 +94,7 @@ def spool_at(x: F64, u: F64, phi: F64, out: F64) -> None:
 def rk4_step(
     x: F64,
     p: F64,
+    c: F64,
     u: F64,
     load: float,
     on_tray: float,
@@ -108,25 +109,26 @@ def rk4_step(
     tmp: F64,
 ) -> None:
     """One step of length h in place: spools and vacuum exact (``phi`` holds Φ(h/2) then
-    Φ(h), ``vac_decay`` = e^{−h/τ_v}), the rest by classical RK4 with the spools at their
+    Φ(h), ``vac_decay`` = e^{−h/τ_v}; ``c`` the constants of
+    :func:`~softarm.twin.mechanics.derive`), the rest by classical RK4 with the spools at their
     exact stage values; ``k`` (4 × NX) the stage derivatives, row 3 the derivative at the end
     of the step (the gripper's holding-force check reads its accelerations)."""
     n = x.shape[0]
     k1, k2, k3, k4 = k[0], k[1], k[2], k[3]
     pv0 = x[Ly.X_PVAC]
-    rhs(x, k1, p, u, load, on_tray, p_sup, vac_target, 1.0, tna, tnb)
+    rhs(x, k1, p, c, u, load, on_tray, p_sup, vac_target, 1.0, tna, tnb)
     for i in range(n):
         tmp[i] = x[i] + 0.5 * h * k1[i]
     spool_at(x, u, phi[0:4], tmp)
-    rhs(tmp, k2, p, u, load, on_tray, p_sup, vac_target, 1.0, tna, tnb)
+    rhs(tmp, k2, p, c, u, load, on_tray, p_sup, vac_target, 1.0, tna, tnb)
     for i in range(n):
         tmp[i] = x[i] + 0.5 * h * k2[i]
     spool_at(x, u, phi[0:4], tmp)
-    rhs(tmp, k3, p, u, load, on_tray, p_sup, vac_target, 1.0, tna, tnb)
+    rhs(tmp, k3, p, c, u, load, on_tray, p_sup, vac_target, 1.0, tna, tnb)
     for i in range(n):
         tmp[i] = x[i] + h * k3[i]
     spool_at(x, u, phi[4:8], tmp)
-    rhs(tmp, k4, p, u, load, on_tray, p_sup, vac_target, 1.0, tna, tnb)
+    rhs(tmp, k4, p, c, u, load, on_tray, p_sup, vac_target, 1.0, tna, tnb)
     for i in range(n):
         x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     for i in range(6):

@@ -57,11 +57,32 @@ from softarm.twin.layout import (
     X_ZA,
     X_ZB,
 )
-from softarm.twin.pneumatics import chamber_rate, mass_flow, spool_opening
+from softarm.twin.packing import RHO0, T0
+from softarm.twin.pneumatics import chamber_rate, laminar_slope, mass_flow_k, spool_opening
 
 S3 = math.sqrt(3.0) / 2.0
 # The bellows' torque in (α, β) is τ = η Σ p_i c_i with the packed lever directions
 # c_i = (LEV_A[i], LEV_B[i]); the paper's placement evaluates eqs. 6-7 as written (bit for bit).
+
+
+#: Constants derived from the packed parameters (:func:`derive`), once per call of the tick loop
+#: rather than in every evaluation of :func:`rhs`: 1/θ_lim², 1/τ₁, 1/τ₂ of the Prony branches,
+#: C ρ0 √(T0/T) of the valve and of the leak, 1/(1 − b) and the laminar slope of φ.
+C_INV_QLIM2, C_INV_PT1, C_INV_PT2, C_FLOW, C_LEAK, C_INV_1MB, C_LAM_SLOPE = range(7)
+NC = 7
+
+
+@nb.njit(cache=True, error_model="numpy")
+def derive(p: NDArray[np.float64], c: NDArray[np.float64]) -> None:
+    """Fill ``c`` (length :data:`NC`) from the packed parameters ``p``."""
+    c[C_INV_QLIM2] = 1.0 / (p[P.QLIM] * p[P.QLIM])
+    c[C_INV_PT1] = 1.0 / p[P.PT1]
+    c[C_INV_PT2] = 1.0 / p[P.PT2]
+    rho_t = RHO0 * math.sqrt(T0 / p[P.TEMP])
+    c[C_FLOW] = p[P.CSON] * rho_t
+    c[C_LEAK] = p[P.LEAK_C] * rho_t
+    c[C_INV_1MB] = 1.0 / (1.0 - p[P.BCRIT])
+    c[C_LAM_SLOPE] = laminar_slope(p[P.BCRIT], p[P.PR_LAM])
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -82,9 +103,12 @@ def gravity_factors(a: float, b: float, p: NDArray[np.float64]) -> tuple[float, 
 
 
 @nb.njit(cache=True, error_model="numpy")
-def joint_torque(theta: float, dtheta: float, k: float, p: NDArray[np.float64]) -> float:
-    """Elastic, damping and limit torque of one axis of the silicone joint [N·m]."""
-    cubic = 1.0 + p[P.C3] * p[P.E_CUBIC] * (theta / p[P.QLIM]) ** 2
+def joint_torque(
+    theta: float, dtheta: float, k: float, p: NDArray[np.float64], inv_qlim2: float
+) -> float:
+    """Elastic, damping and limit torque of one axis of the silicone joint [N·m]
+    (``inv_qlim2`` = 1/θ_lim²)."""
+    cubic = 1.0 + p[P.C3] * p[P.E_CUBIC] * (theta * theta * inv_qlim2)
     tau = -k * cubic * theta - p[P.DAMP] * p[P.E_DAMP] * dtheta
     if p[P.E_LIM] > 0.0:
         excess = abs(theta) - p[P.QLIM]
@@ -99,6 +123,7 @@ def rhs(
     x: NDArray[np.float64],
     dx: NDArray[np.float64],
     p: NDArray[np.float64],
+    c: NDArray[np.float64],
     u: NDArray[np.float64],
     load: float,
     on_tray: float,
@@ -108,7 +133,8 @@ def rhs(
     tn_a: float,
     tn_b: float,
 ) -> None:
-    """Time derivative of the continuous state ``x`` into ``dx`` (SI units)."""
+    """Time derivative of the continuous state ``x`` into ``dx`` (SI units); ``c`` holds the
+    constants :func:`derive` computed from ``p``."""
     a, b, da, db = x[X_ALPHA], x[X_BETA], x[X_DALPHA], x[X_DBETA]
     r = x[X_R]
     dr = x[X_DR] if p[P.E_AXIAL] > 0.0 else 0.0
@@ -133,27 +159,29 @@ def rhs(
         k = p[P.KM] + p[P.KAPPA] * p_mean
     else:
         k = p[P.KM] + p[P.KAPPA] * p[P.AX_PREF]
-    q2 = (a * a + b * b) / (p[P.QLIM] * p[P.QLIM])
+    inv_qlim2 = c[C_INV_QLIM2]
+    q2 = (a * a + b * b) * inv_qlim2
     eta = p[P.ETA] * p[P.ETA_FACTOR] * (1.0 - p[P.ETA_SHRINK] * p[P.E_SHRINK] * q2)
     if p[P.BELLOWS_PAPER] > 0.0:
-        tau_a = eta * S3 * (pg_b - pg_c) + joint_torque(a, da, k, p) + tn_a
-        tau_b = eta * (-pg_a + 0.5 * (pg_b + pg_c)) + joint_torque(b, db, k, p) + tn_b
+        tau_a = eta * S3 * (pg_b - pg_c) + joint_torque(a, da, k, p, inv_qlim2) + tn_a
+        tau_b = eta * (-pg_a + 0.5 * (pg_b + pg_c)) + joint_torque(b, db, k, p, inv_qlim2) + tn_b
     else:
         la, lb = P.LEV_A, P.LEV_B
         tq_a = p[la] * pg_a + p[la + 1] * pg_b + p[la + 2] * pg_c
         tq_b = p[lb] * pg_a + p[lb + 1] * pg_b + p[lb + 2] * pg_c
-        tau_a = eta * tq_a + joint_torque(a, da, k, p) + tn_a
-        tau_b = eta * tq_b + joint_torque(b, db, k, p) + tn_b
+        tau_a = eta * tq_a + joint_torque(a, da, k, p, inv_qlim2) + tn_a
+        tau_b = eta * tq_b + joint_torque(b, db, k, p, inv_qlim2) + tn_b
 
     # Prony branches (viscoelastic joint states)
     ve = p[P.E_VE]
     za1, za2, zb1, zb2 = x[X_ZA], x[X_ZA + 1], x[X_ZB], x[X_ZB + 1]
     tau_a -= ve * (za1 + za2)
     tau_b -= ve * (zb1 + zb2)
-    dx[X_ZA] = ve * (p[P.PK1] * da - za1 / p[P.PT1])
-    dx[X_ZA + 1] = ve * (p[P.PK2] * da - za2 / p[P.PT2])
-    dx[X_ZB] = ve * (p[P.PK1] * db - zb1 / p[P.PT1])
-    dx[X_ZB + 1] = ve * (p[P.PK2] * db - zb2 / p[P.PT2])
+    i1, i2 = c[C_INV_PT1], c[C_INV_PT2]
+    dx[X_ZA] = ve * (p[P.PK1] * da - za1 * i1)
+    dx[X_ZA + 1] = ve * (p[P.PK2] * da - za2 * i2)
+    dx[X_ZB] = ve * (p[P.PK1] * db - zb1 * i1)
+    dx[X_ZB + 1] = ve * (p[P.PK2] * db - zb2 * i2)
 
     # flexible mode reaction on the rigid part
     phi_a, phi_b, dphi_a, dphi_b = x[X_PHI_A], x[X_PHI_B], x[X_DPHI_A], x[X_DPHI_B]
@@ -182,8 +210,9 @@ def rhs(
     if mu > 0.0:
         dx[X_PHI_A] = dphi_a
         dx[X_PHI_B] = dphi_b
-        dx[X_DPHI_A] = -dda - f_a / jf
-        dx[X_DPHI_B] = -ddb - f_b / jf
+        inv_jf = 1.0 / jf
+        dx[X_DPHI_A] = -dda - f_a * inv_jf
+        dx[X_DPHI_B] = -ddb - f_b * inv_jf
     else:
         dx[X_PHI_A] = 0.0
         dx[X_PHI_B] = 0.0
@@ -224,12 +253,13 @@ def rhs(
             pi = x[X_P + i]
             m_in = 0.0
             m_out = 0.0
+            bc, ib, xl, ls = p[P.BCRIT], c[C_INV_1MB], p[P.PR_LAM], c[C_LAM_SLOPE]
             if o > 0.0:
-                m_in = mass_flow(o * p[P.CSON], p_supply, pi, p[P.TEMP], p[P.BCRIT], p[P.PR_LAM])
+                m_in = mass_flow_k(o * c[C_FLOW], p_supply, pi, bc, ib, xl, ls)
             elif o < 0.0:
-                m_out = mass_flow(-o * p[P.CSON], pi, p[P.PATM], p[P.TEMP], p[P.BCRIT], p[P.PR_LAM])
+                m_out = mass_flow_k(-o * c[C_FLOW], pi, p[P.PATM], bc, ib, xl, ls)
             if p[P.LEAK_CH] == i:
-                m_out += mass_flow(p[P.LEAK_C], pi, p[P.PATM], p[P.TEMP], p[P.BCRIT], p[P.PR_LAM])
+                m_out += mass_flow_k(c[C_LEAK], pi, p[P.PATM], bc, ib, xl, ls)
             dx[X_P + i] = chamber_rate(
                 pi, vol, dvol, m_in, m_out, p[P.TEMP], p[P.K_IN], p[P.K_OUT], p[P.K_VOL]
             )

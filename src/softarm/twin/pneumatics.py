@@ -31,26 +31,46 @@ from softarm.twin.packing import R_AIR, RHO0, T0
 
 
 @nb.njit(cache=True, error_model="numpy")
-def flow_phi(x: float, b: float, x_lam: float) -> float:
-    """Flow function φ(p_down/p_up) of ISO 6358 with a laminar end region."""
+def laminar_slope(b: float, x_lam: float) -> float:
+    """Slope φ(x_ℓ)/(1 − x_ℓ) of the laminar end region [-]."""
+    r = (x_lam - b) / (1.0 - b)
+    return math.sqrt(max(0.0, 1.0 - r * r)) / (1.0 - x_lam)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def flow_phi_k(x: float, b: float, inv_1mb: float, x_lam: float, lam_slope: float) -> float:
+    """φ(x) with the constants 1/(1 − b) and :func:`laminar_slope` precomputed (hot path)."""
     if x <= b:
         return 1.0
     if x < x_lam:
-        r = (x - b) / (1.0 - b)
+        r = (x - b) * inv_1mb
         return math.sqrt(max(0.0, 1.0 - r * r))
-    r = (x_lam - b) / (1.0 - b)
-    phi_l = math.sqrt(max(0.0, 1.0 - r * r))
-    return phi_l * max(0.0, 1.0 - x) / (1.0 - x_lam)
+    return lam_slope * max(0.0, 1.0 - x)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def flow_phi(x: float, b: float, x_lam: float) -> float:
+    """Flow function φ(p_down/p_up) of ISO 6358 with a laminar end region."""
+    return flow_phi_k(x, b, 1.0 / (1.0 - b), x_lam, laminar_slope(b, x_lam))
+
+
+@nb.njit(cache=True, error_model="numpy")
+def mass_flow_k(
+    c_eff: float, p1: float, p2: float, b: float, inv_1mb: float, x_lam: float, lam_slope: float
+) -> float:
+    """Signed mass flow [kg/s] for c_eff = C ρ0 √(T0/T) [kg/(s·Pa)] (hot path)."""
+    if c_eff <= 0.0:
+        return 0.0
+    if p1 >= p2:
+        return c_eff * p1 * flow_phi_k(p2 / p1, b, inv_1mb, x_lam, lam_slope)
+    return -c_eff * p2 * flow_phi_k(p1 / p2, b, inv_1mb, x_lam, lam_slope)
 
 
 @nb.njit(cache=True, error_model="numpy")
 def mass_flow(c: float, p1: float, p2: float, temp: float, b: float, x_lam: float) -> float:
     """Signed mass flow from port 1 to port 2 [kg/s] through conductance c [m³/(s·Pa)]."""
-    if c <= 0.0:
-        return 0.0
-    if p1 >= p2:
-        return c * RHO0 * p1 * math.sqrt(T0 / temp) * flow_phi(p2 / p1, b, x_lam)
-    return -c * RHO0 * p2 * math.sqrt(T0 / temp) * flow_phi(p1 / p2, b, x_lam)
+    c_eff = c * RHO0 * math.sqrt(T0 / temp)
+    return mass_flow_k(c_eff, p1, p2, b, 1.0 / (1.0 - b), x_lam, laminar_slope(b, x_lam))
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -69,7 +89,7 @@ def chamber_rate(
     net = 0.0
     net += k_in * m_in if m_in >= 0.0 else k_out * m_in
     net -= k_out * m_out if m_out >= 0.0 else k_in * m_out
-    return R_AIR * temp / vol * net - k_vol * p / vol * dvol
+    return (R_AIR * temp * net - k_vol * p * dvol) / vol
 
 
 @nb.njit(cache=True, error_model="numpy")
