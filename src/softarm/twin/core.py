@@ -214,7 +214,7 @@ def advance(
     else:
         wk = work
     nx = Ly.NX
-    kst = wk[0 : 4 * nx].reshape((4, nx))
+    k1, k2, k3, k4 = wk[0:nx], wk[nx : 2 * nx], wk[2 * nx : 3 * nx], wk[3 * nx : 4 * nx]
     tmp = wk[4 * nx : 5 * nx]
     o = 5 * nx
     phi = wk[o : o + 8]
@@ -301,15 +301,18 @@ def advance(
                 tnb,
                 hs,
                 phi,
-                kst,
+                k1,
+                k2,
+                k3,
+                k4,
                 tmp,
             )
         for i in range(3):
             gp = x[Ly.X_P + i] - p[P.PATM]
             if gp > d[Ly.D_PMAX]:
                 d[Ly.D_PMAX] = gp
-        # 5. gripper (kst[3]: derivative at the end of the last substep)
-        gripper_logic(x, d, p, kst[3], tick + 1, pos, vel)
+        # 5. gripper (k4: derivative at the end of the last substep)
+        gripper_logic(x, d, p, k4, tick + 1, pos, vel)
         # 6. motion capture of the state at tick + 1
         if (tick + 1) % every == 0:
             capture_frame(x, d, ring, p, rng, tick + 1)

@@ -105,16 +105,18 @@ def rk4_step(
     tnb: float,
     h: float,
     phi: F64,
-    k: F64,
+    k1: F64,
+    k2: F64,
+    k3: F64,
+    k4: F64,
     tmp: F64,
 ) -> None:
     """One step of length h in place: spools and vacuum exact (``phi`` holds Φ(h/2) then
     Φ(h), ``vac_decay`` = e^{−h/τ_v}; ``c`` the constants of
     :func:`~softarm.twin.mechanics.derive`), the rest by classical RK4 with the spools at their
-    exact stage values; ``k`` (4 × NX) the stage derivatives, row 3 the derivative at the end
-    of the step (the gripper's holding-force check reads its accelerations)."""
+    exact stage values; ``k1`` … ``k4`` the stage derivatives, ``k4`` the derivative at the
+    end of the step (the gripper's holding-force check reads its accelerations)."""
     n = x.shape[0]
-    k1, k2, k3, k4 = k[0], k[1], k[2], k[3]
     pv0 = x[Ly.X_PVAC]
     rhs(x, k1, p, c, u, load, on_tray, p_sup, vac_target, 1.0, tna, tnb)
     for i in range(n):
