@@ -134,4 +134,5 @@ def run_benchmarks(
         out["single_over_peer_ratio"] = (
             out["single_trial_real_time_factor"] / out["peer_real_time_factor"]
         )
+        out["batch_over_peer_ratio"] = out["batch_real_time_factor"] / out["peer_real_time_factor"]
     return out
