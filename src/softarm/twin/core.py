@@ -234,6 +234,7 @@ def advance(
     every = int(p[P.MOCAP_EVERY])
     n_line = line.shape[0]
     sat_count = 0
+    pid_rows = (pid[0], pid[1], pid[2])  # the loops' states, viewed once per call
     for j in range(n_ticks):
         tick = tick0 + j
         # 1. pressure sensors
@@ -248,7 +249,7 @@ def advance(
             if not math.isfinite(pm[i]):
                 # the valve board rejects a non-finite sample and keeps the last good one
                 d[Ly.D_REJECTED] += 1.0
-                pm[i] = pid[i][S_PREV] if pid[i][S_INIT] > 0.0 else 0.0
+                pm[i] = pid[i, S_PREV] if pid[i, S_INIT] > 0.0 else 0.0
             if pm[i] * BAR > p[P.PTRIP]:
                 d[Ly.D_TRIPPED] = 1.0
         # 2. transport delay line, then the valve board: clamp, trip, PID
@@ -263,7 +264,7 @@ def advance(
             if d[Ly.D_TRIPPED] > 0.0:
                 u[i] = -1.0
             else:
-                u[i] = pid_step(gains, pid[i], spc[i], pm[i])
+                u[i] = pid_step(gains, pid_rows[i], spc[i], pm[i])
                 if p[P.SAT_CH] == i and p[P.SAT_T0] <= tick < p[P.SAT_T1]:
                     u[i] = p[P.SAT_U]  # injected valve fault (stuck spool command)
             if abs(u[i]) >= gains[4]:

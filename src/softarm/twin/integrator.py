@@ -81,13 +81,14 @@ def spool_propagator(w: float, zeta: float, tau: float, out: F64) -> None:
 
 
 @nb.njit(cache=True, error_model="numpy")
-def spool_at(x: F64, u: F64, phi: F64, out: F64) -> None:
-    """Spool positions and rates after the propagator ``phi`` from ``x`` with ``u`` held."""
+def spool_at(x: F64, u: F64, phi: F64, o: int, out: F64) -> None:
+    """Spool positions and rates after the propagator ``phi[o : o + 4]`` from ``x`` with ``u``
+    held (an offset rather than a view: a view costs a reference count in the hot loop)."""
     for i in range(3):
         e = x[Ly.X_SPOOL + i] - u[i]
         de = x[Ly.X_DSPOOL + i]
-        out[Ly.X_SPOOL + i] = u[i] + phi[0] * e + phi[1] * de
-        out[Ly.X_DSPOOL + i] = phi[2] * e + phi[3] * de
+        out[Ly.X_SPOOL + i] = u[i] + phi[o] * e + phi[o + 1] * de
+        out[Ly.X_DSPOOL + i] = phi[o + 2] * e + phi[o + 3] * de
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -121,15 +122,15 @@ def rk4_step(
     rhs(x, k1, p, c, u, load, on_tray, p_sup, vac_target, 1.0, tna, tnb)
     for i in range(n):
         tmp[i] = x[i] + 0.5 * h * k1[i]
-    spool_at(x, u, phi[0:4], tmp)
+    spool_at(x, u, phi, 0, tmp)
     rhs(tmp, k2, p, c, u, load, on_tray, p_sup, vac_target, 1.0, tna, tnb)
     for i in range(n):
         tmp[i] = x[i] + 0.5 * h * k2[i]
-    spool_at(x, u, phi[0:4], tmp)
+    spool_at(x, u, phi, 0, tmp)
     rhs(tmp, k3, p, c, u, load, on_tray, p_sup, vac_target, 1.0, tna, tnb)
     for i in range(n):
         tmp[i] = x[i] + h * k3[i]
-    spool_at(x, u, phi[4:8], tmp)
+    spool_at(x, u, phi, 4, tmp)
     rhs(tmp, k4, p, c, u, load, on_tray, p_sup, vac_target, 1.0, tna, tnb)
     for i in range(n):
         x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
