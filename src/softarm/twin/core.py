@@ -9,7 +9,7 @@ Per inner tick k (see :mod:`softarm.timing`):
    a measured pressure exceeds the trip level, and runs the three PID loops;
 3. the band-limited torque noise is updated;
 4. the continuous state is integrated over [k h, (k+1) h) with the valve commands held
-   (``NSUB`` classical RK4 steps);
+   (``NSUB`` steps of :func:`~softarm.twin.integrator.rk4_step`: spools and vacuum exact);
 5. the gripper's discrete logic runs (seal, attach, release, holding-force check, tray
    collision);
 6. if (k+1) is a motion-capture tick, a frame of the state at (k+1) h is captured into the
@@ -30,7 +30,8 @@ from numpy.typing import NDArray
 from softarm.control.pressure_pid import S_INIT, S_PREV, pid_step
 from softarm.twin import layout as Ly
 from softarm.twin import pidx as P
-from softarm.twin.mechanics import angular_offset, contact_force, rhs
+from softarm.twin.integrator import rk4_step, spool_constants
+from softarm.twin.mechanics import NC, angular_offset, contact_force, derive
 from softarm.twin.packing import BAR
 
 F64 = NDArray[np.float64]
@@ -76,45 +77,6 @@ def vacuum_dynamics(cmd: float, sealed: float, p: F64) -> tuple[float, float]:
     if sealed > 0.0:
         return 0.0, p[P.TAU_REL]
     return 0.0, p[P.TAU_EJ]
-
-
-@nb.njit(cache=True, error_model="numpy")
-def rk4(
-    x: F64,
-    p: F64,
-    u: F64,
-    d: F64,
-    p_sup: float,
-    h: float,
-    k1: F64,
-    k2: F64,
-    k3: F64,
-    k4: F64,
-    tmp: F64,
-) -> None:
-    """One classical RK4 step of length h, in place."""
-    load = d[Ly.D_LOAD] if d[Ly.D_ATTACHED] > 0.0 else 0.0
-    on_tray = d[Ly.D_ON_TRAY]
-    vt, vtau = vacuum_dynamics(d[Ly.D_VAC_CMD], d[Ly.D_SEALED], p)
-    tna, tnb = d[Ly.D_TN_A], d[Ly.D_TN_B]
-    n = x.shape[0]
-    rhs(x, k1, p, u, load, on_tray, p_sup, vt, vtau, tna, tnb)
-    for i in range(n):
-        tmp[i] = x[i] + 0.5 * h * k1[i]
-    rhs(tmp, k2, p, u, load, on_tray, p_sup, vt, vtau, tna, tnb)
-    for i in range(n):
-        tmp[i] = x[i] + 0.5 * h * k2[i]
-    rhs(tmp, k3, p, u, load, on_tray, p_sup, vt, vtau, tna, tnb)
-    for i in range(n):
-        tmp[i] = x[i] + h * k3[i]
-    rhs(tmp, k4, p, u, load, on_tray, p_sup, vt, vtau, tna, tnb)
-    for i in range(n):
-        x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-    for i in range(3):
-        s = x[Ly.X_SPOOL + i]
-        if s > 1.0 or s < -1.0:
-            x[Ly.X_SPOOL + i] = 1.0 if s > 0.0 else -1.0
-            x[Ly.X_DSPOOL + i] = 0.0
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -211,6 +173,12 @@ def capture_frame(x: F64, d: F64, ring: F64, p: F64, rng: NDArray[np.uint64], ti
     ring[row, Ly.R_ALPHA] = math.atan2(-ny, nz)
 
 
+#: Length of the scratch vector :func:`advance` uses (four RK stages and a trial state,
+#: the spool propagators over h/2 and h, six three-vectors and room to spare, the constants
+#: of :func:`~softarm.twin.mechanics.derive`).
+NWORK = 5 * Ly.NX + 8 + 8 * 3 + NC
+
+
 @nb.njit(cache=True, error_model="numpy")
 def advance(
     x: F64,
@@ -229,6 +197,7 @@ def advance(
     truth: F64,
     log: F64,
     do_log: bool,
+    work: F64 | None = None,
 ) -> None:
     """Advance one arm by ``n_ticks`` inner ticks from tick ``tick0`` (in place).
 
@@ -237,26 +206,35 @@ def advance(
     ``tick + 1``, written D ticks earlier, is read), ``vac_cmd`` the gripper command;
     ``meas`` and ``truth`` receive the vectors at tick ``tick0 + n_ticks`` (layout in
     :mod:`softarm.twin.layout`); ``log`` (n_ticks × NL) the per-tick signals if ``do_log``.
+    ``work`` (length :data:`NWORK`) is the scratch; the hot callers keep one, so that a call
+    allocates nothing (otherwise it is allocated here).
     """
-    nx = x.shape[0]
-    k1 = np.empty(nx)
-    k2 = np.empty(nx)
-    k3 = np.empty(nx)
-    k4 = np.empty(nx)
-    tmp = np.empty(nx)
-    u = np.zeros(3)
-    pm = np.zeros(3)
-    spc = np.zeros(3)
-    pos = np.zeros(3)
-    vel = np.zeros(3)
+    if work is None:
+        wk = np.empty(NWORK)
+    else:
+        wk = work
+    nx = Ly.NX
+    k1, k2, k3, k4 = wk[0:nx], wk[nx : 2 * nx], wk[2 * nx : 3 * nx], wk[3 * nx : 4 * nx]
+    tmp = wk[4 * nx : 5 * nx]
+    o = 5 * nx
+    phi = wk[o : o + 8]
+    o += 8
+    u, pm, spc = wk[o : o + 3], wk[o + 3 : o + 6], wk[o + 6 : o + 9]
+    pos, vel, u_sum = wk[o + 9 : o + 12], wk[o + 12 : o + 15], wk[o + 15 : o + 18]
+    cst = wk[o + 24 : o + 24 + NC]
+    derive(p, cst)
+    u_sum[:] = 0.0
     h = p[P.H]
     nsub = int(p[P.NSUB])
     hs = h / nsub
+    spool_constants(p, hs, phi)
+    last_vtau = -1.0
+    vac_decay = 0.0
     d[Ly.D_VAC_CMD] = vac_cmd
     every = int(p[P.MOCAP_EVERY])
     n_line = line.shape[0]
     sat_count = 0
-    u_sum = np.zeros(3)
+    pid_rows = (pid[0], pid[1], pid[2])  # the loops' states, viewed once per call
     for j in range(n_ticks):
         tick = tick0 + j
         # 1. pressure sensors
@@ -271,7 +249,7 @@ def advance(
             if not math.isfinite(pm[i]):
                 # the valve board rejects a non-finite sample and keeps the last good one
                 d[Ly.D_REJECTED] += 1.0
-                pm[i] = pid[i][S_PREV] if pid[i][S_INIT] > 0.0 else 0.0
+                pm[i] = pid[i, S_PREV] if pid[i, S_INIT] > 0.0 else 0.0
             if pm[i] * BAR > p[P.PTRIP]:
                 d[Ly.D_TRIPPED] = 1.0
         # 2. transport delay line, then the valve board: clamp, trip, PID
@@ -286,7 +264,7 @@ def advance(
             if d[Ly.D_TRIPPED] > 0.0:
                 u[i] = -1.0
             else:
-                u[i] = pid_step(gains, pid[i], spc[i], pm[i])
+                u[i] = pid_step(gains, pid_rows[i], spc[i], pm[i])
                 if p[P.SAT_CH] == i and p[P.SAT_T0] <= tick < p[P.SAT_T1]:
                     u[i] = p[P.SAT_U]  # injected valve fault (stuck spool command)
             if abs(u[i]) >= gains[4]:
@@ -303,13 +281,38 @@ def advance(
         # 4. physics
         t = tick * h
         p_sup = p[P.PSUP] + p[P.RIPPLE_AMP] * math.sin(p[P.RIPPLE_W] * t + p[P.RIPPLE_PH])
+        load = d[Ly.D_LOAD] if d[Ly.D_ATTACHED] > 0.0 else 0.0
+        vt, vtau = vacuum_dynamics(d[Ly.D_VAC_CMD], d[Ly.D_SEALED], p)
+        if vtau != last_vtau:
+            last_vtau = vtau
+            vac_decay = math.exp(-hs / vtau)
+        tna, tnb = d[Ly.D_TN_A], d[Ly.D_TN_B]
         for _ in range(nsub):
-            rk4(x, p, u, d, p_sup, hs, k1, k2, k3, k4, tmp)
+            rk4_step(
+                x,
+                p,
+                cst,
+                u,
+                load,
+                d[Ly.D_ON_TRAY],
+                p_sup,
+                vt,
+                vac_decay,
+                tna,
+                tnb,
+                hs,
+                phi,
+                k1,
+                k2,
+                k3,
+                k4,
+                tmp,
+            )
         for i in range(3):
             gp = x[Ly.X_P + i] - p[P.PATM]
             if gp > d[Ly.D_PMAX]:
                 d[Ly.D_PMAX] = gp
-        # 5. gripper (k4: derivative at the end of the last RK4 substep)
+        # 5. gripper (k4: derivative at the end of the last substep)
         gripper_logic(x, d, p, k4, tick + 1, pos, vel)
         # 6. motion capture of the state at tick + 1
         if (tick + 1) % every == 0:
@@ -416,6 +419,7 @@ def advance_batch_schedule(
     n_steps = sp.shape[0]
     for i in nb.prange(n_arms):
         log = np.zeros((1, Ly.NL))
+        work = np.empty(NWORK)
         for k in range(n_steps):
             advance(
                 x[i],
@@ -434,4 +438,5 @@ def advance_batch_schedule(
                 truth[k, i],
                 log,
                 False,
+                work,
             )
