@@ -360,6 +360,37 @@ class Learning(_Frozen):
     )
 
 
+class MassEstimation(_Frozen):
+    """Online load-mass estimation (:mod:`softarm.control.mass_estimator`, docs/mass_estimation.md).
+
+    Runs on every cycle trial (its estimate is logged); it schedules the controller only when
+    the mass is unknown (``pick_and_place.object_mass_prior_kg`` set).
+    """
+
+    filter_hz: float = Field(
+        2.0, gt=0.1, le=10, description="corner f of the regressor filter λ²/(s+λ)², λ = 2πf"
+    )
+    holdoff_s: float = Field(
+        0.2, ge=0, le=2, description="after the seal: no update while the filter forgets [s]"
+    )
+    torque_noise_nm: float = Field(
+        0.01, gt=0, le=1, description="σ of the filtered torque residual [N·m]"
+    )
+    model_rel_error: float = Field(
+        0.05, ge=0, le=1, description="relative error of each modelled torque term (k θ, d θ̇, η Δp)"
+    )
+    process_std_kg: float = Field(
+        0.003, ge=0, le=1, description="random-walk σ of m per √s [kg/√s]"
+    )
+    excitation_min: float = Field(
+        1.0, ge=0, le=1e6, description="PE gate: mean φ²/σ² over the window [1/kg² per sample]"
+    )
+    gate_window_s: float = Field(0.2, gt=0, le=5, description="PE gate window [s]")
+    rate_limit_kg_s: float = Field(
+        1.0, gt=0, le=100, description="max |dm/dt| of the scheduled load [kg/s] (stability)"
+    )
+
+
 class PickAndPlace(_Frozen):
     """``softarm pick-and-place``: the cycle of paper Sec. VI-B, its learning and the trials.
 
@@ -377,6 +408,28 @@ class PickAndPlace(_Frozen):
     place_beta_deg: float = Field(0.0, ge=-60, le=60, description="box location β")
     object_mass_kg: float | None = Field(
         None, ge=0, le=1, description="weighed object mass [kg]; None: arm.load_mass_kg"
+    )
+    object_mass_prior_kg: tuple[float, float] | None = Field(
+        None,
+        description="unknown object: the range [lo, hi] kg it lies in; the mass is estimated "
+        "online and object_mass_kg must be unset",
+    )
+    mass_estimation: MassEstimation = MassEstimation()
+    eject_adapt: bool = Field(
+        True, description="schedule the release pose on the believed mass (tasks.eject_schedule)"
+    )
+    eject_impulse_ns: float = Field(
+        0.02, gt=0, le=1, description="ejector's impulse on the object, calibrated [N·s]"
+    )
+    eject_impulse_spread_rel: float = Field(
+        0.25, ge=0, le=1, description="its trial-to-trial spread (1σ, relative)"
+    )
+    box_drop_m: float = Field(0.08, gt=0, le=2, description="box opening below the place pose [m]")
+    box_clearance_m: float = Field(
+        0.01, ge=0, le=0.5, description="object above the box rim when tilted down [m]"
+    )
+    eject_max_dalpha_deg: float = Field(
+        4.0, ge=0, le=20, description="largest α shift of the release pose [deg]"
     )
     pick_hold_s: float = Field(0.1, ge=0, le=5, description="hold before the approach")
     pick_ramp_s: float = Field(0.4, gt=0, le=5, description="p̄ ramp up (and down) time")
@@ -414,6 +467,19 @@ class PickAndPlace(_Frozen):
     seal_weight: float = Field(
         10.0, ge=1, le=1e4, description="W_e, W_Δu factor over approach + adhere (the seal)"
     )
+
+    @model_validator(mode="after")
+    def _prior(self) -> Self:
+        r = self.object_mass_prior_kg
+        if r is None:
+            return self
+        if not 0.0 < r[0] <= r[1] <= 1.0:
+            raise ValueError(f"object_mass_prior_kg must satisfy 0 < lo <= hi <= 1 kg, got {r}")
+        if self.object_mass_kg is not None:
+            raise ValueError(
+                "object_mass_prior_kg and object_mass_kg are exclusive: a known mass or a range"
+            )
+        return self
 
 
 class Experiments(_Frozen):

@@ -8,7 +8,13 @@ from softarm.pipeline.cell import Cell
 
 
 def cycle_trial(
-    cfg: Any, cell: Cell, model: Any, cycle: Any, backend: Any = None, settled: bool = False
+    cfg: Any,
+    cell: Cell,
+    model: Any,
+    cycle: Any,
+    backend: Any = None,
+    settled: bool = False,
+    mass_calibration: dict[str, float] | None = None,
 ) -> Any:
     """A :class:`~softarm.tasks.pick_and_place.CycleTrial` on a backend of ``cell`` with the
     object on the tray: the grip-scheduled tracking policy, the cycle's vacuum commands, and the
@@ -18,6 +24,7 @@ def cycle_trial(
     ``pick_and_place.settle_s`` (the arm rests between cycles as on the real cell); with
     ``settled`` (the arm's state was restored from before an interruption) every trial settles
     ``pick_and_place.settle_s``. ``backend`` defaults to a new one of ``cell`` with the object.
+    ``mass_calibration`` is the mass estimator's (:mod:`softarm.pipeline.mass_calibration`).
     """
     from softarm.tasks import learning as lt
     from softarm.tasks import pick_and_place as pp
@@ -44,7 +51,7 @@ def cycle_trial(
         reset=reset,
         observer=cell.observer(backend),
         vacuum=cycle.vacuum,
-        make_policy=pp.policy_factory(cfg, model, fb, cycle),
+        make_policy=pp.policy_factory(cfg, model, fb, cycle, mass_calibration),
     )
     ppc = cfg.pick_and_place
     return pp.CycleTrial(

@@ -80,6 +80,12 @@ def pick_and_place(
         st.run("identify", lambda: save_result(identify(cfg, cell, seed), run_dir / "identify"))
         model = load_model(run_dir / "identify" / "model.json")
     cycle = build_cycle(cfg, model)
+    from softarm.pipeline import mass_calibration as mc
+
+    st.run(
+        "mass_calibration",
+        lambda: mc.calibrate(cfg, cell, model, run_dir / "mass_calibration"),
+    )
     sources = None
     if initial is None:
         sources = _learn_phases(cfg, cell, model, st, override_certificate, seed, progress)
@@ -176,7 +182,9 @@ def _joint(
         )
 
     def go() -> None:
-        trial = cycle_trial(cfg, cell, model, cycle)
+        from softarm.pipeline.mass_calibration import load_calibration
+
+        trial = cycle_trial(cfg, cell, model, cycle, mass_calibration=load_calibration(st.dir))
         with progress("joint learning", n_iter + 1) as bar:
             try:
                 m = pr.joint_learning(
@@ -223,7 +231,11 @@ def run_trials(
     backend = cell.backend(with_object=True)
     arm = CellState(cell, backend, run_dir / kind / "cell_state.json")
     settled = arm.restore(len([r for r in read_manifest(manifest) if "trial" in r]))
-    trial = cycle_trial(cfg, cell, model, cycle, backend, settled)
+    from softarm.pipeline.mass_calibration import load_calibration
+
+    trial = cycle_trial(
+        cfg, cell, model, cycle, backend, settled, mass_calibration=load_calibration(run_dir)
+    )
     with progress(kind, n) as bar:
 
         def done(k: int, total: int) -> None:

@@ -69,7 +69,7 @@ class TwinCell:
 
         assert isinstance(backend, SimBackend)
         o = judge(backend.d, cell_config(self.cfg).twin, backend.sealed_once)
-        return Score(o.success, o.cause, o.landing_offset_m, TWIN_SCORE)
+        return Score(o.success, o.cause, o.landing_offset_m, TWIN_SCORE, object_truth(backend))
 
     def snapshot(self, backend: Backend) -> dict[str, Any]:
         """The twin's state between trials (what :meth:`reset` carries over), as plain data.
@@ -98,13 +98,25 @@ class TwinCell:
         backend._started = bool(state["started"])
 
 
+def object_truth(backend: SimBackend) -> dict[str, Any]:
+    """The trial's true object (twin ground truth, for the score only): mass [kg] and name."""
+    from softarm.twin import pidx as P
+
+    d = backend.disturbance
+    return {"object_mass_kg": float(backend.p[P.OBJ_MASS]), "object_name": d.object_name}
+
+
 TWIN_SCORE = "twin judgement (the simulator's verdict from its ground truth)"
 
 
 def cell_config(cfg: SimConfig) -> SimConfig:
-    """The config with the twin's scene moved to the task's pick/place locations and mass."""
-    from softarm.tasks.cycle import object_mass_kg
+    """The config with the twin's scene moved to the task's pick/place locations.
 
+    The object (its mass or its per-trial distribution) stays the twin's own
+    (``twin.scene.object_mass_kg``, ``object_mass_range_kg``, ``object_types``): what the
+    controller is told (``pick_and_place.object_mass_kg`` or ``object_mass_prior_kg``) is a
+    belief and never changes the truth.
+    """
     pp = cfg.pick_and_place
     scene = cfg.twin.scene.model_copy(
         update={
@@ -112,7 +124,6 @@ def cell_config(cfg: SimConfig) -> SimConfig:
             "pick_beta_deg": pp.pick_beta_deg,
             "place_alpha_deg": pp.place_alpha_deg,
             "place_beta_deg": pp.place_beta_deg,
-            "object_mass_kg": object_mass_kg(cfg.stack()),
         }
     )
     return cfg.model_copy(update={"twin": cfg.twin.model_copy(update={"scene": scene})})

@@ -107,9 +107,18 @@ class CycleTiming:
 
 
 def object_mass_kg(cfg: StackConfig) -> float:
-    """Object mass the controller assumes [kg]: ``pick_and_place.object_mass_kg`` or the arm's."""
-    m = cfg.pick_and_place.object_mass_kg
-    return cfg.arm.load_mass_kg if m is None else m
+    """Object mass the plan assumes [kg]: ``pick_and_place.object_mass_kg``, the centre of
+    ``object_mass_prior_kg`` (an unknown object, estimated online), or ``arm.load_mass_kg``."""
+    pp = cfg.pick_and_place
+    if pp.object_mass_prior_kg is not None:
+        lo, hi = pp.object_mass_prior_kg
+        return 0.5 * (lo + hi)
+    return cfg.arm.load_mass_kg if pp.object_mass_kg is None else pp.object_mass_kg
+
+
+def mass_unknown(cfg: StackConfig) -> bool:
+    """Whether the object's mass is unknown to the stack (a prior range, estimated online)."""
+    return cfg.pick_and_place.object_mass_prior_kg is not None
 
 
 def _samples(value_s: float, dt_s: float, minimum: int) -> int:

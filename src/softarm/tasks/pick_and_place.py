@@ -40,11 +40,19 @@ from numpy.typing import NDArray
 
 from softarm.backends.base import Command, Measurement, Vacuum
 from softarm.config import StackConfig
+from softarm.control.mass_estimator import (
+    MassEstimate,
+    MassEstimator,
+    MassEstimatorConfig,
+    RateLimiter,
+)
 from softarm.ilc import TrialOutcome
+from softarm.ilc.lifted import output_window
 from softarm.model.params import AXES
 from softarm.results import append_manifest, read_manifest
 from softarm.runner import RunLog
 from softarm.tasks.cycle import Cycle
+from softarm.tasks.eject_schedule import EjectModel, eject_offset
 from softarm.tasks.learning import TrackingTrial, preroll_samples
 from softarm.tasks.tracking import TrackingPolicy
 
@@ -100,6 +108,14 @@ class GripScheduledPolicy(TrackingPolicy):
     the pick pose with the vacuum off instead of carrying blindly. A grip lost before the release
     phase while the vacuum is on is a *lost load*: the policy holds where it is, vacuum off.
     Both are logged (``missed_pick``, ``load_lost``) and make the trial a failed, invalid one.
+
+    Mass estimation (optional ``estimator``, :mod:`softarm.control.mass_estimator`): every step
+    it is fed the measured angles and bellows pressures; the grip events reset it (seal: the
+    prior; grip gone: no load). With ``use_estimate`` the load the controller assumes is the
+    estimate through the rate limiter (``limiter``), :math:`m = g_n\,\tilde m_n` before the
+    release and :math:`g_n\,\tilde m_n\,m^{plan}_n/m` over it; otherwise the configured ``m``.
+    Logged per step: ``mass_est_kg``, ``mass_sigma_kg``, ``mass_sched_kg``,
+    ``mass_active_alpha``/``_beta`` (the excitation gate).
     """
 
     def __init__(
@@ -112,9 +128,24 @@ class GripScheduledPolicy(TrackingPolicy):
         ramp_steps: int,
         confirm_by: int | None = None,
         retract_end: int = 0,
+        estimator: MassEstimator | None = None,
+        limiter: RateLimiter | None = None,
+        use_estimate: bool = False,
+        eject: EjectModel | None = None,
         **kwargs: Any,
     ) -> None:
         super().__init__(*args, **kwargs)
+        self.eject = eject
+        self.offset = (0.0, 0.0)
+        t = self.traj
+        self._carry, self._ret = t.phase("carry"), t.phase("return")
+        if use_estimate and (estimator is None or limiter is None):
+            raise ValueError("use_estimate needs an estimator and a rate limiter")
+        self.estimator = estimator
+        self.limiter = limiter
+        self.use_estimate = use_estimate
+        self.mass_belief = load_kg
+        self.estimate: MassEstimate | None = None
         self.confirm_by = confirm_by
         self.retract_end = retract_end
         self.ever_gripped = False
@@ -132,11 +163,13 @@ class GripScheduledPolicy(TrackingPolicy):
     def command(
         self, step: int, time_s: float, meas: Measurement
     ) -> tuple[Command, dict[str, float]]:
-        """Update the grip from ``meas.vacuum_bar``, then the tracking command."""
+        """Update the grip from ``meas.vacuum_bar``, the mass estimate, then the command."""
+        was = self.gripped_at is not None
         if not self.detector.update(float(meas.vacuum_bar)):
             self.gripped_at = None
         elif self.gripped_at is None:
             self.gripped_at = step
+        self._estimate(step, meas, was, self.gripped_at is not None)
         if self.gripped_at is None:
             self.grip = 0.0
         else:
@@ -149,7 +182,60 @@ class GripScheduledPolicy(TrackingPolicy):
         info["grip"] = self.grip
         info["missed_pick"] = float(self.missed)
         info["load_lost"] = float(self.lost)
+        if self.estimate is not None:
+            info["mass_est_kg"] = self.estimate.mass_kg
+            info["mass_sigma_kg"] = self.estimate.sigma_kg
+            info["mass_active_alpha"] = float(self.estimate.active_alpha)
+            info["mass_active_beta"] = float(self.estimate.active_beta)
+        info["mass_sched_kg"] = self.mass_belief
+        d = self._offset(step)
+        info["eject_offset_alpha_rad"], info["eject_offset_beta_rad"] = d
         return cmd, info
+
+    def _offset(self, n: int) -> tuple[float, float]:
+        """The release-pose offset (δα, δβ) [rad] at sample n: decided from the believed mass
+        at the start of the carry (:func:`softarm.tasks.eject_schedule.eject_offset`), eased in
+        over the carry (min-jerk), held to the return, eased out over the return."""
+        c, r = self._carry, self._ret
+        if self.eject is not None and n == c.start:
+            held = self.gripped_at is not None and self.hold_at is None
+            m = self.mass_belief if held else 0.0
+            self.offset = eject_offset(self.eject, m) if m > 0 else (0.0, 0.0)
+        if n < c.start or n >= r.stop or self.hold_at is not None:
+            return 0.0, 0.0
+        if n < c.stop:
+            tau = (n - c.start + 1) / (c.stop - c.start)
+        elif n < r.start:
+            tau = 1.0
+        else:
+            tau = 1.0 - (n - r.start + 1) / (r.stop - r.start)
+        w = tau**3 * (10.0 - 15.0 * tau + 6.0 * tau**2)
+        return w * self.offset[0], w * self.offset[1]
+
+    def _estimate(self, step: int, meas: Measurement, was: bool, now: bool) -> None:
+        """Feed the estimator (grip events reset it) and update the believed mass."""
+        est = self.estimator
+        if est is None:
+            return
+        if now and not was:
+            est.on_seal()
+            if self.limiter is not None:
+                self.limiter.reset(est.prior_mean)
+        elif was and not now:
+            est.on_release()
+        if step >= self._carry.start and self.estimate is not None:
+            # estimated over phase I, at the pose the calibration holds: held from the carry on
+            # (elsewhere the pose-dependent model error would dominate the β regression)
+            m_kg = est.m if est.loaded else 0.0
+            self.estimate = MassEstimate(m_kg, math.sqrt(est.P), False, False)
+        else:
+            ok = bool(meas.valid) and math.isfinite(meas.alpha_rad) and math.isfinite(meas.beta_rad)
+            theta = (float(meas.alpha_rad), float(meas.beta_rad)) if ok else None
+            k = min(max(step - 1, 0), self.traj.n_samples - 1)  # p̄ applied over the last period
+            p_bar = np.asarray(meas.p_bar, float)
+            self.estimate = est.update(theta, p_bar, float(self.traj.pbar_bar[k]))
+        if self.use_estimate and self.limiter is not None and now:
+            self.mass_belief = self.limiter(self.estimate.mass_kg)
 
     def _supervise_grip(self, step: int) -> None:
         if self.hold_at is not None or self.confirm_by is None:
@@ -172,7 +258,13 @@ class GripScheduledPolicy(TrackingPolicy):
             n = min(n, self.hold_at)
         ref = super()._reference(n)
         k = min(n, self.traj.n_samples - 1)
-        plan = float(self.traj.mass_kg[k]) if k >= self.release_start else self.load_kg
+        da, db = self._offset(n)
+        ref = (ref[0] + da, ref[1] + db, ref[2] + da, ref[3] + db, ref[4], ref[5])
+        m = self.mass_belief
+        if k >= self.release_start:  # the planned release ramp m -> 0, scaled to the belief
+            plan = float(self.traj.mass_kg[k]) * (m / self.load_kg if self.load_kg > 0 else 0.0)
+        else:
+            plan = m
         return (*ref[:5], self.grip * plan)
 
 
@@ -189,6 +281,7 @@ class Score:
     cause: str | None
     landing_offset_m: tuple[float, float] | None
     source: str
+    truth: Mapping[str, Any] | None = None  # the judge's ground truth, e.g. the object's mass
 
 
 ScoreFn = Callable[[], Score | None]  # None: nobody can judge (hardware)
@@ -255,6 +348,13 @@ def measure_grip(log: RunLog, cycle: Cycle, on_bar: float, off_bar: float) -> Me
     )
 
 
+def eject_offsets(log: RunLog, axis: str, n: int) -> Array:
+    """The release-pose offset the policy added to the set point of ``axis`` [rad], rows 0..n−1
+    (zeros if it logged none)."""
+    v = log.info.get(f"eject_offset_{axis}_rad")
+    return np.zeros(n) if v is None else np.asarray(v[:n], dtype=float)
+
+
 def cycle_errors(log: RunLog, cycle: Cycle) -> dict[str, Array]:
     """SP − measured [deg] per axis on the cycle samples (pre-roll cut; NaN on invalid frames).
 
@@ -266,6 +366,7 @@ def cycle_errors(log: RunLog, cycle: Cycle) -> dict[str, Array]:
     out: dict[str, Array] = {}
     for a in AXES:
         sp = np.asarray(getattr(cycle.trajectory, f"{a}_rad"), dtype=float)
+        sp = sp + eject_offsets(log, a, n)
         y = np.where(valid, log.measured[f"{a}_rad"][:n], np.nan)
         out[a] = np.degrees(sp - y)[max(pre - 1, 0) :]
     return out
@@ -301,15 +402,52 @@ def trial_summary(log: RunLog, cycle: Cycle) -> dict[str, Any]:
     }
 
 
+def mass_record(log: RunLog, cycle: Cycle) -> dict[str, Any]:
+    """The mass estimate of a trial from the policy's logged values (measurements only): the
+    estimate, its σ and the scheduled load at the start of the ejection [kg], the first sample
+    after the seal at which σ fell below 10 % of the estimate (time to converge, from the seal
+    [s]), and the release-pose offset [deg]."""
+    info = log.info
+    if "mass_est_kg" not in info:
+        return {}
+    t = cycle.trajectory
+    e = t.phase("E").start
+    est, sig = np.asarray(info["mass_est_kg"]), np.asarray(info["mass_sigma_kg"])
+    grip = np.asarray(info.get("grip", np.zeros_like(est)))
+    seal = int(np.argmax(grip > 0)) if np.any(grip[:e] > 0) else None
+    conv = None
+    if seal is not None:
+        ok = np.nonzero((sig[seal:e] <= 0.1 * np.maximum(est[seal:e], 1e-9)) & (sig[seal:e] > 0))
+        conv = float(ok[0][0] * t.dt_s) if ok[0].size else None
+    return {
+        "estimate_at_eject_kg": float(est[e]),
+        "sigma_at_eject_kg": float(sig[e]),
+        "scheduled_at_eject_kg": float(info["mass_sched_kg"][e]),
+        "seal_sample": seal,
+        "time_to_converge_s": conv,
+        "eject_offset_deg": [
+            float(np.degrees(info["eject_offset_alpha_rad"][e])),
+            float(np.degrees(info["eject_offset_beta_rad"][e])),
+        ],
+    }
+
+
 def score_record(score: Score | None) -> dict[str, Any]:
     """The score's fields of a trial record (``success`` None: nobody scored the trial)."""
     if score is None:
-        return {"success": None, "cause": None, "landing_offset_m": None, "score_source": None}
+        return {
+            "success": None,
+            "cause": None,
+            "landing_offset_m": None,
+            "score_source": None,
+            "truth": None,
+        }
     return {
         "success": score.success,
         "cause": score.cause,
         "landing_offset_m": score.landing_offset_m,
         "score_source": score.source,
+        "truth": dict(score.truth) if score.truth is not None else None,
     }
 
 
@@ -385,9 +523,17 @@ class CycleTrial:
         else:
             valid = out.valid and deviation is None
         rec["measured"] = {**grip.__dict__, "deviation": deviation, "learning_valid": valid}
+        rec["mass"] = mass_record(log, self.cycle)
         self.last, self.last_log = rec, log
         info = {**out.info, "measured_deviation": deviation}
-        return TrialOutcome(out.outputs, valid, mask, info, out.actuation), rec
+        # the learning sees the output relative to the mass-scheduled release pose: the serial
+        # correction learns the tracking of the plan, not the per-object offset
+        n = self.cycle.trajectory.n_samples
+        outputs = {
+            a: np.asarray(y, float) - output_window(eject_offsets(log, a, n + 1), n)
+            for a, y in out.outputs.items()
+        }
+        return TrialOutcome(outputs, valid, mask, info, out.actuation), rec
 
     def run(
         self, correction: Mapping[str, Array], index: int
@@ -506,15 +652,47 @@ def converged(history: list[dict[str, Any]], rel: float, window: int = 3) -> boo
 
 
 def policy_factory(
-    cfg: StackConfig, model: Any, fb: Any, cycle: Cycle
+    cfg: StackConfig,
+    model: Any,
+    fb: Any,
+    cycle: Cycle,
+    calibration: Mapping[str, float] | None = None,
 ) -> Callable[[Mapping[str, Array]], TrackingPolicy] | None:
     """``make_policy`` for :class:`TrackingTrial`: the grip-scheduled policy with
-    ``mass_schedule = "measured"``, None (the planned schedule) otherwise."""
+    ``mass_schedule = "measured"``, None (the planned schedule) otherwise; ``calibration``
+    (``gain``, ``bias_nm``) calibrates its mass estimator."""
     ppc = cfg.pick_and_place
     if ppc.mass_schedule != "measured":
         return None
     t = cycle.trajectory
     ramp = round(ppc.grip_ramp_s / t.dt_s)
+    unknown = ppc.object_mass_prior_kg is not None
+    prior = ppc.object_mass_prior_kg or (0.0, max(cfg.learning.mass_max_kg, cycle.mass_kg))
+    me = ppc.mass_estimation
+    est_cfg = MassEstimatorConfig(
+        filter_hz=me.filter_hz,
+        holdoff_s=me.holdoff_s,
+        torque_noise_nm=me.torque_noise_nm,
+        model_rel_error=me.model_rel_error,
+        process_std_kg=me.process_std_kg,
+        excitation_min=me.excitation_min,
+        gate_window_s=me.gate_window_s,
+        dt_s=t.dt_s,
+        gain=float(calibration["gain"]) if calibration else 1.0,
+        bias_nm=float(calibration["bias_nm"]) if calibration else 0.0,
+    )
+    rate = me.rate_limit_kg_s
+    eject = EjectModel(
+        impulse_ns=ppc.eject_impulse_ns,
+        impulse_rel_spread=ppc.eject_impulse_spread_rel,
+        box_drop_m=ppc.box_drop_m,
+        clearance_m=ppc.box_clearance_m,
+        max_dalpha_deg=ppc.eject_max_dalpha_deg,
+        radius_m=model.radius_m,
+        gravity_m_s2=model.gravity_m_s2,
+        place_alpha_deg=ppc.place_alpha_deg,
+        place_beta_deg=ppc.place_beta_deg,
+    )
 
     def make(correction: Mapping[str, Array]) -> TrackingPolicy:
         return GripScheduledPolicy(
@@ -531,6 +709,10 @@ def policy_factory(
             ramp_steps=ramp,
             confirm_by=t.phase("adhere").stop + round(ppc.grip_timeout_s / t.dt_s),
             retract_end=t.phase("retract").stop,
+            estimator=MassEstimator(model, est_cfg, prior),
+            limiter=RateLimiter(rate, t.dt_s),
+            use_estimate=unknown,
+            eject=eject if ppc.eject_adapt else None,
         )
 
     return make

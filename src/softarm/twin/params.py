@@ -202,10 +202,31 @@ class Gripper(_Frozen):
     seal_min_force_n: float = Field(1.0, ge=0, le=50, description="contact force to seal; estimate")
 
 
+class ObjectType(_Frozen):
+    """One kind of object the cell may present (``twin.scene.object_types``)."""
+
+    name: str = Field(min_length=1, max_length=64, description="label in the logs")
+    mass_kg: float = Field(gt=0, le=5, description="its mass [kg]")
+
+
 class Scene(_Frozen):
-    """Object, tray and box."""
+    """Object, tray and box.
+
+    The object's mass is the truth of the simulated cell, known to the twin only (the stack
+    at most knows ``pick_and_place.object_mass_kg`` or a prior range). Per trial it is
+    ``object_mass_kg``, or drawn from ``object_mass_range_kg`` (uniform) or ``object_types``
+    (each equally likely) with the trial's seeded disturbance draw
+    (:func:`softarm.twin.disturbances.draw`); the per-trial ``disturbances.load_mass_rel``
+    spread multiplies the result.
+    """
 
     object_mass_kg: float = Field(0.2, ge=0, le=5, description="paper: similar to the link")
+    object_mass_range_kg: tuple[float, float] | None = Field(
+        None, description="[lo, hi] kg: a mass drawn uniformly per trial (overrides the fixed one)"
+    )
+    object_types: tuple[ObjectType, ...] = Field(
+        (), max_length=64, description="objects drawn per trial, equally likely (overrides both)"
+    )
     pick_alpha_deg: float = Field(-30.0, ge=-70, le=70, description="object location α")
     pick_beta_deg: float = Field(0.0, ge=-70, le=70, description="object location β")
     object_face_radius_m: float = Field(
@@ -219,6 +240,13 @@ class Scene(_Frozen):
     place_beta_deg: float = Field(0.0, ge=-70, le=70, description="box centre β")
     box_drop_m: float = Field(0.08, gt=0, le=2, description="box top below the place pose")
     box_halfwidth_m: float = Field(0.05, gt=0, le=1, description="half-width of the box opening")
+
+    @model_validator(mode="after")
+    def _mass_range(self) -> Scene:
+        r = self.object_mass_range_kg
+        if r is not None and not 0.0 < r[0] <= r[1] <= 5.0:
+            raise ValueError(f"object_mass_range_kg must satisfy 0 < lo <= hi <= 5 kg, got {r}")
+        return self
 
 
 class Disturbances(_Frozen):

@@ -1,0 +1,329 @@
+r"""Online estimate of the carried load mass m from measurements only (50 Hz).
+
+Model
+-----
+Per axis i (paper Sec. IV, identified :math:`\eta_i, d_i, k_i` at the applied p̄), with the
+inertia :math:`J = (m + M/4) R_0^2` and gravity on β only,
+:math:`\tau_g = -(M/2 + m)\,g R_0 \cos\beta`:
+
+.. math::
+
+    J \ddot\theta_i + d_i \dot\theta_i + k_i \theta_i = \eta_i \Delta p_i + \tau_{g,i}.
+
+:math:`\Delta p_i` is the *measured* Delta-Representation pressure (:func:`xi_inverse` of the
+three measured bellows pressures), i.e. the command after the pressure loop's lag T. The
+unknown m enters linearly:
+
+.. math::
+
+    z_i = \eta_i \Delta p_i - d_i \dot\theta_i - k_i \theta_i - \tfrac{M}{4} R_0^2 \ddot\theta_i
+          - [i = \beta]\,\tfrac{M}{2} g R_0 \cos\beta = m\,\varphi_i, \qquad
+    \varphi_\alpha = R_0^2 \ddot\alpha, \quad \varphi_\beta = R_0^2 \ddot\beta + g R_0 \cos\beta.
+
+Filtered regressor
+------------------
+Nothing is differentiated: every signal (θ, η Δp, k θ, cos β) passes through the same stable
+filter :math:`F(s) = \lambda^2/(s + \lambda)^2` (:class:`RegressorFilter`, exact for the
+samples joined by straight lines at the 50 Hz period), whose states give :math:`F\theta`,
+:math:`sF\theta` and
+:math:`s^2 F\theta = \lambda^2 (\theta - F\theta) - 2\lambda\, sF\theta` exactly. As F is linear
+and time invariant, :math:`F z = m\, F\varphi` holds for the filtered signals (p̄-dependent
+coefficients are taken inside F: :math:`F[\eta\Delta p]`, :math:`F[k\theta]`; d multiplies
+:math:`sF\theta`, exact for a constant d).
+
+Estimator
+---------
+A scalar Kalman filter on the random walk :math:`m_{n+1} = m_n + w_n`,
+:math:`w \sim N(0, q^2 dt)`, with the two filtered equations as measurements. Each has the noise
+variance :math:`r_i = n_c\,(\sigma_\tau^2 + \epsilon^2 (F[k\theta]^2 + (d\, sF\theta)^2 +
+F[\eta\Delta p]^2))` [N²m²]: a torque floor σ_τ plus a relative error ε of every modelled term
+(the identified model is not exact), inflated by the :math:`n_c = \max(1, 2/(\lambda\, dt))`
+samples over which the filtered residual is correlated. Update (per axis i):
+
+.. math::
+
+    S = \varphi_i^2 P + r_i, \quad K = P\varphi_i / S, \quad
+    \hat m \leftarrow \hat m + K (z_i - \varphi_i \hat m), \quad P \leftarrow (1 - K\varphi_i) P.
+
+Persistence-of-excitation gate: axis i updates only while the mean information
+:math:`\overline{\varphi_i^2 / r_i}` over the last ``gate_window_s`` is at least
+``excitation_min`` [1/kg²]. On β the gravity term :math:`g R_0\cos\beta` excites m even at rest
+(the static load balance); on α only an acceleration does. Without excitation P grows by
+:math:`q^2 dt` per step, capped at the prior variance.
+
+Grip events (detected by the stack from the cup pressure) reset it: the seal sets
+:math:`\hat m` to the prior's centre with the variance of a uniform prior,
+:math:`P = (m_{hi} - m_{lo})^2/12`, and no update for ``holdoff_s`` (the filter still remembers
+the samples before the object hung on the cup); the release sets :math:`\hat m = 0`, P = 0 (no
+load, known).
+
+The scheduled mass follows :math:`\hat m` through :class:`RateLimiter` (|dm/dt| ≤ the bound of
+:func:`softarm.control.schedule_rate.rate_bound`; see docs/mass_estimation.md).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+from numpy.typing import NDArray
+
+from softarm.allocation import xi_inverse
+from softarm.control.feedback import LPVModelLike, clip_pbar
+
+Array = NDArray[np.float64]
+# filtered channels: θ_α, θ_β, η_α Δp_α, η_β Δp_β, k_α θ_α, k_β θ_β, cos β
+_TH_A, _TH_B, _TP_A, _TP_B, _TK_A, _TK_B, _COS_B = range(7)
+
+
+@dataclass(frozen=True)
+class MassEstimatorConfig:
+    """Settings of :class:`MassEstimator` (``pick_and_place.mass_estimation``).
+
+    Attributes
+    ----------
+    filter_hz : float
+        Corner f of F(s) = λ²/(s + λ)², λ = 2πf [Hz]; well below the 25 Hz Nyquist frequency.
+    holdoff_s : float
+        No update for this long after the seal [s] (≈ 2.5/λ: the filter forgets the past).
+    torque_noise_nm : float
+        σ_τ, floor of the filtered torque residual [N·m].
+    model_rel_error : float
+        ε, relative error of each modelled torque term.
+    process_std_kg : float
+        q, random-walk σ of m [kg/√s].
+    excitation_min : float
+        PE gate threshold on the mean φ²/r over the window [1/kg²].
+    gate_window_s : float
+        PE gate window [s].
+    dt_s : float
+        Sample period [s] (the outer period).
+    gain, bias_nm : float
+        Calibration c, b (:func:`calibration`): φ is scaled by c, b [N·m] is taken off z_β.
+    """
+
+    filter_hz: float = 2.0
+    holdoff_s: float = 0.2
+    torque_noise_nm: float = 0.01
+    model_rel_error: float = 0.05
+    process_std_kg: float = 0.003
+    excitation_min: float = 1.0
+    gate_window_s: float = 0.2
+    dt_s: float = 0.02
+    gain: float = 1.0
+    bias_nm: float = 0.0
+
+
+class RegressorFilter:
+    r"""F(s) = λ²/(s + λ)² on a vector of signals, discretised exactly for linear interpolation.
+
+    State per channel (x₁, x₂) = (Fu, sFu): :math:`\dot x_1 = x_2`,
+    :math:`\dot x_2 = \lambda^2 (u - x_1) - 2\lambda x_2`, driven by the samples joined by
+    straight lines (first-order hold: over :math:`[t_{n-1}, t_n]`,
+    :math:`u = u_{n-1} + (u_n - u_{n-1})(t - t_{n-1})/dt`). With
+    :math:`E = \exp\begin{pmatrix} A\,dt & B\,dt & 0 \\ 0 & 0 & 1 \\ 0 & 0 & 0
+    \end{pmatrix}`: :math:`x_n = E_{11} x_{n-1} + E_{12} u_{n-1} + E_{13} (u_n - u_{n-1})`.
+    At sample n, :meth:`step` returns :math:`(x_1, x_2, \lambda^2 (u_n - x_1) - 2\lambda x_2)`:
+    exactly F, sF and s²F of the interpolated signal at :math:`t_n`, for every channel alike,
+    so the filtered regression is consistent (its only error is the interpolation's,
+    :math:`O(dt^2 \ddot u)`).
+    """
+
+    def __init__(self, lam_rad_s: float, dt_s: float, n: int) -> None:
+        M = np.zeros((4, 4))
+        M[:2, :2] = np.array([[0.0, 1.0], [-(lam_rad_s**2), -2.0 * lam_rad_s]]) * dt_s
+        M[1, 2] = lam_rad_s**2 * dt_s
+        M[2, 3] = 1.0
+        E = scipy.linalg.expm(M)
+        self.phi, self.g0, self.g1 = E[:2, :2], E[:2, 2], E[:2, 3]
+        self.lam = lam_rad_s
+        self.x = np.zeros((2, n))
+        self.u_prev = np.zeros(n)
+        self.started = False
+
+    def step(self, u: Array) -> tuple[Array, Array, Array]:
+        """Take sample ``u`` (one value per channel); (Fu, sFu, s²Fu) at this sample."""
+        u = np.asarray(u, dtype=float)
+        if not self.started:  # start at the steady state of the first sample (no transient)
+            self.x[0], self.x[1] = u, 0.0
+            self.started = True
+        else:
+            self.x = (
+                self.phi @ self.x
+                + np.outer(self.g0, self.u_prev)
+                + np.outer(self.g1, u - self.u_prev)
+            )
+        self.u_prev = u.copy()
+        x1, x2 = self.x[0].copy(), self.x[1].copy()
+        return x1, x2, self.lam**2 * (u - x1) - 2.0 * self.lam * x2
+
+
+@dataclass(frozen=True)
+class MassEstimate:
+    """The estimator's output at one sample: m̂ [kg], σ = √P [kg], which axes updated."""
+
+    mass_kg: float
+    sigma_kg: float
+    active_alpha: bool
+    active_beta: bool
+
+
+class MassEstimator:
+    """Scalar Kalman filter of the load mass on the filtered regressor (module docstring).
+
+    Parameters
+    ----------
+    model : LPVModelLike
+        The identified model (η, d, k at p̄; M, R0, g).
+    config : MassEstimatorConfig
+        Filter, noise and gate settings.
+    prior_kg : (float, float)
+        The prior range [lo, hi] of the object's mass [kg], used at each seal.
+    """
+
+    def __init__(
+        self, model: LPVModelLike, config: MassEstimatorConfig, prior_kg: tuple[float, float]
+    ) -> None:
+        self.model, self.cfg, self.prior = model, config, prior_kg
+        lam = 2.0 * math.pi * config.filter_hz
+        self.filter = RegressorFilter(lam, config.dt_s, 7)
+        self.n_corr = max(1.0, 2.0 / (lam * config.dt_s))
+        self.m, self.P = 0.0, 0.0
+        self.loaded = False
+        self.holdoff = 0
+        n_win = max(1, round(config.gate_window_s / config.dt_s))
+        self.info: tuple[deque[float], deque[float]] = (deque(maxlen=n_win), deque(maxlen=n_win))
+        self.last_theta: tuple[float, float] | None = None
+
+    @property
+    def prior_mean(self) -> float:
+        """Centre of the prior range [kg]."""
+        return 0.5 * (self.prior[0] + self.prior[1])
+
+    @property
+    def prior_var(self) -> float:
+        """Variance of the uniform prior [kg²]: (hi − lo)²/12."""
+        return (self.prior[1] - self.prior[0]) ** 2 / 12.0
+
+    def on_seal(self) -> None:
+        """Grip measured: the object hangs on the cup; m̂ ← prior centre, P ← prior variance."""
+        self.m, self.P, self.loaded = self.prior_mean, self.prior_var, True
+        self.holdoff = round(self.cfg.holdoff_s / self.cfg.dt_s)
+        for q in self.info:
+            q.clear()
+
+    def on_release(self) -> None:
+        """Grip measured gone (ejection or loss): no load, known (m̂ = 0, P = 0)."""
+        self.m, self.P, self.loaded = 0.0, 0.0, False
+
+    def _signals(
+        self, theta: tuple[float, float], p_bar: Array, pbar_sched: float
+    ) -> tuple[Array, tuple[float, float]]:
+        """Raw channels (see the module constants) and (d_α, d_β) at p̄."""
+        _, dpa, dpb = xi_inverse(float(p_bar[0]), float(p_bar[1]), float(p_bar[2]))
+        pa = self.model.axis_params("alpha", pbar_sched)
+        pb = self.model.axis_params("beta", pbar_sched)
+        u = np.array(
+            [
+                theta[0],
+                theta[1],
+                pa.eta * float(dpa),
+                pb.eta * float(dpb),
+                pa.k * theta[0],
+                pb.k * theta[1],
+                math.cos(theta[1]),
+            ]
+        )
+        return u, (pa.d, pb.d)
+
+    def regressors(
+        self, theta: tuple[float, float], p_bar: Array, pbar_bar: float
+    ) -> tuple[Array, Array, Array]:
+        """Filter one sample; (z, φ, r) per axis (α, β): z = m φ + noise of variance r."""
+        mdl = self.model
+        u, d = self._signals(theta, p_bar, clip_pbar(mdl, pbar_bar))
+        f, fd, fdd = self.filter.step(u)
+        R0, g, M = mdl.radius_m, mdl.gravity_m_s2, mdl.link_mass_kg
+        grav = g * R0 * f[_COS_B]
+        c = self.cfg
+        phi = c.gain * np.array([R0**2 * fdd[_TH_A], R0**2 * fdd[_TH_B] + grav])
+        z = np.empty(2)
+        r = np.empty(2)
+        for i, (th, tp, tk) in enumerate(((_TH_A, _TP_A, _TK_A), (_TH_B, _TP_B, _TK_B))):
+            damp = d[i] * fd[th]
+            z[i] = f[tp] - damp - f[tk] - M / 4.0 * R0**2 * fdd[th]
+            terms = f[tk] ** 2 + damp**2 + f[tp] ** 2
+            r[i] = self.n_corr * (c.torque_noise_nm**2 + c.model_rel_error**2 * terms)
+        z[1] -= M / 2.0 * grav + c.bias_nm
+        return z, phi, r
+
+    def update(
+        self, theta: tuple[float, float] | None, p_bar: Array, pbar_bar: float
+    ) -> MassEstimate:
+        """One 50 Hz sample: measured angles [rad] (None: invalid frame), measured bellows
+        pressures [bar], applied p̄ [bar]. Returns the estimate after the sample."""
+        valid = theta is not None and all(math.isfinite(v) for v in theta)
+        if valid:
+            assert theta is not None
+            self.last_theta = theta
+        th = self.last_theta
+        if th is None or not np.all(np.isfinite(p_bar)):
+            return MassEstimate(self.m, math.sqrt(self.P), False, False)
+        z, phi, r = self.regressors(th, p_bar, pbar_bar)
+        active = [False, False]
+        if not self.loaded:
+            return MassEstimate(self.m, 0.0, False, False)
+        self.P = min(self.P + self.cfg.process_std_kg**2 * self.cfg.dt_s, self.prior_var)
+        if self.holdoff > 0:
+            self.holdoff -= 1
+            return MassEstimate(self.m, math.sqrt(self.P), False, False)
+        for i in range(2):
+            self.info[i].append(float(phi[i] ** 2 / r[i]))
+            excited = float(np.mean(self.info[i])) >= self.cfg.excitation_min
+            if valid and excited:
+                s = phi[i] ** 2 * self.P + r[i]
+                k = self.P * phi[i] / s
+                self.m += k * (z[i] - phi[i] * self.m)
+                self.P = max((1.0 - k * phi[i]) * self.P, 0.0)
+                active[i] = True
+        return MassEstimate(self.m, math.sqrt(self.P), active[0], active[1])
+
+
+def calibration(z0: float, z1: float, phi: float, mass_kg: float) -> tuple[float, float]:
+    r"""Gain and bias (c, b) of the β regression from two static holds of one pose: without
+    load (mean :math:`z_0`) and with a weighed calibration load ``mass_kg`` (mean
+    :math:`z_1`), φ the (uncalibrated) regressor there: :math:`b = z_0`,
+    :math:`c = (z_1 - z_0)/(m\,\varphi)`.
+
+    The identified η, d, k are fitted relative to the assumed inertia (M/4) R0², so they carry
+    its error as a common scale; c absorbs it (on the default twin c ≈ 0.84, which would
+    otherwise bias m̂ by −16 %), b the static torque the model misses at the pose.
+    """
+    if not (mass_kg > 0 and phi != 0):
+        raise ValueError("calibration needs a load > 0 and a non-zero regressor")
+    return (z1 - z0) / (mass_kg * phi), z0
+
+
+class RateLimiter:
+    """|Δm| ≤ ``rate_kg_s`` · ``dt_s`` per step toward the target (the schedule's slow variation).
+
+    ``reset(value)`` jumps (used only at grip events, where the plant itself changes).
+    """
+
+    def __init__(self, rate_kg_s: float, dt_s: float, value: float = 0.0) -> None:
+        if not rate_kg_s > 0:
+            raise ValueError(f"rate_kg_s must be > 0, got {rate_kg_s!r}")
+        self.step_max = rate_kg_s * dt_s
+        self.value = value
+
+    def reset(self, value: float) -> None:
+        """Set the output to ``value`` at once."""
+        self.value = value
+
+    def __call__(self, target: float) -> float:
+        """Move toward ``target`` by at most one step; returns the new output."""
+        self.value += min(max(target - self.value, -self.step_max), self.step_max)
+        return self.value

@@ -1,0 +1,93 @@
+r"""The ejection pose scheduled on the believed object mass (a light object must not overshoot).
+
+The ejector gives the object the impulse :math:`I` [N·s] along the cup's axis (radially out of
+the sphere), so it leaves with :math:`\Delta v = I/m` on top of the tip's own velocity: a 50 g
+object leaves four times faster than a 200 g one and, released horizontally at the place pose,
+flies past the box. The stack's ballistic model of its flight (its own beliefs:
+``pick_and_place.eject_impulse_ns``, ``box_drop_m``, the model's R0 and g; nothing of the twin):
+release at the tip :math:`p = R_0 (\sin\beta, -\cos\beta\sin\alpha, \cos\beta\cos\alpha)` (x up)
+with :math:`v = \Delta v\, p/R_0`, landing on the box opening's plane
+:math:`x_b = R_0 \sin\beta_{place} - h` at :math:`t^* = (v_x + \sqrt{v_x^2 + 2 g (p_x - x_b)})/g`.
+
+The schedule picks the pose offset (δα, δβ) on a grid (δβ ∈ [−δβ_max, 0]: tilting the cup down
+lowers the release, shortens the flight and points part of Δv down; δα ∈ ±``max_dalpha_deg``:
+moves the landing along the opening's diagonal) minimising the worst landing offset
+:math:`\max(|y|, |z|)` from the box centre over impulses :math:`I (1 + s\,\sigma_I)`,
+s ∈ {−1.5, 0, 1.5} (the ejector's spread): the smallest tilt that keeps it within a target
+(15 mm, half of the opening's allowance), else the best one. δβ_max keeps the object's bottom
+``clearance_m`` above the box's rim: :math:`R_0 \sin\delta\beta_{max} = h - 0.02 - clearance`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+OBJECT_HALF_M = 0.02  # the object's half-size below the cup (40 mm cube)
+
+
+@dataclass(frozen=True)
+class EjectModel:
+    """The stack's beliefs about the ejection (``pick_and_place``) and the arm (R0, g)."""
+
+    impulse_ns: float
+    impulse_rel_spread: float
+    box_drop_m: float
+    clearance_m: float
+    max_dalpha_deg: float
+    radius_m: float
+    gravity_m_s2: float
+    place_alpha_deg: float
+    place_beta_deg: float
+
+
+def landing_offset(
+    em: EjectModel, mass_kg: float, dalpha_rad: float, dbeta_rad: float, impulse_ns: float
+) -> tuple[float, float]:
+    """Predicted landing offset (y, z) [m] from the box centre for a release at the place pose
+    + (δα, δβ), an object of ``mass_kg`` and the impulse ``impulse_ns``."""
+    r, g = em.radius_m, em.gravity_m_s2
+    a0, b0 = math.radians(em.place_alpha_deg), math.radians(em.place_beta_deg)
+    a, b = a0 + dalpha_rad, b0 + dbeta_rad
+    unit = np.array([math.sin(b), -math.cos(b) * math.sin(a), math.cos(b) * math.cos(a)])
+    pos = r * unit
+    vel = impulse_ns / max(mass_kg, 1e-3) * unit
+    plane = r * math.sin(b0) - em.box_drop_m
+    disc = vel[0] ** 2 + 2.0 * g * (pos[0] - plane)
+    t = (vel[0] + math.sqrt(max(disc, 0.0))) / g
+    centre = r * np.array([math.sin(b0), -math.cos(b0) * math.sin(a0), math.cos(b0) * math.cos(a0)])
+    land = pos + vel * t
+    return float(land[1] - centre[1]), float(land[2] - centre[2])
+
+
+def eject_offset(
+    em: EjectModel, mass_kg: float, target_m: float = 0.015, n_grid: int = 17
+) -> tuple[float, float]:
+    """(δα, δβ) [rad] of the release pose for an object believed to weigh ``mass_kg``: the
+    smallest tilt whose worst predicted landing offset is within ``target_m`` [m] (half the
+    opening's 30 mm allowance), (0, 0) if the nominal pose already is, else the best on the
+    grid (module docstring)."""
+    sin_max = (em.box_drop_m - OBJECT_HALF_M - em.clearance_m) / em.radius_m
+    db_max = math.asin(min(max(sin_max, 0.0), 1.0))
+    da_max = math.radians(em.max_dalpha_deg)
+    impulses = [em.impulse_ns * (1.0 + s * em.impulse_rel_spread) for s in (-1.5, 0.0, 1.5)]
+
+    def worst(da: float, db: float) -> float:
+        return max(
+            max(abs(c) for c in landing_offset(em, mass_kg, da, db, i)) for i in impulses if i > 0
+        )
+
+    best = (worst(0.0, 0.0), 0.0, 0.0)
+    if best[0] <= target_m:
+        return 0.0, 0.0
+    # the smallest tilt that brings the worst landing within target_m, else the best one
+    for db in np.linspace(0.0, -db_max, n_grid):
+        for da in sorted(np.linspace(-da_max, da_max, n_grid), key=abs):
+            w = worst(float(da), float(db))
+            if w <= target_m:
+                return float(da), float(db)
+            if w < best[0]:
+                best = (w, float(da), float(db))
+    return best[1], best[2]

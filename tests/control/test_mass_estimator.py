@@ -1,0 +1,147 @@
+"""Mass estimator: known m on synthetic data, the excitation gate, grip resets, rate limit."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from _control_standin import AxisPlant, StandInModel
+
+from softarm.allocation import xi
+from softarm.control.feedback import FeedbackConfig, FeedbackController
+from softarm.control.feedforward import gravity_feedforward
+from softarm.control.mass_estimator import (
+    MassEstimator,
+    MassEstimatorConfig,
+    RateLimiter,
+    RegressorFilter,
+)
+
+MODEL = StandInModel()
+CFG = MassEstimatorConfig()
+PBAR = 1.1
+PRIOR = (0.05, 0.35)
+
+
+def _run(
+    mass: float,
+    seconds: float,
+    amp_deg: tuple[float, float],
+    noise: bool = True,
+    seed: int = 0,
+    est: MassEstimator | None = None,
+) -> tuple[MassEstimator, list]:
+    """Both axes of the stand-in plant (β with gravity) with load ``mass`` under the paper's
+    controller (scheduled on ``mass``, gravity feedforward) tracking sines; the estimator sees
+    the sampled angles (σ 0.1 mrad) and the lagged pressures ξ(p̄, τ/η) (σ 2 mbar)."""
+    rng = np.random.default_rng(seed)
+    pa, pb = MODEL.axis_params("alpha", PBAR), MODEL.axis_params("beta", PBAR)
+    J = MODEL.inertia(mass)
+    grav = (MODEL.link_mass_kg / 2 + mass) * MODEL.gravity_m_s2 * MODEL.radius_m
+    plants = (AxisPlant(pa, J), AxisPlant(pb, J, gravity_nm=grav))
+    plants[1].x[2] = grav  # at rest at θ = 0 against gravity: no start-up fall
+    eta = (pa.eta, pb.eta)
+    ctrl = FeedbackController(MODEL, FeedbackConfig(kappa_alpha=1.0, kappa_beta=1.0))
+    state = ctrl.initial_state(integ_bar=(0.0, 0.0))
+    if est is None:
+        est = MassEstimator(MODEL, CFG, PRIOR)
+        est.on_seal()
+    out = []
+    dt = CFG.dt_s
+    for n in range(round(seconds / dt)):
+        t = n * dt
+        ref = tuple(
+            math.radians(a) * math.sin(2 * math.pi * 1.3 * t + i) for i, a in enumerate(amp_deg)
+        )
+        th = tuple(p.theta for p in plants)
+        dp = [p.x[2] / e for p, e in zip(plants, eta, strict=True)]  # the lagged pressure
+        meas_th = tuple(v + (1e-4 * rng.standard_normal() if noise else 0.0) for v in th)
+        p_bar = np.array(xi(PBAR, dp[0], dp[1]), float).reshape(3)
+        if noise:
+            p_bar = p_bar + 2e-3 * rng.standard_normal(3)
+        out.append(est.update(meas_th, p_bar, PBAR))
+        ff = (0.0, gravity_feedforward(MODEL, ref[1], PBAR, mass))
+        state, u, _ = ctrl.step(state, ref, th, PBAR, mass, ff)
+        for p, ui in zip(plants, u, strict=True):
+            p.step(ui)
+    return est, out
+
+
+def test_filter_gives_exact_derivatives_of_a_polynomial() -> None:
+    # F applied to u = t² (after the transient): F u = t² − 4t/λ + 6/λ², s F u its derivative,
+    # s² F u = 2. The linear interpolation of the samples is exact for t² up to O(dt²).
+    lam, dt = 2 * math.pi * 2.0, 0.001
+    f = RegressorFilter(lam, dt, 1)
+    f.step(np.array([0.0]))
+    for n in range(1, 5001):
+        x1, x2, x3 = f.step(np.array([(n * dt) ** 2]))
+    t = 5000 * dt
+    assert x1[0] == pytest.approx(t**2 - 4 * t / lam + 6 / lam**2, abs=dt**2)
+    assert x2[0] == pytest.approx(2 * t - 4 / lam, abs=dt**2)
+    assert x3[0] == pytest.approx(2.0, abs=lam**2 * dt**2)
+
+
+@pytest.mark.parametrize("mass", [0.05, 0.2, 0.35])
+def test_estimate_converges_to_the_known_mass(mass: float) -> None:
+    est, out = _run(mass, 2.0, (10.0, 5.0))
+    # within the larger of 10 % and 15 g (the acceptance tolerance) and within 3σ + 5 g of
+    # discretisation bias (the ZOH hold of the 50 Hz samples)
+    err = abs(out[-1].mass_kg - mass)
+    assert err <= max(0.1 * mass, 0.015)
+    assert err <= 3 * out[-1].sigma_kg + 0.005
+    assert out[-1].sigma_kg < math.sqrt(est.prior_var) / 5
+
+
+def test_noise_free_estimate_is_nearly_exact() -> None:
+    _, out = _run(0.2, 2.0, (10.0, 5.0), noise=False)
+    assert out[-1].mass_kg == pytest.approx(0.2, abs=0.004)
+
+
+def test_gate_closes_alpha_without_motion_and_beta_keeps_gravity() -> None:
+    # at rest α carries no information on m (φ_α = R0² α̈ = 0); β does through g R0 cos β
+    _, out = _run(0.2, 1.0, (0.0, 0.0), noise=True)
+    late = out[len(out) // 2 :]
+    assert not any(o.active_alpha for o in late)
+    assert all(o.active_beta for o in late)
+    assert late[-1].mass_kg == pytest.approx(0.2, abs=0.015)
+    _, moving = _run(0.2, 1.0, (15.0, 0.0), noise=True)
+    assert any(o.active_alpha for o in moving[len(moving) // 2 :])
+
+
+def test_holdoff_after_the_seal_then_updates() -> None:
+    est, out = _run(0.3, 0.5, (5.0, 5.0))
+    n_hold = round(CFG.holdoff_s / CFG.dt_s)
+    assert all(o.mass_kg == est.prior_mean for o in out[:n_hold])
+    assert any(o.active_beta for o in out[n_hold:])
+
+
+def test_grip_events_reset_the_estimate() -> None:
+    est, out = _run(0.3, 1.0, (5.0, 5.0))
+    assert out[-1].mass_kg > 0.25
+    est.on_release()
+    assert (est.m, est.P, est.loaded) == (0.0, 0.0, False)
+    _, after = _run(0.3, 0.2, (5.0, 5.0), est=est)
+    assert all(o.mass_kg == 0.0 and o.sigma_kg == 0.0 for o in after)  # no load, no update
+    est.on_seal()
+    assert est.m == pytest.approx(0.2)
+    assert est.P == pytest.approx((0.35 - 0.05) ** 2 / 12)
+
+
+def test_invalid_frame_makes_no_update() -> None:
+    est, _ = _run(0.2, 1.0, (5.0, 5.0))
+    m, P = est.m, est.P
+    r = est.update(None, np.array(xi(PBAR, 0.0, 0.1), float).reshape(3), PBAR)
+    assert r.mass_kg == m and not r.active_alpha and not r.active_beta
+    assert est.P >= P  # only the random-walk growth
+
+
+def test_rate_limiter_bounds_each_step() -> None:
+    lim = RateLimiter(1.0, 0.02, value=0.2)
+    seq = [lim(0.05) for _ in range(10)]
+    assert np.allclose(np.diff([0.2, *seq])[:7], -0.02)
+    assert seq[-1] == pytest.approx(0.05)
+    lim.reset(0.3)
+    assert lim(0.3) == 0.3
+    with pytest.raises(ValueError, match="rate_kg_s"):
+        RateLimiter(0.0, 0.02)
