@@ -58,15 +58,19 @@ def test_object_types_are_drawn_from_the_list() -> None:
 EM = EjectModel(0.02, 0.25, 0.08, 0.01, 4.0, 0.3479, 9.81, 30.0, 0.0)
 
 
-def test_eject_schedule_keeps_the_nominal_pose_for_heavy_objects() -> None:
-    assert eject_offset(EM, 0.35) == (0.0, 0.0)
+@pytest.mark.parametrize("mass", [0.2, 0.35])
+def test_eject_schedule_keeps_the_nominal_pose_for_heavy_objects(mass: float) -> None:
+    # the paper's 0.2 kg object keeps the paper's release pose (its worst predicted landing,
+    # 15.3 mm, is within the 20 mm target)
+    assert eject_offset(EM, mass) == (0.0, 0.0)
 
 
 @pytest.mark.parametrize("mass", [0.05, 0.1, 0.15])
 def test_eject_schedule_brings_a_light_object_into_the_opening(mass: float) -> None:
     # inside the opening (30 mm allowance per coordinate) at the impulse ±1.5σ
     da, db = eject_offset(EM, mass)
-    assert db < 0 and abs(math.degrees(db)) <= 8.3  # the clearance bound asin(0.05/0.3479)
+    assert (da, db) != (0.0, 0.0)
+    assert db <= 0 and abs(math.degrees(db)) <= 8.3  # the clearance bound asin(0.05/0.3479)
     for f in (0.625, 1.0, 1.375):
         y, z = landing_offset(EM, mass, da, db, 0.02 * f)
         assert max(abs(y), abs(z)) <= 0.03

@@ -368,10 +368,10 @@ class MassEstimation(_Frozen):
     """
 
     filter_hz: float = Field(
-        2.0, gt=0.1, le=10, description="corner f of the regressor filter λ²/(s+λ)², λ = 2πf"
+        4.0, gt=0.1, le=10, description="corner f of the regressor filter λ²/(s+λ)², λ = 2πf"
     )
     holdoff_s: float = Field(
-        0.2, ge=0, le=2, description="after the seal: no update while the filter forgets [s]"
+        0.04, ge=0, le=2, description="after the seal: no update while the filter forgets [s]"
     )
     torque_noise_nm: float = Field(
         0.01, gt=0, le=1, description="σ of the filtered torque residual [N·m]"
@@ -387,7 +387,7 @@ class MassEstimation(_Frozen):
     )
     gate_window_s: float = Field(0.2, gt=0, le=5, description="PE gate window [s]")
     rate_limit_kg_s: float = Field(
-        1.0, gt=0, le=100, description="max |dm/dt| of the scheduled load [kg/s] (stability)"
+        5.0, gt=0, le=100, description="max |dm/dt| of the scheduled load [kg/s]"
     )
 
 
@@ -427,6 +427,9 @@ class PickAndPlace(_Frozen):
     box_drop_m: float = Field(0.08, gt=0, le=2, description="box opening below the place pose [m]")
     box_clearance_m: float = Field(
         0.01, ge=0, le=0.5, description="object above the box rim when tilted down [m]"
+    )
+    eject_landing_target_m: float = Field(
+        0.02, gt=0, le=0.5, description="predicted worst landing offset the release pose keeps [m]"
     )
     eject_max_dalpha_deg: float = Field(
         4.0, ge=0, le=20, description="largest α shift of the release pose [deg]"

@@ -31,14 +31,22 @@ def _run(
     noise: bool = True,
     seed: int = 0,
     est: MassEstimator | None = None,
+    attach_s: float | None = None,
 ) -> tuple[MassEstimator, list]:
     """Both axes of the stand-in plant (β with gravity) with load ``mass`` under the paper's
     controller (scheduled on ``mass``, gravity feedforward) tracking sines; the estimator sees
-    the sampled angles (σ 0.1 mrad) and the lagged pressures ξ(p̄, τ/η) (σ 2 mbar)."""
+    the sampled angles (σ 0.1 mrad) and the lagged pressures ξ(p̄, τ/η) (σ 2 mbar). With
+    ``attach_s`` the arm runs without load until then; the load attaches at that sample and the
+    estimator is told the seal there (as the grip detector does)."""
     rng = np.random.default_rng(seed)
     pa, pb = MODEL.axis_params("alpha", PBAR), MODEL.axis_params("beta", PBAR)
-    J = MODEL.inertia(mass)
-    grav = (MODEL.link_mass_kg / 2 + mass) * MODEL.gravity_m_s2 * MODEL.radius_m
+    m_now = mass if attach_s is None else 0.0
+
+    def grav_of(m: float) -> float:
+        return (MODEL.link_mass_kg / 2 + m) * MODEL.gravity_m_s2 * MODEL.radius_m
+
+    J = MODEL.inertia(m_now)
+    grav = grav_of(m_now)
     plants = (AxisPlant(pa, J), AxisPlant(pb, J, gravity_nm=grav))
     plants[1].x[2] = grav  # at rest at θ = 0 against gravity: no start-up fall
     eta = (pa.eta, pb.eta)
@@ -46,11 +54,18 @@ def _run(
     state = ctrl.initial_state(integ_bar=(0.0, 0.0))
     if est is None:
         est = MassEstimator(MODEL, CFG, PRIOR)
-        est.on_seal()
+        if attach_s is None:
+            est.on_seal()
     out = []
     dt = CFG.dt_s
     for n in range(round(seconds / dt)):
         t = n * dt
+        if attach_s is not None and n == round(attach_s / dt):
+            m_now = mass
+            for p in plants:
+                p.J = MODEL.inertia(mass)
+            plants[1].G = grav_of(mass)
+            est.on_seal()
         ref = tuple(
             math.radians(a) * math.sin(2 * math.pi * 1.3 * t + i) for i, a in enumerate(amp_deg)
         )
@@ -61,8 +76,8 @@ def _run(
         if noise:
             p_bar = p_bar + 2e-3 * rng.standard_normal(3)
         out.append(est.update(meas_th, p_bar, PBAR))
-        ff = (0.0, gravity_feedforward(MODEL, ref[1], PBAR, mass))
-        state, u, _ = ctrl.step(state, ref, th, PBAR, mass, ff)
+        ff = (0.0, gravity_feedforward(MODEL, ref[1], PBAR, m_now))
+        state, u, _ = ctrl.step(state, ref, th, PBAR, m_now, ff)
         for p, ui in zip(plants, u, strict=True):
             p.step(ui)
     return est, out
@@ -91,6 +106,21 @@ def test_estimate_converges_to_the_known_mass(mass: float) -> None:
     assert err <= max(0.1 * mass, 0.015)
     assert err <= 3 * out[-1].sigma_kg + 0.005
     assert out[-1].sigma_kg < math.sqrt(est.prior_var) / 5
+
+
+@pytest.mark.parametrize("mass", [0.05, 0.35])
+def test_estimate_after_a_seal_is_unbiased(mass: float) -> None:
+    # The load attaches while the arm moves: the filtered regressor then remembers samples
+    # without the load. Regressing F z on F φ (not on F[s φ], s the load indicator) is biased
+    # low until the filter forgets (about 30 % at 0.2 s for a 2 Hz filter); with the indicator
+    # the estimate is unbiased from the seal on. Noise-free, so the only error is the
+    # discretisation (ZOH hold; the indicator's first-order hold puts the seal half a sample
+    # early): 0.4 s after the seal within 4 g, as the noise-free estimate with the load on all
+    # along (test below), and within 8 % of the truth (the acceptance asks 10 %).
+    _, out = _run(mass, 1.4, (10.0, 5.0), noise=False, attach_s=1.0)
+    assert out[-1].mass_kg == pytest.approx(mass, abs=0.004)
+    assert out[-1].mass_kg == pytest.approx(mass, rel=0.08)
+    assert all(o.mass_kg == 0.0 for o in out[:50])  # no load, no estimate before the seal
 
 
 def test_noise_free_estimate_is_nearly_exact() -> None:

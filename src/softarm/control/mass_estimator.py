@@ -75,8 +75,10 @@ from softarm.allocation import xi_inverse
 from softarm.control.feedback import LPVModelLike, clip_pbar
 
 Array = NDArray[np.float64]
-# filtered channels: θ_α, θ_β, η_α Δp_α, η_β Δp_β, k_α θ_α, k_β θ_β, cos β
-_TH_A, _TH_B, _TP_A, _TP_B, _TK_A, _TK_B, _COS_B = range(7)
+# filtered channels: θ_α, θ_β, η_α Δp_α, η_β Δp_β, k_α θ_α, k_β θ_β, cos β, and the load
+# indicator s (1 from the seal on) times cos β, θ_α − θ_α(seal) and θ_β − θ_β(seal)
+_TH_A, _TH_B, _TP_A, _TP_B, _TK_A, _TK_B, _COS_B, _S_COS_B, _S_TH_A, _S_TH_B = range(10)
+N_CHANNELS = 10
 
 
 @dataclass(frozen=True)
@@ -105,8 +107,8 @@ class MassEstimatorConfig:
         Calibration c, b (:func:`calibration`): φ is scaled by c, b [N·m] is taken off z_β.
     """
 
-    filter_hz: float = 2.0
-    holdoff_s: float = 0.2
+    filter_hz: float = 4.0
+    holdoff_s: float = 0.04
     torque_noise_nm: float = 0.01
     model_rel_error: float = 0.05
     process_std_kg: float = 0.003
@@ -189,7 +191,7 @@ class MassEstimator:
     ) -> None:
         self.model, self.cfg, self.prior = model, config, prior_kg
         lam = 2.0 * math.pi * config.filter_hz
-        self.filter = RegressorFilter(lam, config.dt_s, 7)
+        self.filter = RegressorFilter(lam, config.dt_s, N_CHANNELS)
         self.n_corr = max(1.0, 2.0 / (lam * config.dt_s))
         self.m, self.P = 0.0, 0.0
         self.loaded = False
@@ -197,6 +199,7 @@ class MassEstimator:
         n_win = max(1, round(config.gate_window_s / config.dt_s))
         self.info: tuple[deque[float], deque[float]] = (deque(maxlen=n_win), deque(maxlen=n_win))
         self.last_theta: tuple[float, float] | None = None
+        self.seal_theta: tuple[float, float] | None = None  # the angles at the seal [rad]
 
     @property
     def prior_mean(self) -> float:
@@ -211,6 +214,7 @@ class MassEstimator:
     def on_seal(self) -> None:
         """Grip measured: the object hangs on the cup; m̂ ← prior centre, P ← prior variance."""
         self.m, self.P, self.loaded = self.prior_mean, self.prior_var, True
+        self.seal_theta = None  # taken at the first sample with the load
         self.holdoff = round(self.cfg.holdoff_s / self.cfg.dt_s)
         for q in self.info:
             q.clear()
@@ -218,6 +222,7 @@ class MassEstimator:
     def on_release(self) -> None:
         """Grip measured gone (ejection or loss): no load, known (m̂ = 0, P = 0)."""
         self.m, self.P, self.loaded = 0.0, 0.0, False
+        self.seal_theta = None
 
     def _signals(
         self, theta: tuple[float, float], p_bar: Array, pbar_sched: float
@@ -226,6 +231,9 @@ class MassEstimator:
         _, dpa, dpb = xi_inverse(float(p_bar[0]), float(p_bar[1]), float(p_bar[2]))
         pa = self.model.axis_params("alpha", pbar_sched)
         pb = self.model.axis_params("beta", pbar_sched)
+        if self.loaded and self.seal_theta is None:
+            self.seal_theta = theta
+        s0 = self.seal_theta
         u = np.array(
             [
                 theta[0],
@@ -235,6 +243,9 @@ class MassEstimator:
                 pa.k * theta[0],
                 pb.k * theta[1],
                 math.cos(theta[1]),
+                0.0 if s0 is None else math.cos(theta[1]),
+                0.0 if s0 is None else theta[0] - s0[0],
+                0.0 if s0 is None else theta[1] - s0[1],
             ]
         )
         return u, (pa.d, pb.d)
@@ -247,9 +258,9 @@ class MassEstimator:
         u, d = self._signals(theta, p_bar, clip_pbar(mdl, pbar_bar))
         f, fd, fdd = self.filter.step(u)
         R0, g, M = mdl.radius_m, mdl.gravity_m_s2, mdl.link_mass_kg
-        grav = g * R0 * f[_COS_B]
         c = self.cfg
-        phi = c.gain * np.array([R0**2 * fdd[_TH_A], R0**2 * fdd[_TH_B] + grav])
+        # the load hangs on the arm from the seal on: z = m s φ, filtered F z = m F[s φ]
+        phi = c.gain * np.array([R0**2 * fdd[_S_TH_A], R0**2 * fdd[_S_TH_B] + g * R0 * f[_S_COS_B]])
         z = np.empty(2)
         r = np.empty(2)
         for i, (th, tp, tk) in enumerate(((_TH_A, _TP_A, _TK_A), (_TH_B, _TP_B, _TK_B))):
@@ -257,7 +268,7 @@ class MassEstimator:
             z[i] = f[tp] - damp - f[tk] - M / 4.0 * R0**2 * fdd[th]
             terms = f[tk] ** 2 + damp**2 + f[tp] ** 2
             r[i] = self.n_corr * (c.torque_noise_nm**2 + c.model_rel_error**2 * terms)
-        z[1] -= M / 2.0 * grav + c.bias_nm
+        z[1] -= M / 2.0 * g * R0 * f[_COS_B] + c.bias_nm
         return z, phi, r
 
     def update(

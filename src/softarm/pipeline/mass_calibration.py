@@ -39,6 +39,7 @@ def _hold_regression(cfg: Any, cell: Cell, model: Any, load_kg: float) -> tuple[
     finally:
         backend.close()
     est = MassEstimator(model, MassEstimatorConfig(dt_s=dt), (0.0, 1.0))
+    est.on_seal()  # the regressor of a load hanging on the arm all along (F[s φ] = F φ)
     zs, ps = [], []
     for k in range(traj.n_samples):
         th = (float(log.measured["alpha_rad"][k]), float(log.measured["beta_rad"][k]))

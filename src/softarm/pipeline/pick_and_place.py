@@ -81,11 +81,13 @@ def pick_and_place(
         model = load_model(run_dir / "identify" / "model.json")
     cycle = build_cycle(cfg, model)
     from softarm.pipeline import mass_calibration as mc
+    from softarm.tasks.cycle import mass_unknown
 
-    st.run(
-        "mass_calibration",
-        lambda: mc.calibrate(cfg, cell, model, run_dir / "mass_calibration"),
-    )
+    if mass_unknown(cfg):  # a known object needs no estimate (it is only logged)
+        st.run(
+            "mass_calibration",
+            lambda: mc.calibrate(cfg, cell, model, run_dir / "mass_calibration"),
+        )
     sources = None
     if initial is None:
         sources = _learn_phases(cfg, cell, model, st, override_certificate, seed, progress)

@@ -14,7 +14,8 @@ lowers the release, shortens the flight and points part of Δv down; δα ∈ ±
 moves the landing along the opening's diagonal) minimising the worst landing offset
 :math:`\max(|y|, |z|)` from the box centre over impulses :math:`I (1 + s\,\sigma_I)`,
 s ∈ {−1.5, 0, 1.5} (the ejector's spread): the smallest tilt that keeps it within a target
-(15 mm, half of the opening's allowance), else the best one. δβ_max keeps the object's bottom
+(``pick_and_place.eject_landing_target_m``, 20 mm: two thirds of the opening's 30 mm
+allowance), else the best one. δβ_max keeps the object's bottom
 ``clearance_m`` above the box's rim: :math:`R_0 \sin\delta\beta_{max} = h - 0.02 - clearance`.
 """
 
@@ -41,6 +42,7 @@ class EjectModel:
     gravity_m_s2: float
     place_alpha_deg: float
     place_beta_deg: float
+    target_m: float = 0.02
 
 
 def landing_offset(
@@ -62,13 +64,12 @@ def landing_offset(
     return float(land[1] - centre[1]), float(land[2] - centre[2])
 
 
-def eject_offset(
-    em: EjectModel, mass_kg: float, target_m: float = 0.015, n_grid: int = 17
-) -> tuple[float, float]:
+def eject_offset(em: EjectModel, mass_kg: float, n_grid: int = 17) -> tuple[float, float]:
     """(δα, δβ) [rad] of the release pose for an object believed to weigh ``mass_kg``: the
-    smallest tilt whose worst predicted landing offset is within ``target_m`` [m] (half the
-    opening's 30 mm allowance), (0, 0) if the nominal pose already is, else the best on the
-    grid (module docstring)."""
+    smallest tilt whose worst predicted landing offset is within ``em.target_m`` [m], (0, 0)
+    (the paper's pose) if the nominal pose already is, else the best on the grid (module
+    docstring)."""
+    target_m = em.target_m
     sin_max = (em.box_drop_m - OBJECT_HALF_M - em.clearance_m) / em.radius_m
     db_max = math.asin(min(max(sin_max, 0.0), 1.0))
     da_max = math.radians(em.max_dalpha_deg)

@@ -265,7 +265,10 @@ class GripScheduledPolicy(TrackingPolicy):
             plan = float(self.traj.mass_kg[k]) * (m / self.load_kg if self.load_kg > 0 else 0.0)
         else:
             plan = m
-        return (*ref[:5], self.grip * plan)
+        # known mass: the grip ramp softens the scheduled load's step at the seal; unknown: the
+        # estimate (prior centre at the seal, then the data) is the schedule, from the seal on
+        held = 1.0 if self.gripped_at is not None else 0.0
+        return (*ref[:5], (held if self.use_estimate else self.grip) * plan)
 
 
 @dataclass(frozen=True)
@@ -683,6 +686,7 @@ def policy_factory(
     )
     rate = me.rate_limit_kg_s
     eject = EjectModel(
+        target_m=ppc.eject_landing_target_m,
         impulse_ns=ppc.eject_impulse_ns,
         impulse_rel_spread=ppc.eject_impulse_spread_rel,
         box_drop_m=ppc.box_drop_m,
