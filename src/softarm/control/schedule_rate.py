@@ -29,7 +29,7 @@ import scipy.linalg
 
 from softarm.control.closed_loop import pbar_grid_bar, realised_closed_loop
 from softarm.control.feedback import FeedbackConfig, LPVModelLike
-from softarm.model.params import AXES
+from softarm.model.params import AXES, Axis
 
 
 def _lyap(A: np.ndarray) -> np.ndarray:
@@ -41,14 +41,14 @@ def rate_bound(
     model: LPVModelLike,
     config: FeedbackConfig,
     prior_kg: tuple[float, float],
-    n_mass: int = 4,
+    n_mass: int = 7,
     pbar_levels: Sequence[float] | None = None,
     dm_kg: float = 1e-3,
-    mismatch_kg: float | None = None,
+    below_kg: float = 0.015,
 ) -> float:
     """The slowly-varying bound on |dm̃/dt| [kg/s] over the prior range (module docstring),
-    for scheduled loads within ``mismatch_kg`` of the plant's (default half the prior's width:
-    the prior centre, where every seal starts, against any load of the range).
+    for scheduled loads m̃ ≥ m − ``below_kg`` (the schedule starts at the prior's upper end at
+    each seal and comes down to the estimate, whose tolerance is 15 g).
 
     Raises
     ------
@@ -57,18 +57,16 @@ def rate_bound(
     """
     lo, hi = prior_kg
     masses = np.linspace(lo, hi, n_mass)
-    tol = 0.5 * (hi - lo) if mismatch_kg is None else mismatch_kg
-    tol += 1e-12
     levels = pbar_grid_bar(model, 3) if pbar_levels is None else list(pbar_levels)
     a_max = dp_max = 0.0
     for axis in AXES:
         for pbar in levels:
             for m in masses:  # the plant's load
                 for mc in masses:  # the scheduled load
-                    if abs(mc - m) > tol:
+                    if mc < m - below_kg - 1e-12:
                         continue
 
-                    def cl(x: float, axis: str = axis, pbar: float = pbar, m: float = m) -> Any:
+                    def cl(x: float, axis: Axis = axis, pbar: float = pbar, m: float = m) -> Any:
                         return realised_closed_loop(
                             model, config, axis, pbar, float(m), controller_mass_kg=x
                         ).A

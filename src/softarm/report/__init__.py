@@ -89,6 +89,10 @@ def build_report(run_dir: Path, out: Path | None = None, embed: bool = True) -> 
     times_s = tuple(float(t) for t in times) if isinstance(times, list) else DEFAULT_TIMES_S
     run = load_run(run_dir)
     made = make_sequence_figures(run, times_s)
+    from softarm.report.mass import make_mass_figure
+
+    mass_png = make_mass_figure(run)
+    made += [mass_png] if mass_png is not None else []
     rows = headline_rows(run, paper)
     page = render_page(run, rows, embed=embed, out=out)
     out.parent.mkdir(parents=True, exist_ok=True)

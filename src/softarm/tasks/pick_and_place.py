@@ -220,7 +220,10 @@ class GripScheduledPolicy(TrackingPolicy):
         if now and not was:
             est.on_seal()
             if self.limiter is not None:
-                self.limiter.reset(est.prior_mean)
+                # the schedule starts at the prior's upper end and comes down to the estimate:
+                # a loop scheduled above its load stays stable, one scheduled 0.1-0.15 kg below
+                # it does not (softarm.control.schedule_rate, docs/mass_estimation.md)
+                self.limiter.reset(est.prior[1])
         elif was and not now:
             est.on_release()
         if step >= self._carry.start and self.estimate is not None:
