@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
 import pytest
 
 from softarm.simconfig import load_config
@@ -40,3 +41,12 @@ def test_controller_config_carries_no_true_mass(truth: str) -> None:
     assert any(
         abs(x - 0.3137) < 1e-12 or abs(x - 0.0713) < 1e-12 for x in _numbers(sim.model_dump())
     )
+
+
+def test_seal_transient_is_masked_from_the_learning() -> None:
+    from softarm.tasks.pick_and_place import _masked
+
+    m = np.ones(10, dtype=bool)
+    out = _masked(m, 4, 7)  # samples 4..6 = lifted outputs 3..5
+    assert out.tolist() == [True] * 3 + [False] * 3 + [True] * 4
+    assert m.all()  # the given mask is not changed

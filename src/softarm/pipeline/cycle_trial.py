@@ -29,6 +29,7 @@ def cycle_trial(
     from softarm.tasks import learning as lt
     from softarm.tasks import pick_and_place as pp
     from softarm.tasks import track_experiment as te
+    from softarm.tasks.cycle import mass_unknown
 
     if backend is None:
         backend = cell.backend(with_object=True)
@@ -60,4 +61,5 @@ def cycle_trial(
         grip_on_bar=ppc.grip_on_bar,
         grip_off_bar=ppc.grip_off_bar,
         score=lambda: cell.score(backend),
+        unlearnt_seal=mass_unknown(cfg),
     )

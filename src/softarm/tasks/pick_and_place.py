@@ -468,6 +468,13 @@ def _pick_only(mask: Mapping[str, Any], stop: int) -> dict[str, NDArray[np.bool_
     return cut
 
 
+def _masked(mask: Any, start: int, stop: int) -> NDArray[np.bool_]:
+    """``mask`` with the lifted outputs of samples start..stop−1 masked (output j: sample j+1)."""
+    arr = np.array(mask, dtype=bool)
+    arr[max(start - 1, 0) : max(stop - 1, 0)] = False
+    return arr
+
+
 class CycleTrial:
     """Learning-driver trial function: a :class:`TrackingTrial` of the cycle, decided from
     measurements (:meth:`measure`), then scored (:meth:`run`).
@@ -476,6 +483,11 @@ class CycleTrial:
     (``pick_and_place.grip_on_bar``/``grip_off_bar``). ``score`` is the experiment's judge
     (:class:`Score`); it is called only after the trial is decided, and only to record the score.
     After each call :attr:`last` holds the manifest record and :attr:`last_log` the run log.
+
+    ``unlearnt_seal`` (an object of unknown mass): the seal transient, from the measured seal to
+    the end of the retract, is masked from the learning. The plant's load steps there before the
+    schedule has the estimate, so that error differs from object to object; learnt, it becomes
+    a pulse sized for the average object that rings the loaded resonance of the others.
     """
 
     def __init__(
@@ -486,8 +498,10 @@ class CycleTrial:
         grip_on_bar: float,
         grip_off_bar: float,
         score: ScoreFn | None = None,
+        unlearnt_seal: bool = False,
     ) -> None:
         GripDetector(grip_on_bar, grip_off_bar)  # refuses inverted thresholds now
+        self.unlearnt_seal = unlearnt_seal
         self.tracking = tracking
         self.cycle = cycle
         self.grip = (grip_on_bar, grip_off_bar)
@@ -530,6 +544,10 @@ class CycleTrial:
             valid = out.valid and deviation is None
         rec["measured"] = {**grip.__dict__, "deviation": deviation, "learning_valid": valid}
         rec["mass"] = mass_record(log, self.cycle)
+        seal = rec["mass"].get("seal_sample")
+        if self.unlearnt_seal and mask is not None and seal is not None:
+            stop = self.tracking.traj.phase("retract").stop
+            mask = {a: _masked(m, seal, stop) for a, m in mask.items()}
         self.last, self.last_log = rec, log
         info = {**out.info, "measured_deviation": deviation}
         # the learning sees the output relative to the mass-scheduled release pose: the serial
