@@ -145,7 +145,6 @@ class GripScheduledPolicy(TrackingPolicy):
         self.limiter = limiter
         self.use_estimate = use_estimate
         self.mass_belief = load_kg
-        self.informed = False  # the estimator has updated since the last seal
         self.estimate: MassEstimate | None = None
         self.confirm_by = confirm_by
         self.retract_end = retract_end
@@ -225,7 +224,6 @@ class GripScheduledPolicy(TrackingPolicy):
                 # a loop scheduled above its load stays stable, one scheduled 0.1-0.15 kg below
                 # it does not (softarm.control.schedule_rate, docs/mass_estimation.md)
                 self.limiter.reset(est.prior[1])
-            self.informed = False
         elif was and not now:
             est.on_release()
         if step >= self._carry.start and self.estimate is not None:
@@ -239,12 +237,8 @@ class GripScheduledPolicy(TrackingPolicy):
             k = min(max(step - 1, 0), self.traj.n_samples - 1)  # p̄ applied over the last period
             p_bar = np.asarray(meas.p_bar, float)
             self.estimate = est.update(theta, p_bar, float(self.traj.pbar_bar[k]))
-            self.informed |= self.estimate.active_alpha or self.estimate.active_beta
         if self.use_estimate and self.limiter is not None and now:
-            # held at the prior's upper end until the estimator has data (the hold-off after
-            # the seal), then rate-limited toward the estimate
-            target = self.estimate.mass_kg if self.informed else self.limiter.value
-            self.mass_belief = self.limiter(target)
+            self.mass_belief = self.limiter(self.estimate.mass_kg)
 
     def _supervise_grip(self, step: int) -> None:
         if self.hold_at is not None or self.confirm_by is None:
