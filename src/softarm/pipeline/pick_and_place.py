@@ -74,6 +74,9 @@ def pick_and_place(
     n_trials = pp_cfg.trials if trials is None else trials
     n_iter = pp_cfg.joint_iterations if iterations is None else iterations
     build_cycle(cfg, model)  # refuse a bad cycle before any experiment runs
+    check_task = getattr(cell, "check_task", None)
+    if check_task is not None:  # a cell that cannot stage the task (e.g. a hanging twin)
+        check_task("pick_and_place")
     st = Stages(run_dir, lambda msg: echo(f"pick-and-place: {msg}"))
     st.run("lissajous", lambda: save_result(decouple(cfg, cell, seed), run_dir / "lissajous"))
     if model is None:
@@ -98,6 +101,9 @@ def pick_and_place(
 
     metrics = pr.run_metrics(run_dir, cycle, n_trials, st.seconds)
     metrics["session_seconds"] = time.perf_counter() - t_session
+    report = getattr(cell, "realtime_report", None)  # a cell on a real-time link
+    if report is not None:
+        metrics["realtime"] = report()  # this session's runs: deadline misses, latencies
     write_json(run_dir / "metrics.json", metrics)
     return metrics
 
