@@ -132,6 +132,8 @@ def run_arm(key: str, workdir: Path) -> dict[str, Any]:
         row["outcome"] = "error"
         row["reason"] = f"{type(exc).__name__}: {exc}"
         row["traceback"] = traceback.format_exc()
+    if "reason" in row:  # no path of this machine in the committed table
+        row["reason"] = row["reason"].replace(str(workdir), "<workdir>")
     row["wall_s"] = time.perf_counter() - t0
     return row
 
