@@ -307,23 +307,29 @@ def test_live_path_through_the_library_vrpn_client_and_a_simulated_vrpn_server()
 
     base = _bases()[2]
     beta = math.radians(-4.0)
+    # The body vanishes vanish_s after the client connects. Connecting and the hold's reset
+    # take about 1 s on a loaded 2-core machine, so 2.5 s leaves the 4 s hold well over 20
+    # valid frames before the loss it must stop on.
+    vanish_s = 2.5
 
     def alpha(t: float) -> float:
         return 0.25 * math.sin(2.0 * t)
 
-    srv = VrpnTracker("arm", lambda t: pose_of(alpha(t), beta, R0, base) if t < 1.2 else None, 200)
+    srv = VrpnTracker(
+        "arm", lambda t: pose_of(alpha(t), beta, R0, base) if t < vanish_s else None, 200
+    )
     try:
         with served_board() as s:
             opts = {"system": "vrpn", "hostname": srv.hostname, "body": "arm"}
             cell = mocap_cell(s.cfg, **opts, base=base.model_dump(), port=s.cfg.net.port)
-            log, _ = _hold(cell, s.cfg, 100)
+            log, _ = _hold(cell, s.cfg, 200)
     finally:
         srv.close()
     m = log.measured
     ok = m["valid"] > 0
     assert ok.sum() > 20 and np.all(np.diff(m["frame"][ok]) > 0)
     np.testing.assert_allclose(m["beta_rad"][ok], beta, atol=F32_TOL)
-    sent = np.array([alpha(k / 200) for k in range(1, 241)])  # every pose the server sent
+    sent = np.array([alpha(k / 200) for k in range(1, round(vanish_s * 200) + 1)])  # all sent
     gap = np.min(np.abs(m["alpha_rad"][ok][:, None] - sent[None, :]), axis=1)
     assert np.all(gap < F32_TOL) and np.ptp(m["alpha_rad"][ok]) > 0.1  # (poses 2.5 mrad apart)
     assert srv.sent > 100 and cell.source.frames > 50
