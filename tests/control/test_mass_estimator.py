@@ -175,3 +175,14 @@ def test_rate_limiter_bounds_each_step() -> None:
     assert lim(0.3) == 0.3
     with pytest.raises(ValueError, match="rate_kg_s"):
         RateLimiter(0.0, 0.02)
+
+
+def test_calibration_refuses_non_finite_holds() -> None:
+    """A hold without a valid frame gives NaN regressions: refused, never a NaN gain."""
+    from softarm.control.mass_estimator import calibration
+
+    for z0, z1, phi in ((math.nan, 1.0, 2.0), (0.1, math.nan, 2.0), (0.1, 1.0, math.nan)):
+        with pytest.raises(ValueError, match="finite"):
+            calibration(z0, z1, phi, 0.2)
+    gain, bias = calibration(0.1, 0.5, 2.0, 0.2)
+    assert gain == pytest.approx(1.0) and bias == pytest.approx(0.1)

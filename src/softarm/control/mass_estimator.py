@@ -57,8 +57,9 @@ Grip events (detected by the stack from the cup pressure) reset it: the seal set
 the samples before the object hung on the cup); the release sets :math:`\hat m = 0`, P = 0 (no
 load, known).
 
-The scheduled mass follows :math:`\hat m` through :class:`RateLimiter` (|dm/dt| ≤ the bound of
-:func:`softarm.control.schedule_rate.rate_bound`; see docs/mass_estimation.md).
+The scheduled mass follows :math:`\hat m` through :class:`RateLimiter` (|dm/dt| ≤ the configured
+``rate_limit_kg_s``; :func:`softarm.control.schedule_rate.rate_bound` computes the
+slowly-varying bound, which does not certify that rate: see docs/mass_estimation.md).
 """
 
 from __future__ import annotations
@@ -313,8 +314,10 @@ def calibration(z0: float, z1: float, phi: float, mass_kg: float) -> tuple[float
     its error as a common scale; c absorbs it (on the default twin c ≈ 0.84, which would
     otherwise bias m̂ by −16 %), b the static torque the model misses at the pose.
     """
-    if not (mass_kg > 0 and phi != 0):
-        raise ValueError("calibration needs a load > 0 and a non-zero regressor")
+    if not (mass_kg > 0 and math.isfinite(phi) and phi != 0):
+        raise ValueError("calibration needs a load > 0 and a finite, non-zero regressor")
+    if not (math.isfinite(z0) and math.isfinite(z1)):
+        raise ValueError("calibration needs finite hold regressions (no valid frames?)")
     return (z1 - z0) / (mass_kg * phi), z0
 
 

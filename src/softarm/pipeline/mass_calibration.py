@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from softarm.pipeline.cell import Cell
+from softarm.pipeline.errors import RunFailedError
 
 HOLD_S = 2.0
 AVERAGE_S = 1.0
@@ -41,9 +42,15 @@ def _hold_regression(cfg: Any, cell: Cell, model: Any, load_kg: float) -> tuple[
     est = MassEstimator(model, MassEstimatorConfig(dt_s=dt), (0.0, 1.0))
     est.on_seal()  # the regressor of a load hanging on the arm all along (F[s φ] = F φ)
     zs, ps = [], []
+    th: tuple[float, float] | None = None
     for k in range(traj.n_samples):
-        th = (float(log.measured["alpha_rad"][k]), float(log.measured["beta_rad"][k]))
-        z, phi, _ = est.regressors(th, np.asarray(log.measured["p_bar"][k], float), lo)
+        frame = (float(log.measured["alpha_rad"][k]), float(log.measured["beta_rad"][k]))
+        p_bar = np.asarray(log.measured["p_bar"][k], float)
+        if all(np.isfinite(frame)):
+            th = frame  # an invalid frame holds the last valid one, as the estimator does
+        if th is None or not np.all(np.isfinite(p_bar)):
+            continue
+        z, phi, _ = est.regressors(th, p_bar, lo)
         zs.append(z[1])
         ps.append(phi[1])
     n = round(AVERAGE_S / dt)
@@ -58,7 +65,10 @@ def calibrate(cfg: Any, cell: Cell, model: Any, out_dir: Path) -> dict[str, floa
     m = cfg.arm.load_mass_kg
     z0, phi = _hold_regression(cfg, cell, model, 0.0)
     z1, _ = _hold_regression(cfg, cell, model, m)
-    gain, bias = calibration(z0, z1, phi, m)
+    try:
+        gain, bias = calibration(z0, z1, phi, m)
+    except ValueError as exc:  # e.g. no valid frame in a hold: no calibration, no silent NaN
+        raise RunFailedError(f"mass calibration: {exc}") from exc
     res = {"gain": gain, "bias_nm": bias, "load_kg": m}
     write_json(out_dir / "calibration.json", res)
     return res

@@ -137,6 +137,7 @@ class GripScheduledPolicy(TrackingPolicy):
         super().__init__(*args, **kwargs)
         self.eject = eject
         self.offset = (0.0, 0.0)
+        self._offset_step = -1  # the step whose release offset was decided
         t = self.traj
         self._carry, self._ret = t.phase("carry"), t.phase("return")
         if use_estimate and (estimator is None or limiter is None):
@@ -197,7 +198,8 @@ class GripScheduledPolicy(TrackingPolicy):
         at the start of the carry (:func:`softarm.tasks.eject_schedule.eject_offset`), eased in
         over the carry (min-jerk), held to the return, eased out over the return."""
         c, r = self._carry, self._ret
-        if self.eject is not None and n == c.start:
+        if self.eject is not None and n == c.start and self._offset_step != n:
+            self._offset_step = n  # decided once: command() and its log both ask at this step
             held = self.gripped_at is not None and self.hold_at is None
             m = self.mass_belief if held else 0.0
             self.offset = eject_offset(self.eject, m) if m > 0 else (0.0, 0.0)
