@@ -428,6 +428,9 @@ class PickAndPlace(_Frozen):
     box_clearance_m: float = Field(
         0.01, ge=0, le=0.5, description="object above the box rim when tilted down [m]"
     )
+    object_half_size_m: float = Field(
+        0.02, gt=0, le=0.5, description="object's extent below the cup (half a 40 mm cube) [m]"
+    )
     eject_landing_target_m: float = Field(
         0.02, gt=0, le=0.5, description="predicted worst landing offset the release pose keeps [m]"
     )

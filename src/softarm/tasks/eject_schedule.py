@@ -16,7 +16,9 @@ moves the landing along the opening's diagonal) minimising the worst landing off
 s ∈ {−1.5, 0, 1.5} (the ejector's spread): the smallest tilt that keeps it within a target
 (``pick_and_place.eject_landing_target_m``, 20 mm: two thirds of the opening's 30 mm
 allowance), else the best one. δβ_max keeps the object's bottom
-``clearance_m`` above the box's rim: :math:`R_0 \sin\delta\beta_{max} = h - 0.02 - clearance`.
+``clearance_m`` above the box's rim:
+:math:`R_0 \sin\delta\beta_{max} = h - h_{obj} - clearance`, with :math:`h_{obj}` the object's
+extent below the cup (``object_half_m``, from ``pick_and_place.object_half_size_m``).
 """
 
 from __future__ import annotations
@@ -25,8 +27,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-
-OBJECT_HALF_M = 0.02  # the object's half-size below the cup (40 mm cube)
 
 
 @dataclass(frozen=True)
@@ -42,6 +42,7 @@ class EjectModel:
     gravity_m_s2: float
     place_alpha_deg: float
     place_beta_deg: float
+    object_half_m: float = 0.02
     target_m: float = 0.02
 
 
@@ -70,7 +71,7 @@ def eject_offset(em: EjectModel, mass_kg: float, n_grid: int = 17) -> tuple[floa
     (the paper's pose) if the nominal pose already is, else the best on the grid (module
     docstring)."""
     target_m = em.target_m
-    sin_max = (em.box_drop_m - OBJECT_HALF_M - em.clearance_m) / em.radius_m
+    sin_max = (em.box_drop_m - em.object_half_m - em.clearance_m) / em.radius_m
     db_max = math.asin(min(max(sin_max, 0.0), 1.0))
     da_max = math.radians(em.max_dalpha_deg)
     impulses = [em.impulse_ns * (1.0 + s * em.impulse_rel_spread) for s in (-1.5, 0.0, 1.5)]

@@ -714,6 +714,7 @@ def policy_factory(
         impulse_rel_spread=ppc.eject_impulse_spread_rel,
         box_drop_m=ppc.box_drop_m,
         clearance_m=ppc.box_clearance_m,
+        object_half_m=ppc.object_half_size_m,
         max_dalpha_deg=ppc.eject_max_dalpha_deg,
         radius_m=model.radius_m,
         gravity_m_s2=model.gravity_m_s2,
