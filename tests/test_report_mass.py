@@ -45,3 +45,13 @@ def test_figure_and_section(tmp_path: Path) -> None:
     html = mass_html(run, "figures/mass.png")
     assert "2 of 4 trials succeeded" in html and "within max(10 %, 15 g)" in html
     assert mass_html(RunData(root=tmp_path, trials=[{"trial": 0}]), None) == ""
+
+
+def test_no_mass_figure_when_the_mass_was_known(tmp_path: Path) -> None:
+    """Told the mass, the stack only logs an uncalibrated estimate: no figure, no section."""
+    known = {"pick_and_place": {"object_mass_prior_kg": None}}
+    run = RunData(root=tmp_path, trials=TRIALS, config=known)
+    assert make_mass_figure(run) is None and mass_html(run, None) == ""
+    unknown = {"pick_and_place": {"object_mass_prior_kg": [0.05, 0.35]}}
+    run = RunData(root=tmp_path, trials=TRIALS, config=unknown)
+    assert make_mass_figure(run) is not None and "2 of 4" in mass_html(run, "figures/mass.png")

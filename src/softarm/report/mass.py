@@ -58,8 +58,17 @@ def summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
+def mass_known(run: RunData) -> bool:
+    """True when the stack was told the object's mass (no ``pick_and_place.object_mass_prior_kg``
+    in the run's config): the estimator then runs uncalibrated and only logged, never used, so
+    its figures would show an estimate nobody relies on."""
+    pp = (run.config or {}).get("pick_and_place")
+    return isinstance(pp, dict) and pp.get("object_mass_prior_kg") is None
+
+
 def make_mass_figure(run: RunData) -> Path | None:
-    """Write ``figures/mass.png`` (module docstring); None if the run has no mass estimates."""
+    """Write ``figures/mass.png`` (module docstring); None if the run has no mass estimates or
+    the mass was known (:func:`mass_known`)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -67,6 +76,8 @@ def make_mass_figure(run: RunData) -> Path | None:
 
     from softarm.plots import save_figure
 
+    if mass_known(run):
+        return None
     rows = mass_rows(run.trials)
     log = run.final_cycle()
     has_log = log is not None and "mass_est_kg" in log.info
@@ -112,7 +123,7 @@ def make_mass_figure(run: RunData) -> Path | None:
 def mass_html(run: RunData, image: str | None) -> str:
     """The report's section on the object's mass ('' if the run has no estimates)."""
     rows = mass_rows(run.trials)
-    if not rows and image is None:
+    if mass_known(run) or (not rows and image is None):
         return ""
     s = summary(rows)
     fails: dict[str, int] = {}
