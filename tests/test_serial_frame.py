@@ -159,3 +159,17 @@ def test_thousands_of_fuzzed_streams_into_both_decoders_never_raise() -> None:
         c = link.counter.counts
         assert set(c) <= set(F.FRAME_REASONS) and sum(c.values()) >= 2000, c
     assert counter.dropped >= 1900 and set(counter.counts) <= {"ok", *P.REASONS}
+
+
+def test_a_full_session_queue_drops_the_oldest_and_counts_it() -> None:
+    """Datagrams nobody reads: the queue keeps the newest 256, each drop counted."""
+    port = BytesPort()
+    ch = SerialLink(port).channel()
+    n = 300
+    port.chunks = [
+        b"".join(F.encode_frame(F.MSG, ch.session, bytes([k % 256, 1])) for k in range(n))
+    ]
+    ch.link.pump()
+    q = ch.link.queues[ch.session]
+    assert ch.link.counter.counts.get("queue_overflow") == n - q.maxlen
+    assert q[0] == bytes([(n - q.maxlen) % 256, 1])  # the oldest kept is the first not dropped

@@ -168,11 +168,17 @@ class SerialLink:
             if len(payload) >= ECHO.size:
                 self.echoes[ECHO.unpack_from(payload)[0]] = time.perf_counter()
         elif self.any_session:
-            self.inbox.append((payload, session))
+            self._enqueue(self.inbox, (payload, session))
         elif session in self.queues:
-            self.queues[session].append(payload)
+            self._enqueue(self.queues[session], payload)
         else:
             self.counter.add("foreign")
+
+    def _enqueue(self, q: deque[Any], item: Any) -> None:
+        """Append; a full queue drops its oldest datagram, counted ``queue_overflow``."""
+        if q.maxlen is not None and len(q) == q.maxlen:
+            self.counter.add("queue_overflow")
+        q.append(item)
 
     def channel(self) -> SerialChannel:
         """A new stack session on this line."""
