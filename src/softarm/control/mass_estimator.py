@@ -59,7 +59,8 @@ load, known).
 
 The scheduled mass follows :math:`\hat m` through :class:`RateLimiter` (|dm/dt| ≤ the configured
 ``rate_limit_kg_s``; :func:`softarm.control.schedule_rate.rate_bound` computes the
-slowly-varying bound, which does not certify that rate: see docs/mass_estimation.md).
+certified slowly-varying rate, 0.27 kg/s on the default model, which the default 5 kg/s exceeds:
+see docs/mass_estimation.md for what covers it).
 """
 
 from __future__ import annotations
