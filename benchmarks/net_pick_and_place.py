@@ -37,6 +37,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import seed_spread
 import sim_server
 
 OUT = Path(__file__).parent / "results" / "net_pick_and_place.json"
@@ -48,8 +49,11 @@ def _cli(*args: str) -> list[str]:
     return [sys.executable, "-m", "softarm.cli", *args]
 
 
-def _check(cmd: list[str]) -> None:
-    res = subprocess.run(cmd, capture_output=True, text=True, env=os.environ)
+def _check(cmd: list[str], nice: int = 0) -> None:
+    res = subprocess.run(
+        cmd, capture_output=True, text=True, env=os.environ,
+        preexec_fn=(lambda: os.nice(nice)) if nice else None,
+    )  # fmt: skip
     if res.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)} failed ({res.returncode}): {res.stderr[-2000:]}")
 
@@ -151,42 +155,65 @@ def _task(args: argparse.Namespace, learnt: Path) -> list[str]:
 def in_process(args: argparse.Namespace, learnt: Path, seed: int, work: Path) -> dict[str, Any]:
     """The same task on the twin in simulated time, seed ``seed``."""
     run = work / f"local_seed{seed}"
-    _check(_cli("pick-and-place", "--seed", str(seed), *_task(args, learnt), "--out", str(run)))
+    _check(
+        _cli("pick-and-place", "--seed", str(seed), *_task(args, learnt), "--out", str(run)),
+        nice=args.nice,
+    )
     return run_figures(run)
 
 
+HEADLINE = (
+    "eject_max_error_deg_worst", "post_eject_max_error_deg_worst", "cycle_rms_error_deg_mean",
+    "cycle_max_error_deg_worst",
+)  # fmt: skip
+
+
+def headline(trials: dict[str, Any]) -> dict[str, float]:
+    """The trials' headline figures by name (``successes`` and ``KEY_axis`` [deg])."""
+    out = {"successes": float(trials["successes"])}
+    for key in HEADLINE:
+        for a in AXES:
+            if trials[key][a] is not None:
+                out[f"{key}_{a}"] = float(trials[key][a])
+    return out
+
+
 def spread(local: dict[int, dict[str, Any]]) -> dict[str, Any]:
-    """[min, max] over the in-process seeds of the trials' headline figures."""
+    """Per headline figure, its spread over the in-process seeds (:func:`seed_spread.band`)."""
+    rows = [headline(f["trials"]) for f in local.values()]
+    return {k: seed_spread.band([r[k] for r in rows if k in r]) for k in rows[0]}
 
-    def rng(get: Any) -> list[float]:
-        v = [get(f["trials"]) for f in local.values()]
-        v = [x for x in v if x is not None]
-        return [min(v), max(v)] if v else []
 
-    out: dict[str, Any] = {"successes": rng(lambda t: t["successes"])}
-    for key in ("eject_max_error_deg_worst", "post_eject_max_error_deg_worst"):
-        for a in AXES:
-            out[f"{key}_{a}"] = rng(lambda t, k=key, a=a: t[k][a])
-    for a in AXES:
-        out[f"cycle_rms_error_deg_mean_{a}"] = rng(lambda t, a=a: t["cycle_rms_error_deg_mean"][a])
+def compare(local: dict[int, dict[str, Any]], net: dict[int, dict[str, Any]]) -> dict[str, Any]:
+    """Per headline figure: each link seed's place among the in-process seeds
+    (:func:`seed_spread.placement`), how many link seeds are inside the range, and the
+    permutation p-value that the link seeds sit higher than the in-process ones."""
+    ref = [headline(f["trials"]) for f in local.values()]
+    runs = {s: headline(m["trials"]) for s, m in net.items()}
+    out: dict[str, Any] = {}
+    for k in ref[0]:
+        values = [r[k] for r in ref if k in r]
+        per = {f"seed{s}": seed_spread.placement(r[k], values) for s, r in runs.items() if k in r}
+        group = [r[k] for r in runs.values() if k in r]
+        out[k] = {
+            "link_seeds": per,
+            "inside": f"{sum(p['inside'] for p in per.values())}/{len(per)}",
+            "p_value_link_higher": (
+                round(seed_spread.shift_p_value(group, values), 4)
+                if group and len(set(values + group)) > 1
+                else None
+            ),
+        }
     return out
 
 
-def outside(band: dict[str, Any], trials: dict[str, Any]) -> dict[str, float]:
-    """How far each headline figure of a link run's trials falls outside the in-process seeds'
-    [min, max] (0: inside), in the figure's unit."""
-
-    def value(key: str) -> float:
-        for a in AXES:
-            if key.endswith(f"_{a}"):
-                return float(trials[key[: -len(a) - 1]][a])
-        return float(trials[key])
-
-    out = {}
-    for k, lim in band.items():
-        if lim:
-            out[k] = round(max(lim[0] - value(k), value(k) - lim[1], 0.0), 4)
-    return out
+def _cached(path: Path, make: Any) -> dict[str, Any]:
+    """``make()``'s figures, kept in ``path``; read from it when it exists (``--work`` reuse)."""
+    if path.is_file():
+        return dict(json.loads(path.read_text()))
+    out = make()
+    path.write_text(json.dumps(out, indent=1) + "\n")
+    return dict(out)
 
 
 def main() -> None:
@@ -194,23 +221,29 @@ def main() -> None:
     ap.add_argument("--learnt", type=Path, help="a finished `pick-and-place --trials 0` run")
     ap.add_argument("--trials", type=int, default=20)
     ap.add_argument("--iterations", type=int, default=3)
-    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
-    ap.add_argument("--net-seeds", type=int, nargs="+", default=[0])
+    ap.add_argument("--seeds", type=int, nargs="+", default=list(range(20)))
+    ap.add_argument("--net-seeds", type=int, nargs="*", default=[0, 1, 2, 3])
+    ap.add_argument("--nice", type=int, default=5, help="niceness of the in-process runs")
     ap.add_argument("--port", type=int, default=47871)
     ap.add_argument("--priority", type=int, default=50)
     ap.add_argument("--work", type=Path, help="directory of the runs (default: a temporary one)")
     ap.add_argument("--out", type=Path, default=OUT)
     args = ap.parse_args()
     work = args.work or Path(tempfile.mkdtemp(prefix="net_pick_and_place_"))
+    work.mkdir(parents=True, exist_ok=True)
     learnt = args.learnt
     if learnt is None:
         learnt = work / "learn"
-        _check(_cli("pick-and-place", "--trials", "0", "--seed", "0", "--out", str(learnt)))
-    net = {s: over_the_link(args, learnt, s, work) for s in args.net_seeds}
-    local = {s: in_process(args, learnt, s, work) for s in args.seeds}
-    band = spread(local)
-    for m in net.values():
-        m["outside_in_process_spread"] = outside(band, m["trials"])
+        if not (learnt / "metrics.json").is_file():
+            _check(_cli("pick-and-place", "--trials", "0", "--seed", "0", "--out", str(learnt)))
+    net = {
+        s: _cached(work / f"net_seed{s}.json", lambda s=s: over_the_link(args, learnt, s, work))
+        for s in args.net_seeds
+    }
+    local = {
+        s: _cached(work / f"local_seed{s}.json", lambda s=s: in_process(args, learnt, s, work))
+        for s in args.seeds
+    }
     result = {
         "command": "python benchmarks/net_pick_and_place.py",
         "cpus": os.cpu_count(),
@@ -219,12 +252,14 @@ def main() -> None:
             "joint_iterations_in_real_time": args.iterations,
             "learnt_beforehand": "pick-and-place --trials 0 --seed 0 (simulated time)",
             "overrides": COMMON[1::2],
+            "in_process_niceness": args.nice,
         },
         "over_the_link": {f"seed{s}": m for s, m in net.items()},
         "in_process": {f"seed{s}": m for s, m in local.items()},
-        "in_process_spread_over_seeds": band,
+        "in_process_spread_over_seeds": spread(local),
+        "link_against_in_process": compare(local, net),
     }
-    print(json.dumps(result["over_the_link"], indent=1))
+    print(json.dumps(result["link_against_in_process"], indent=1))
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")
 
