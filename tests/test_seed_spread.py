@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-import seed_spread as ss  # noqa: E402
+import seed_spread as ss
 
 
 def test_band_of_twenty_seeds() -> None:

@@ -64,9 +64,9 @@ class Pacer:
     e2e_latency_s: list[float] = field(default_factory=list)
     scheduling: str = "default"
 
-    def start(self) -> None:
-        """Step 0 is released now."""
-        self.t0 = time.perf_counter()
+    def start(self, t0: float | None = None) -> None:
+        """Step 0 is released at ``t0`` [s, perf_counter] (default: now)."""
+        self.t0 = time.perf_counter() if t0 is None else float(t0)
 
     def release(self, n: int) -> float:
         """Release time of step ``n`` [s, perf_counter]."""

@@ -17,7 +17,10 @@ the supervisor's vent time, then the exception, if any, is re-raised.
 
 Real-time mode (``realtime=True``, the default for a backend whose ``realtime`` attribute is
 true, e.g. :class:`softarm.backends.net.NetBackend`): the same loop paced by the wall clock
-(:class:`softarm.realtime.Pacer`). Step n is released at ``t0 + n·dt``; a backend with
+(:class:`softarm.realtime.Pacer`). Step n is released at ``t0 + n·dt``, ``t0`` being the start
+of the loop or, for a backend with ``release_origin(now)``, the time it returns (phased to the
+backend's measurement stream, e.g. :meth:`softarm.backends.net.NetBackend.release_origin`); a
+backend with
 ``send``/``receive`` gets the command at once and is read at the next release, any other is
 stepped and the loop sleeps until the next release. Garbage collection is collected before and
 disabled during the loop; with a backend's ``rt_priority`` > 0 the loop runs at that
@@ -30,6 +33,7 @@ from __future__ import annotations
 
 import gc
 import math
+import time
 from collections.abc import Callable
 from contextlib import ExitStack
 from dataclasses import dataclass, field
@@ -169,26 +173,34 @@ class _RealTime:
         self.gc_was_enabled = gc.isenabled()
         self.pacer: Pacer | None = None
         self.scheduling = ExitStack()
+        self.sched_name = "default"
 
     def reset(self, reset: Callable[[], Measurement]) -> Measurement:
         """Reset the backend; in real time, collect first (the board then expects the first
-        setpoint promptly) and keep the collector off."""
+        setpoint promptly), keep the collector off, and wait for the reset already at the loop's
+        priority (the arrival of the acknowledgement is the origin of a backend's
+        ``release_origin``: received late by a loaded host, it would shift every release)."""
         if self.on:
             gc.collect()
             gc.disable()
+            priority = int(getattr(self.backend, "rt_priority", 0))
+            self.sched_name = self.scheduling.enter_context(fifo_priority(priority))
         try:
             return reset()
         except BaseException:
+            self.scheduling.close()
             self._restore_gc()
             raise
 
     def start(self) -> Pacer | None:
-        """Step 0 is released now (real time); None in simulated time."""
+        """Step 0 is released now, or at the backend's ``release_origin(now)`` when it has one
+        (real time: the loop sleeps until then); None in simulated time."""
         if self.on:
             self.pacer = Pacer(self.backend.clock.outer_dt)
-            priority = int(getattr(self.backend, "rt_priority", 0))
-            self.pacer.scheduling = self.scheduling.enter_context(fifo_priority(priority))
-            self.pacer.start()
+            self.pacer.scheduling = self.sched_name
+            origin = getattr(self.backend, "release_origin", None)
+            self.pacer.start(None if origin is None else origin(time.perf_counter()))
+            sleep_until(self.pacer.release(0))
         return self.pacer
 
     def _restore_gc(self) -> None:

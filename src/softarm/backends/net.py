@@ -170,6 +170,29 @@ class NetBackend:
         self._t0, self._offset = self._state_rx, 0.0
         return self._measurement()
 
+    def release_origin(self, now: float) -> float:
+        r"""When the real-time runner releases step 0 [s, perf_counter]: phased to the board.
+
+        The board restarts its clock at tick 0 when it acknowledges a reset and then sends the
+        state and frame of tick :math:`k` at :math:`t_\mathrm{ack} + k / f_\mathrm{inner}`.
+        Step :math:`n` (tick :math:`n \cdot` ``clock.ratio``) is released at
+
+        .. math:: t_n = t_\mathrm{ack} + \varphi + (n + m)\,\Delta t,
+
+        :math:`\varphi` = ``net.release_phase_s`` (1 ms), :math:`\Delta t` = 1/50 s and
+        :math:`m \ge 0` the fewest whole periods that put :math:`t_0` at or after ``now``
+        (:math:`t_\mathrm{ack}` is the acknowledgement's arrival). The step's frame has then
+        arrived (it is due at :math:`t_\mathrm{ack} + n\,\Delta t`), and its setpoint reaches
+        the board before the next capture period's chunk (within :math:`5 - \varphi` ms,
+        loop latency included), as in simulated time, where step n is read and commanded at the
+        same tick. Released at ``now`` instead, the newest frame races the board's chunk, and
+        the step reads the frame one capture period old when it loses (issue #15: 11 % of the
+        steps of one trial at 0.1 ms of phase).
+        """
+        base = self._state_rx + self.net.release_phase_s
+        dt = self.clock.outer_dt
+        return base + max(0, math.ceil((now - base) / dt)) * dt
+
     def send(self, command: Command) -> None:
         """Send one setpoint message now (the board applies it at its next chunk)."""
         p = np.asarray(command.p_sp_bar, dtype=float).reshape(3)

@@ -26,6 +26,12 @@ class Net(BaseModel):
     rt_priority: int = Field(
         0, ge=0, le=99, description="SCHED_FIFO priority of both loops (0: default scheduling)"
     )
+    release_phase_s: float = Field(
+        0.001,
+        ge=0.0,
+        le=0.004,
+        description="stack steps released this long after the board's frame of their tick is due",
+    )
     reset_timeout_s: float = Field(
         20.0, ge=0.1, le=600.0, description="stack gives up when a reset is not acknowledged"
     )
