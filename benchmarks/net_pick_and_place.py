@@ -3,15 +3,20 @@
 1. **Learn in simulated time** (in-process, seed 0): ``softarm pick-and-place --trials 0``, the
    whole pipeline up to the joint correction (33 iterations), unless ``--learnt RUN`` names such
    a run already.
-2. **In-process reference**, seeds ``--seeds`` (default 0-4): ``softarm pick-and-place --model
-   RUN/identify/model.json --warm-start-from RUN --iterations 3 --trials 20`` on the twin in
-   simulated time: 3 joint-learning iterations from the learnt correction, then 20 consecutive
-   trials. Their spread is the yardstick.
-3. **Over the link**, seeds ``--net-seeds`` (default 0): ``softarm sim-server --seed S`` in its
-   own process on loopback, and the same command with ``--backend net`` in another, in real
-   time (the 50 Hz loop paced by the wall clock, both loops at SCHED_FIFO ``--priority``). The
-   learning updates run between trials (after a trial's run, before the next reset), never in
-   the 50 Hz loop.
+2. **Over the link**, seeds ``--net-seeds`` (default 0-3): ``softarm sim-server --seed S`` in
+   its own process on loopback, and ``softarm pick-and-place --backend net --model
+   RUN/identify/model.json --warm-start-from RUN --iterations 3 --trials 20`` in another, in
+   real time (the 50 Hz loop paced by the wall clock and phased to the board's frames, both
+   loops at SCHED_FIFO ``--priority``): 3 joint-learning iterations from the learnt correction,
+   then 20 consecutive trials. The learning updates run between trials (after a trial's run,
+   before the next reset), never in the 50 Hz loop.
+3. **In-process reference**, seeds ``--seeds`` (default 0-19): the same command on the twin in
+   simulated time, niced by ``--nice``. Their spread is the yardstick: per headline figure the
+   range, the 5-95 % band and the chance 2/(n+1) that one more seed falls outside the range
+   (:mod:`seed_spread`); per link seed whether it is inside the range and its rank among the
+   seeds; and the permutation p-value that the link seeds sit higher than the in-process ones.
+   With 5 seeds a sixth sample falls outside their range with probability 1/3 per figure, so 20
+   are run (0.095).
 
 Both use ``pick_and_place.iteration0_trials=0`` (the uncorrected trials are not part of this
 comparison). Success over the link is the sim-server's verdict (the twin judges each object
@@ -21,8 +26,10 @@ with successes, the (E), post-(E) and whole-cycle errors [deg], deadline misses,
 end-to-end latency percentiles, the server's counts, the load average, and the in-process figures
 of every seed with their spread.
 
-Run: ``python benchmarks/net_pick_and_place.py [--learnt RUN]`` (about 15 minutes on 2 cores
-with ``--learnt``, of which 3 in real time; the learning adds about 7).
+Run: ``python benchmarks/net_pick_and_place.py [--learnt RUN] [--work DIR]`` (about 40 minutes
+on 2 idle cores with ``--learnt``, of which 14 in real time; the learning adds about 7). With
+``--work DIR``, each run's figures are kept as ``DIR/local_seedS.json`` / ``DIR/net_seedS.json``
+and a later call reads them instead of running again (runs can be split over calls).
 """
 
 from __future__ import annotations
