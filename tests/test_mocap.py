@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -28,9 +27,9 @@ from softarm.backends.mocap import MocapSource, mocap_cell
 from softarm.backends.mocap_pose import BaseFrame, link_rotation, matrix_quat, pose_of, spherical_of
 from softarm.runner import run
 from softarm.supervisor import Supervisor, SupervisorConfig
+from tests.mocap_fake import R0, FakeMotionCapture, moving
 from tests.net_support import HOLD_BAR, Hold, served_board, stop_time
 
-R0 = 0.3479  # arm.radius_m of the default arm description
 # float32 poses (the library reports Eigen floats): ~6e-8 relative, so 1e-6 rad / 1e-6 m
 F32_TOL = 1e-6
 
@@ -122,85 +121,90 @@ def test_invalid_poses_are_invalid() -> None:
         assert not s.ok and s.why, name
 
 
-# --- a fake with libmotioncapture's exact API -------------------------------------------------
-
-
-@dataclass
-class Quaternion:
-    w: float
-    x: float
-    y: float
-    z: float
-
-
-@dataclass
-class RigidBody:
-    name: str
-    position: np.ndarray
-    rotation: Quaternion
-
-
-class FakeMotionCapture:
-    """Frames at ``rate_hz`` of one body following ``angles(t)`` (t [s] since creation);
-    the body is absent (occluded) while ``occluded(t)``; no frames after ``silent_after_s``."""
-
-    def __init__(
-        self, base: BaseFrame, angles: Any, rate_hz: float = 200.0,
-        occluded: Any = lambda t: False, silent_after_s: float = math.inf,
-    ) -> None:  # fmt: skip
-        self.base, self.angles, self.dt = base, angles, 1.0 / rate_hz
-        self.occluded, self.silent_after_s = occluded, silent_after_s
-        self.t0 = time.perf_counter()
-        self.k = 0
-        self._bodies: dict[str, RigidBody] = {}
-
-    def waitForNextFrame(self) -> None:
-        self.k += 1
-        t = self.k * self.dt
-        while t > self.silent_after_s:
-            time.sleep(1.0)
-        time.sleep(max(0.0, self.t0 + t - time.perf_counter()))
-        wand = RigidBody("wand", np.zeros(3, dtype=np.float32), Quaternion(1.0, 0.0, 0.0, 0.0))
-        self._bodies = {"wand": wand}  # another body, always seen
-        if self.occluded(t):
-            return
-        a, b = self.angles(t)
-        p, q = pose_of(a, b, R0, self.base)
-        pos = np.asarray(p, dtype=np.float32)
-        self._bodies["arm"] = RigidBody("arm", pos, Quaternion(*np.float32(q)))
-
-    @property
-    def rigidBodies(self) -> dict[str, RigidBody]:
-        return self._bodies
-
-
 def test_source_counts_frames_and_marks_occluded_bodies_invalid() -> None:
     base = _bases()[2]
-    mc = FakeMotionCapture(base, lambda t: (0.2, -0.1), rate_hz=1000, occluded=lambda t: t > 0.01)
+    speed = 0.5  # rad/s in α: every frame's pose differs
+
+    def angles(t: float) -> tuple[float, float]:
+        return 0.2 + speed * t, -0.1
+
+    mc = FakeMotionCapture(base, angles, rate_hz=1000, occluded=lambda t: t > 0.01)
     src = MocapSource(mc, "arm", base, R0)
     first = [src.poll() for _ in range(10)]
     assert all(s is not None and s.pose.ok for s in first)
     assert [s.frame for s in first if s is not None] == list(range(1, 11))
-    assert first[-1] is not None and first[-1].pose.alpha_rad == pytest.approx(0.2, abs=F32_TOL)
+    last = first[-1]
+    assert last is not None
+    assert last.pose.alpha_rad == pytest.approx(0.2 + speed * 0.01, abs=F32_TOL)
+    assert last.pose.radius_m == pytest.approx(R0, abs=F32_TOL)
     hidden = src.poll()
-    assert hidden is not None and not hidden.pose.ok and hidden.frame == 11 and src.invalid == 1
+    assert hidden is not None and not hidden.pose.ok and hidden.frame == 11
+    assert src.counter.counts["occluded"] == 1 and "implausible" not in src.counter.counts
     other = MocapSource(mc, "no such body", base, R0)
-    assert not other.poll().pose.ok
+    assert not other.poll().pose.ok and other.counts()["occluded"] == 1
     mc._bodies = {}
     mc.waitForNextFrame = lambda: None  # a frame without any body (VRPN between updates)
-    assert src.poll() is None and src.empty == 1 and src.latest is hidden
+    assert src.poll() is None and src.counts()["empty"] == 1 and src.latest is hidden
+    c = src.counts()
+    assert (c["frames"], c["occluded"], c["repeated"], c["library_errors"]) == (11, 1, 0, 0)
+
+
+def test_a_repeated_pose_is_no_new_frame_and_an_implausible_one_is_counted() -> None:
+    """A pose bit-identical to the previous one (a stalled tracker) leaves the frame number
+    and the receive time where they were and is counted ``repeated``; a pose whose radius is
+    far from R0 is a numbered, invalid, ``implausible`` frame."""
+    base = BaseFrame()
+    clock = iter(np.arange(0.0, 10.0, 0.005))  # a frame every 5 ms
+    mc = FakeMotionCapture(base, moving)
+    mc.waitForNextFrame = lambda: None
+    src = MocapSource(mc, "arm", base, R0, now=lambda: float(next(clock)))
+    p, q = pose_of(0.1, 0.2, R0, base)
+    mc._bodies = {"arm": _body(p, q)}
+    first = src.poll()
+    assert first is not None and first.frame == 1
+    for _ in range(5):
+        assert src.poll() is None  # the same pose, bit for bit, with time advancing
+    assert src.latest is first and src.counts()["repeated"] == 5
+    mc._bodies = {"arm": _body(p, pose_of(0.1, 0.2 + 1e-6, R0, base)[1])}  # moved 1 µrad
+    moved = src.poll()
+    assert moved is not None and moved.frame == 2 and moved.pose.ok
+    mc._bodies = {"arm": _body(tuple(1.5 * np.asarray(p)), q)}
+    far = src.poll()
+    assert far is not None and far.frame == 3 and not far.pose.ok
+    assert src.counts()["implausible"] == 1 and far.pose.radius_m == pytest.approx(1.5 * R0)
+
+
+def test_arrival_gaps_are_counted_against_the_median_interval() -> None:
+    """Frames every 5 ms, then one 30 ms interval (five frames lost on the way): one gap, the
+    longest interval 30 ms; intervals within twice the median are no gap."""
+    base = BaseFrame()
+    times = [0.005 * k for k in range(20)] + [0.095 + 0.03 + 0.005 * k for k in range(10)]
+    clock = iter(times)
+    mc = FakeMotionCapture(base, moving)
+    mc.waitForNextFrame = lambda: None
+    src = MocapSource(mc, "arm", base, R0, now=lambda: next(clock))
+    for k in range(len(times)):
+        mc._bodies = {"arm": _body(*pose_of(0.001 * k, 0.0, R0, base))}
+        assert src.poll() is not None
+    c = src.counts()
+    assert c["gaps"] == 1 and c["max_interval_s"] == pytest.approx(0.03, abs=1e-9)
+    assert c["frames"] == len(times)
+
+
+def _body(p: Any, q: Any) -> Any:
+    from tests.mocap_fake import Quaternion, RigidBody
+
+    return RigidBody("arm", np.asarray(p, dtype=np.float32), Quaternion(*np.float32(q)))
 
 
 def _hold(cell: Any, cfg: Any, steps: int) -> tuple[Any, Any]:
-    """A supervised real-time hold run on a new backend of ``cell``; (log, last measurement)."""
+    """A supervised real-time hold run on a new backend of ``cell``, which is then closed;
+    (log, last measurement)."""
     backend = cell.backend()
     sup = Supervisor(SupervisorConfig(max_pressure_bar=cfg.safety.max_pressure_bar))
-    try:
+    with cell:
         log = run(backend, Hold(), steps, HOLD_BAR, 0.2, supervisor=sup)
         return log, backend.receive(time.perf_counter() + 0.01)
-    finally:
-        backend.close()
-        cell.source.stop()
 
 
 def _cell(cfg: Any, mc: FakeMotionCapture, base: BaseFrame) -> Any:
@@ -210,11 +214,15 @@ def _cell(cfg: Any, mc: FakeMotionCapture, base: BaseFrame) -> Any:
 
 
 def test_live_path_takes_the_angles_from_the_capture_system() -> None:
-    """Hold run on the virtual board: the measured angles are the fake capture system's (a
-    known 0.5 Hz sine), not the board's own frames, with increasing frame numbers."""
+    """Hold run on the virtual board: the measured angles and radius are the fake capture
+    system's (a known 0.5 Hz sine, R0), not the board's own frames, with increasing frame
+    numbers; a 40 ms occlusion (8 frames at 200 Hz) is counted and reported."""
     base = _bases()[1]
     with served_board() as s:
-        mc = FakeMotionCapture(base, lambda t: (0.3 * math.sin(math.pi * t), -0.1))
+        mc = FakeMotionCapture(
+            base, lambda t: (0.3 * math.sin(math.pi * t), -0.1),
+            occluded=lambda t: 0.2975 < t < 0.3375,
+        )  # fmt: skip
         cell = _cell(s.cfg, mc, base)
         log, last = _hold(cell, s.cfg, 50)
     assert not log.stopped, log.events
@@ -229,22 +237,37 @@ def test_live_path_takes_the_angles_from_the_capture_system() -> None:
     assert np.ptp(m["alpha_rad"][ok]) > 0.3  # the sine, not the twin resting at its hold
     age = last.time_s - last.capture_time_s  # the stated latency, plus up to a frame (5 ms)
     assert last.valid and 0.002 <= age <= 0.002 + 0.005 + 0.02  # (+ scheduling slack)
+    assert last.radius_m == pytest.approx(R0, abs=F32_TOL)
+    report = cell.realtime_report()
+    cap = report["capture"]
+    assert cap["occluded"] == 8 and cap["frames"] == cell.source.frames > 100
+    assert cap["repeated"] == 0 and cap["library_errors"] == 0 and not cell.source.alive
+    assert report["steps"] >= 50  # the link's timing beside it, as in metrics.json
 
 
-def test_a_silent_capture_system_ends_in_a_protective_stop() -> None:
-    """Frames stop coming: the frame number freezes and the supervisor stops within its hold
-    time (0.15 s) + a step + 0.05 s slack after the last frame arrived, as the capture-stream
-    rows of the fault matrix."""
+@pytest.mark.parametrize("fault", ["silent", "frozen"])
+def test_a_silent_or_frozen_capture_system_ends_in_a_protective_stop(fault: str) -> None:
+    """From 0.8 s on, frames stop coming (silent), or keep coming at 200 Hz with the pose
+    repeated bit for bit (frozen: a stalled tracker). Either way the frame number stays, and
+    the supervisor stops on stale frames within its hold time (0.15 s) + a step + 0.05 s slack
+    after the last new pose arrived: the reaction and bound of the capture-stream rows of the
+    fault matrix ("capture stream silent", "capture stream frozen")."""
     base = BaseFrame()
     with served_board() as s:
-        mc = FakeMotionCapture(base, lambda t: (0.0, 0.0), silent_after_s=0.8)
+        mc = FakeMotionCapture(base, moving, **{f"{fault}_after_s": 0.8})
         cell = _cell(s.cfg, mc, base)
         log, _ = _hold(cell, s.cfg, 60)
+        last = cell.source.latest
+        mc.wake.set()  # a silent fake blocks its thread until woken
     t = stop_time(log)
     assert log.stopped and t is not None, log.events
     last_rx = float(np.max(log.measured["capture_time_s"])) + 0.002  # + the stated latency
     assert last_rx < t <= last_rx + 0.15 + 0.02 + 0.05, (t, last_rx)
-    assert any("stale" in e["detail"] or "frame" in e["detail"] for e in log.events), log.events
+    stop = [e for e in log.events if e["kind"] == "protective_stop"]
+    assert "stale" in stop[0]["detail"], log.events
+    assert last is not None and last.frame == round(0.8 / mc.dt)
+    repeated = cell.source.counts()["repeated"]
+    assert repeated > 10 if fault == "frozen" else repeated == 0  # frames did keep coming
 
 
 def test_bad_options_name_the_field() -> None:
@@ -273,9 +296,11 @@ def _mock_pose(a: float, b: float, base: BaseFrame) -> str:
 
 
 def test_live_path_through_the_real_library_mock_system() -> None:
-    """``system=mock`` of the installed library (its rigid body given as a string): the run
-    measures the body's (α, β) to float32 precision, with advancing frame numbers; a body of
-    another name (ours occluded) gives invalid frames and the supervisor stops on them."""
+    """``system=mock`` of the installed library (its rigid body given as a string) serves one
+    fixed pose, bit for bit: the run measures it to float32 precision in its first frame, then
+    the repeats are counted and the stream is stale, a protective stop within the hold time
+    (0.15 s) + a step + 0.05 s slack (as a stalled tracker); a body of another name (ours
+    occluded) gives invalid frames and the supervisor stops on them."""
     pytest.importorskip("motioncapture", reason="the mocap extra is not installed")
     base = _bases()[1]
     a, b = math.radians(12.0), math.radians(-7.0)
@@ -284,17 +309,25 @@ def test_live_path_through_the_real_library_mock_system() -> None:
         opts |= {"base": base.model_dump(), "library_options": {"frequency": 200}}
         opts["library_options"]["rigid_bodies"] = _mock_pose(a, b, base)
         cell = mocap_cell(s.cfg, **opts)
-        log, _ = _hold(cell, s.cfg, 40)
+        log, last = _hold(cell, s.cfg, 40)
         opts["library_options"] = {"rigid_bodies": "other" + _mock_pose(a, b, base)[3:]}
         hidden = mocap_cell(s.cfg, **opts)
         log2, _ = _hold(hidden, s.cfg, 40)
-    assert not log.stopped, log.events
     ok = log.measured["valid"] > 0
-    assert ok.mean() > 0.5 and np.all(np.diff(log.measured["frame"][ok]) > 0)
+    assert ok.sum() >= 1 and np.all(log.measured["frame"][ok] == 1)
     np.testing.assert_allclose(log.measured["alpha_rad"][ok], a, atol=F32_TOL * 10)
     np.testing.assert_allclose(log.measured["beta_rad"][ok], b, atol=F32_TOL * 10)
+    assert last.radius_m == pytest.approx(R0, abs=1e-6)  # the mock's pose: 7 decimals
+    t = stop_time(log)
+    assert log.stopped and t is not None, log.events
+    stop = [e for e in log.events if e["kind"] == "protective_stop"]
+    assert "stale" in stop[0]["detail"], log.events
+    first_rx = float(log.measured["capture_time_s"][ok][0])
+    assert t <= max(first_rx, 0.0) + 0.15 + 0.02 + 0.05, (t, first_rx)
+    assert cell.source.frames == 1 and cell.source.counts()["repeated"] > 10
     assert not np.any(log2.measured["valid"] > 0) and log2.stopped
-    assert hidden.source.invalid == hidden.source.frames > 0
+    hid = hidden.source.counts()
+    assert hid["occluded"] == hid["frames"] > 0 and hid["repeated"] == 0
 
 
 def test_live_path_through_the_library_vrpn_client_and_a_simulated_vrpn_server() -> None:
@@ -322,7 +355,11 @@ def test_live_path_through_the_library_vrpn_client_and_a_simulated_vrpn_server()
         with served_board() as s:
             opts = {"system": "vrpn", "hostname": srv.hostname, "body": "arm"}
             cell = mocap_cell(s.cfg, **opts, base=base.model_dump(), port=s.cfg.net.port)
-            log, _ = _hold(cell, s.cfg, 200)
+            log, last = _hold(cell, s.cfg, 200)
+        # closing the cell stopped the capture thread and released the library's client,
+        # whose destructor closes its TCP connection: the server sees it end
+        assert srv.disconnected.wait(2.0) and not cell.source.alive and cell.source.mc is None
+        assert all(b.sock.fileno() == -1 for b in cell.backends)
     finally:
         srv.close()
     m = log.measured
@@ -333,4 +370,22 @@ def test_live_path_through_the_library_vrpn_client_and_a_simulated_vrpn_server()
     gap = np.min(np.abs(m["alpha_rad"][ok][:, None] - sent[None, :]), axis=1)
     assert np.all(gap < F32_TOL) and np.ptp(m["alpha_rad"][ok]) > 0.1  # (poses 2.5 mrad apart)
     assert srv.sent > 100 and cell.source.frames > 50
+    assert last.radius_m == pytest.approx(R0, abs=F32_TOL)
     assert log.stopped and any("motion capture lost" in e["detail"] for e in log.events)
+
+
+def test_a_rejected_frame_hands_on_no_radius() -> None:
+    """The supervisor passes a good frame's radius on and clears it (NaN) with the angles when
+    it rejects a frame (here stale: the same frame number again)."""
+    import dataclasses
+
+    from softarm.backends.base import Measurement
+
+    sup = Supervisor()
+    m = Measurement(
+        tick=0, time_s=0.0, frame=1, capture_time_s=0.0, alpha_rad=0.1, beta_rad=0.0,
+        valid=True, radius_m=0.35,
+    )  # fmt: skip
+    assert sup.observe(m).radius_m == 0.35
+    seen = sup.observe(dataclasses.replace(m, tick=20, time_s=0.02))
+    assert not seen.valid and math.isnan(seen.radius_m)

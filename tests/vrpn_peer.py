@@ -48,6 +48,7 @@ class VrpnTracker:
         self.port = self.sock.getsockname()[1]
         self.sent = 0
         self.stop = threading.Event()
+        self.disconnected = threading.Event()  # the client closed its connection
         self.thread = threading.Thread(target=self._serve, daemon=True)
         self.thread.start()
 
@@ -89,7 +90,9 @@ class VrpnTracker:
             k += 1
             time.sleep(max(0.0, t0 + k * self.dt - time.perf_counter()))
             try:
-                conn.recv(65536)  # the client's descriptions: read and ignored
+                if conn.recv(65536) == b"":  # the client's descriptions: read and ignored
+                    self.disconnected.set()  # ... or the end of the connection
+                    return
             except BlockingIOError:
                 pass
             pose = self.pose(k * self.dt)

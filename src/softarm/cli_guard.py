@@ -46,12 +46,16 @@ def guarded(fn: Callable[[], T]) -> T:
     SIGTERM raises :class:`softarm.store.Terminated` (a ``KeyboardInterrupt``), so it ends a run
     through the same stop sequence as Ctrl-C (the runner vents on any exception). Every run
     opened by ``fn`` and not completed gets a ``stopped`` record with the cause, and is closed
-    (its lock released) when ``fn`` ends.
+    (its lock released) when ``fn`` ends. Before that, every cell ``fn`` opened is closed (its
+    backends vented and released, :func:`softarm.backends.lifecycle.close_cells`), on every
+    exit path, and its summary line is printed.
     """
+    from softarm.backends.lifecycle import close_cells, open_cells
     from softarm.backends.net import LinkError
     from softarm.runner import UnsafeCommandError
 
     before = {id(st) for st in open_stores()}
+    cells_before = {id(c) for c in open_cells()}
     previous = None
     try:
         previous = signal.signal(signal.SIGTERM, _on_sigterm)
@@ -77,6 +81,8 @@ def guarded(fn: Callable[[], T]) -> T:
         _stop_opened(before, f"error: {type(exc).__name__}: {exc}")
         raise
     finally:
+        for line in close_cells(cells_before):
+            typer.echo(line, err=True)
         for st in reversed(open_stores()):
             if id(st) not in before:
                 st.close()

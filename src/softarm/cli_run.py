@@ -91,7 +91,8 @@ def echo_metrics(metrics: dict[str, Any], keys: list[str]) -> None:
 
 
 def open_cell(backend: str, options: list[str] | None, cfg: Any, seed: int) -> Any:
-    """The pipeline cell of ``--backend`` with its ``--backend-option`` values (YAML scalars)."""
+    """The cell of ``--backend`` (``--backend-option`` values: YAML scalars), closed at the end."""
+    from softarm.backends.lifecycle import opened
     from softarm.backends.registry import BackendSpecError, make_cell
     from softarm.config import parse_overrides
 
@@ -100,7 +101,7 @@ def open_cell(backend: str, options: list[str] | None, cfg: Any, seed: int) -> A
     except ConfigError as exc:
         raise UserError(str(exc).replace("--set", "--backend-option")) from None
     try:
-        return make_cell(backend, cfg, seed, opts)
+        return opened(make_cell(backend, cfg, seed, opts))
     except BackendSpecError as exc:
         raise UserError(str(exc)) from None
 

@@ -27,7 +27,8 @@ Leaks
 Invalid samples
     Non-finite angles, a frame number that did not advance (frozen stream), and impossible jumps
     (angular rate above ``max_rate_deg_s`` between good frames) are rejected and count as
-    missing. No non-finite value ever leaves the supervisor in a command (checked every step).
+    missing (angles and radius handed on as NaN). No non-finite value ever leaves the
+    supervisor in a command (checked every step).
 """
 
 from __future__ import annotations
@@ -174,7 +175,7 @@ class Supervisor:
             elif self._missing_run >= 2 and self.state is State.RUNNING:
                 self.state = State.DEGRADED
                 self._event(t, "degraded", reason)
-        return replace(m, valid=False, alpha_rad=math.nan, beta_rad=math.nan)
+        return replace(m, valid=False, alpha_rad=math.nan, beta_rad=math.nan, radius_m=math.nan)
 
     def _watch_leaks(self, m: Measurement) -> None:
         if self._last_sp is None or self.state is State.STOPPED:

@@ -8,6 +8,7 @@ channels (``SimBackend.truth``), never into a :class:`Measurement`.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import Protocol
@@ -74,6 +75,11 @@ class Measurement:
     link_ok : bool
         The link to the valve board is alive: its state messages arrive and it has not vented
         on its heartbeat (always true in simulation; False is a protective stop, R6).
+    radius_m : float
+        Measured radius R [m]: the distance from the joint centre (pivot) to the tip, i.e. the
+        arm's elongation (``--backend mocap`` measures it from the rigid body's pose); NaN when
+        the frame is invalid or the backend does not measure it (the twin's and the valve
+        board's capture streams report the angles only).
     """
 
     tick: int
@@ -89,6 +95,7 @@ class Measurement:
     saturated_ticks: int = 0
     valve_command: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
     link_ok: bool = True
+    radius_m: float = math.nan
 
 
 class Backend(Protocol):
@@ -105,5 +112,7 @@ class Backend(Protocol):
         ...
 
     def close(self) -> None:
-        """Vent and release resources."""
+        """Vent and release resources (idempotent: a pipeline step closes the backends it is
+        done with, and the command line closes every cell's backends again on every exit
+        path, see :func:`softarm.backends.lifecycle.close_cells`)."""
         ...

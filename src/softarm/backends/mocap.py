@@ -2,44 +2,42 @@
 system through libmotioncapture (the ``mocap`` extra, PyPI ``motioncapture``: Vicon,
 OptiTrack, Qualisys, VRPN, Nokov, …) instead of the board's ``mc`` stream (control side).
 
-:class:`MocapSource` runs the library's blocking ``waitForNextFrame()`` in a daemon thread and
-keeps the newest :class:`CaptureSample` of one rigid body: a frame number counted here (the
-library reports none), the receive time minus the stated ``latency_s`` as capture time, and
-(α, β, R) from :func:`softarm.backends.mocap_pose.spherical_of`. Our body missing from a frame
-that has others (occluded) or an implausible pose gives an invalid sample; a frame without
-any body is no frame. :class:`MocapNetBackend` is a
-:class:`~softarm.backends.net.NetBackend` whose measurement takes its capture fields from the
-source; the board's own frames are ignored. A source that stops delivering leaves the frame
-number still, which the supervisor treats as a stale stream (degraded, then a stop; R4).
+:class:`~softarm.backends.mocap_source.MocapSource` keeps the newest pose of one rigid body in a
+thread and counts what it could not use (occluded, implausible, empty, repeated frames, library
+errors, arrival gaps). :class:`MocapNetBackend` is a :class:`~softarm.backends.net.NetBackend`
+whose measurement takes its capture fields from the source: the frame number, the receive time
+minus the stated ``latency_s`` as capture time [s], α, β [rad] and the radius R [m]
+(``Measurement.radius_m``); an invalid sample has NaN in all three. The board's own frames are
+ignored. A source that stops delivering, or delivers the same pose bit for bit (a stalled
+tracker), leaves the frame number still, which the supervisor treats as a stale stream
+(degraded, then a protective stop ``hold_time_s`` after the last new pose; R4).
+
+:class:`MocapCell` owns the source: :meth:`MocapCell.close` (also as a context manager, and
+called by the command line on every exit path) closes its link sessions (vent) and then the
+source (thread stopped, the library's client released).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-import threading
-import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
 from softarm.backends.base import Measurement
-from softarm.backends.mocap_pose import BaseFrame, Spherical, spherical_of
+from softarm.backends.mocap_pose import BaseFrame
+from softarm.backends.mocap_source import CaptureSample, MocapSource, library_connect
 from softarm.backends.net import NetBackend, NetCell
 from softarm.backends.options import split_options
 from softarm.net.config import Net
 from softarm.timing import Clock
 
-
-@dataclass(frozen=True)
-class CaptureSample:
-    """One frame of the tracked body: number, receive time [s, ``time.perf_counter``], pose."""
-
-    frame: int
-    rx_s: float
-    pose: Spherical
+__all__ = [
+    "CaptureSample", "MocapCell", "MocapNetBackend", "MocapOptions", "MocapSource",
+    "library_connect", "mocap_cell",
+]  # fmt: skip
 
 
 class MocapOptions(BaseModel):
@@ -58,114 +56,8 @@ class MocapOptions(BaseModel):
     base: BaseFrame = BaseFrame()
 
 
-def library_connect(
-    system: str, hostname: str, timeout_s: float = 5.0, extra: dict[str, str] | None = None
-) -> Any:
-    """``motioncapture.connect(system, {"hostname": hostname, **extra})``, given up after
-    ``timeout_s`` [s] (some of the library's clients wait for their server forever).
-
-    Raises
-    ------
-    RuntimeError
-        If the ``mocap`` extra is missing, the library refuses (unknown type, no server) or
-        does not answer in time.
-    """
-    try:
-        import motioncapture
-    except ImportError:
-        raise RuntimeError("motion capture needs: pip install 'softarm[mocap]'") from None
-    out: list[Any] = []
-
-    def go() -> None:
-        try:
-            out.append(motioncapture.connect(system, {"hostname": hostname, **(extra or {})}))
-        except RuntimeError as exc:
-            out.append(exc)
-
-    th = threading.Thread(target=go, name="mocap-connect", daemon=True)
-    th.start()
-    th.join(timeout_s)
-    if not out:
-        raise RuntimeError(f"no {system} server answered at {hostname} within {timeout_s} s")
-    if isinstance(out[0], RuntimeError):
-        raise RuntimeError(f"motioncapture.connect({system!r}): {out[0]}")
-    return out[0]
-
-
-class MocapSource:
-    """The newest pose of one rigid body from a libmotioncapture object.
-
-    Parameters
-    ----------
-    mc : object
-        What ``motioncapture.connect`` returns: ``waitForNextFrame()`` and ``rigidBodies``
-        (name → body with ``position`` (3 floats, m) and ``rotation`` (``w, x, y, z``)).
-    body : str
-        The rigid body's name.
-    base : BaseFrame
-        Calibration of the arm in the capture frame.
-    r0_m : float
-        ``arm.radius_m`` of the arm description (plausibility of R).
-    """
-
-    def __init__(self, mc: Any, body: str, base: BaseFrame, r0_m: float) -> None:
-        self.mc, self.body, self.base, self.r0_m = mc, body, base, r0_m
-        self.latest: CaptureSample | None = None
-        self.frames = 0
-        self.invalid = 0
-        self.empty = 0
-        self.errors = 0
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-
-    def poll(self) -> CaptureSample | None:
-        """Wait for the library's next frame and take it (the thread's loop body).
-
-        A frame without any rigid body is no frame (None; counted ``empty``): libmotioncapture's
-        VRPN client polls at a fixed rate and reports nothing between updates, and its Vicon
-        client leaves occluded bodies out. The frame number then stays, so a stream that
-        delivers nothing is stale to the supervisor. A frame with other bodies but not ours
-        (ours occluded) is an invalid sample.
-        """
-        self.mc.waitForNextFrame()
-        rx = time.perf_counter()
-        bodies = self.mc.rigidBodies
-        if not bodies:
-            self.empty += 1
-            return None
-        rb = bodies.get(self.body)
-        if rb is None:
-            pose = Spherical(math.nan, math.nan, math.nan, False, "body not in frame")
-        else:
-            q = rb.rotation
-            pose = spherical_of(rb.position, (q.w, q.x, q.y, q.z), self.base, self.r0_m)
-        self.frames += 1
-        self.invalid += not pose.ok
-        self.latest = CaptureSample(self.frames, rx, pose)
-        return self.latest
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            try:
-                self.poll()
-            except Exception:  # the library's errors (lost server …): counted, never raised
-                self.errors += 1
-                time.sleep(0.01)
-
-    def start(self) -> None:
-        """Receive frames in a daemon thread (the library call blocks, so it cannot be joined
-        while no frame comes; :meth:`stop` ends it at its next frame)."""
-        if self._thread is None:
-            self._thread = threading.Thread(target=self._run, name="mocap", daemon=True)
-            self._thread.start()
-
-    def stop(self) -> None:
-        """Stop taking frames."""
-        self._stop.set()
-
-
 class MocapNetBackend(NetBackend):
-    """A :class:`NetBackend` whose angles come from a :class:`MocapSource`."""
+    """A :class:`NetBackend` whose angles and radius come from a :class:`MocapSource`."""
 
     def __init__(self, source: MocapSource, latency_s: float, *args: Any, **kw: Any) -> None:
         super().__init__(*args, **kw)
@@ -177,18 +69,19 @@ class MocapNetBackend(NetBackend):
         if s is None:
             return dataclasses.replace(
                 m, frame=-1, capture_time_s=-math.inf, alpha_rad=math.nan, beta_rad=math.nan,
-                valid=False,
+                valid=False, radius_m=math.nan,
             )  # fmt: skip
         ok = s.pose.ok
         return dataclasses.replace(
             m, frame=s.frame, capture_time_s=s.rx_s - self.latency_s - self._t0,
             alpha_rad=s.pose.alpha_rad if ok else math.nan,
             beta_rad=s.pose.beta_rad if ok else math.nan, valid=ok,
+            radius_m=s.pose.radius_m if ok else math.nan,
         )  # fmt: skip
 
 
 class MocapCell(NetCell):
-    """Backends on the UDP board, angles from one shared capture source."""
+    """Backends on the UDP board, angles from one shared capture source (closed with it)."""
 
     kind = "mocap"
 
@@ -201,6 +94,28 @@ class MocapCell(NetCell):
         b = MocapNetBackend(self.source, self.latency_s, self.net, self.clock, load_kg, with_object)
         self.backends.append(b)
         return b
+
+    def close(self) -> None:
+        """Close every link session (zero setpoints: vent), then the capture source (its
+        thread stopped, the library's client and its socket released). Idempotent."""
+        super().close()
+        self.source.close()
+
+    def realtime_report(self) -> dict[str, Any]:
+        """The link's timing and counts (:meth:`NetCell.realtime_report`) and the capture
+        counts under ``capture`` (:meth:`MocapSource.counts`)."""
+        return {**super().realtime_report(), "capture": self.source.counts()}
+
+    def summary(self) -> str:
+        """One line for the end of a command: the capture counts."""
+        c = self.source.counts()
+        state = "still blocked in the library" if self.source.alive else "stopped"
+        return (
+            f"mocap: {c['frames']} frames ({c['occluded']} occluded, {c['implausible']} "
+            f"implausible), {c['repeated']} repeated, {c['empty']} empty, "
+            f"{c['library_errors']} library errors, {c['gaps']} gaps (longest "
+            f"{c['max_interval_s'] * 1e3:.0f} ms); capture thread {state}"
+        )
 
 
 def mocap_cell(

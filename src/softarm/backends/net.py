@@ -276,6 +276,19 @@ class NetCell:
         """Nobody judges a trial on the far end of the link."""
         return None
 
+    def close(self) -> None:
+        """Close every link session this cell handed out (each sends zero setpoints, i.e.
+        vents, and closes its socket; one already closed is left alone). Idempotent; the
+        command line calls it on every exit path (:mod:`softarm.backends.lifecycle`)."""
+        for b in self.backends:
+            b.close()
+
+    def __enter__(self) -> NetCell:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
     def realtime_report(self) -> dict[str, Any]:
         """Timing of every real-time run so far (see :func:`softarm.realtime.summarize`)."""
         from softarm.realtime import summarize

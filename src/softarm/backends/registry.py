@@ -54,6 +54,8 @@ class BackendCell:
     so ``load_kg`` and ``with_object`` are passed on only to a backend whose factory accepts them
     (``backend_factory(load_kg=…, with_object=…)``). ``reset`` passes ``trial=`` when the
     backend's ``reset`` takes it. There are no ground-truth channels and no score.
+    :meth:`close` closes every backend handed out (the command line calls it on every exit
+    path).
     """
 
     kind = "backend"
@@ -63,14 +65,22 @@ class BackendCell:
         params = inspect.signature(make).parameters
         self._takes_setup = "load_kg" in params or "with_object" in params
         self._current: Backend | None = None
+        self.backends: list[Backend] = []
 
     def backend(self, load_kg: float = 0.0, with_object: bool = False) -> Backend:
         """The user's backend (a new one when the factory takes the load and object)."""
         if self._takes_setup:
-            return self._make(load_kg=load_kg, with_object=with_object)
+            self.backends.append(self._make(load_kg=load_kg, with_object=with_object))
+            return self.backends[-1]
         if self._current is None:
             self._current = self._make()
+            self.backends.append(self._current)
         return self._current
+
+    def close(self) -> None:
+        """``close()`` every backend handed out (the contract asks it to be idempotent)."""
+        for b in self.backends:
+            b.close()
 
     def reset(
         self, backend: Backend, setpoints_bar: NDArray[Any], settle_s: float, trial: int

@@ -79,7 +79,8 @@ class SerialCell(NetCell):
         return b
 
     def close(self) -> None:
-        """Close the line."""
+        """End every session (vent), then close the line. Idempotent."""
+        super().close()
         self.link.close()
 
 
