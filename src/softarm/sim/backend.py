@@ -18,8 +18,9 @@ from softarm.simconfig import SimConfig
 from softarm.timing import Clock
 from softarm.twin import disturbances as dist
 from softarm.twin import layout as Ly
-from softarm.twin.core import NWORK, advance, advance_batch_schedule
+from softarm.twin.core import NWORK, advance
 from softarm.twin.faults import FaultInjector
+from softarm.twin.lanes_run import advance_lanes_schedule
 from softarm.twin.packing import BAR, pack
 
 
@@ -343,7 +344,8 @@ class SimBatch:
         vac = np.zeros(sp.shape[:2]) if vacuum is None else np.ascontiguousarray(vacuum, float)
         meas = np.zeros((sp.shape[0], self.n, Ly.NM))
         truth = np.zeros((sp.shape[0], self.n, Ly.NT))
-        advance_batch_schedule(
+        # the arms across SIMD lanes (softarm.twin.lanes_run): the scalar kernel's signals
+        advance_lanes_schedule(
             self.x,
             self.d,
             self.pid,
