@@ -28,6 +28,9 @@ def test_same_seed_identical_signals(cfg: SimConfig) -> None:
 
 
 def test_batch_equals_single_trials(cfg: SimConfig) -> None:
+    """Batch arm i is single trial i: the batch's SIMD lanes (softarm.twin.lanes_run) compute
+    the same arithmetic with a vectorisable sine, cosine and logarithm (within one ulp of
+    libm's), so the signals agree to 1e-9 relative rather than bit for bit."""
     n, steps = 3, 60
     sched = _setpoint_schedule(cfg, steps, 2)
     batch = SimBatch(cfg, n, seed=11)
@@ -39,8 +42,8 @@ def test_batch_equals_single_trials(cfg: SimConfig) -> None:
         sim.reset(sched[0], settle_s=0.2, trial=i)
         for k in range(steps):
             m = sim.step(Command(sched[k]))
-        np.testing.assert_array_equal(batch.meas[i, Ly.M_ALPHA], m.alpha_rad)
-        np.testing.assert_array_equal(batch.meas[i, Ly.M_P : Ly.M_P + 3], m.p_bar)
+        np.testing.assert_allclose(batch.meas[i, Ly.M_ALPHA], m.alpha_rad, rtol=1e-9)
+        np.testing.assert_allclose(batch.meas[i, Ly.M_P : Ly.M_P + 3], m.p_bar, rtol=1e-9)
 
 
 def test_schedule_run_equals_stepping(cfg: SimConfig) -> None:

@@ -1,5 +1,6 @@
-"""The batch kernel on SIMD lanes gives the scalar kernel's signals bit for bit; the
-vectorisable sine, cosine and logarithm stay within one ulp of libm."""
+"""The batch kernel on SIMD lanes gives the scalar kernel's signals to 1e-9 relative (the
+arithmetic is the same operation for operation; only its sine, cosine and logarithm differ from
+libm's, by at most one ulp); the generators' states and every discrete event are identical."""
 
 from __future__ import annotations
 
@@ -51,7 +52,7 @@ def _run(kernel: object, batch: SimBatch, sp: np.ndarray, vac: np.ndarray) -> li
     truth = np.zeros((sp.shape[0], batch.n, Ly.NT))
     args = (batch.x, batch.d, batch.pid, batch.ring, batch.rng, batch.p, batch._gains)
     kernel(*args, sp, batch.line, vac, batch.clock.ratio, 0, meas, truth)  # type: ignore[operator]
-    return [meas, truth, batch.x, batch.d, batch.pid, batch.ring, batch.rng.astype(float)]
+    return [meas, truth, batch.x, batch.d, batch.pid, batch.ring, batch.rng.copy()]
 
 
 def _batch(overrides: list[str], n: int, steps: int, prepare: object = None) -> list[SimBatch]:
@@ -76,18 +77,25 @@ def _same(overrides: list[str], n: int = 11, steps: int = 30, prepare: object = 
     if vac_on:
         vac[: steps // 2] = 1.0
         vac[steps // 2 : steps // 2 + 3] = 2.0
-    old = _run(advance_batch_schedule, a, sp, vac)
-    new = _run(advance_lanes_schedule, b, sp, vac)
-    for x, y in zip(old, new, strict=True):
-        np.testing.assert_array_equal(x, y)
+    _agree(_run(advance_batch_schedule, a, sp, vac), _run(advance_lanes_schedule, b, sp, vac))
 
 
-def test_lanes_equal_scalar_kernel_default_twin() -> None:
+def _agree(old: list[np.ndarray], new: list[np.ndarray]) -> None:
+    """Continuous signals within 1e-9 relative (1e-12 absolute near zero); the generators'
+    states (last entry) and the discrete state's events exactly."""
+    for x, y in zip(old[:-1], new[:-1], strict=True):
+        np.testing.assert_allclose(y, x, rtol=1e-9, atol=1e-12)
+    np.testing.assert_array_equal(new[-1], old[-1])
+    flags = [Ly.D_ATTACHED, Ly.D_SEALED, Ly.D_TRIPPED, Ly.D_FRAME, Ly.D_RELEASED, Ly.D_SAT]
+    np.testing.assert_array_equal(new[3][:, flags], old[3][:, flags])
+
+
+def test_lanes_match_scalar_kernel_default_twin() -> None:
     """Eleven arms (a full chunk and a part-filled one), noise and disturbances on."""
     _same([])
 
 
-def test_lanes_equal_scalar_kernel_faults_and_delay() -> None:
+def test_lanes_match_scalar_kernel_faults_and_delay() -> None:
     """Leak, NaN sensor, stuck valve (masks in the lane loops), a transport delay line."""
     faults = (
         "[{kind: leak, value: 0.2, channel: 1},"
@@ -97,7 +105,7 @@ def test_lanes_equal_scalar_kernel_faults_and_delay() -> None:
     _same([f"twin.faults={faults}", "twin.pneumatics.line_delay_s=0.004"], n=9)
 
 
-def test_lanes_equal_scalar_kernel_other_orientation_and_effects_off() -> None:
+def test_lanes_match_scalar_kernel_other_orientation_and_effects_off() -> None:
     over = [
         "twin.mechanics.orientation=hanging",
         "twin.mechanics.bellows_angles_deg=[0, 100, 230]",
@@ -108,7 +116,7 @@ def test_lanes_equal_scalar_kernel_other_orientation_and_effects_off() -> None:
     _same(over, n=5)
 
 
-def test_lanes_equal_scalar_kernel_gripper_paths() -> None:
+def test_lanes_match_scalar_kernel_gripper_paths() -> None:
     """Objects on the tray under vacuum and eject commands, a mounted load on some arms."""
 
     def prepare(b: SimBatch) -> None:
@@ -128,7 +136,4 @@ def test_lanes_fall_back_when_a_chunk_mixes_substeps() -> None:
     sched = _setpoint_schedule(a.cfg, 10, 3)
     sp = np.ascontiguousarray(np.repeat(sched[:, None, :], 4, axis=1))
     vac = np.zeros((10, 4))
-    old = _run(advance_batch_schedule, a, sp, vac)
-    new = _run(advance_lanes_schedule, b, sp, vac)
-    for x, y in zip(old, new, strict=True):
-        np.testing.assert_array_equal(x, y)
+    _agree(_run(advance_batch_schedule, a, sp, vac), _run(advance_lanes_schedule, b, sp, vac))

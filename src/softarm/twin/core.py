@@ -30,7 +30,6 @@ from numpy.typing import NDArray
 from softarm.control.pressure_pid import S_INIT, S_PREV, pid_step
 from softarm.twin import layout as Ly
 from softarm.twin import pidx as P
-from softarm.twin import vmath as vm
 from softarm.twin.integrator import rk4_step, spool_constants
 from softarm.twin.mechanics import NC, angular_offset, contact_force, derive
 from softarm.twin.packing import BAR
@@ -52,10 +51,10 @@ def rand_u01(rng: NDArray[np.uint64]) -> float:
 
 @nb.njit(cache=True, error_model="numpy")
 def rand_normal(rng: NDArray[np.uint64]) -> float:
-    """Standard normal by Box–Muller, √(−2 ln u₁) cos(2π u₂) (:mod:`~softarm.twin.vmath`)."""
+    """Standard normal by Box–Muller."""
     u1 = rand_u01(rng)
     u2 = rand_u01(rng)
-    return math.sqrt(-2.0 * vm.log(u1)) * vm.cos(2.0 * math.pi * u2)
+    return math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -281,7 +280,7 @@ def advance(
             d[Ly.D_TN_B] = aa * d[Ly.D_TN_B] + bb * rand_normal(rng)
         # 4. physics
         t = tick * h
-        p_sup = p[P.PSUP] + p[P.RIPPLE_AMP] * vm.sin(p[P.RIPPLE_W] * t + p[P.RIPPLE_PH])
+        p_sup = p[P.PSUP] + p[P.RIPPLE_AMP] * math.sin(p[P.RIPPLE_W] * t + p[P.RIPPLE_PH])
         load = d[Ly.D_LOAD] if d[Ly.D_ATTACHED] > 0.0 else 0.0
         vt, vtau = vacuum_dynamics(d[Ly.D_VAC_CMD], d[Ly.D_SEALED], p)
         if vtau != last_vtau:

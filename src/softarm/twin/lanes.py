@@ -6,8 +6,10 @@ with offsets known at compile time, so LLVM proves the lanes independent and vec
 loop over them). The loops over lanes are branch-free: every ``if`` of
 :func:`~softarm.twin.mechanics.rhs` becomes a select of both sides (effects, joint limits,
 valve direction, flow regime), and the sine and cosine come from :mod:`~softarm.twin.vmath`.
-The arithmetic is the scalar kernel's, operation for operation, so each lane gives the bits of
-:func:`~softarm.twin.integrator.rk4_step` on that arm (``tests/test_twin_lanes.py``).
+The arithmetic is the scalar kernel's, operation for operation; only the sine and cosine differ
+from libm's (by at most one ulp), so each lane follows
+:func:`~softarm.twin.integrator.rk4_step` on that arm to about 1e-15 relative
+(``tests/test_twin_lanes.py`` checks 1e-9 over whole schedules).
 
 What is rare and needs libm (the contact force on the tray, gravity in another orientation,
 an injected leak) is computed per lane in a scalar pass before the vector loop, only when some
@@ -250,18 +252,24 @@ def rare_terms(w: F64, p: F64, lanes: NDArray[np.int64], on_tray: bool) -> None:
             w[R_LEAK * L + i] = mass_flow_k(c, pi, q[P.PATM], q[P.BCRIT], ib, q[P.PR_LAM], ls)
 
 
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def _stage_field(w: F64, f: int, c: float, wk: float, first: bool) -> None:
+    """Field ``f`` of every lane after a stage (see :func:`_stage`)."""
+    for i in range(L):
+        k = w[(R_K4 + f) * L + i]
+        acc = w[(R_ACC + f) * L + i]
+        w[(R_ACC + f) * L + i] = k if first else acc + wk * k
+        w[(R_TMP + f) * L + i] = w[(R_X + f) * L + i] + c * k
+
+
 @nb.njit(cache=True, error_model="numpy")
 def _stage(w: F64, c: float, wk: float, first: bool, o: int) -> None:
     """After a stage: the sum R_ACC (+)= wk k, the next trial state x + c k, spools exact
     after the propagator rows ``R_PHI + o`` (u held)."""
-    for f in range(Ly.NX):
-        if Ly.X_SPOOL <= f < Ly.X_ZA or f == Ly.X_PVAC:
-            continue
-        for i in range(L):
-            k = w[(R_K4 + f) * L + i]
-            acc = w[(R_ACC + f) * L + i]
-            w[(R_ACC + f) * L + i] = k if first else acc + wk * k
-            w[(R_TMP + f) * L + i] = w[(R_X + f) * L + i] + c * k
+    for f in range(Ly.X_SPOOL):
+        _stage_field(w, f, c, wk, first)
+    for f in range(Ly.X_ZA, Ly.X_PVAC):
+        _stage_field(w, f, c, wk, first)
     for i in range(L):
         for ch in range(3):
             u = w[(R_U + ch) * L + i]
@@ -276,12 +284,12 @@ def _stage(w: F64, c: float, wk: float, first: bool, o: int) -> None:
 @nb.njit(cache=True, error_model="numpy")
 def _finish(w: F64, c6: float) -> None:
     """x += h/6 (k1 + 2 k2 + 2 k3 + k4); spools exact (clamped at the stops), vacuum exact."""
-    for f in range(Ly.NX):
-        if Ly.X_SPOOL <= f < Ly.X_ZA or f == Ly.X_PVAC:
-            continue
+    for f in range(Ly.X_SPOOL):
         for i in range(L):
-            acc = w[(R_ACC + f) * L + i] + w[(R_K4 + f) * L + i]
-            w[(R_X + f) * L + i] += c6 * acc
+            w[(R_X + f) * L + i] += c6 * (w[(R_ACC + f) * L + i] + w[(R_K4 + f) * L + i])
+    for f in range(Ly.X_ZA, Ly.X_PVAC):
+        for i in range(L):
+            w[(R_X + f) * L + i] += c6 * (w[(R_ACC + f) * L + i] + w[(R_K4 + f) * L + i])
     for i in range(L):
         for ch in range(3):
             sp = w[(R_TMP + Ly.X_SPOOL + ch) * L + i]

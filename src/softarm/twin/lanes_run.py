@@ -9,7 +9,8 @@ gripper's checks (only for an arm with an object on the tray or in the cup), the
 motion-capture frame (every ``MOCAP_EVERY`` ticks) and the step's outputs. A last chunk with
 fewer arms repeats its last arm in the spare lanes and drops their results. A chunk whose arms
 differ in substeps, tick length or frame interval runs the scalar kernel instead. Each arm's
-signals equal the scalar kernel's bit for bit (``tests/test_twin_lanes.py``).
+signals match the scalar kernel's to 1e-9 relative, its random streams and discrete events
+exactly (``tests/test_twin_lanes.py``).
 """
 
 from __future__ import annotations
@@ -109,10 +110,11 @@ def _store(w: F64, lanes: I64, n_real: int, x: F64, d: F64, pid: F64,
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _inputs(w: F64, tick: int) -> tuple[bool, bool]:
+def _inputs(w: F64, tick: int) -> tuple[bool, bool, bool]:
     """Per lane: supply with ripple, load, the cup's target and decay; whether any lane needs
-    the scalar terms (on the tray, another orientation, a leak) and whether any is on the tray."""
-    rare, tray = False, False
+    the scalar terms (on the tray, another orientation, a leak), whether any is on the tray,
+    whether any needs the gripper's checks (on the tray or holding an object)."""
+    rare, tray, grip = False, False, False
     for i in range(L):
         q = R_P * L + i
         t = tick * w[q + P.H * L]
@@ -134,7 +136,8 @@ def _inputs(w: F64, tick: int) -> tuple[bool, bool]:
         on = w[(R_D + Ly.D_ON_TRAY) * L + i] > 0.0
         tray |= on
         rare |= on | (w[q + P.GRAV_UPRIGHT * L] == 0.0) | (w[q + P.LEAK_CH * L] >= 0.0)
-    return rare, tray
+        grip |= on | (att & (w[(R_D + Ly.D_MOUNTED) * L + i] == 0.0))
+    return rare, tray, grip
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -194,7 +197,7 @@ def _chunk(w: F64, lanes: I64, n_real: int, ring: F64, p: F64,
             delay_line(w, tick, n_line)
             valve_board(w, gains, tick)
             torque_noise(w)
-            rare, tray = _inputs(w, tick)
+            rare, tray, grip = _inputs(w, tick)
             if not rare:
                 for i in range(L):
                     w[R_CONT * L + i] = 0.0
@@ -205,7 +208,11 @@ def _chunk(w: F64, lanes: I64, n_real: int, ring: F64, p: F64,
                     gp = w[(R_X + Ly.X_P + ch) * L + i] - w[(R_P + P.PATM) * L + i]
                     pm = (R_D + Ly.D_PMAX) * L + i
                     w[pm] = gp if gp > w[pm] else w[pm]
-            _gripper(w, p, lanes, n_real, tick + 1, xs, ds, ks, pos, vel)
+            if grip:
+                _gripper(w, p, lanes, n_real, tick + 1, xs, ds, ks, pos, vel)
+            else:
+                for i in range(L):
+                    w[(R_D + Ly.D_CONTACT) * L + i] = 0.0
             if (tick + 1) % every == 0:
                 for i in range(n_real):
                     _gather(w, i, xs, ds)

@@ -17,7 +17,19 @@ import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
-from softarm.control.pressure_pid import G_EX, KD, KI, KP, S_DFILT, S_INIT, S_INT, S_PREV, TAU_D
+from softarm.control.pressure_pid import (
+    G_EX,
+    KD,
+    KI,
+    KP,
+    S_DFILT,
+    S_INIT,
+    S_INT,
+    S_PREV,
+    TAU_D,
+    U_MAX,
+    H,
+)
 from softarm.twin import layout as Ly
 from softarm.twin import pidx as P
 from softarm.twin import vmath as vm
@@ -40,6 +52,8 @@ from softarm.twin.lanes import (
 from softarm.twin.packing import BAR
 
 F64 = NDArray[np.float64]
+G7 = tuple[float, float, float, float, float, float, float]
+S4 = tuple[float, float, float, float]
 _MUL = np.uint64(2685821657736338717)
 _TWO_PI = 2.0 * math.pi
 
@@ -119,45 +133,96 @@ def delay_line(w: F64, tick: int, n_line: int) -> None:
             w[(R_SPD + ch) * L + i] = sp
 
 
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def _pid(g: G7, sp: float, meas: float, st: S4, run: bool, stuck: bool,
+         u_stuck: float) -> tuple[float, float, float, float, float]:  # fmt: skip
+    """:func:`~softarm.control.pressure_pid.pid_step` as selects, from the loop's state
+    ``st`` = (integrator, filtered rate, previous sample, started): (u, the new state); the
+    state is kept where the board has tripped (``run`` false, u = −1), ``stuck`` overrides u;
+    ``g`` the gains (h, u_max, K_p, K_i, K_d, τ_d, g_ex)."""
+    h, u_max, kp, ki, kd, tau_d, g_ex = g
+    i_old, df_old, p_old, init = st
+    fresh = init == 0.0
+    prev = meas if fresh else p_old
+    dfilt = 0.0 if fresh else df_old
+    dfilt += h / (tau_d + h) * ((meas - prev) / h - dfilt)
+    e = sp - meas
+    v = kp * e + i_old - kd * dfilt
+    v = v * g_ex if v < 0.0 else v
+    u = min(max(v, -u_max), u_max)
+    windup = ((v > u_max) & (e > 0.0)) | ((v < -u_max) & (e < 0.0))
+    i_new = min(max(i_old + ki * h * e, -u_max), u_max)
+    u = u_stuck if stuck else u
+    return (
+        u if run else -1.0,
+        i_new if (run & (not windup)) else i_old,
+        dfilt if run else df_old,
+        meas if run else p_old,
+        1.0 if run else init,
+    )
+
+
 @nb.njit(cache=True, error_model="numpy")
 def valve_board(w: F64, gains: F64, tick: int) -> None:
-    """Step 2 after :func:`delay_line`: clamp to [0, p_max], trip to vent, the PID loops."""
-    h, u_max = gains[5], gains[4]
-    kp, ki, kd, g_ex, fil = gains[KP], gains[KI], gains[KD], gains[G_EX], h / (gains[TAU_D] + h)
+    """Step 2 after :func:`delay_line`: clamp to [0, p_max], trip to vent, the PID loops (the
+    three channels written out, so that every offset is a constant)."""
+    u_max = gains[U_MAX]
+    g = (gains[H], u_max, gains[KP], gains[KI], gains[KD], gains[TAU_D], gains[G_EX])
     for i in range(L):
-        for ch in range(3):
-            sp = w[(R_SPD + ch) * L + i]
-            sp = 0.0 if not (sp == sp) else sp
-            q = R_P * L + i
-            spc = min(max(sp, 0.0), w[q + P.PMAX * L] / BAR)
-            w[(R_SPC + ch) * L + i] = spc
-            meas = w[(R_PM + ch) * L + i]
-            o = (R_PID + 4 * ch) * L + i
-            fresh = w[o + S_INIT * L] == 0.0
-            prev = meas if fresh else w[o + S_PREV * L]
-            dfilt = 0.0 if fresh else w[o + S_DFILT * L]
-            dfilt += fil * ((meas - prev) / h - dfilt)
-            e = spc - meas
-            i_old = w[o + S_INT * L]
-            v = kp * e + i_old - kd * dfilt
-            v = v * g_ex if v < 0.0 else v
-            u = min(max(v, -u_max), u_max)
-            windup = ((v > u_max) & (e > 0.0)) | ((v < -u_max) & (e < 0.0))
-            i_new = min(max(i_old + ki * h * e, -u_max), u_max)
-            run = w[(R_D + Ly.D_TRIPPED) * L + i] <= 0.0
-            if_sat = (w[q + P.SAT_CH * L] == ch) & (w[q + P.SAT_T0 * L] <= tick)
-            u = w[q + P.SAT_U * L] if (if_sat & (tick < w[q + P.SAT_T1 * L])) else u
-            u = u if run else -1.0
-            w[o + S_PREV * L] = meas if run else w[o + S_PREV * L]
-            w[o + S_DFILT * L] = dfilt if run else w[o + S_DFILT * L]
-            w[o + S_INIT * L] = 1.0 if run else w[o + S_INIT * L]
-            w[o + S_INT * L] = i_new if (run & (not windup)) else i_old
-            w[(R_U + ch) * L + i] = u
-            w[R_SAT * L + i] += 1.0 if abs(u) >= u_max else 0.0
-            w[(R_USUM + ch) * L + i] += u
-            xp = (R_X + Ly.X_P + ch) * L + i
-            pneu = w[q + P.E_PNEU * L] != 0.0
-            w[xp] = w[xp] if pneu else spc * BAR + w[q + P.PATM * L]
+        q = R_P * L + i
+        run = w[(R_D + Ly.D_TRIPPED) * L + i] <= 0.0
+        sat_ch, u_stuck = w[q + P.SAT_CH * L], w[q + P.SAT_U * L]
+        sat_on = (w[q + P.SAT_T0 * L] <= tick) & (tick < w[q + P.SAT_T1 * L])
+        top = w[q + P.PMAX * L] / BAR
+        o0, o1, o2 = R_PID * L + i, (R_PID + 4) * L + i, (R_PID + 8) * L + i
+        sp0 = _clamp(w[R_SPD * L + i], top)
+        sp1 = _clamp(w[(R_SPD + 1) * L + i], top)
+        sp2 = _clamp(w[(R_SPD + 2) * L + i], top)
+        m0, m1, m2 = w[R_PM * L + i], w[(R_PM + 1) * L + i], w[(R_PM + 2) * L + i]
+        t0 = (w[o0 + S_INT * L], w[o0 + S_DFILT * L], w[o0 + S_PREV * L], w[o0 + S_INIT * L])
+        t1 = (w[o1 + S_INT * L], w[o1 + S_DFILT * L], w[o1 + S_PREV * L], w[o1 + S_INIT * L])
+        t2 = (w[o2 + S_INT * L], w[o2 + S_DFILT * L], w[o2 + S_PREV * L], w[o2 + S_INIT * L])
+        u0, a0, b0, c0, d0 = _pid(g, sp0, m0, t0, run, sat_on & (sat_ch == 0.0), u_stuck)
+        u1, a1, b1, c1, d1 = _pid(g, sp1, m1, t1, run, sat_on & (sat_ch == 1.0), u_stuck)
+        u2, a2, b2, c2, d2 = _pid(g, sp2, m2, t2, run, sat_on & (sat_ch == 2.0), u_stuck)
+        w[o0 + S_INT * L], w[o0 + S_DFILT * L], w[o0 + S_PREV * L], w[o0 + S_INIT * L] = (
+            a0,
+            b0,
+            c0,
+            d0,
+        )
+        w[o1 + S_INT * L], w[o1 + S_DFILT * L], w[o1 + S_PREV * L], w[o1 + S_INIT * L] = (
+            a1,
+            b1,
+            c1,
+            d1,
+        )
+        w[o2 + S_INT * L], w[o2 + S_DFILT * L], w[o2 + S_PREV * L], w[o2 + S_INIT * L] = (
+            a2,
+            b2,
+            c2,
+            d2,
+        )
+        w[R_SPC * L + i], w[(R_SPC + 1) * L + i], w[(R_SPC + 2) * L + i] = sp0, sp1, sp2
+        w[R_U * L + i], w[(R_U + 1) * L + i], w[(R_U + 2) * L + i] = u0, u1, u2
+        n = w[R_SAT * L + i] + (1.0 if abs(u0) >= u_max else 0.0)
+        n += 1.0 if abs(u1) >= u_max else 0.0
+        w[R_SAT * L + i] = n + (1.0 if abs(u2) >= u_max else 0.0)
+        w[R_USUM * L + i] += u0
+        w[(R_USUM + 1) * L + i] += u1
+        w[(R_USUM + 2) * L + i] += u2
+        pneu, patm = w[q + P.E_PNEU * L] != 0.0, w[q + P.PATM * L]
+        x0, x1, x2 = (R_X + Ly.X_P) * L + i, (R_X + Ly.X_P + 1) * L + i, (R_X + Ly.X_P + 2) * L + i
+        w[x0] = w[x0] if pneu else sp0 * BAR + patm
+        w[x1] = w[x1] if pneu else sp1 * BAR + patm
+        w[x2] = w[x2] if pneu else sp2 * BAR + patm
+
+
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def _clamp(sp: float, top: float) -> float:
+    """The board's setpoint: NaN vents (0), then clamped to [0, p_max] [bar]."""
+    sp = 0.0 if not (sp == sp) else sp
+    return min(max(sp, 0.0), top)
 
 
 @nb.njit(cache=True, error_model="numpy")

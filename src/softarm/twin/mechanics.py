@@ -39,7 +39,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from softarm.twin import pidx as P
-from softarm.twin import vmath as vm
 from softarm.twin.layout import (
     X_ALPHA,
     X_BETA,
@@ -150,7 +149,7 @@ def rhs(
     jf = jf_coef * rad * rad
     djr = 2.0 * (jc_coef - jf_coef) * rad * dr
     grav = (big_m / 2.0 + load) * p[P.G] * p[P.E_GRAV]
-    sb, cb = vm.sincos(b)  # the vectorisable sincos: a batch of arms gives the same bits
+    cb, sb = math.cos(b), math.sin(b)
 
     pg_a = x[X_P] - p[P.PATM]
     pg_b = x[X_P + 1] - p[P.PATM]

@@ -3,8 +3,9 @@ r"""Vectorisable sine, cosine and logarithm for the twin's kernels (compiled, br
 numba has no vector math library here (no SVML), so a loop over arms that calls ``math.sin``
 or ``math.log`` stays scalar. These functions are straight-line arithmetic on float64 and
 int64 (no calls, no branches), so LLVM inlines them and emits vector code across the arms of a
-batch; the single-arm kernel uses the same functions, so one arm gives the same bits alone and
-in a batch.
+batch (:mod:`softarm.twin.lanes`). The single-arm kernel keeps libm: its results, and the
+pick-and-place figures built on them, stay those of the scalar twin (one ulp in a sine moved a
+marginal seal of the default 50-trial run).
 
 * :func:`sincos` — FreeBSD msun's medium-range reduction x = n π/2 + y (π/2 in three parts,
   the second Cody–Waite iteration always on, valid for |x| < 2²⁰ π/2 ≈ 1.6·10⁶ rad) and its
