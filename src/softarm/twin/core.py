@@ -146,9 +146,8 @@ def gripper_logic(x: F64, d: F64, p: F64, dxl: F64, tick: int, pos: F64, vel: F6
 
 @nb.njit(cache=True, error_model="numpy")
 def capture_frame(x: F64, d: F64, ring: F64, p: F64, rng: NDArray[np.uint64], tick: int) -> None:
-    """Capture one motion-capture frame of the tip at ``tick`` into the ring buffer."""
-    d[Ly.D_FRAME] += 1.0
-    row = int(d[Ly.D_FRAME]) % Ly.RING
+    """Capture one motion-capture frame of the tip at ``tick`` into the ring buffer: the tip
+    direction R n(α + φ_α, β + φ_β) with marker noise, a dropout draw, :func:`store_frame`."""
     a = x[Ly.X_ALPHA] + x[Ly.X_PHI_A] * p[P.E_FLEX]
     b = x[Ly.X_BETA] + x[Ly.X_PHI_B] * p[P.E_FLEX]
     rad = p[P.R0] + x[Ly.X_R]
@@ -160,9 +159,21 @@ def capture_frame(x: F64, d: F64, ring: F64, p: F64, rng: NDArray[np.uint64], ti
         nx += s * rand_normal(rng)
         ny += s * rand_normal(rng)
         nz += s * rand_normal(rng)
+    dropped = p[P.E_MDROP] > 0.0 and rand_u01(rng) < p[P.DROP_P]
+    store_frame(d, ring, tick, nx, ny, nz, dropped)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def store_frame(
+    d: F64, ring: F64, tick: int, nx: float, ny: float, nz: float, dropped: bool
+) -> None:
+    """Count the frame and store it at its ring row: the angles β = asin(n_x/|n|),
+    α = atan2(−n_y, n_z) of the measured tip vector, or NaN and not valid if ``dropped``."""
+    d[Ly.D_FRAME] += 1.0
+    row = int(d[Ly.D_FRAME]) % Ly.RING
     ring[row, Ly.R_TICK] = tick
     ring[row, Ly.R_FRAME] = d[Ly.D_FRAME]
-    if p[P.E_MDROP] > 0.0 and rand_u01(rng) < p[P.DROP_P]:
+    if dropped:
         ring[row, Ly.R_VALID] = 0.0
         ring[row, Ly.R_ALPHA] = np.nan
         ring[row, Ly.R_BETA] = np.nan

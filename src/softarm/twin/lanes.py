@@ -61,7 +61,8 @@ R_SPC, R_U, R_PM, R_USUM = R_SP + 3, R_SP + 6, R_SP + 9, R_SP + 12  # 3 rows eac
 R_SAT, R_LOAD, R_PSUP, R_VT, R_DEC = R_SP + 15, R_SP + 16, R_SP + 17, R_SP + 18, R_SP + 19
 R_CONT, R_GAX, R_GA, R_GB, R_LEAK = R_SP + 20, R_SP + 21, R_SP + 22, R_SP + 23, R_SP + 24
 R_RNG, R_SPD = R_SP + 25, R_SP + 26  # xorshift64* states (bits), delayed setpoints (3 rows)
-R_LINE = R_SP + 29  # the transport delay lines ((D + 1) × 3 rows) follow
+R_CAP = R_SP + 29  # a motion-capture frame's tip vector and dropout (4 rows)
+R_LINE = R_SP + 33  # the transport delay lines ((D + 1) × 3 rows) follow
 ROWS = R_LINE
 
 
@@ -270,15 +271,37 @@ def _stage(w: F64, c: float, wk: float, first: bool, o: int) -> None:
         _stage_field(w, f, c, wk, first)
     for f in range(Ly.X_ZA, Ly.X_PVAC):
         _stage_field(w, f, c, wk, first)
+    if o == 0:
+        _spools(w, 0)
+    else:
+        _spools(w, 4)
+
+
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def _prop(
+    u: float, s: float, ds: float, ph: tuple[float, float, float, float]
+) -> tuple[float, float]:
+    """A spool's position and rate after the propagator ``ph`` from (s, ds) with u held."""
+    e = s - u
+    return u + ph[0] * e + ph[1] * ds, ph[2] * e + ph[3] * ds
+
+
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def _spools(w: F64, o: int) -> None:
+    """Trial spools of every lane after the propagator rows ``R_PHI + o`` (the three spools
+    written out, so that every offset is a constant)."""
     for i in range(L):
-        for ch in range(3):
-            u = w[(R_U + ch) * L + i]
-            e = w[(R_X + Ly.X_SPOOL + ch) * L + i] - u
-            de = w[(R_X + Ly.X_DSPOOL + ch) * L + i]
-            p0, p1 = w[(R_PHI + o) * L + i], w[(R_PHI + o + 1) * L + i]
-            p2, p3 = w[(R_PHI + o + 2) * L + i], w[(R_PHI + o + 3) * L + i]
-            w[(R_TMP + Ly.X_SPOOL + ch) * L + i] = u + p0 * e + p1 * de
-            w[(R_TMP + Ly.X_DSPOOL + ch) * L + i] = p2 * e + p3 * de
+        ph = (w[(R_PHI + o) * L + i], w[(R_PHI + o + 1) * L + i],
+              w[(R_PHI + o + 2) * L + i], w[(R_PHI + o + 3) * L + i])  # fmt: skip
+        xs, xd = R_X + Ly.X_SPOOL, R_X + Ly.X_DSPOOL
+        ts, td = R_TMP + Ly.X_SPOOL, R_TMP + Ly.X_DSPOOL
+        w[ts * L + i], w[td * L + i] = _prop(w[R_U * L + i], w[xs * L + i], w[xd * L + i], ph)
+        w[(ts + 1) * L + i], w[(td + 1) * L + i] = _prop(
+            w[(R_U + 1) * L + i], w[(xs + 1) * L + i], w[(xd + 1) * L + i], ph
+        )
+        w[(ts + 2) * L + i], w[(td + 2) * L + i] = _prop(
+            w[(R_U + 2) * L + i], w[(xs + 2) * L + i], w[(xd + 2) * L + i], ph
+        )
 
 
 @nb.njit(cache=True, error_model="numpy")

@@ -24,10 +24,11 @@ from numpy.typing import NDArray
 from softarm.twin import layout as Ly
 from softarm.twin import pidx as P
 from softarm.twin import vmath as vm
-from softarm.twin.core import NWORK, advance, capture_frame, fill_outputs, gripper_logic
+from softarm.twin.core import NWORK, advance, fill_outputs, gripper_logic, store_frame
 from softarm.twin.integrator import spool_constants
 from softarm.twin.lanes import (
     R_C,
+    R_CAP,
     R_CONT,
     R_D,
     R_DEC,
@@ -49,7 +50,13 @@ from softarm.twin.lanes import (
     L,
     rk4_lanes,
 )
-from softarm.twin.lanes_tick import delay_line, sensors, torque_noise, valve_board
+from softarm.twin.lanes_tick import (
+    delay_line,
+    frame_directions,
+    sensors,
+    torque_noise,
+    valve_board,
+)
 from softarm.twin.mechanics import NC, derive
 
 F64 = NDArray[np.float64]
@@ -214,11 +221,13 @@ def _chunk(w: F64, lanes: I64, n_real: int, ring: F64, p: F64,
                 for i in range(L):
                     w[(R_D + Ly.D_CONTACT) * L + i] = 0.0
             if (tick + 1) % every == 0:
+                frame_directions(w)
                 for i in range(n_real):
-                    _gather(w, i, xs, ds)
-                    rs[0] = vm.f2u(w[R_RNG * L + i])
-                    capture_frame(xs, ds, ring[lanes[i]], p[lanes[i]], rs, tick + 1)
-                    w[R_RNG * L + i] = vm.u2f(rs[0])
+                    ds[Ly.D_FRAME] = w[(R_D + Ly.D_FRAME) * L + i]
+                    nx, ny = w[R_CAP * L + i], w[(R_CAP + 1) * L + i]
+                    nz = w[(R_CAP + 2) * L + i]
+                    drop = w[(R_CAP + 3) * L + i] > 0.0
+                    store_frame(ds, ring[lanes[i]], tick + 1, nx, ny, nz, drop)
                     w[(R_D + Ly.D_FRAME) * L + i] = ds[Ly.D_FRAME]
         for i in range(n_real):
             a = lanes[i]

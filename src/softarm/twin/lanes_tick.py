@@ -34,6 +34,7 @@ from softarm.twin import layout as Ly
 from softarm.twin import pidx as P
 from softarm.twin import vmath as vm
 from softarm.twin.lanes import (
+    R_CAP,
     R_D,
     R_LINE,
     R_P,
@@ -239,3 +240,33 @@ def torque_noise(w: F64) -> None:
         w[ta] = aa * w[ta] + bb * n1 if on else w[ta]
         w[tb] = aa * w[tb] + bb * n2 if on else w[tb]
         w[R_RNG * L + i] = vm.u2f(s2 if on else s0)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def frame_directions(w: F64) -> None:
+    """Step 6's vector part (:func:`~softarm.twin.core.capture_frame`): the measured tip vector
+    R n(α + φ_α, β + φ_β) plus marker noise into rows ``R_CAP`` … + 2 and the dropout draw into
+    ``R_CAP + 3`` (1: dropped), each draw kept where the lane's switch is on."""
+    for i in range(L):
+        q = R_P * L + i
+        ef = w[q + P.E_FLEX * L]
+        a = w[(R_X + Ly.X_ALPHA) * L + i] + w[(R_X + Ly.X_PHI_A) * L + i] * ef
+        b = w[(R_X + Ly.X_BETA) * L + i] + w[(R_X + Ly.X_PHI_B) * L + i] * ef
+        rad = w[q + P.R0 * L] + w[(R_X + Ly.X_R) * L + i]
+        sa, ca = vm.sincos(a)
+        sb, cb = vm.sincos(b)
+        s0 = vm.f2u(w[R_RNG * L + i])
+        s1, n1 = _normal(s0)
+        s2, n2 = _normal(s1)
+        s3, n3 = _normal(s2)
+        noise = w[q + P.E_MNOISE * L] > 0.0
+        sig = w[q + P.MARKER_NOISE * L]
+        nx, ny, nz = rad * sb, -rad * cb * sa, rad * cb * ca
+        w[R_CAP * L + i] = nx + sig * n1 if noise else nx
+        w[(R_CAP + 1) * L + i] = ny + sig * n2 if noise else ny
+        w[(R_CAP + 2) * L + i] = nz + sig * n3 if noise else nz
+        s3 = s3 if noise else s0
+        s4, u = _u01(s3)
+        drop_on = w[q + P.E_MDROP * L] > 0.0
+        w[(R_CAP + 3) * L + i] = 1.0 if (drop_on & (u < w[q + P.DROP_P * L])) else 0.0
+        w[R_RNG * L + i] = vm.u2f(s4 if drop_on else s3)
