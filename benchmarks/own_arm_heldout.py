@@ -17,10 +17,12 @@ metrics): the final correction repeated K times, per-sample std across them, RMS
 
 Usage::
 
-    nice -n 5 python benchmarks/own_arm_heldout.py [--arms a,b,...] [--out DIR]
+    nice -n 5 python benchmarks/own_arm_heldout.py [--arms a,b,...] [--out FILE] [--workdir DIR]
 
 writes ``benchmarks/results/own_arm_heldout.json`` (merged with the arms already there, so the
-arms can be run in separate processes).
+arms can be run in separate processes). ``--workdir`` keeps each arm's learning directory
+(``DIR/<arm>``: manifest with the lost-frame guard per trial, trials, certificate) instead of a
+temporary one.
 """
 
 from __future__ import annotations
@@ -142,14 +144,16 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--arms", default=",".join(ARMS), help="comma-separated keys of ARMS")
     ap.add_argument("--out", type=Path, default=RESULT)
+    ap.add_argument("--workdir", type=Path, default=None, help="keep the learning runs here")
     args = ap.parse_args()
     keys = [k.strip() for k in args.arms.split(",") if k.strip()]
     for k in keys:
         if k not in ARMS:
             raise SystemExit(f"--arms: {k!r} is not one of {', '.join(ARMS)}")
     with tempfile.TemporaryDirectory() as tmp:
+        work = Path(tmp) if args.workdir is None else args.workdir
         for k in keys:
-            row = run_arm(k, Path(tmp))
+            row = run_arm(k, work)
             doc = json.loads(args.out.read_text()) if args.out.is_file() else {"arms": {}}
             doc["arms"][k] = row
             doc.update(

@@ -14,6 +14,8 @@ certificate
     ρ and σ_max of :math:`Q - L P_{true}` over a set of plants, predicted fixed point.
 driver
     Durable learning driver with certificate check, bad-trial skipping, clamping, divergence guard.
+dropout
+    Lost-frame guard: no learning signal where a lost frame's predicted kick exceeds the error.
 
 Learning uses measurements and a nominal model only; it never imports the simulated arm.
 """

@@ -15,12 +15,17 @@ Rules
   retried. Masked samples (``mask`` False) carry no learning signal (their error is set to 0) and
   are excluded from the metrics.
 * A lost frame (a masked run that starts after the first sample) is followed by the feedback
-  loop's reaction to it, a real but non-repetitive transient of the arm (on the twin a single
-  lost frame during the carry moved α by 6.4° and β by 3.6°). With ``dropout_guard_samples``
-  = K > 0 the K samples after each such run carry no learning signal either (error set to 0),
-  so the next correction does not learn the transient; they stay in the metrics (the error the
-  arm had). The learning of a phase sets K to the 1 % settling time of the nominal closed loop
-  (:func:`softarm.ilc.lifted.settling_samples`).
+  loop's reaction to the held angle the controller used, a real but non-repetitive transient of
+  the arm (on the twin a single lost frame during the carry moved α by 6.4° and β by 3.6°). With
+  a ``kick_model`` (:class:`~softarm.ilc.dropout.KickModel`) the driver predicts that reaction
+  from the nominal closed loop and the measured neighbours of the lost frame and gives no
+  learning signal (error set to 0) to the samples where it exceeds the trial's own error level
+  (:func:`~softarm.ilc.dropout.kick_guard`, equations there): the next correction does not learn
+  the transient, and a slow loop, whose predicted kick is small, loses little signal. The
+  learning of a phase passes :func:`softarm.tasks.learning.kick_model`. The fixed
+  ``dropout_guard_samples`` = K > 0 masks the K samples after each lost frame instead (0, the
+  default: off). Guarded samples stay in the metrics (the error the arm had); each record holds
+  their number and the threshold per axis (``guarded_samples``, ``guard_threshold_deg``).
 * Judging and keeping the best: each valid trial is scored by what the stack measured — the
   trial's own ``score`` when it gives one (e.g. errors in the phases that matter, grip events),
   else the norm of its error. The best-scored correction so far is kept
@@ -55,6 +60,7 @@ import numpy.typing as npt
 
 from softarm.ilc.certificate import Certificate, CertificateError
 from softarm.ilc.constrained import ConstrainedSolveError, ConstrainedStep
+from softarm.ilc.dropout import KickModel
 from softarm.ilc.norm_optimal import ILCSolver
 from softarm.ilc.storage import (
     StorageError,
@@ -146,8 +152,9 @@ class DriverConfig:
         drift); None: off. Set it well above the trial-to-trial spread of the score: near the
         non-repetitive floor a lucky best trial would otherwise freeze the learning.
     dropout_guard_samples : int
-        Samples after each lost frame (a masked run not at the start) without learning signal
-        (0: off); see the module docstring.
+        Fixed number of samples after each lost frame (a masked run not at the start) without
+        learning signal (0: off); the stack sizes the guard by the predicted kick instead
+        (``kick_model`` of :class:`LearningDriver`, see the module docstring).
     """
 
     n_trials: int
@@ -262,6 +269,9 @@ class LearningDriver:
         Index of the first trial handed to ``trial_fn``.
     constrained : ConstrainedLike, optional
         Constrained update of all axes (used when the trial reports its actuation).
+    kick_model : KickModel, optional
+        Nominal loop per axis for the lost-frame guard (see the module docstring); None: only
+        ``config.dropout_guard_samples``.
     """
 
     def __init__(
@@ -278,6 +288,7 @@ class LearningDriver:
         initial_correction: Mapping[str, npt.ArrayLike] | None = None,
         index_offset: int = 0,
         constrained: ConstrainedLike | None = None,
+        kick_model: KickModel | None = None,
     ) -> None:
         if not axes:
             raise ValueError("at least one axis is required")
@@ -290,6 +301,7 @@ class LearningDriver:
         self._trial_fn = trial_fn
         self.index_offset = int(index_offset)
         self._constrained = constrained
+        self._kick = kick_model
         self._dir = Path(run_dir)
         self._cfg = config
         self._check_certificate(certificate, override_certificate)
@@ -407,12 +419,19 @@ class LearningDriver:
             if not np.all(np.isfinite(y[ok])):
                 return f"axis {k}: non-finite unmasked output"
             e = np.where(ok, p.reference - np.where(ok, y, 0.0), 0.0)
-            errors[k] = np.where(dropout_guard(ok, self._cfg.dropout_guard_samples), e, 0.0)
+            keep = dropout_guard(ok, self._cfg.dropout_guard_samples)
+            theta = 0.0
+            if self._kick is not None:
+                kept, theta = self._kick.guard(k, ok, np.where(ok, y, 0.0), e)
+                keep &= kept
+            errors[k] = np.where(keep, e, 0.0)
             e_deg = np.degrees(e[ok])
             metrics[k] = {
                 "rms_deg": float(np.sqrt(np.mean(e_deg**2))),
                 "max_deg": float(np.max(np.abs(e_deg))),
                 "masked_fraction": frac,
+                "guarded_samples": int(np.sum(ok & ~keep)),
+                "guard_threshold_deg": float(np.degrees(theta)),
             }
         return errors, metrics
 

@@ -70,7 +70,6 @@ def learn_phase(
         n_trials=n_iter + 1,
         correction_bound=math.radians(ls.correction_bound_deg),
         max_masked_fraction=min(0.95, lt.preroll_samples(traj) / traj.n_samples + 0.2),
-        dropout_guard_samples=lt.dropout_guard_samples(model, fb, traj.n_samples),
     )
     try:
         driver = LearningDriver(
@@ -83,6 +82,7 @@ def learn_phase(
             resume=resume,
             force=not resume,
             constrained=problem.constrained,
+            kick_model=lt.kick_model(model, fb, traj.n_samples),
         )
     except FileExistsError as exc:
         raise UserError(f"--out: {exc}") from None

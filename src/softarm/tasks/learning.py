@@ -69,7 +69,6 @@ from softarm.ilc import (
     lifted_matrix,
     markov_parameters,
     output_window,
-    settling_samples,
 )
 from softarm.ilc.constrained import (
     ActuationLimits,
@@ -77,6 +76,7 @@ from softarm.ilc.constrained import (
     LoopModel,
     projected_certificate,
 )
+from softarm.ilc.dropout import KickModel
 from softarm.model.params import AXES, AxisParams
 from softarm.runner import RunLog, run
 from softarm.supervisor import Supervisor, SupervisorConfig
@@ -214,14 +214,13 @@ def nominal_systems(
     return {a: to_siso(realised_closed_loop(model, fb, a, p, 0.0, d), f"{a} nominal") for a in AXES}
 
 
-def dropout_guard_samples(model: LPVModelLike, fb: FeedbackConfig, n: int) -> int:
-    """Samples after a lost frame that carry no learning signal (the driver's
-    ``dropout_guard_samples``): the 1 % settling time of the nominal closed loop (slowest axis)
-    over the horizon ``n``, how long the loop's reaction to the lost frame lasts (18 samples,
-    0.36 s, on the default twin)."""
-    return max(
-        settling_samples(markov_parameters(s, n)) for s in nominal_systems(model, fb).values()
-    )
+def kick_model(model: LPVModelLike, fb: FeedbackConfig, n: int) -> KickModel:
+    """What the driver's lost-frame guard predicts kicks with
+    (:mod:`softarm.ilc.dropout`): the Markov parameters of :func:`nominal_systems` over the
+    horizon ``n`` per axis, and the certificate's extra delay (up to
+    :func:`delay_spread_samples` + 1 samples beyond the nominal loop delay)."""
+    h = {a: markov_parameters(s, n) for a, s in nominal_systems(model, fb).items()}
+    return KickModel(h, delay_spread_samples(model, fb) + 1)
 
 
 def lifted_reference(traj: tr.Trajectory, axis: str) -> tuple[Array, Array]:

@@ -108,7 +108,6 @@ def joint_learning(
         correction_bound=math.radians(ppc.correction_bound_deg),
         # a missed pick masks everything after phase I (it still teaches the pick)
         max_masked_fraction=0.95,
-        dropout_guard_samples=lt.dropout_guard_samples(model, fb, traj.n_samples),
     )
     driver = LearningDriver(
         axes,
@@ -121,6 +120,7 @@ def joint_learning(
         initial_correction=warm,
         index_offset=JOINT_INDEX,
         constrained=problem.constrained,
+        kick_model=lt.kick_model(model, fb, traj.n_samples),
     )
     it_file = run_dir / "iterations.jsonl"
     done_iters = {r["iteration"] for r in read_manifest(it_file)}
