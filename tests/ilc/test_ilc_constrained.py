@@ -118,7 +118,7 @@ def kkt_residual(M, b, G, lo, hi, x, act_tol):  # type: ignore[no-untyped-def]
     return res / np.linalg.norm(b), int(up.sum() + dn.sum())
 
 
-@pytest.mark.parametrize("solver", ["clarabel", "osqp", "piqp"])
+@pytest.mark.parametrize("solver", ["clarabel", "osqp", "piqp", "workset"])
 def test_qp_solution_satisfies_kkt_of_the_dense_condensed_problem(solver: str) -> None:
     lp, lim = loops(), limits()
     u, e, dp, w = problem()
@@ -143,7 +143,7 @@ def test_solvers_agree_and_minimise_the_cost_among_feasible_points() -> None:
     lp, lim = loops(), limits()
     u, e, dp, w = problem(1)
     sols = {}
-    for s in ("clarabel", "osqp", "piqp"):
+    for s in ("clarabel", "osqp", "piqp", "workset"):
         tol = 1e-7 if s == "osqp" else 1e-9
         st = ConstrainedNormOptimalILC(lp, lim, s, tol=tol).update(u, e, dp, w)
         sols[s] = np.concatenate([st.corrections[a] for a in AXES])

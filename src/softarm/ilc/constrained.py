@@ -124,36 +124,37 @@ import numpy as np
 import numpy.typing as npt
 from scipy import sparse
 
+from softarm.ilc.constrained_rows import (
+    PAIR_AXES,
+    PAIRWISE,
+    PIECES,
+    ActuationLimits,
+    ConstrainedSolveError,
+    ConstraintRows,
+    bellows_above_pbar,
+    constraint_rows,
+)
 from softarm.ilc.lifted import DiscreteSISO, toeplitz_matvec
+from softarm.ilc.structured import StructuredNormOptimalILC
 from softarm.ilc.weights import ILCWeights
+from softarm.ilc.workset import solve_workset
 
 FloatArray = npt.NDArray[np.float64]
-SOLVERS = ("piqp", "clarabel", "osqp")
-_R3 = math.sqrt(3.0)
-#: Pairwise bellows differences (AB, BC, CA) from (Δp_α, Δp_β), eq. (7) of the paper inverted.
-PAIRWISE = np.array([[-1.0 / _R3, -1.0], [2.0 / _R3, 0.0], [-1.0 / _R3, 1.0]])
-PAIR_AXES = ("alpha", "beta")
-PIECES_AXES = PAIR_AXES
-
-
-#: Pieces of f_X = p_X − p̄ = max_i l_i·(Δp_α, Δp_β) per bellows A, B, C: 0, p_X−p_Y, p_X−p_Z.
-PIECES = np.array(
-    [
-        [[0.0, 0.0], PAIRWISE[0], -PAIRWISE[2]],  # A: 0, AB, AC
-        [[0.0, 0.0], PAIRWISE[1], -PAIRWISE[0]],  # B: 0, BC, BA
-        [[0.0, 0.0], PAIRWISE[2], -PAIRWISE[1]],  # C: 0, CA, CB
-    ]
-)
-
-
-def bellows_above_pbar(dp_alpha: npt.ArrayLike, dp_beta: npt.ArrayLike) -> FloatArray:
-    r""":math:`f_X = p_X - \bar p` [bar] of the three bellows, shape (3, N) (equals ξ)."""
-    v = np.vstack([np.asarray(dp_alpha, float), np.asarray(dp_beta, float)])
-    return np.asarray(np.max(PIECES @ v, axis=1), dtype=float)
-
-
-class ConstrainedSolveError(RuntimeError):
-    """The QP solver did not return a solution (infeasible limits or failure)."""
+SOLVERS = ("piqp", "clarabel", "osqp", "workset")
+__all__ = [
+    "PAIRWISE",
+    "PAIR_AXES",
+    "PIECES",
+    "SOLVERS",
+    "ActuationLimits",
+    "ConstrainedNormOptimalILC",
+    "ConstrainedSolveError",
+    "ConstrainedStep",
+    "ConstraintRows",
+    "LoopModel",
+    "bellows_above_pbar",
+    "projected_certificate",
+]
 
 
 @dataclass(frozen=True)
@@ -207,96 +208,6 @@ class LoopModel:
         from scipy.linalg import toeplitz
 
         return np.asarray(toeplitz(self.actuation_markov(n), np.zeros(n)), dtype=float)
-
-
-@dataclass(frozen=True)
-class ActuationLimits:
-    r"""Limits of the actuation along a trajectory of N samples.
-
-    Attributes
-    ----------
-    pbar_bar : ndarray, shape (N,)
-        p̄ at samples 0..N-1 [bar].
-    p_max_bar : float or None
-        Highest bellows pressure [bar] (None: no pressure limit).
-    dp_limit_bar : float or None
-        Controller output limit :math:`|\Delta p_a|` [bar] (None: none).
-    rate_max_bar_s : float or None
-        Valve-flow limit on a bellows pressure *falling* (venting) [bar/s] (None: none).
-    margin_bar : float
-        Back-off from ``p_max_bar`` and ``dp_limit_bar`` for the model error [bar].
-    dt_s : float
-        Sample time [s].
-    fill_rate_max_bar_s : float or None
-        Limit on a bellows pressure *rising* (filling) [bar/s]; None: ``rate_max_bar_s``.
-    """
-
-    pbar_bar: FloatArray
-    p_max_bar: float | None
-    dp_limit_bar: float | None
-    rate_max_bar_s: float | None
-    margin_bar: float = 0.0
-    dt_s: float = 0.02
-    fill_rate_max_bar_s: float | None = None
-
-    def __post_init__(self) -> None:
-        pb = np.asarray(self.pbar_bar, dtype=float).reshape(-1)
-        object.__setattr__(self, "pbar_bar", pb)
-        if self.p_max_bar is not None and np.any(self.p_max_bar - pb - self.margin_bar <= 0):
-            raise ValueError("p_max_bar - margin_bar must exceed p̄ at every sample")
-        fill = self.fill_rate_max_bar_s
-        rates = [r for r in (self.rate_max_bar_s, fill) if r is not None]
-        if rates and np.any(min(rates) * self.dt_s <= np.abs(np.diff(pb))):
-            raise ValueError("the valve rate limit is below the p̄ rate of the trajectory itself")
-        for name in ("dp_limit_bar", "rate_max_bar_s", "fill_rate_max_bar_s"):
-            v = getattr(self, name)
-            if v is not None and not v > 0:
-                raise ValueError(f"{name} must be > 0 or None, got {v!r}")
-        if self.margin_bar < 0:
-            raise ValueError(f"margin_bar must be >= 0, got {self.margin_bar}")
-
-    @property
-    def n(self) -> int:
-        """Horizon."""
-        return int(self.pbar_bar.size)
-
-    def level_bound(self) -> FloatArray | None:
-        r""":math:`p_{max} - \bar p_k - \text{margin}` [bar]: bound of
-        :math:`\|S\Delta p_k\|_\infty`."""
-        if self.p_max_bar is None:
-            return None
-        return np.asarray(self.p_max_bar - self.pbar_bar - self.margin_bar, dtype=float)
-
-    def rate_bounds(self) -> tuple[FloatArray, FloatArray] | None:
-        r"""Bounds [bar] (length N-1) on :math:`f_{X,k+1} - f_{X,k}` (rise) and its negative.
-
-        :math:`\dot p_{fill} T_s - (\bar p_{k+1} - \bar p_k)` and
-        :math:`\dot p_{vent} T_s + (\bar p_{k+1} - \bar p_k)`.
-        """
-        if self.rate_max_bar_s is None:
-            return None
-        fill = self.rate_max_bar_s if self.fill_rate_max_bar_s is None else self.fill_rate_max_bar_s
-        dpb = np.diff(self.pbar_bar)
-        return fill * self.dt_s - dpb, self.rate_max_bar_s * self.dt_s + dpb
-
-    def violation(self, dp: Mapping[str, FloatArray]) -> dict[str, float]:
-        """Largest excess [bar] of each limit by an actuation ``dp`` (≤ 0: satisfied)."""
-        out: dict[str, float] = {}
-        if self.dp_limit_bar is not None:
-            lim = self.dp_limit_bar - self.margin_bar
-            out["dp_limit"] = max(float(np.max(np.abs(v))) - lim for v in dp.values())
-        if all(a in dp for a in PAIR_AXES):
-            d = PAIRWISE @ np.vstack([dp[a] for a in PAIR_AXES])  # (3, N)
-            lvl, rate = self.level_bound(), self.rate_bounds()
-            if lvl is not None:
-                out["pressure"] = float(np.max(np.abs(d) - lvl[None, :]))
-            if rate is not None:
-                f = bellows_above_pbar(dp[PAIR_AXES[0]], dp[PAIR_AXES[1]])  # (3, N)
-                rise = np.diff(f, axis=1)
-                out["rate"] = float(
-                    max(np.max(rise - rate[0][None, :]), np.max(-rise - rate[1][None, :]))
-                )
-        return out
 
 
 @dataclass(frozen=True)
@@ -368,6 +279,7 @@ class ConstrainedNormOptimalILC:
         self.solver = solver
         self.tol = float(tol)
         self._h_u = {a: m.actuation_markov(limits.n) for a, m in self.loops.items()}
+        self._closed: dict[str, tuple[tuple[bytes, ...], StructuredNormOptimalILC]] = {}
 
     @property
     def n(self) -> int:
@@ -422,6 +334,8 @@ class ConstrainedNormOptimalILC:
             if in_bound and all(v <= 1e-9 for v in viol.values()):
                 corr = {a: np.asarray(candidate[a], float).copy() for a in self.loops}
                 return ConstrainedStep(corr, False, "unconstrained", time.perf_counter() - t0, viol)
+        if self.solver == "workset":
+            return self._update_workset(u, e, dp, weights, bound, t0)
         qp = _assemble(self.loops, self.limits, u, e, dp, weights, bound)
         t_asm = time.perf_counter() - t0
         z, status, info = _SOLVE[self.solver](qp, self.tol)
@@ -430,6 +344,41 @@ class ConstrainedNormOptimalILC:
             self.predict(dp, {a: z[qp.delta_index[a]] for a in self.loops})
         )
         info |= {"assembly_seconds": t_asm, "variables": qp.P.shape[0], "rows": qp.A.shape[0]}
+        return ConstrainedStep(corr, True, status, time.perf_counter() - t0, viol, info)
+
+    def closed_form(self, axis: str, weights: ILCWeights) -> StructuredNormOptimalILC:
+        """The factored structured closed form of ``axis`` for ``weights`` (kept while the
+        weights stay the same: the factorisation is most of the cost at large N)."""
+        if not weights.all_diagonal:
+            raise ValueError(f"axis {axis}: the constrained update needs diagonal weights")
+        diags = (weights.w_e.diag, weights.w_du.diag, weights.w_udot.diag)
+        key = (*(np.asarray(d, dtype=float).tobytes() for d in diags), repr(weights.dt).encode())
+        hit = self._closed.get(axis)
+        if hit is None or hit[0] != key:
+            hit = (key, StructuredNormOptimalILC(self.loops[axis].angle, weights))
+            self._closed[axis] = hit
+        return hit[1]
+
+    def _update_workset(
+        self,
+        u: Mapping[str, FloatArray],
+        e: Mapping[str, FloatArray],
+        dp: Mapping[str, FloatArray],
+        weights: Mapping[str, ILCWeights],
+        bound: float | None,
+        t0: float,
+    ) -> ConstrainedStep:
+        """The working-set dual method of :mod:`softarm.ilc.workset` (same rows as the QP)."""
+        closed = {a: self.closed_form(a, weights[a]) for a in self.loops}
+        ua = {a: np.asarray(u[a], dtype=float) for a in self.loops}
+        delta0 = {a: closed[a].update(ua[a], np.asarray(e[a], float)) - ua[a] for a in self.loops}
+        rows = constraint_rows(self.limits, dp, tuple(self.loops), ua, bound)
+        t_asm = time.perf_counter() - t0
+        delta, info = solve_workset(rows, self._h_u, closed, delta0, self.tol)
+        corr = {a: ua[a] + delta[a] for a in self.loops}
+        viol = self.limits.violation(self.predict(dp, delta))
+        info |= {"solver": "workset", "assembly_seconds": t_asm, "rows": rows.m}
+        status = "solved" if info["working_set"] else "solved: no limit active"
         return ConstrainedStep(corr, True, status, time.perf_counter() - t0, viol, info)
 
 
@@ -547,88 +496,19 @@ def _assemble(
         # touches only δp (a few entries) instead of the states: much less fill in the KKT.
         eq.append(sel_p[a] - sparse.kron(shift, m.C_u) @ sel_x[a] - m.D_u * sel_d[a])
         ddp[a] = sel_p[a]
-    rows, lo, hi = _limit_rows(limits, dp, ddp)
-    if bound is not None:
-        for a in loops:
-            rows.append(sel_d[a])
-            lo.append(-bound - np.asarray(u[a], float))
-            hi.append(bound - np.asarray(u[a], float))
-    G = sparse.vstack(rows, format="csr") if rows else sparse.csr_matrix((0, nvar))
-    lo_a = np.concatenate(lo) if lo else np.zeros(0)
-    hi_a = np.concatenate(hi) if hi else np.zeros(0)
-    # empty rows (e.g. the piece 0 after the piece 0) hold trivially when 0 ∈ [lo, hi]
-    keep = (np.diff(G.indptr) > 0) | (lo_a > 0) | (hi_a < 0)
+    rows = constraint_rows(limits, dp, tuple(loops), u, bound)
+    S_p = sparse.vstack([ddp[a] for a in loops], format="csr")
+    S_d = sparse.vstack([sel_d[a] for a in loops], format="csr")
+    G = (rows.R_p @ S_p + rows.R_d @ S_d).tocsc()
     return _QP(
         sparse.triu(P, format="csc"),
         q,
         sparse.vstack(eq, format="csc"),
-        G[np.flatnonzero(keep)].tocsc(),
-        lo_a[keep],
-        hi_a[keep],
+        G,
+        rows.lo,
+        rows.hi,
         {a: sel_d[a].indices.astype(np.intp) for a in loops},
     )
-
-
-def _limit_rows(
-    limits: ActuationLimits,
-    dp: Mapping[str, FloatArray],
-    ddp: Mapping[str, sparse.csr_matrix],
-) -> tuple[list[sparse.csr_matrix], list[FloatArray], list[FloatArray]]:
-    """Two-sided rows (matrix, lower, upper) of the Δp, pressure and rate limits."""
-    rows: list[sparse.csr_matrix] = []
-    lo: list[FloatArray] = []
-    hi: list[FloatArray] = []
-    if limits.dp_limit_bar is not None:
-        lim = limits.dp_limit_bar - limits.margin_bar
-        for a, g in ddp.items():
-            rows.append(g)
-            lo.append(-lim - dp[a])
-            hi.append(lim - dp[a])
-    if not all(a in ddp for a in PAIR_AXES):
-        return rows, lo, hi
-    lvl = limits.level_bound()
-    if lvl is not None:
-        for s in PAIRWISE:
-            rows.append(s[0] * ddp["alpha"] + s[1] * ddp["beta"])
-            d0 = s[0] * dp["alpha"] + s[1] * dp["beta"]
-            lo.append(-lvl - d0)
-            hi.append(lvl - d0)
-    rate = limits.rate_bounds()
-    if rate is not None:
-        r_rows, r_hi = _rate_rows(dp, ddp, rate)
-        rows += r_rows
-        hi += r_hi
-        lo += [np.full(h.size, -np.inf) for h in r_hi]
-    return rows, lo, hi
-
-
-def _rate_rows(
-    dp: Mapping[str, FloatArray],
-    ddp: Mapping[str, sparse.csr_matrix],
-    rate: tuple[FloatArray, FloatArray],
-) -> tuple[list[sparse.csr_matrix], list[FloatArray]]:
-    """One-sided rows of the per-bellows fill and vent limits (module docstring)."""
-    a, b = PAIR_AXES
-    n = dp[a].size
-    cur = sparse.eye(n - 1, n, 0, format="csr")
-    nxt = sparse.eye(n - 1, n, 1, format="csr")
-    v = np.vstack([dp[a], dp[b]])  # (2, N)
-    rows: list[sparse.csr_matrix] = []
-    hi: list[FloatArray] = []
-    for pieces in PIECES:  # one bellows
-        act = pieces[np.argmax(pieces @ v, axis=0)]  # (N, 2): active piece of trial j
-        lin = {ax: sparse.diags(act[:, i]) @ ddp[ax] for i, ax in enumerate(PIECES_AXES)}
-        f0 = np.einsum("kc,ck->k", act, v)  # l_π·Δp^j per sample
-        for piece in pieces:
-            g_i = piece[0] * ddp[a] + piece[1] * ddp[b]
-            l_i = piece @ v
-            # rise: l_i Δp_{k+1} - l_π(k) Δp_k <= fill bound
-            rows.append(nxt @ g_i - cur @ (lin[a] + lin[b]))
-            hi.append(rate[0] - (l_i[1:] - f0[:-1]))
-            # fall: l_i Δp_k - l_π(k+1) Δp_{k+1} <= vent bound
-            rows.append(cur @ g_i - nxt @ (lin[a] + lin[b]))
-            hi.append(rate[1] - (l_i[:-1] - f0[1:]))
-    return rows, hi
 
 
 # --- solvers ----------------------------------------------------------------------------------

@@ -145,21 +145,25 @@ class StructuredNormOptimalILC:
 
     def _solve_kkt(self, rhs_d: FloatArray, rhs_x: FloatArray | None) -> FloatArray:
         n, nx, s = self.n, self._sys.order, self._stage
-        b = np.zeros((n, s))
+        k = rhs_d.shape[1:]  # () for one right-hand side, (m,) for m of them
+        b = np.zeros((n, s, *k))
         b[:, 0] = rhs_d
         if rhs_x is not None:
             b[:, 1 : 1 + nx] = rhs_x
-        sol = self._lu.solve(b.reshape(-1))
-        return np.asarray(sol.reshape(n, s)[:, 0], dtype=float)
+        sol = self._lu.solve(b.reshape(n * s, *k))
+        return np.asarray(sol.reshape(n, s, *k)[:, 0], dtype=float)
 
     def solve(self, b: npt.ArrayLike) -> FloatArray:
-        """:math:`M^{-1} b` (one vector of length N)."""
+        """:math:`M^{-1} b` for one vector (shape (N,)) or several columns (shape (N, m))."""
         b = np.asarray(b, dtype=float)
-        if b.shape != (self.n,):
-            raise ValueError(f"b must have shape ({self.n},), got {b.shape}")
+        if b.ndim not in (1, 2) or b.shape[0] != self.n:
+            raise ValueError(f"b must have shape ({self.n},) or ({self.n}, m), got {b.shape}")
         x = self._solve_kkt(b, None)
         for _ in range(self._refine):
-            x = x + self._solve_kkt(b - self.matvec(x), None)
+            r = b - (
+                self.matvec(x) if b.ndim == 1 else np.column_stack([self.matvec(c) for c in x.T])
+            )
+            x = x + self._solve_kkt(r, None)
         return x
 
     def markov(self) -> FloatArray:
