@@ -2,7 +2,7 @@
 
 Run from the repository root::
 
-    .venv/bin/python benchmarks/ilc_constrained.py [--repeats 5]
+    .venv/bin/python benchmarks/ilc_constrained.py [--repeats 5] [--all]
 
 Model: the realised closed loop (PID with roll-off, Tustin, 50 Hz, 6 states per axis) of a
 constant-in-p̄ LPV model with the parameters identified on the default twin at p̄ = 1.10 bar
@@ -13,6 +13,15 @@ the config's (W_e = 1, W_Δu = 0.05, W_u̇ = 3e-5). Problem: both axes at once, 
 is the wall-clock median over repeats of the full constrained update (assembly + solve) next to
 the closed-form update of both axes (structured solver; the dense one is O(N³) at N = 10⁴ and
 benchmarked in ``ilc_solvers.py``). Results go to ``benchmarks/results/ilc_constrained.json``.
+
+Solvers: the sparse QP with PIQP, Clarabel, OSQP, and the working-set dual method
+(``workset``, :mod:`softarm.ilc.workset`; its factored closed form is kept between updates, so
+its ``update_s`` excludes the factorisation, reported apart as ``first_update_s``). Each
+timing is given as wall clock and as the CPU time of this process (``*_cpu_s``; one BLAS
+thread, so on an idle machine the two agree — on the shared machine the wall clock also counts
+the other processes). Clarabel and OSQP take 1–2 minutes per update at N = 10⁴; they run there
+only with ``--all``, otherwise their figures of the previous JSON are carried over, marked so.
+The working-set method alone also runs at N = 2·10⁴.
 """
 
 from __future__ import annotations
@@ -45,7 +54,9 @@ from softarm.simconfig import load_config  # noqa: E402
 from softarm.tasks import learning as lt  # noqa: E402
 from softarm.tasks import track_experiment as te  # noqa: E402
 
-HORIZONS = (141, 1000, 10000)
+HORIZONS = (141, 1000, 10000, 20000)
+SLOW = {"clarabel": 10000, "osqp": 10000}  # horizons from which a solver needs --all
+ONLY_WORKSET_FROM = 20000
 AXES = ("alpha", "beta")
 PARAMS = {"eta": 7.98, "T": 0.00318, "d": 0.1346, "k": 9.39}
 
@@ -81,45 +92,61 @@ def _markov(sys: Any, n: int) -> np.ndarray:
     return markov_parameters(sys, n)
 
 
-def median_time(fn: Any, repeats: int) -> tuple[float, Any]:
-    times, out = [], None
+def median_time(fn: Any, repeats: int) -> tuple[float, float, Any]:
+    """Median wall-clock and CPU seconds of ``fn()`` over ``repeats`` calls, and its result."""
+    times, cpu, out = [], [], None
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         out = fn()
         times.append(time.perf_counter() - t0)
-    return statistics.median(times), out
+        cpu.append(time.process_time() - c0)
+    return statistics.median(times), statistics.median(cpu), out
 
 
-def bench(n: int, repeats: int) -> dict[str, Any]:
+def bench(n: int, repeats: int, run_all: bool, previous: dict[str, Any]) -> dict[str, Any]:
     loops, lim, u, e, dp, w, h = case(n)
     row: dict[str, Any] = {"n_per_axis": n}
     closed = {a: StructuredNormOptimalILC(h[a], w[a]) for a in AXES}
-    t_cf, unc = median_time(lambda: {a: closed[a].update(u[a], e[a]) for a in AXES}, repeats)
+    t_cf, c_cf, unc = median_time(lambda: {a: closed[a].update(u[a], e[a]) for a in AXES}, repeats)
     row["closed_form_update_s"] = t_cf
+    row["closed_form_update_cpu_s"] = c_cf
     ref = None
     for s in SOLVERS:
+        if n >= ONLY_WORKSET_FROM and s != "workset":
+            continue
+        if n >= SLOW.get(s, n + 1) and not run_all:
+            if s in previous:
+                row[s] = {"carried_over_from_previous_run": previous[s]}
+            continue
         c = ConstrainedNormOptimalILC(loops, lim, s)
+        t1, c1 = time.perf_counter(), time.process_time()
         try:
-            t_qp, st = median_time(lambda c=c: c.update(u, e, dp, w), repeats)
+            c.update(u, e, dp, w)  # first update: the workset method factors here
+            first = (time.perf_counter() - t1, time.process_time() - c1)
+            t_qp, c_qp, st = median_time(lambda c=c: c.update(u, e, dp, w), repeats)
         except ConstrainedSolveError as exc:
             row[s] = {"failed": str(exc)}
             print(f"N={n:6d} {s:9s}: failed ({exc})")
             continue
         x = np.concatenate([st.corrections[a] for a in AXES])
         ref = x if ref is None else ref
+        keys = ("iterations", "variables", "working_set", "active_rows", "colors")
+        keys += ("reach_samples", "solves", "rejected_steps", "natural_residual")
         row[s] = {
             "update_s": t_qp,
+            "update_cpu_s": c_qp,
+            "first_update_s": first[0],
+            "first_update_cpu_s": first[1],
             "assembly_s": st.info["assembly_seconds"],
-            "iterations": st.info["iterations"],
-            "variables": st.info["variables"],
+            **{k: st.info[k] for k in keys if k in st.info},
             "rows": st.info["rows"],
             "status": st.status,
             "max_predicted_violation_bar": max(st.predicted_violation.values()),
             "max_abs_diff_to_first_solver_rad": float(np.max(np.abs(x - ref))),
         }
         print(
-            f"N={n:6d} {s:9s}: update {t_qp:8.3f} s ({st.info['iterations']} it., "
-            f"{st.info['variables']} var.), closed form {t_cf * 1e3:.2f} ms"
+            f"N={n:6d} {s:9s}: update {t_qp:8.3f} s wall, {c_qp:8.3f} s CPU "
+            f"({st.info.get('iterations')} it.), closed form {t_cf * 1e3:.2f} ms"
         )
     unc_viol = lim.violation(
         ConstrainedNormOptimalILC(loops, lim).predict(dp, {a: unc[a] - u[a] for a in AXES})
@@ -136,17 +163,28 @@ def main() -> None:
         type=Path,
         default=Path(__file__).resolve().parent / "results" / "ilc_constrained.json",
     )
+    ap.add_argument("--all", action="store_true", help="Clarabel and OSQP at N = 1e4 too")
     args = ap.parse_args()
+    previous: dict[int, Any] = {}
+    if args.out.exists():
+        old = json.loads(args.out.read_text())
+        for r in old.get("results", []):
+            previous[r["n_per_axis"]] = {
+                k: v.get("carried_over_from_previous_run", v)
+                for k, v in r.items()
+                if isinstance(v, dict) and k in SOLVERS
+            }
     import clarabel
     import osqp
     import piqp
 
-    rows = [bench(n, args.repeats) for n in HORIZONS]
+    load_start = os.getloadavg()[0]
+    rows = [bench(n, args.repeats, args.all, previous.get(n, {})) for n in HORIZONS]
     result = {
         "benchmark": "ilc_constrained",
         "model": f"realised closed loop of a constant LPV model {PARAMS}, default config",
         "limits": "p_max 3 bar, |dp| 2.5 bar, margin 0.05 bar, vent 4 bar/s, fill 8 bar/s",
-        "statistic": f"median wall-clock seconds over {args.repeats} repeats",
+        "statistic": f"median wall-clock and CPU seconds over {args.repeats} repeats",
         "target": "QP update at N = 1e4 per axis <= 1 s",
         "environment": {
             "python": platform.python_version(),
@@ -155,6 +193,7 @@ def main() -> None:
             "osqp": osqp.__version__,
             "piqp": getattr(piqp, "__version__", "?"),
             "cpus": os.cpu_count(),
+            "load_average_1min_at_start": load_start,
             "load_average_1min_at_end": os.getloadavg()[0],
         },
         "note": "shared machine: other processes may run concurrently; see load_average",

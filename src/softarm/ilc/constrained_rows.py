@@ -174,8 +174,11 @@ class ConstraintRows:
         """Latest sample each row involves (its place in time, for the working set)."""
         n = self.R_p.shape[1] // len(self.axes)
         t = np.full(self.m, -1, dtype=np.intp)
-        for R in (self.R_p.tocoo(), self.R_d.tocoo()):
-            np.maximum.at(t, R.row, R.col % n)
+        for R in (self.R_p, self.R_d):
+            filled = np.flatnonzero(np.diff(R.indptr) > 0)
+            if filled.size:
+                last = np.maximum.reduceat(R.indices % n, R.indptr[filled])
+                t[filled] = np.maximum(t[filled], last)
         return t
 
 

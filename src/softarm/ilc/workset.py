@@ -86,7 +86,7 @@ IntArray = npt.NDArray[np.intp]
 _RHO_MIN = 1e-9
 
 
-def default_reach(h_u: Mapping[str, FloatArray], rel: float = 1e-3) -> int:
+def default_reach(h_u: Mapping[str, FloatArray], rel: float = 0.05) -> int:
     """Probing reach L [samples]: where every actuation Markov parameter has decayed below
     ``rel`` of its peak (affects speed only; the result is exact either way)."""
     out = 1
