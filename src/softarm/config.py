@@ -356,7 +356,9 @@ class Learning(_Frozen):
         64.0, ge=1, le=1e4, description="raise W_Δu up to this until the certificate is monotone"
     )
     qp_solver: str = Field(
-        "piqp", pattern="^(piqp|clarabel|osqp)$", description="QP solver of the constraints"
+        "workset",
+        pattern="^(piqp|clarabel|osqp|workset)$",
+        description="solver of the constrained update (workset: docs/constrained_ilc.md)",
     )
 
 

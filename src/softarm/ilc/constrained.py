@@ -76,8 +76,17 @@ the dynamics are equality constraints, and every limit is a two-sided row: a ban
 :math:`N (2 + n_x)` variables per axis (the actuation change :math:`\delta p_{a,k}` is a
 variable of its own, tied by an equality, so each limit row has a few entries), diagonal
 weights only (like the structured solver). It is
-solved by PIQP (interior point, the default: fastest in ``benchmarks/ilc_constrained.py``,
-2–5× faster than Clarabel and 10× faster than OSQP at N = 10⁴, same solution), Clarabel or OSQP.
+solved by PIQP (interior point: fastest of the three QP solvers in
+``benchmarks/ilc_constrained.py``, 2–5× faster than Clarabel and 10× faster than OSQP at
+N = 10⁴, same solution), Clarabel or OSQP.
+
+The working-set dual method (``solver="workset"``, the default; :mod:`softarm.ilc.workset`)
+assembles no QP: it starts from the closed form :math:`\Delta_0 = M^{-1} b` of the factored
+structured solver, evaluates every limit row matrix-free (FFT Toeplitz products), and adds the
+violated rows to a working set whose dual it solves, until the KKT conditions of the *full*
+problem hold to ``tol``. Both solvers use the same rows
+(:func:`~softarm.ilc.constrained_rows.constraint_rows`). By measurement (CPU time, same
+benchmark) it is faster than PIQP at every benchmarked horizon, and alone within 1 s at N = 10⁴.
 
 Fast path
 ---------
@@ -257,8 +266,9 @@ class ConstrainedNormOptimalILC:
         Nominal closed loops (α and β for the pressure and rate limits).
     limits : ActuationLimits
         Limits along the trajectory (horizon N).
-    solver : {"piqp", "clarabel", "osqp"}
-        QP solver (PIQP by measurement, see the module docstring).
+    solver : {"workset", "piqp", "clarabel", "osqp"}
+        The working-set dual method (default, by measurement) or a sparse-QP solver (module
+        docstring).
     tol : float
         Solver tolerance (relative gap / residual); 1e-8 default.
     """
@@ -267,7 +277,7 @@ class ConstrainedNormOptimalILC:
         self,
         loops: Mapping[str, LoopModel],
         limits: ActuationLimits,
-        solver: str = "piqp",
+        solver: str = "workset",
         tol: float = 1e-8,
     ) -> None:
         if solver not in SOLVERS:

@@ -39,22 +39,33 @@ model), so :math:`K_{ij}` is negligible for rows far apart in time. The method t
   :math:`i \bmod C` with :math:`C` the largest number of rows in any :math:`2L+1` samples, so
   that rows of one colour lie more than :math:`2L+1` samples apart; one solve
   :math:`Y_c = M^{-1} A_W^T 1_c` per colour gives :math:`\tilde K_{ji} = (A_W Y_c)_j` for the
-  one row i of colour c within L of j. Symmetrised, plus :math:`10^{-9}\,\mathrm{diag}` (a
-  proximal term that vanishes at the fixed point and keeps duplicate rows solvable);
+  one row i of colour c within L of j, then symmetrised. L is where the Markov parameters of
+  :math:`G` fell below 5 % of their peak (:func:`default_reach`; it sets the speed only);
 * the *exact* gradient :math:`s(\lambda)`, from one exact :math:`\Delta(\lambda)` per step.
 
 Each step solves the bound-constrained model
-:math:`\lambda^+ = \arg\min_{\mu \ge 0} \tfrac12 (\mu - \lambda)^T \tilde K (\mu - \lambda)
-+ s(\lambda)^T (\mu - \lambda)` (a primal-dual active-set / semismooth Newton method on the
-sparse :math:`\tilde K`, PIQP as fallback), then recomputes :math:`\Delta(\lambda^+)` exactly.
-With :math:`\tilde K = K` this is the exact solution of the working-set QP; otherwise a
-projected quasi-Newton step, converging linearly at a rate set by :math:`\|\tilde K - K\|`.
+
+.. math::
+
+    \lambda^+ = \arg\min_{\mu \ge 0}\ \tfrac12 (\mu - \lambda)^T
+        (\tilde K + \rho\, \mathrm{diag}\tilde K) (\mu - \lambda) + s(\lambda)^T (\mu - \lambda)
+
+(a primal-dual active-set / semismooth Newton method on the sparse matrix, PIQP as fallback),
+then recomputes :math:`\Delta(\lambda^+)` exactly. The step is accepted only if the exact
+dual decreases, :math:`\varphi(\lambda^+) \le \varphi(\lambda)` (computed from the row
+values, no extra solve); otherwise the proximal weight ρ is raised 100× and the step redone
+(it falls back 10× per accepted step, down to 1e-9). The proximal term vanishes at the fixed
+point; it keeps the model convex where truncation made :math:`\tilde K` indefinite and bounds
+the steps along dependent rows (many rate rows share the four actuation values of two samples,
+so :math:`K` is singular). With :math:`\tilde K = K`, ρ → 0 this is the exact solution of the
+working-set QP; otherwise a projected quasi-Newton step that converges linearly.
 
 Working set and termination
 ---------------------------
-Start: :math:`W` = rows violated by :math:`\Delta_0` by more than ``tol``; after every step the
-rows violated by :math:`\Delta(\lambda)` are added (with :math:`\lambda_i = 0`; only the new
-rows are probed). The method stops when, at the exact :math:`\Delta(\lambda)`,
+Start: :math:`W` = rows violated by :math:`\Delta_0` by more than ``tol`` (the most violated
+one per sample, ``per_sample``); after every step the rows violated by :math:`\Delta(\lambda)`
+are added the same way (with :math:`\lambda_i = 0`, so φ is unchanged; only the new rows are
+probed). The method stops when, at the exact :math:`\Delta(\lambda)`,
 
 * no row of the full problem is violated by more than ``tol`` (primal feasibility),
 * :math:`\max_{i \in W} |\min(\lambda_i \tilde K_{ii}, s_i)| \le` ``tol`` (the natural residual
@@ -208,6 +219,12 @@ class _Workset:
         self.R_p, self.R_d = self.matrices()
         self._probe(np.arange(start, self.idx.size))
 
+    def widen(self, n: int) -> None:
+        """Double the reach (at most the horizon n) and probe all of W again."""
+        self.reach = min(2 * self.reach, n)
+        self.entries, self._k = [], None
+        self._probe(np.arange(self.idx.size))
+
     def _probe(self, new: IntArray) -> None:
         t_w = self.t_all[self.idx]
         order = new[np.argsort(t_w[new], kind="stable")]
@@ -268,12 +285,21 @@ def solve_workset(
     reach : int, optional
         Probing reach L [samples]; default :func:`default_reach`.
     max_iter : int
-        Cap on outer steps.
+        Cap on outer steps (accepted and rejected).
+    per_sample : int
+        Violated rows added per sample and step (the most violated first).
+
+    Returns
+    -------
+    delta : dict axis -> ndarray
+        The constrained minimiser [rad].
+    info : dict
+        Steps, working-set size, rows with λ > 0, colours, solves, final residuals.
     """
     ops = _Ops(rows, h_u, closed)
     ws = _Workset(ops, default_reach(h_u) if reach is None else int(reach))
     d0 = np.concatenate([np.asarray(delta0[a], dtype=float) for a in rows.axes])[:, None]
-    d, rho, rejected = d0, _RHO_MIN, 0
+    d, rho, rejected, slow, last, widened = d0, _RHO_MIN, 0, 0, np.inf, 0
     v = v0 = ops.value(d0, rows.R_p, rows.R_d)[:, 0]
     for it in range(max_iter + 1):
         excess = np.stack([v - rows.hi, rows.lo - v])  # (2, m): +side, −side
@@ -289,6 +315,11 @@ def solve_workset(
         T = ws.k_tilde()
         natural = float(np.max(np.abs(np.minimum(ws.lam * T.diagonal(), s))))
         viol = float(max(np.max(v - rows.hi), np.max(rows.lo - v)))
+        res = max(viol, natural)
+        slow, last = (slow + 1 if res > 0.5 * last else 0), res
+        if slow >= 2 and ws.reach < ops.n:  # K̃ too coarse for this model: widen the reach
+            ws.widen(ops.n)
+            T, slow, widened = ws.k_tilde(), 0, widened + 1
         if new.size == 0 and viol <= tol and natural <= tol:
             info = {
                 "iterations": it,
@@ -297,6 +328,7 @@ def solve_workset(
                 "active_rows": int(np.count_nonzero(ws.lam > 0)),
                 "colors": ws.colors,
                 "reach_samples": ws.reach,
+                "widened": widened,
                 "solves": ops.solves,
                 "max_violation": viol,
                 "natural_residual": natural,
