@@ -86,7 +86,7 @@ structured solver, evaluates every limit row matrix-free (FFT Toeplitz products)
 violated rows to a working set whose dual it solves, until the KKT conditions of the *full*
 problem hold to ``tol``. Both solvers use the same rows
 (:func:`~softarm.ilc.constrained_rows.constraint_rows`). By measurement (CPU time, same
-benchmark) it is faster than PIQP at every benchmarked horizon, and alone within 1 s at N = 10⁴.
+benchmark) it is faster than PIQP at every benchmarked horizon: 0.65 s against 3.2 s at N = 10⁴.
 
 Fast path
 ---------
