@@ -465,6 +465,13 @@ class PickAndPlace(_Frozen):
     )
     grip_on_bar: float = Field(-0.2, ge=-1, le=0, description="vacuum below which: gripped")
     grip_off_bar: float = Field(-0.1, ge=-1, le=0, description="vacuum above which: released")
+    seal_on_bar: float = Field(
+        -0.12,
+        ge=-1,
+        le=0,
+        description="vacuum below which the load hangs on the cup for the mass estimate and its "
+        "schedule (grip_on_bar <= seal_on_bar < grip_off_bar: the seal a sample before the grip)",
+    )
     grip_ramp_s: float = Field(0.1, gt=0, le=2, description="scheduled m ramps 0 → m over this")
     grip_timeout_s: float = Field(
         0.1, ge=0, le=2, description="grip must be measured by the end of the dwell + this [s]"
@@ -473,6 +480,15 @@ class PickAndPlace(_Frozen):
     seal_weight: float = Field(
         10.0, ge=1, le=1e4, description="W_e, W_Δu factor over approach + adhere (the seal)"
     )
+
+    @model_validator(mode="after")
+    def _seal(self) -> Self:
+        if not self.grip_on_bar <= self.seal_on_bar < self.grip_off_bar:
+            raise ValueError(
+                f"seal_on_bar must lie in [grip_on_bar, grip_off_bar) = [{self.grip_on_bar:g}, "
+                f"{self.grip_off_bar:g}) bar, got {self.seal_on_bar:g}"
+            )
+        return self
 
     @model_validator(mode="after")
     def _prior(self) -> Self:

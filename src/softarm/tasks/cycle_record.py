@@ -1,0 +1,145 @@
+r"""One pick-and-place trial's record: its score, (E) errors and mass estimate.
+
+Errors are :math:`e_n = SP_n - y_n` of the measured angles [deg] (the set point including the
+policy's logged offsets); the (E) errors are :math:`\max_{n \in E} |e_n|` over the ejection
+phase and, "during and after" (paper Fig. 10), over (E) plus the release hold.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from softarm.model.params import AXES
+from softarm.runner import RunLog
+from softarm.tasks.cycle import Cycle
+from softarm.tasks.learning import preroll_samples
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Score:
+    """The experiment's score of one trial, from outside the stack (never read by it).
+
+    On the twin this is the simulator's physical verdict from its ground truth (seal, tray
+    collision, landing in the box: :func:`softarm.twin.scene.judge`); on hardware it could be an
+    operator's or a camera's. ``source`` names who judged.
+    """
+
+    success: bool
+    cause: str | None
+    landing_offset_m: tuple[float, float] | None
+    source: str
+    truth: Mapping[str, Any] | None = None  # the judge's ground truth, e.g. the object's mass
+
+
+ScoreFn = Callable[[], Score | None]  # None: nobody can judge (hardware)
+
+
+def eject_offsets(log: RunLog, axis: str, n: int) -> Array:
+    """The release-pose offset the policy added to the set point of ``axis`` [rad], rows 0..n−1
+    (zeros if it logged none)."""
+    v = log.info.get(f"eject_offset_{axis}_rad")
+    return np.zeros(n) if v is None else np.asarray(v[:n], dtype=float)
+
+
+def cycle_errors(log: RunLog, cycle: Cycle) -> dict[str, Array]:
+    """SP − measured [deg] per axis on the cycle samples (pre-roll cut; NaN on invalid frames).
+
+    ``log`` row n is trajectory sample n (the trial runs N + 1 rows; the extra one is dropped).
+    """
+    n = cycle.trajectory.n_samples
+    pre = preroll_samples(cycle.trajectory)
+    valid = log.measured["valid"][:n] > 0.5
+    out: dict[str, Array] = {}
+    for a in AXES:
+        sp = np.asarray(getattr(cycle.trajectory, f"{a}_rad"), dtype=float)
+        sp = sp + eject_offsets(log, a, n)
+        y = np.where(valid, log.measured[f"{a}_rad"][:n], np.nan)
+        out[a] = np.degrees(sp - y)[max(pre - 1, 0) :]
+    return out
+
+
+def window_max(err: Mapping[str, Array], cycle: Cycle, window: slice) -> dict[str, float]:
+    """max |e| [deg] per axis over ``window`` (indices of the pre-rolled trajectory)."""
+    pre = max(preroll_samples(cycle.trajectory) - 1, 0)
+    out: dict[str, float] = {}
+    for a in AXES:
+        e = err[a][window.start - pre : window.stop - pre]
+        e = e[np.isfinite(e)]
+        out[a] = float(np.max(np.abs(e))) if e.size else math.nan
+    return out
+
+
+def trial_summary(log: RunLog, cycle: Cycle) -> dict[str, Any]:
+    """Measured part of a trial's record: (E) errors, cycle RMS/max errors [deg]."""
+    err = cycle_errors(log, cycle)
+    t = cycle.trajectory
+    e_win = t.phase("E")
+    post = slice(e_win.start, t.phase("release").stop)
+    rms, mx = {}, {}
+    for a in AXES:
+        e = err[a][np.isfinite(err[a])]
+        rms[a] = float(np.sqrt(np.mean(e**2))) if e.size else math.nan
+        mx[a] = float(np.max(np.abs(e))) if e.size else math.nan
+    return {
+        "eject_max_error_deg": window_max(err, cycle, e_win),
+        "post_eject_max_error_deg": window_max(err, cycle, post),
+        "rms_error_deg": rms,
+        "max_error_deg": mx,
+    }
+
+
+def mass_record(log: RunLog, cycle: Cycle) -> dict[str, Any]:
+    """The mass estimate of a trial from the policy's logged values (measurements only): the
+    estimate, its σ and the scheduled load at the start of the ejection [kg], the first sample
+    after the seal at which σ fell below 10 % of the estimate (time to converge, from the seal
+    [s]), and the release-pose offset [deg]."""
+    info = log.info
+    if "mass_est_kg" not in info:
+        return {}
+    t = cycle.trajectory
+    e = t.phase("E").start
+    est, sig = np.asarray(info["mass_est_kg"]), np.asarray(info["mass_sigma_kg"])
+    grip = np.asarray(info.get("sealed", info.get("grip", np.zeros_like(est))))
+    seal = int(np.argmax(grip > 0)) if np.any(grip[:e] > 0) else None
+    conv = None
+    if seal is not None:
+        ok = np.nonzero((sig[seal:e] <= 0.1 * np.maximum(est[seal:e], 1e-9)) & (sig[seal:e] > 0))
+        conv = float(ok[0][0] * t.dt_s) if ok[0].size else None
+    return {
+        "estimate_at_eject_kg": float(est[e]),
+        "sigma_at_eject_kg": float(sig[e]),
+        "scheduled_at_eject_kg": float(info["mass_sched_kg"][e]),
+        "seal_sample": seal,
+        "time_to_converge_s": conv,
+        "eject_offset_deg": [
+            float(np.degrees(info["eject_offset_alpha_rad"][e])),
+            float(np.degrees(info["eject_offset_beta_rad"][e])),
+        ],
+    }
+
+
+def score_record(score: Score | None) -> dict[str, Any]:
+    """The score's fields of a trial record (``success`` None: nobody scored the trial)."""
+    if score is None:
+        return {
+            "success": None,
+            "cause": None,
+            "landing_offset_m": None,
+            "score_source": None,
+            "truth": None,
+        }
+    return {
+        "success": score.success,
+        "cause": score.cause,
+        "landing_offset_m": score.landing_offset_m,
+        "score_source": score.source,
+        "truth": dict(score.truth) if score.truth is not None else None,
+    }

@@ -1,0 +1,214 @@
+r"""The grip-scheduled tracking policy of the pick-and-place cycle (:class:`GripScheduledPolicy`).
+
+The load the controller assumes follows the *measured* grip (cup pressure), with an optional
+online mass estimate when the object's mass is unknown (docs/mass_estimation.md).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from softarm.backends.base import Command, Measurement, Vacuum
+from softarm.control.mass_estimator import MassEstimate, MassEstimator, RateLimiter
+from softarm.tasks.eject_schedule import EjectModel, eject_offset
+from softarm.tasks.grip import GripDetector
+from softarm.tasks.tracking import TrackingPolicy
+
+
+class GripScheduledPolicy(TrackingPolicy):
+    r"""Tracking policy whose load schedule follows the *measured* grip (not the twin's truth).
+
+    Grip detection with hysteresis on the measured cup pressure :math:`p_v` [bar gauge]: gripped
+    once :math:`p_v < p_{on}`, released once :math:`p_v > p_{off}` (:math:`p_{on} < p_{off}`).
+    From the step the grip is detected, the grip level rises as the min-jerk
+    :math:`g = s(\min(1, (t - t_g)/T_g))`, and it drops to 0 at once when the grip is lost. The
+    scheduled load at sample n is :math:`m_n = g_n\,m` before the release phase starts and
+    :math:`m_n = g_n\,m^{plan}_n` from then on (the planned ramp m → 0 over (E)): continuous
+    except when an object is lost, which the plan cannot know.
+
+    Grip supervision (reliability R8): if no grip is measured by sample ``confirm_by`` (the end
+    of the dwell plus a time-out), the pick *missed*: the policy finishes the retract, then holds
+    the pick pose with the vacuum off instead of carrying blindly. A grip lost before the release
+    phase while the vacuum is on is a *lost load*: the policy holds where it is, vacuum off.
+    Both are logged (``missed_pick``, ``load_lost``) and make the trial a failed, invalid one.
+
+    Mass estimation (optional ``estimator``, :mod:`softarm.control.mass_estimator`): every step
+    it is fed the measured angles and bellows pressures; the grip events reset it (seal: the
+    prior; grip gone: no load). With ``use_estimate`` the load the controller assumes is the
+    estimate through the rate limiter (``limiter``), :math:`m = g_n\,\tilde m_n` before the
+    release and :math:`g_n\,\tilde m_n\,m^{plan}_n/m` over it; otherwise the configured ``m``.
+    Logged per step: ``mass_est_kg``, ``mass_sigma_kg``, ``mass_sched_kg``,
+    ``mass_active_alpha``/``_beta`` (the excitation gate).
+    """
+
+    def __init__(
+        self,
+        *args: Any,
+        load_kg: float,
+        release_start: int,
+        grip_on_bar: float,
+        grip_off_bar: float,
+        ramp_steps: int,
+        confirm_by: int | None = None,
+        retract_end: int = 0,
+        estimator: MassEstimator | None = None,
+        limiter: RateLimiter | None = None,
+        use_estimate: bool = False,
+        eject: EjectModel | None = None,
+        seal_on_bar: float | None = None,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(*args, **kwargs)
+        self.eject = eject
+        self.offset = (0.0, 0.0)
+        self._offset_step = -1  # the step whose release offset was decided
+        t = self.traj
+        self._carry, self._ret = t.phase("carry"), t.phase("return")
+        if use_estimate and (estimator is None or limiter is None):
+            raise ValueError("use_estimate needs an estimator and a rate limiter")
+        self.estimator = estimator
+        self.limiter = limiter
+        self.use_estimate = use_estimate
+        self.mass_belief = load_kg
+        self.estimate: MassEstimate | None = None
+        self.confirm_by = confirm_by
+        self.retract_end = retract_end
+        self.ever_gripped = False
+        self.missed = False
+        self.lost = False
+        self.hold_at: int | None = None
+        self.detector = GripDetector(grip_on_bar, grip_off_bar)
+        # the seal: the load hangs on the cup from a vacuum below seal_on_bar on, which the
+        # measured cup pressure passes a sample before grip_on_bar (docs/mass_estimation.md)
+        seal_bar = grip_on_bar if seal_on_bar is None else seal_on_bar
+        self.seal_detector = GripDetector(seal_bar, grip_off_bar)
+        self.sealed_at: int | None = None
+        self.load_kg = load_kg
+        self.release_start = release_start
+        self.ramp = max(1, ramp_steps)
+        self.gripped_at: int | None = None
+        self.grip = 0.0
+        self._step = 0
+
+    def command(
+        self, step: int, time_s: float, meas: Measurement
+    ) -> tuple[Command, dict[str, float]]:
+        """Update the grip from ``meas.vacuum_bar``, the mass estimate, then the command."""
+        pv = float(meas.vacuum_bar)
+        if not self.detector.update(pv):
+            self.gripped_at = None
+        elif self.gripped_at is None:
+            self.gripped_at = step
+        was = self.sealed_at is not None
+        if not self.seal_detector.update(pv):
+            self.sealed_at = None
+        elif self.sealed_at is None:
+            self.sealed_at = step
+        self._estimate(step, meas, was, self.sealed_at is not None)
+        if self.gripped_at is None:
+            self.grip = 0.0
+        else:
+            self.ever_gripped = True
+            tau = min(1.0, (step - self.gripped_at) / self.ramp)
+            self.grip = tau**3 * (10.0 - 15.0 * tau + 6.0 * tau**2)
+        self._supervise_grip(step)
+        self._step = step
+        cmd, info = super().command(step, time_s, meas)
+        info["grip"] = self.grip
+        info["sealed"] = float(self.sealed_at is not None)
+        info["missed_pick"] = float(self.missed)
+        info["load_lost"] = float(self.lost)
+        if self.estimate is not None:
+            info["mass_est_kg"] = self.estimate.mass_kg
+            info["mass_sigma_kg"] = self.estimate.sigma_kg
+            info["mass_active_alpha"] = float(self.estimate.active_alpha)
+            info["mass_active_beta"] = float(self.estimate.active_beta)
+        info["mass_sched_kg"] = self.mass_belief
+        d = self._offset(step)
+        info["eject_offset_alpha_rad"], info["eject_offset_beta_rad"] = d
+        return cmd, info
+
+    def _offset(self, n: int) -> tuple[float, float]:
+        """The release-pose offset (δα, δβ) [rad] at sample n: decided from the believed mass
+        at the start of the carry (:func:`softarm.tasks.eject_schedule.eject_offset`), eased in
+        over the carry (min-jerk), held to the return, eased out over the return."""
+        c, r = self._carry, self._ret
+        if self.eject is not None and n == c.start and self._offset_step != n:
+            self._offset_step = n  # decided once: command() and its log both ask at this step
+            held = self.gripped_at is not None and self.hold_at is None
+            m = self.mass_belief if held else 0.0
+            self.offset = eject_offset(self.eject, m) if m > 0 else (0.0, 0.0)
+        if n < c.start or n >= r.stop or self.hold_at is not None:
+            return 0.0, 0.0
+        if n < c.stop:
+            tau = (n - c.start + 1) / (c.stop - c.start)
+        elif n < r.start:
+            tau = 1.0
+        else:
+            tau = 1.0 - (n - r.start + 1) / (r.stop - r.start)
+        w = tau**3 * (10.0 - 15.0 * tau + 6.0 * tau**2)
+        return w * self.offset[0], w * self.offset[1]
+
+    def _estimate(self, step: int, meas: Measurement, was: bool, now: bool) -> None:
+        """Feed the estimator (grip events reset it) and update the believed mass."""
+        est = self.estimator
+        if est is None:
+            return
+        if now and not was:
+            est.on_seal()
+            if self.limiter is not None:
+                # the schedule starts at the prior's upper end and comes down to the estimate:
+                # a loop scheduled above its load stays stable, one scheduled 0.1-0.15 kg below
+                # it does not (softarm.control.schedule_rate, docs/mass_estimation.md)
+                self.limiter.reset(est.prior[1])
+        elif was and not now:
+            est.on_release()
+        if step >= self._carry.start and self.estimate is not None:
+            # estimated over phase I, at the pose the calibration holds: held from the carry on
+            # (elsewhere the pose-dependent model error would dominate the β regression)
+            m_kg = est.m if est.loaded else 0.0
+            self.estimate = MassEstimate(m_kg, math.sqrt(est.P), False, False)
+        else:
+            ok = bool(meas.valid) and math.isfinite(meas.alpha_rad) and math.isfinite(meas.beta_rad)
+            theta = (float(meas.alpha_rad), float(meas.beta_rad)) if ok else None
+            k = min(max(step - 1, 0), self.traj.n_samples - 1)  # p̄ applied over the last period
+            p_bar = np.asarray(meas.p_bar, float)
+            self.estimate = est.update(theta, p_bar, float(self.traj.pbar_bar[k]))
+        if self.use_estimate and self.limiter is not None and now:
+            self.mass_belief = self.limiter(self.estimate.mass_kg)
+
+    def _supervise_grip(self, step: int) -> None:
+        if self.hold_at is not None or self.confirm_by is None:
+            return
+        k = min(step, self.traj.n_samples - 1)
+        before_release = k < self.release_start
+        if not self.ever_gripped and k >= self.confirm_by and before_release:
+            self.missed = True
+            self.hold_at = max(k, self.retract_end)
+        elif self.ever_gripped and self.gripped_at is None and before_release:
+            if self.vacuum[k] == Vacuum.ON:
+                self.lost = True
+                self.hold_at = k
+        if self.hold_at is not None:  # vacuum off from the hold on
+            n_off = max(self.hold_at, k)
+            self.vacuum[n_off:] = [Vacuum.OFF] * (len(self.vacuum) - n_off)
+
+    def _reference(self, n: int) -> tuple[float, float, float, float, float, float]:
+        if self.hold_at is not None:
+            n = min(n, self.hold_at)
+        ref = super()._reference(n)
+        k = min(n, self.traj.n_samples - 1)
+        da, db = self._offset(n)
+        ref = (ref[0] + da, ref[1] + db, ref[2] + da, ref[3] + db, ref[4], ref[5])
+        m = self.mass_belief
+        if k >= self.release_start:  # the planned release ramp m -> 0, scaled to the belief
+            plan = float(self.traj.mass_kg[k]) * (m / self.load_kg if self.load_kg > 0 else 0.0)
+        else:
+            plan = m
+        # known mass: the grip ramp softens the scheduled load's step at the seal; unknown: the
+        # estimate (prior centre at the seal, then the data) is the schedule, from the seal on
+        held = 1.0 if self.sealed_at is not None else 0.0
+        return (*ref[:5], (held if self.use_estimate else self.grip) * plan)

@@ -1,0 +1,88 @@
+"""The grip-scheduled policy of the pick-and-place cycle built from the stack's configuration."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from softarm.config import StackConfig
+from softarm.control.mass_estimator import MassEstimator, MassEstimatorConfig, RateLimiter
+from softarm.tasks.cycle import Cycle
+from softarm.tasks.eject_schedule import EjectModel
+from softarm.tasks.grip_policy import GripScheduledPolicy
+from softarm.tasks.tracking import TrackingPolicy
+
+Array = NDArray[np.float64]
+
+
+def policy_factory(
+    cfg: StackConfig,
+    model: Any,
+    fb: Any,
+    cycle: Cycle,
+    calibration: Mapping[str, float] | None = None,
+) -> Callable[[Mapping[str, Array]], TrackingPolicy] | None:
+    """``make_policy`` for :class:`TrackingTrial`: the grip-scheduled policy with
+    ``mass_schedule = "measured"``, None (the planned schedule) otherwise; ``calibration``
+    (``gain``, ``bias_nm``) calibrates its mass estimator."""
+    ppc = cfg.pick_and_place
+    if ppc.mass_schedule != "measured":
+        return None
+    t = cycle.trajectory
+    ramp = round(ppc.grip_ramp_s / t.dt_s)
+    unknown = ppc.object_mass_prior_kg is not None
+    prior = ppc.object_mass_prior_kg or (0.0, max(cfg.learning.mass_max_kg, cycle.mass_kg))
+    me = ppc.mass_estimation
+    est_cfg = MassEstimatorConfig(
+        filter_hz=me.filter_hz,
+        holdoff_s=me.holdoff_s,
+        torque_noise_nm=me.torque_noise_nm,
+        model_rel_error=me.model_rel_error,
+        process_std_kg=me.process_std_kg,
+        excitation_min=me.excitation_min,
+        gate_window_s=me.gate_window_s,
+        dt_s=t.dt_s,
+        gain=float(calibration["gain"]) if calibration else 1.0,
+        bias_nm=float(calibration["bias_nm"]) if calibration else 0.0,
+    )
+    rate = me.rate_limit_kg_s
+    eject = EjectModel(
+        target_m=ppc.eject_landing_target_m,
+        impulse_ns=ppc.eject_impulse_ns,
+        impulse_rel_spread=ppc.eject_impulse_spread_rel,
+        box_drop_m=ppc.box_drop_m,
+        clearance_m=ppc.box_clearance_m,
+        object_half_m=ppc.object_half_size_m,
+        max_dalpha_deg=ppc.eject_max_dalpha_deg,
+        radius_m=model.radius_m,
+        gravity_m_s2=model.gravity_m_s2,
+        place_alpha_deg=ppc.place_alpha_deg,
+        place_beta_deg=ppc.place_beta_deg,
+    )
+
+    def make(correction: Mapping[str, Array]) -> TrackingPolicy:
+        return GripScheduledPolicy(
+            model,
+            fb,
+            t,
+            correction,
+            cycle.vacuum,
+            cfg.safety.max_pressure_bar,
+            load_kg=cycle.mass_kg,
+            release_start=t.phase("E").start,
+            grip_on_bar=ppc.grip_on_bar,
+            grip_off_bar=ppc.grip_off_bar,
+            ramp_steps=ramp,
+            confirm_by=t.phase("adhere").stop + round(ppc.grip_timeout_s / t.dt_s),
+            retract_end=t.phase("retract").stop,
+            estimator=MassEstimator(model, est_cfg, prior),
+            limiter=RateLimiter(rate, t.dt_s),
+            use_estimate=unknown,
+            eject=eject if ppc.eject_adapt else None,
+            seal_on_bar=ppc.seal_on_bar,
+        )
+
+    return make
