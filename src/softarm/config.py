@@ -387,7 +387,10 @@ class MassEstimation(_Frozen):
     )
     gate_window_s: float = Field(0.2, gt=0, le=5, description="PE gate window [s]")
     rate_limit_kg_s: float = Field(
-        5.0, gt=0, le=100, description="max |dm/dt| of the scheduled load [kg/s]"
+        20.0, gt=0, le=100, description="max dm/dt of the scheduled load going up [kg/s]"
+    )
+    rate_down_kg_s: float = Field(
+        1.0, gt=0, le=100, description="max -dm/dt of the scheduled load going down [kg/s]"
     )
 
 
@@ -465,6 +468,13 @@ class PickAndPlace(_Frozen):
     )
     grip_on_bar: float = Field(-0.2, ge=-1, le=0, description="vacuum below which: gripped")
     grip_off_bar: float = Field(-0.1, ge=-1, le=0, description="vacuum above which: released")
+    seal_lift_deg: float = Field(
+        1.5,
+        ge=0,
+        le=10,
+        description="unknown mass: β lift from the measured seal, eased out over the carry [deg]",
+    )
+    seal_lift_s: float = Field(0.04, gt=0, le=1, description="rise time of the seal lift [s]")
     seal_on_bar: float = Field(
         -0.12,
         ge=-1,

@@ -322,15 +322,23 @@ def calibration(z0: float, z1: float, phi: float, mass_kg: float) -> tuple[float
 
 
 class RateLimiter:
-    """|Δm| ≤ ``rate_kg_s`` · ``dt_s`` per step toward the target (the schedule's slow variation).
+    """Δm ≤ ``rate_kg_s`` · ``dt_s`` up and −Δm ≤ ``down_kg_s`` · ``dt_s`` down per step toward
+    the target (the schedule's slow variation; ``down_kg_s`` defaults to ``rate_kg_s``).
 
+    Coming down slowly keeps the schedule above the load while it settles (the frozen loop
+    scheduled above its load is stable, docs/mass_estimation.md) and does not drop the gravity
+    feedforward of a light object at once (which rebounds it toward the tray).
     ``reset(value)`` jumps (used only at grip events, where the plant itself changes).
     """
 
-    def __init__(self, rate_kg_s: float, dt_s: float, value: float = 0.0) -> None:
-        if not rate_kg_s > 0:
-            raise ValueError(f"rate_kg_s must be > 0, got {rate_kg_s!r}")
+    def __init__(
+        self, rate_kg_s: float, dt_s: float, value: float = 0.0, down_kg_s: float | None = None
+    ) -> None:
+        down = rate_kg_s if down_kg_s is None else down_kg_s
+        if not (rate_kg_s > 0 and down > 0):
+            raise ValueError(f"rate_kg_s and down_kg_s must be > 0, got {rate_kg_s!r}, {down!r}")
         self.step_max = rate_kg_s * dt_s
+        self.step_down = down * dt_s
         self.value = value
 
     def reset(self, value: float) -> None:
@@ -339,5 +347,5 @@ class RateLimiter:
 
     def __call__(self, target: float) -> float:
         """Move toward ``target`` by at most one step; returns the new output."""
-        self.value += min(max(target - self.value, -self.step_max), self.step_max)
+        self.value += min(max(target - self.value, -self.step_down), self.step_max)
         return self.value

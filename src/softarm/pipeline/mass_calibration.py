@@ -1,7 +1,8 @@
 """Calibration of the mass estimator on the cell: two static holds, without and with the weighed
 calibration load ``arm.load_mass_kg`` (the load the paper's carry is identified and learnt with).
 
-Each hold is the pick pose at p̄_lo under feedback for ``HOLD_S``; the mean of the estimator's
+Each hold is the pick pose raised by the seal lift (``pick_and_place.seal_lift_deg``, where the
+cycle forms the estimate) at p̄_lo under feedback for ``HOLD_S``; the mean of the estimator's
 β regression (z, φ) over its last ``AVERAGE_S`` gives (c, b) by
 :func:`softarm.control.mass_estimator.calibration`. Measurements only; stored as
 ``RUN/mass_calibration/calibration.json``.
@@ -31,7 +32,8 @@ def _hold_regression(cfg: Any, cell: Cell, model: Any, load_kg: float) -> tuple[
 
     pp, dt = cfg.pick_and_place, cfg.timing.outer_dt_s
     lo = cfg.arm.pbar_range_bar[0]
-    traj = tr.hold(HOLD_S, pp.pick_alpha_deg, pp.pick_beta_deg, lo, load_kg, name="h", dt_s=dt)
+    beta = pp.pick_beta_deg + pp.seal_lift_deg  # where the estimate is formed: the lifted pick
+    traj = tr.hold(HOLD_S, pp.pick_alpha_deg, beta, lo, load_kg, name="h", dt_s=dt)
     backend = cell.backend(load_kg=load_kg)
     try:
         pol = TrackingPolicy(model, te.feedback_config(cfg, model), traj, None, None, 3.0)

@@ -43,10 +43,15 @@ ScoreFn = Callable[[], Score | None]  # None: nobody can judge (hardware)
 
 
 def eject_offsets(log: RunLog, axis: str, n: int) -> Array:
-    """The release-pose offset the policy added to the set point of ``axis`` [rad], rows 0..n−1
-    (zeros if it logged none)."""
-    v = log.info.get(f"eject_offset_{axis}_rad")
-    return np.zeros(n) if v is None else np.asarray(v[:n], dtype=float)
+    """The offsets the policy added to the set point of ``axis`` [rad], rows 0..n−1: the
+    release pose (``eject_offset_<axis>_rad``) plus the seal lift (``seal_lift_<axis>_rad``,
+    :mod:`softarm.tasks.seal`); zeros for what it logged none of."""
+    out = np.zeros(n)
+    for key in (f"eject_offset_{axis}_rad", f"seal_lift_{axis}_rad"):
+        v = log.info.get(key)
+        if v is not None:
+            out = out + np.asarray(v[:n], dtype=float)
+    return out
 
 
 def cycle_errors(log: RunLog, cycle: Cycle) -> dict[str, Array]:

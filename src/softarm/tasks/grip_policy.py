@@ -15,6 +15,7 @@ from softarm.backends.base import Command, Measurement, Vacuum
 from softarm.control.mass_estimator import MassEstimate, MassEstimator, RateLimiter
 from softarm.tasks.eject_schedule import EjectModel, eject_offset
 from softarm.tasks.grip import GripDetector
+from softarm.tasks.seal import seal_lift_weight, seal_schedule_kg
 from softarm.tasks.tracking import TrackingPolicy
 
 
@@ -59,6 +60,8 @@ class GripScheduledPolicy(TrackingPolicy):
         use_estimate: bool = False,
         eject: EjectModel | None = None,
         seal_on_bar: float | None = None,
+        seal_lift_rad: float = 0.0,
+        seal_lift_steps: int = 1,
         **kwargs: Any,
     ) -> None:
         super().__init__(*args, **kwargs)
@@ -86,6 +89,7 @@ class GripScheduledPolicy(TrackingPolicy):
         seal_bar = grip_on_bar if seal_on_bar is None else seal_on_bar
         self.seal_detector = GripDetector(seal_bar, grip_off_bar)
         self.sealed_at: int | None = None
+        self.lift = (seal_lift_rad if use_estimate else 0.0, max(1, seal_lift_steps))
         self.load_kg = load_kg
         self.release_start = release_start
         self.ramp = max(1, ramp_steps)
@@ -129,6 +133,7 @@ class GripScheduledPolicy(TrackingPolicy):
         info["mass_sched_kg"] = self.mass_belief
         d = self._offset(step)
         info["eject_offset_alpha_rad"], info["eject_offset_beta_rad"] = d
+        info["seal_lift_beta_rad"] = self._lift(step)
         return cmd, info
 
     def _offset(self, n: int) -> tuple[float, float]:
@@ -152,6 +157,14 @@ class GripScheduledPolicy(TrackingPolicy):
         w = tau**3 * (10.0 - 15.0 * tau + 6.0 * tau**2)
         return w * self.offset[0], w * self.offset[1]
 
+    def _lift(self, n: int) -> float:
+        """The seal lift on β at sample n [rad] (:func:`softarm.tasks.seal.seal_lift_weight`;
+        none once the policy holds after a missed pick or a lost load)."""
+        if self.lift[0] == 0.0 or self.hold_at is not None:
+            return 0.0
+        c = self._carry
+        return self.lift[0] * seal_lift_weight(n, self.sealed_at, self.lift[1], (c.start, c.stop))
+
     def _estimate(self, step: int, meas: Measurement, was: bool, now: bool) -> None:
         """Feed the estimator (grip events reset it) and update the believed mass."""
         est = self.estimator
@@ -160,10 +173,9 @@ class GripScheduledPolicy(TrackingPolicy):
         if now and not was:
             est.on_seal()
             if self.limiter is not None:
-                # the schedule starts at the prior's upper end and comes down to the estimate:
-                # a loop scheduled above its load stays stable, one scheduled 0.1-0.15 kg below
-                # it does not (softarm.control.schedule_rate, docs/mass_estimation.md)
-                self.limiter.reset(est.prior[1])
+                # until the estimator has data the schedule is m_s, the minimax of the initial
+                # acceleration error over the prior (softarm.tasks.seal, docs/mass_estimation.md)
+                self.limiter.reset(seal_schedule_kg(est.prior, self.model.link_mass_kg))
         elif was and not now:
             est.on_release()
         if step >= self._carry.start and self.estimate is not None:
@@ -202,6 +214,7 @@ class GripScheduledPolicy(TrackingPolicy):
         ref = super()._reference(n)
         k = min(n, self.traj.n_samples - 1)
         da, db = self._offset(n)
+        db += self._lift(n)
         ref = (ref[0] + da, ref[1] + db, ref[2] + da, ref[3] + db, ref[4], ref[5])
         m = self.mass_belief
         if k >= self.release_start:  # the planned release ramp m -> 0, scaled to the belief

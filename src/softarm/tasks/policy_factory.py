@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping
 from typing import Any
 
@@ -79,10 +80,12 @@ def policy_factory(
             confirm_by=t.phase("adhere").stop + round(ppc.grip_timeout_s / t.dt_s),
             retract_end=t.phase("retract").stop,
             estimator=MassEstimator(model, est_cfg, prior),
-            limiter=RateLimiter(rate, t.dt_s),
+            limiter=RateLimiter(rate, t.dt_s, down_kg_s=me.rate_down_kg_s),
             use_estimate=unknown,
             eject=eject if ppc.eject_adapt else None,
             seal_on_bar=ppc.seal_on_bar,
+            seal_lift_rad=math.radians(ppc.seal_lift_deg),
+            seal_lift_steps=round(ppc.seal_lift_s / t.dt_s),
         )
 
     return make
