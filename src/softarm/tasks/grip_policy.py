@@ -15,7 +15,7 @@ from softarm.backends.base import Command, Measurement, Vacuum
 from softarm.control.mass_estimator import MassEstimate, MassEstimator, RateLimiter
 from softarm.tasks.eject_schedule import EjectModel, eject_offset
 from softarm.tasks.grip import GripDetector
-from softarm.tasks.seal import seal_lift_weight, seal_schedule_kg
+from softarm.tasks.seal import seal_lift_weight
 from softarm.tasks.tracking import TrackingPolicy
 
 
@@ -173,9 +173,9 @@ class GripScheduledPolicy(TrackingPolicy):
         if now and not was:
             est.on_seal()
             if self.limiter is not None:
-                # until the estimator has data the schedule is m_s, the minimax of the initial
-                # acceleration error over the prior (softarm.tasks.seal, docs/mass_estimation.md)
-                self.limiter.reset(seal_schedule_kg(est.prior, self.model.link_mass_kg))
+                # the schedule starts at the prior's centre (the estimator's, until it has data),
+                # rises to the estimate fast and comes down slowly (docs/mass_estimation.md)
+                self.limiter.reset(est.prior_mean)
         elif was and not now:
             est.on_release()
         if step >= self._carry.start and self.estimate is not None:

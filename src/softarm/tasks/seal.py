@@ -1,41 +1,16 @@
-r"""The seal of an object of unknown mass: the schedule's start and the lift-off (50 Hz).
+r"""The seal lift of an object of unknown mass (50 Hz; docs/mass_estimation.md, "The seal").
 
 When the cup seals, the object's weight steps onto the arm within one sample period, before any
-estimate exists (docs/mass_estimation.md, "The seal transient").
-
-Start of the schedule
----------------------
-Until the estimator has data the controller assumes :math:`m_s`; the torque error
-:math:`(m_s - m)\,g R_0` accelerates the arm by :math:`(m_s - m)\,g R_0 / J(m)`,
-:math:`J(m) = (m + M/4) R_0^2`: a light object is moved ``(hi + M/4)/(lo + M/4)`` times as far
-per kg of error as a heavy one. :func:`seal_schedule_kg` is the :math:`m_s` that makes the worst
-relative error equal at both ends of the prior [lo, hi],
-
-.. math::
-
-    \frac{m_s - lo}{lo + M/4} = \frac{hi - m_s}{hi + M/4}
-    \;\Rightarrow\;
-    m_s = \frac{lo\,(hi + M/4) + hi\,(lo + M/4)}{lo + hi + M/2},
-
-i.e. the minimax of the initial acceleration error over the prior (0.11 kg for 0.05-0.35 kg and
-M = 0.2 kg, against the centre's 0.2 kg).
-
-Lift-off
---------
-:func:`seal_lift_weight` is the share w ∈ [0, 1] of the β lift ``seal_lift_deg`` added to the set
-point: min-jerk from the measured seal over ``n_rise`` samples, held to the carry, eased out
-(min-jerk) over the carry, whose own lift takes over. The object rises clear of the tray while
-the load transient and the estimate settle.
+estimate exists; until the schedule has the estimate (a few samples) the arm swings by the
+schedule's error, and an object that is pushed more than 2° below its pick pose hits the tray.
+:func:`seal_lift_weight` is the share w ∈ [0, 1] of the β lift ``pick_and_place.seal_lift_deg``
+added to the set point: min-jerk :math:`s(\tau) = 10\tau^3 - 15\tau^4 + 6\tau^5` from the measured
+seal over ``n_rise`` samples, held to the carry, eased out (min-jerk) over the carry, whose own
+lift takes over. The object rises clear of the tray while the load transient and the estimate
+settle; the set point with the lift is what the errors and the learning are taken against.
 """
 
 from __future__ import annotations
-
-
-def seal_schedule_kg(prior_kg: tuple[float, float], link_mass_kg: float) -> float:
-    """:math:`m_s` [kg] (module docstring) for the prior ``(lo, hi)`` [kg] and link mass M [kg]."""
-    lo, hi = prior_kg
-    j = link_mass_kg / 4.0
-    return (lo * (hi + j) + hi * (lo + j)) / (lo + hi + 2.0 * j)
 
 
 def _min_jerk(tau: float) -> float:
@@ -44,7 +19,8 @@ def _min_jerk(tau: float) -> float:
 
 
 def seal_lift_weight(n: int, sealed_at: int | None, n_rise: int, carry: tuple[int, int]) -> float:
-    """Share of the seal lift at sample ``n`` (0 without a measured seal, after the carry)."""
+    """Share of the seal lift at sample ``n`` (0 without a measured seal, and from the end of
+    the carry ``carry = (start, stop)`` on)."""
     if sealed_at is None or n < sealed_at:
         return 0.0
     start, stop = carry
