@@ -8,15 +8,14 @@ import math
 import numpy as np
 import pytest
 
-from softarm.backends.base import Measurement
 from softarm.config import ConfigError, PickAndPlace
 from softarm.control.feedback import FeedbackConfig
 from softarm.control.mass_estimator import MassEstimator, MassEstimatorConfig, RateLimiter
-from softarm.model.lpv import AxisModel, LPVModel, ParamPolynomial
 from softarm.simconfig import load_config
 from softarm.tasks import cycle as cy
 from softarm.tasks.grip_policy import GripScheduledPolicy
 from softarm.tasks.seal import seal_lift_weight
+from tests.test_pick_place_trials import _meas, _model
 
 DT = 0.02
 
@@ -41,20 +40,6 @@ def test_seal_lift_rises_from_the_seal_holds_and_eases_out_over_the_carry() -> N
     assert np.all(w[61:100] == 1.0)
     assert np.all(np.diff(w[99:130]) < 0) and w[129] == 0.0 and np.all(w[130:] == 0.0)
     assert seal_lift_weight(80, None, 2, carry) == 0.0  # no measured seal: no lift
-
-
-def _model() -> LPVModel:
-    def poly(v: float) -> ParamPolynomial:
-        return ParamPolynomial((v,), None)
-
-    ax = AxisModel(eta=poly(8.5), T=poly(0.01), d=poly(0.1), k=poly(1.0))
-    return LPVModel(0.2, 0.3479, (1.0, 1.2), ax, ax)
-
-
-def _meas(step: int, vac: float) -> Measurement:
-    return Measurement(
-        step * 20, step * 0.02, step, step * 0.02, -0.5236, 0.0, True, vacuum_bar=vac
-    )
 
 
 def test_unknown_mass_schedule_and_lift_start_at_the_seal_before_the_grip() -> None:
