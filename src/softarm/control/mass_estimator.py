@@ -57,8 +57,8 @@ Grip events (detected by the stack from the cup pressure) reset it: the seal set
 the samples before the object hung on the cup); the release sets :math:`\hat m = 0`, P = 0 (no
 load, known).
 
-The scheduled mass follows :math:`\hat m` through :class:`RateLimiter` (|dm/dt| ≤ the configured
-``rate_limit_kg_s``; :func:`softarm.control.schedule_rate.rate_bound` computes the
+The scheduled mass follows :math:`\hat m` through :class:`RateLimiter` (dm/dt ≤ the configured
+``rate_limit_kg_s`` up, −dm/dt ≤ ``rate_down_kg_s`` down; :func:`softarm.control.schedule_rate.rate_bound` computes the
 slowly-varying bound, which does not certify that rate: see docs/mass_estimation.md).
 """
 

@@ -37,12 +37,16 @@ class GripScheduledPolicy(TrackingPolicy):
     Both are logged (``missed_pick``, ``load_lost``) and make the trial a failed, invalid one.
 
     Mass estimation (optional ``estimator``, :mod:`softarm.control.mass_estimator`): every step
-    it is fed the measured angles and bellows pressures; the grip events reset it (seal: the
-    prior; grip gone: no load). With ``use_estimate`` the load the controller assumes is the
-    estimate through the rate limiter (``limiter``), :math:`m = g_n\,\tilde m_n` before the
-    release and :math:`g_n\,\tilde m_n\,m^{plan}_n/m` over it; otherwise the configured ``m``.
+    it is fed the measured angles and bellows pressures; the seal events reset it (sealed once
+    :math:`p_v <` ``seal_on_bar``, a sample before ``grip_on_bar`` is passed: the prior; the grip
+    gone: no load). With ``use_estimate`` the load the controller assumes is
+    :math:`\tilde m_n`, the estimate through the rate limiter (``limiter``: from the prior's
+    centre at the seal, fast up, slow down) from the seal on, times
+    :math:`m^{plan}_n/m` over the release; otherwise the configured ``m`` with the grip ramp.
+    With ``use_estimate`` the β set point also rises by ``seal_lift_rad`` from the seal
+    (:func:`softarm.tasks.seal.seal_lift_weight`, ``seal_lift_steps`` samples).
     Logged per step: ``mass_est_kg``, ``mass_sigma_kg``, ``mass_sched_kg``,
-    ``mass_active_alpha``/``_beta`` (the excitation gate).
+    ``mass_active_alpha``/``_beta`` (the excitation gate), ``sealed``, ``seal_lift_beta_rad``.
     """
 
     def __init__(
