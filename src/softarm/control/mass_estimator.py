@@ -58,8 +58,9 @@ the samples before the object hung on the cup); the release sets :math:`\hat m =
 load, known).
 
 The scheduled mass follows :math:`\hat m` through :class:`RateLimiter` (dm/dt ≤ the configured
-``rate_limit_kg_s`` up, −dm/dt ≤ ``rate_down_kg_s`` down; :func:`softarm.control.schedule_rate.rate_bound` computes the
-slowly-varying bound, which does not certify that rate: see docs/mass_estimation.md).
+``rate_limit_kg_s`` up, −dm/dt ≤ ``rate_down_kg_s`` down;
+:func:`softarm.control.schedule_rate.rate_bound` computes the slowly-varying bound, which does
+not certify those rates: see docs/mass_estimation.md).
 """
 
 from __future__ import annotations
