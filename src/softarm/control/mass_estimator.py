@@ -59,8 +59,9 @@ load, known).
 
 The scheduled mass follows :math:`\hat m` through :class:`RateLimiter` (dm/dt ≤ the configured
 ``rate_limit_kg_s`` up, −dm/dt ≤ ``rate_down_kg_s`` down;
-:func:`softarm.control.schedule_rate.rate_bound` computes the slowly-varying bound, which does
-not certify those rates: see docs/mass_estimation.md).
+:func:`softarm.control.schedule_rate.rate_bound` computes the certified slowly-varying rate,
+0.27 kg/s on the default model, which the defaults 20 and 1 kg/s exceed: see
+docs/mass_estimation.md for what covers them).
 """
 
 from __future__ import annotations
