@@ -57,10 +57,11 @@ Grip events (detected by the stack from the cup pressure) reset it: the seal set
 the samples before the object hung on the cup); the release sets :math:`\hat m = 0`, P = 0 (no
 load, known).
 
-The scheduled mass follows :math:`\hat m` through :class:`RateLimiter` (|dm/dt| ≤ the configured
-``rate_limit_kg_s``; :func:`softarm.control.schedule_rate.rate_bound` computes the
-certified slowly-varying rate, 0.27 kg/s on the default model, which the default 5 kg/s exceeds:
-see docs/mass_estimation.md for what covers it).
+The scheduled mass follows :math:`\hat m` through :class:`RateLimiter` (dm/dt ≤ the configured
+``rate_limit_kg_s`` up, −dm/dt ≤ ``rate_down_kg_s`` down;
+:func:`softarm.control.schedule_rate.rate_bound` computes the certified slowly-varying rate,
+0.27 kg/s on the default model, which the defaults 20 and 1 kg/s exceed: see
+docs/mass_estimation.md for what covers them).
 """
 
 from __future__ import annotations
@@ -323,15 +324,23 @@ def calibration(z0: float, z1: float, phi: float, mass_kg: float) -> tuple[float
 
 
 class RateLimiter:
-    """|Δm| ≤ ``rate_kg_s`` · ``dt_s`` per step toward the target (the schedule's slow variation).
+    """Δm ≤ ``rate_kg_s`` · ``dt_s`` up and −Δm ≤ ``down_kg_s`` · ``dt_s`` down per step toward
+    the target (the schedule's slow variation; ``down_kg_s`` defaults to ``rate_kg_s``).
 
+    Coming down slowly keeps the schedule above the load while it settles (the frozen loop
+    scheduled above its load is stable, docs/mass_estimation.md) and does not drop the gravity
+    feedforward of a light object at once (which rebounds it toward the tray).
     ``reset(value)`` jumps (used only at grip events, where the plant itself changes).
     """
 
-    def __init__(self, rate_kg_s: float, dt_s: float, value: float = 0.0) -> None:
-        if not rate_kg_s > 0:
-            raise ValueError(f"rate_kg_s must be > 0, got {rate_kg_s!r}")
+    def __init__(
+        self, rate_kg_s: float, dt_s: float, value: float = 0.0, down_kg_s: float | None = None
+    ) -> None:
+        down = rate_kg_s if down_kg_s is None else down_kg_s
+        if not (rate_kg_s > 0 and down > 0):
+            raise ValueError(f"rate_kg_s and down_kg_s must be > 0, got {rate_kg_s!r}, {down!r}")
         self.step_max = rate_kg_s * dt_s
+        self.step_down = down * dt_s
         self.value = value
 
     def reset(self, value: float) -> None:
@@ -340,5 +349,5 @@ class RateLimiter:
 
     def __call__(self, target: float) -> float:
         """Move toward ``target`` by at most one step; returns the new output."""
-        self.value += min(max(target - self.value, -self.step_max), self.step_max)
+        self.value += min(max(target - self.value, -self.step_down), self.step_max)
         return self.value

@@ -157,8 +157,9 @@ def rate_bound(
 ) -> float:
     """The certified bound on |dm̃/dt| [kg/s] over the prior range (module docstring): the
     largest per-step change δ with f(δ) < 1 (bisection to ``rel_tol``), divided by dt, for
-    scheduled loads m̃ ≥ m − ``below_kg`` (the schedule starts at the prior's upper end at
-    each seal and comes down to the estimate, whose tolerance is 15 g).
+    scheduled loads m̃ ≥ m − ``below_kg`` (the estimate's tolerance is 15 g; the two hold-off
+    samples after a seal, scheduled at the prior's centre, are outside this grid for objects
+    heavier than the centre + 15 g: docs/mass_estimation.md).
 
     Raises
     ------
