@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
+from dataclasses import fields
 from typing import Any
 
 import numpy as np
@@ -37,14 +38,12 @@ def policy_factory(
     unknown = ppc.object_mass_prior_kg is not None
     prior = ppc.object_mass_prior_kg or (0.0, max(cfg.learning.mass_max_kg, cycle.mass_kg))
     me = ppc.mass_estimation
+    # the estimator's settings are the config section's fields of the same names
+    shared = {
+        f.name: getattr(me, f.name) for f in fields(MassEstimatorConfig) if hasattr(me, f.name)
+    }
     est_cfg = MassEstimatorConfig(
-        filter_hz=me.filter_hz,
-        holdoff_s=me.holdoff_s,
-        torque_noise_nm=me.torque_noise_nm,
-        model_rel_error=me.model_rel_error,
-        process_std_kg=me.process_std_kg,
-        excitation_min=me.excitation_min,
-        gate_window_s=me.gate_window_s,
+        **shared,
         dt_s=t.dt_s,
         gain=float(calibration["gain"]) if calibration else 1.0,
         bias_nm=float(calibration["bias_nm"]) if calibration else 0.0,
