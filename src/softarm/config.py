@@ -296,6 +296,23 @@ class Control(_Frozen):
         description="upper bound of the crossover chosen from the phase margin [rad/s]: what the "
         "pole-zero cancellation tolerates with the load (softarm.control.tuning)",
     )
+    crossover_rule: str = Field(
+        "phase_margin",
+        pattern="^(phase_margin|grid_margins)$",
+        description="how ω_c is chosen when crossover_rad_s is None: phase_margin (the ideal "
+        "loop's phase margin, capped by crossover_max_rad_s) or grid_margins (the largest ω_c "
+        "whose realised sampled loop keeps grid_phase_margin_deg and grid_gain_margin_db over "
+        "the whole (p̄, m) grid; softarm.control.margins)",
+    )
+    grid_phase_margin_deg: float = Field(
+        45.0, gt=0, lt=90, description="grid_margins: least phase margin over the grid [°]"
+    )
+    grid_gain_margin_db: float = Field(
+        6.0, ge=0, le=40, description="grid_margins: least gain margin over the grid [dB]"
+    )
+    grid_crossover_max_rad_s: float = Field(
+        60.0, gt=0.5, le=150, description="grid_margins: upper end of the ω_c search [rad/s]"
+    )
     kappa_alpha: float | None = Field(None, gt=0, le=1000, description="κ_α; else ω_c/η_α")
     kappa_beta: float | None = Field(None, gt=0, le=1000, description="κ_β; else ω_c/η_β")
     tau_f_s: float = Field(0.01, ge=0.01, le=1, description="roll-off time constant τ_f [s]")

@@ -115,7 +115,7 @@ class DiscreteClosedLoop:
         return float(np.max(np.abs(np.linalg.eigvals(self.A))))
 
 
-def _plant_with_delay(
+def plant_with_delay(
     model: LPVModelLike, axis: Axis, pbar_bar: float, mass_kg: float, dt: float, delay: int
 ) -> tuple[Array, Array, Array]:
     """ZOH plant followed by ``delay`` unit delays on the measurement: (A, B, C), D = 0."""
@@ -174,7 +174,7 @@ def realised_closed_loop(
     pbar_bar = nominal_pbar_bar(model) if pbar_bar is None else pbar_bar
     dt = config.dt_s
     m_ctrl = mass_kg if controller_mass_kg is None else controller_mass_kg
-    Ap, Bp, Cp = _plant_with_delay(model, axis, pbar_bar, mass_kg, dt, delay_samples)
+    Ap, Bp, Cp = plant_with_delay(model, axis, pbar_bar, mass_kg, dt, delay_samples)
     Ak, Bk, Ck, Dk = controller_matrices(
         scheduled_gains(
             model if controller_model is None else controller_model, config, axis, pbar_bar, m_ctrl
@@ -230,7 +230,7 @@ def loop_gain(
 ) -> ct.StateSpace:
     """Discrete loop gain L(z) = C_d(z) G_zoh(z) z^{-n} (broken at the error)."""
     _check_delay(delay_samples)
-    Ap, Bp, Cp = _plant_with_delay(model, axis, pbar_bar, mass_kg, config.dt_s, delay_samples)
+    Ap, Bp, Cp = plant_with_delay(model, axis, pbar_bar, mass_kg, config.dt_s, delay_samples)
     Ak, Bk, Ck, Dk = controller_matrices(
         scheduled_gains(model, config, axis, pbar_bar, mass_kg), config
     )
@@ -245,6 +245,7 @@ class StabilityRow:
 
     ``gain_margin`` is a factor (inf if the phase never crosses −180° below Nyquist);
     ``phase_margin_deg`` [°]; ``stability_margin`` = min |1 + L| = 1/max|S|; frequencies in rad/s.
+    :attr:`delay_margin_s` = φ_m [rad] / ω_gc [s] is the extra loop delay the row tolerates.
     """
 
     axis: Axis
@@ -261,6 +262,14 @@ class StabilityRow:
     def stable(self) -> bool:
         """Closed loop asymptotically stable (all poles inside the unit circle)."""
         return self.max_pole_abs < 1.0
+
+    @property
+    def delay_margin_s(self) -> float:
+        """Delay margin φ_m/ω_gc [s] (inf without a gain crossover, 0 if φ_m ≤ 0)."""
+        w, pm = self.gain_crossover_rad_s, self.phase_margin_deg
+        if not (np.isfinite(w) and w > 0.0 and np.isfinite(pm)):
+            return float("inf")
+        return max(float(np.radians(pm)) / w, 0.0)
 
 
 def stability_grid(
@@ -321,5 +330,6 @@ def stability_table(rows: Sequence[StabilityRow]) -> dict[str, list[float | str 
         "phase_crossover_rad_s",
     ]
     table: dict[str, list[float | str | bool]] = {k: [getattr(r, k) for r in rows] for k in keys}
+    table["delay_margin_s"] = [r.delay_margin_s for r in rows]
     table["stable"] = [r.stable for r in rows]
     return table

@@ -25,6 +25,7 @@ def track(
     ``model`` with and without the measurement delay; with ``closed_loop_sine`` compares the
     nominal closed-loop model (the one the learning uses) with a closed-loop stepped sine.
     """
+    from softarm.control.margins import mass_tolerance_table
     from softarm.control.trajectories import TrajectoryError
     from softarm.tasks import track_experiment as te
     from softarm.tasks import track_plots as tp
@@ -46,6 +47,7 @@ def track(
         "kappa": {"alpha": fb.kappa_alpha, "beta": fb.kappa_beta},
         "crossover_rad_s": te.crossover_rad_s(cfg, model),
         "phase_margin_target_deg": cfg.control.phase_margin_deg,
+        "crossover_rule": cfg.control.crossover_rule,
         "transport_delay_s": float(getattr(model, "transport_delay_s", 0.0)),
     }
     res = StepResult("track", metrics, value=fb)
@@ -70,6 +72,7 @@ def track(
     metrics["stability"] = {
         **stab["summary"],
         "without_delay": te.stability_summary(model, fb, 0, masses)["summary"],
+        "mass_schedule_tolerance": mass_tolerance_table(model, fb, masses, delay),
     }
     res.figures["stability"] = tp.stability_figure(stab["rows"], delay)
     if closed_loop_sine:

@@ -35,20 +35,52 @@ from softarm.tasks.tracking import TrackingResult, run_tracking
 BackendFactory = Callable[[float], Backend]
 # Paper Sec. VI (ILC iteration 0 = feedback only), aggressive trajectory with the load, α.
 PAPER_ITERATION0_WITH_LOAD = {"alpha": {"rms_error_deg": 3.3, "max_error_deg": 18.9}}
+# ω_c of the grid-margin rule for the last (model, control settings): the bisection takes ≈ 2 s
+# and the pipeline builds the controller configuration once per step.
+_GRID_CROSSOVER: dict[tuple[Any, ...], tuple[object, float]] = {}
 
 
 def crossover_rad_s(cfg: StackConfig, model: LPVModelLike) -> float:
-    """``control.crossover_rad_s`` if set, else the crossover of ``control.phase_margin_deg``
-    (:func:`softarm.control.tuning.crossover_for_phase_margin`, with the model's τ), at most
-    ``control.crossover_max_rad_s``."""
+    """``control.crossover_rad_s`` if set; else, by ``control.crossover_rule``:
+
+    * ``phase_margin``: the crossover of ``control.phase_margin_deg`` on the ideal loop
+      (:func:`softarm.control.tuning.crossover_for_phase_margin`, with the model's τ), at most
+      ``control.crossover_max_rad_s``;
+    * ``grid_margins``: the largest ω_c whose realised sampled loop keeps
+      ``control.grid_phase_margin_deg`` and ``control.grid_gain_margin_db`` on both axes over the
+      (p̄, m) grid of the stability table (:func:`mass_grid_kg`, :func:`delay_samples`;
+      :func:`softarm.control.margins.crossover_for_grid_margins`).
+    """
     c = cfg.control
     if c.crossover_rad_s is not None:
         return c.crossover_rad_s
+    dt = 1.0 / cfg.timing.outer_rate_hz
+    if c.crossover_rule == "grid_margins":
+        key = (id(model), c.model_dump_json(), dt, cfg.learning.mass_max_kg, cfg.arm.load_mass_kg)
+        hit = _GRID_CROSSOVER.get(key)
+        if hit is not None and hit[0] is model:  # the same model object (ids are reused)
+            return hit[1]
+        from softarm.control.margins import crossover_for_grid_margins
+
+        base = FeedbackConfig(tau_f_s=c.tau_f_s, dp_limit_bar=c.dp_limit_bar, dt_s=dt)
+        w = crossover_for_grid_margins(
+            model,
+            base,
+            phase_margin_deg=c.grid_phase_margin_deg,
+            gain_margin_db=c.grid_gain_margin_db,
+            masses_kg=mass_grid_kg(cfg),
+            delay_samples=delay_samples(cfg, model),
+            crossover_max_rad_s=c.grid_crossover_max_rad_s,
+            pbar_nominal_bar=nominal_pbar_bar(model),
+        )
+        _GRID_CROSSOVER.clear()  # one model at a time
+        _GRID_CROSSOVER[key] = (model, w)
+        return w
     w = crossover_for_phase_margin(
         model,
         c.phase_margin_deg,
         tau_f_s=c.tau_f_s,
-        dt_s=1.0 / cfg.timing.outer_rate_hz,
+        dt_s=dt,
         measurement_delay_s=c.measurement_delay_s,
     )
     return min(w, c.crossover_max_rad_s)
@@ -187,6 +219,7 @@ def stability_summary(
             "min_gain_margin": min(finite_gm) if finite_gm else math.inf,
             "min_gain_margin_db": 20 * math.log10(min(finite_gm)) if finite_gm else math.inf,
             "min_stability_margin": min(r.stability_margin for r in rows),
+            "min_delay_margin_s": min(r.delay_margin_s for r in rows),
             "gain_crossover_rad_s_range": [
                 min(r.gain_crossover_rad_s for r in rows),
                 max(r.gain_crossover_rad_s for r in rows),
