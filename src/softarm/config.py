@@ -294,7 +294,8 @@ class Control(_Frozen):
         gt=0,
         le=60,
         description="upper bound of the crossover chosen from the phase margin [rad/s]: what the "
-        "pole-zero cancellation tolerates with the load (softarm.control.tuning)",
+        "serial learning's certificate and the mass schedule tolerate (softarm.control.tuning, "
+        "docs/feedback.md)",
     )
     crossover_rule: str = Field(
         "phase_margin",

@@ -10,15 +10,17 @@ whatever k_i, d_i and the load. Its crossover frequency is ω_c ≈ κ_i η_i fo
 .. math:: \\kappa_i = \\frac{\\omega_c}{\\eta_i(\\bar p_{nom})} \\quad [\\text{bar}/(\\text{N·m·s})]
 
 gives both axes, and any arm variant (stiffer, softer, weaker bellows), the same crossover ω_c
-[rad/s] at the nominal stiffness p̄_nom (the middle of the identified range). ω_c is a config value
-(``control.crossover_rad_s``, default 5 rad/s ≈ 0.8 Hz). On the nominal model the lags beyond
-the integrator (pressure lag T ≈ 10–20 ms, roll-off τ_f = 10 ms, half a 50 Hz sample of hold,
-≈ 5 ms latency; ≈ 45 ms) would allow ω_c ≈ 10 rad/s with ≈ 60° of phase margin. What limits ω_c
-in practice is the pole-zero cancellation: the cancelled, lightly damped mechanical poles stay
-in the closed loop, and with the load (resonance ≈ 3 Hz, close to crossover) a modest error in
-the assumed inertia pushes them out of the unit circle (see ``realised_closed_loop`` with
-``controller_mass_kg``). On the twin with 0.2 kg mounted, ω_c ≥ 7 rad/s oscillates divergently,
-5 rad/s does not. Off the nominal p̄, κη varies only as much as η does over the range.
+[rad/s] at the nominal stiffness p̄_nom (the middle of the identified range). Off the nominal p̄,
+κη varies only as much as η does over the range.
+
+What bounds ω_c on the default twin is not the stability of the loop: the realised sampled loop
+stays stable over the whole (p̄, m) grid up to 25 rad/s, and keeps 45° and 6 dB up to 18 rad/s
+(:mod:`softarm.control.margins`, docs/feedback.md). It is (i) the serial learning on top: its
+certificate covers one sample more delay than its nominal model, and the faster the loop, the
+more that plant differs; the joint pick-and-place certificate's ρ reaches 1 at ≈ 13.8 rad/s;
+and (ii) the pole-zero cancellation's sensitivity to the *scheduled* mass (the cancelled,
+lightly damped modes stay in the loop): the mis-scheduling the loop tolerates shrinks as ω_c
+rises (0.148 kg over-scheduled at m = 0 with 10 rad/s, 0.065 kg with 18 rad/s).
 
 Crossover from a phase margin
 -----------------------------
@@ -37,8 +39,8 @@ strictly decreasing in ω. :func:`crossover_for_phase_margin` solves :math:`\var
 \varphi_{target}` by bisection (T the larger of the two axes at p̄_nom) and returns
 :math:`\\omega_c = \\kappa\\eta = \\omega \\sqrt{1 + \\omega^2 T^2} \\sqrt{1 + \\omega^2 \tau_f^2}`,
 the κη that puts the gain crossover there. The stack takes the smaller of this and
-``control.crossover_max_rad_s`` (10 rad/s, what the cancellation tolerates with the load, see
-above). On the default twin (T ≈ 3 ms, τ = 0, τ_m = 5 ms, τ_f = 10 ms, dt = 20 ms) the default
+``control.crossover_max_rad_s`` (10 rad/s: what the learning and the mass schedule tolerate with
+margin, see above). On the default twin (T ≈ 3 ms, τ = 0, τ_m = 5 ms, τ_f = 10 ms, dt = 20 ms) the default
 ``control.phase_margin_deg`` = 50° allows ≈ 25 rad/s, so the bound gives exactly the 10 rad/s the
 stack was tuned at (74° would give 9.98 rad/s); with a transport delay of 0.1 s the margin gives
 ≈ 5 rad/s, with 0.3 s ≈ 2.3 rad/s.
