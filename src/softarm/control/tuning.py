@@ -39,10 +39,11 @@ strictly decreasing in ω. :func:`crossover_for_phase_margin` solves :math:`\var
 \varphi_{target}` by bisection (T the larger of the two axes at p̄_nom) and returns
 :math:`\\omega_c = \\kappa\\eta = \\omega \\sqrt{1 + \\omega^2 T^2} \\sqrt{1 + \\omega^2 \tau_f^2}`,
 the κη that puts the gain crossover there. The stack takes the smaller of this and
-``control.crossover_max_rad_s`` (10 rad/s: what the learning and the mass schedule tolerate with
-margin, see above). On the default twin (T ≈ 3 ms, τ = 0, τ_m = 5 ms, τ_f = 10 ms, dt = 20 ms) the default
-``control.phase_margin_deg`` = 50° allows ≈ 25 rad/s, so the bound gives exactly the 10 rad/s the
-stack was tuned at (74° would give 9.98 rad/s); with a transport delay of 0.1 s the margin gives
+``control.crossover_max_rad_s`` (10 rad/s: what the learning and the mass schedule tolerate
+with margin, see above). On the default twin (T ≈ 3 ms, τ = 0, τ_m = 5 ms, τ_f = 10 ms,
+dt = 20 ms) the default ``control.phase_margin_deg`` = 50° allows ≈ 25 rad/s, so the bound
+gives exactly the 10 rad/s the stack was tuned at (74° would give 9.98 rad/s); with a transport
+delay of 0.1 s the margin gives
 ≈ 5 rad/s, with 0.3 s ≈ 2.3 rad/s.
 """
 
