@@ -43,8 +43,7 @@ the κη that puts the gain crossover there. The stack takes the smaller of this
 with margin, see above). On the default twin (T ≈ 3 ms, τ = 0, τ_m = 5 ms, τ_f = 10 ms,
 dt = 20 ms) the default ``control.phase_margin_deg`` = 50° allows ≈ 25 rad/s, so the bound
 gives exactly the 10 rad/s the stack was tuned at (74° would give 9.98 rad/s); with a transport
-delay of 0.1 s the margin gives
-≈ 5 rad/s, with 0.3 s ≈ 2.3 rad/s.
+delay of 0.1 s the margin gives ≈ 5 rad/s, with 0.3 s ≈ 2.3 rad/s.
 """
 
 from __future__ import annotations
