@@ -139,3 +139,35 @@ def test_delay_margin_column_in_the_table() -> None:
     table = stability_table(rows)
     expect = [np.radians(r.phase_margin_deg) / r.gain_crossover_rad_s for r in rows]
     np.testing.assert_allclose(table["delay_margin_s"], expect, rtol=1e-12)
+
+
+def test_the_config_rule_reaches_the_stack_and_a_delay_lowers_it() -> None:
+    # control.crossover_rule=grid_margins: the stack's ω_c is the rule's over the stability
+    # table's grid (loads of mass_grid_kg, the latency rounded up); with the 0.1 s transport
+    # delay of a held-out arm the same margins allow a much lower crossover.
+    from softarm.config import load_stack_config
+    from softarm.model.lpv import AxisModel, LPVModel, ParamPolynomial
+    from softarm.tasks import track_experiment as te
+
+    ax = AxisModel(
+        eta=ParamPolynomial((8.0,)),
+        T=ParamPolynomial((0.0032,)),
+        d=ParamPolynomial((0.15,)),
+        k=ParamPolynomial((1.0, 9.0)),
+    )
+    model = LPVModel(0.2, 0.3479, (1.0, 1.2), ax, ax)
+    cfg = load_stack_config(overrides=["control.crossover_rule=grid_margins"])
+    w = te.crossover_rad_s(cfg, model)
+    expect = crossover_for_grid_margins(
+        model,
+        te.feedback_config(load_stack_config(), model),
+        phase_margin_deg=cfg.control.grid_phase_margin_deg,
+        gain_margin_db=cfg.control.grid_gain_margin_db,
+        masses_kg=te.mass_grid_kg(cfg),
+        delay_samples=te.delay_samples(cfg, model),
+    )
+    assert w == pytest.approx(expect, rel=1e-9)
+    assert w > 10.0  # above the phase-margin rule's cap on this lag-free arm
+    assert te.crossover_rad_s(cfg, model) == w  # cached for the same model object
+    slow = replace(model, transport_delay_s=0.1)
+    assert te.crossover_rad_s(cfg, slow) < 0.5 * w
