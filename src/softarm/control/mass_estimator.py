@@ -58,10 +58,11 @@ the samples before the object hung on the cup); the release sets :math:`\hat m =
 load, known).
 
 The scheduled mass follows :math:`\hat m` through :class:`RateLimiter` (dm/dt ≤ the configured
-``rate_limit_kg_s`` up, −dm/dt ≤ ``rate_down_kg_s`` down;
-:func:`softarm.control.schedule_rate.rate_bound` computes the certified slowly-varying rate,
-0.27 kg/s on the default model, which the defaults 20 and 1 kg/s exceed: see
-docs/mass_estimation.md for what covers them).
+``rate_limit_kg_s`` up, −dm/dt ≤ ``rate_down_kg_s`` down).
+:func:`softarm.control.schedule_rate.certify_schedule` certifies the scheduled loop for every
+schedule inside a set S(m) of scheduled loads around the plant's load m, at any rate (a
+Lyapunov function by LMI); the limiter's rates are a performance choice, not a stability
+condition (docs/mass_estimation.md, "Schedule and its stability").
 """
 
 from __future__ import annotations
@@ -327,9 +328,10 @@ class RateLimiter:
     """Δm ≤ ``rate_kg_s`` · ``dt_s`` up and −Δm ≤ ``down_kg_s`` · ``dt_s`` down per step toward
     the target (the schedule's slow variation; ``down_kg_s`` defaults to ``rate_kg_s``).
 
-    Coming down slowly keeps the schedule above the load while it settles (the frozen loop
-    scheduled above its load is stable, docs/mass_estimation.md) and does not drop the gravity
-    feedforward of a light object at once (which rebounds it toward the tray).
+    Coming down slowly keeps the schedule above the load while it settles and does not drop
+    the gravity feedforward of a light object at once (which rebounds it toward the tray).
+    Stability does not rest on the rates: every schedule inside the certified set is stable
+    (:mod:`softarm.control.schedule_rate`).
     ``reset(value)`` jumps (used only at grip events, where the plant itself changes).
     """
 
