@@ -31,7 +31,7 @@ Theorem (the certificate)
     No rate limit is needed for stability inside S(m); the limiter is a performance device.
 
     :math:`P_0, P_1` come from a semidefinite program (cvxpy with Clarabel): for the plant loads
-    of an ``n_mass`` grid over the prior and the two ends of S(m),
+    of an ``n_mass`` grid over the certified load range and the two ends of S(m),
     :math:`\begin{bmatrix}\lambda^2 P & A^\top P \\ P A & P\end{bmatrix} \succeq 0`,
     :math:`I \preceq P \preceq t I`, minimise t (T balances the state units). The SDP only
     proposes P; the certificate is the check of g(m) < 1 on a finer grid of ``n_verify`` plant
