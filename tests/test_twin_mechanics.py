@@ -14,7 +14,7 @@ from softarm.sim.backend import SimBackend
 from softarm.simconfig import load_config
 from softarm.twin import layout as Ly
 from softarm.twin import pidx as P
-from softarm.twin.core import advance
+from softarm.twin.core import NWORK, advance
 from tests.conftest import quiet_overrides
 
 IDEAL = [
@@ -181,6 +181,7 @@ def test_flexible_mode_rings_near_its_frequency() -> None:
             sim._truth,
             log,
             False,
+            np.empty(NWORK),
         )
         phi.append(sim.x[Ly.X_PHI_A])
     spec = np.abs(np.fft.rfft(np.array(phi) - np.mean(phi)))

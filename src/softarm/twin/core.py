@@ -30,6 +30,7 @@ from numpy.typing import NDArray
 from softarm.control.pressure_pid import S_INIT, S_PREV, pid_step
 from softarm.twin import layout as Ly
 from softarm.twin import pidx as P
+from softarm.twin.borrow import borrow
 from softarm.twin.integrator import rk4_step, spool_constants
 from softarm.twin.mechanics import NC, angular_offset, contact_force, derive
 from softarm.twin.packing import BAR
@@ -208,7 +209,7 @@ def advance(
     truth: F64,
     log: F64,
     do_log: bool,
-    work: F64 | None = None,
+    work: F64,
 ) -> None:
     """Advance one arm by ``n_ticks`` inner ticks from tick ``tick0`` (in place).
 
@@ -217,13 +218,26 @@ def advance(
     ``tick + 1``, written D ticks earlier, is read), ``vac_cmd`` the gripper command;
     ``meas`` and ``truth`` receive the vectors at tick ``tick0 + n_ticks`` (layout in
     :mod:`softarm.twin.layout`); ``log`` (n_ticks × NL) the per-tick signals if ``do_log``.
-    ``work`` (length :data:`NWORK`) is the scratch; the hot callers keep one, so that a call
-    allocates nothing (otherwise it is allocated here).
+    ``work`` (length :data:`NWORK`) is the scratch, kept by the caller so that a call allocates
+    nothing. The loop runs on borrowed views of the arrays (:mod:`softarm.twin.borrow`: no
+    reference counting per tick; the caller's references keep the arrays alive).
     """
-    if work is None:
-        wk = np.empty(NWORK)
-    else:
-        wk = work
+    x, d, pid, ring, rng, p = (
+        borrow(x),
+        borrow(d),
+        borrow(pid),
+        borrow(ring),
+        borrow(rng),
+        borrow(p),
+    )
+    gains, sp, line, meas, truth = (
+        borrow(gains),
+        borrow(sp),
+        borrow(line),
+        borrow(meas),
+        borrow(truth),
+    )
+    log, wk = borrow(log), borrow(work)
     nx = Ly.NX
     k1, k2, k3, k4 = wk[0:nx], wk[nx : 2 * nx], wk[2 * nx : 3 * nx], wk[3 * nx : 4 * nx]
     tmp = wk[4 * nx : 5 * nx]
