@@ -7,7 +7,7 @@ judgement and plots.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import MISSING, dataclass, fields
 
 import numpy as np
 from numpy.typing import NDArray
@@ -61,24 +61,48 @@ def _truth(t: NDArray[np.float64]) -> Truth:
     )
 
 
+#: The fields of :class:`Measurement` the twin fills (:func:`_measurement`); the others keep
+#: their dataclass defaults (a field added without a plain default fails here, at import).
+_FILLED = (
+    "tick", "time_s", "frame", "capture_time_s", "alpha_rad", "beta_rad", "valid", "p_bar",
+    "vacuum_bar", "tripped", "saturated_ticks", "valve_command",
+)  # fmt: skip
+_DEFAULTS = {f.name: f.default for f in fields(Measurement) if f.name not in _FILLED}
+if MISSING in _DEFAULTS.values():
+    raise TypeError(f"Measurement fields {sorted(_DEFAULTS)} need plain defaults here")
+_new = object.__new__
+
+
 def _measurement(m: NDArray[np.float64], clock: Clock) -> Measurement:
-    # one conversion to Python floats (the 50 Hz boundary: a few µs per step matter here)
+    """The :class:`Measurement` of the measurement vector ``m`` (layout :mod:`softarm.twin.layout`).
+
+    The 50 Hz boundary: one conversion to Python floats, and the frozen dataclass built the way
+    :mod:`pickle` restores one (``object.__new__``, then its instance dictionary), since its
+    ``__init__`` sets the fourteen fields one ``object.__setattr__`` at a time, about 1.7 µs of
+    a 20 µs step; the object is the same (``tests/test_sim_measurement.py``).
+    """
     v = m.tolist()
     tick = int(v[Ly.M_TICK])
-    return Measurement(
-        tick=tick,
-        time_s=clock.tick_time(tick),
-        frame=int(v[Ly.M_FRAME]),
-        capture_time_s=clock.tick_time(int(v[Ly.M_CAPTURE_TICK])),
-        alpha_rad=v[Ly.M_ALPHA],
-        beta_rad=v[Ly.M_BETA],
-        valid=bool(v[Ly.M_VALID]),
-        p_bar=m[Ly.M_P : Ly.M_P + 3].copy(),
-        vacuum_bar=v[Ly.M_PVAC],
-        tripped=bool(v[Ly.M_TRIPPED]),
-        saturated_ticks=int(v[Ly.M_SAT]),
-        valve_command=m[Ly.M_U : Ly.M_U + 3].copy(),
+    out = _new(Measurement)
+    d = vars(out)
+    d.update(_DEFAULTS)
+    d.update(
+        {
+            "tick": tick,
+            "time_s": clock.tick_time(tick),
+            "frame": int(v[Ly.M_FRAME]),
+            "capture_time_s": clock.tick_time(int(v[Ly.M_CAPTURE_TICK])),
+            "alpha_rad": v[Ly.M_ALPHA],
+            "beta_rad": v[Ly.M_BETA],
+            "valid": bool(v[Ly.M_VALID]),
+            "p_bar": m[Ly.M_P : Ly.M_P + 3].copy(),
+            "vacuum_bar": v[Ly.M_PVAC],
+            "tripped": bool(v[Ly.M_TRIPPED]),
+            "saturated_ticks": int(v[Ly.M_SAT]),
+            "valve_command": m[Ly.M_U : Ly.M_U + 3].copy(),
+        }
     )
+    return out
 
 
 def _gains(cfg: SimConfig) -> NDArray[np.float64]:
