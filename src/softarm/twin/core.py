@@ -36,6 +36,9 @@ from softarm.twin.mechanics import NC, angular_offset, contact_force, derive
 from softarm.twin.packing import BAR
 
 F64 = NDArray[np.float64]
+#: :func:`~softarm.control.pressure_pid.pid_step` (the same Python function) inlined into the
+#: tick loop by numba, so that the loop state's arrays reach it without a call boundary.
+_pid = nb.njit(error_model="numpy", inline="always")(pid_step.py_func)
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -289,7 +292,7 @@ def advance(
             if d[Ly.D_TRIPPED] > 0.0:
                 u[i] = -1.0
             else:
-                u[i] = pid_step(gains, pid_rows[i], spc[i], pm[i])
+                u[i] = _pid(gains, pid_rows[i], spc[i], pm[i])
                 if p[P.SAT_CH] == i and p[P.SAT_T0] <= tick < p[P.SAT_T1]:
                     u[i] = p[P.SAT_U]  # injected valve fault (stuck spool command)
             if abs(u[i]) >= gains[4]:

@@ -80,7 +80,7 @@ def spool_propagator(w: float, zeta: float, tau: float, out: F64) -> None:
     out[3] = e * (c - sig * s)
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def spool_at(x: F64, u: F64, phi: F64, o: int, out: F64) -> None:
     """Spool positions and rates after the propagator ``phi[o : o + 4]`` from ``x`` with ``u``
     held (an offset rather than a view: a view costs a reference count in the hot loop)."""
@@ -91,7 +91,7 @@ def spool_at(x: F64, u: F64, phi: F64, o: int, out: F64) -> None:
         out[Ly.X_DSPOOL + i] = phi[o + 2] * e + phi[o + 3] * de
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def rk4_step(
     x: F64,
     p: F64,
@@ -119,19 +119,16 @@ def rk4_step(
     end of the step (the gripper's holding-force check reads its accelerations)."""
     n = x.shape[0]
     pv0 = x[Ly.X_PVAC]
-    rhs(x, k1, p, c, u, load, on_tray, p_sup, vac_target, 1.0, tna, tnb)
-    for i in range(n):
-        tmp[i] = x[i] + 0.5 * h * k1[i]
-    spool_at(x, u, phi, 0, tmp)
-    rhs(tmp, k2, p, c, u, load, on_tray, p_sup, vac_target, 1.0, tna, tnb)
-    for i in range(n):
-        tmp[i] = x[i] + 0.5 * h * k2[i]
-    spool_at(x, u, phi, 0, tmp)
-    rhs(tmp, k3, p, c, u, load, on_tray, p_sup, vac_target, 1.0, tna, tnb)
-    for i in range(n):
-        tmp[i] = x[i] + h * k3[i]
-    spool_at(x, u, phi, 4, tmp)
-    rhs(tmp, k4, p, c, u, load, on_tray, p_sup, vac_target, 1.0, tna, tnb)
+    # one call site of rhs for the four stages: numba inlines it (and this step into the tick
+    # loop), one copy of its code instead of four (compile time)
+    for st in range(4):
+        ks = k1 if st == 0 else (k2 if st == 1 else (k3 if st == 2 else k4))
+        rhs(x if st == 0 else tmp, ks, p, c, u, load, on_tray, p_sup, vac_target, 1.0, tna, tnb)
+        if st < 3:
+            f = 0.5 * h if st < 2 else h
+            for i in range(n):
+                tmp[i] = x[i] + f * ks[i]
+            spool_at(x, u, phi, 0 if st < 2 else 4, tmp)
     for i in range(n):
         x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     for i in range(6):

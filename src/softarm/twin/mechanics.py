@@ -85,7 +85,7 @@ def derive(p: NDArray[np.float64], c: NDArray[np.float64]) -> None:
     c[C_LAM_SLOPE] = laminar_slope(p[P.BCRIT], p[P.PR_LAM])
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def gravity_factors(a: float, b: float, p: NDArray[np.float64]) -> tuple[float, float, float]:
     """n·ĝ, ∂n/∂α·ĝ and ∂n/∂β·ĝ for the packed gravity direction ĝ [-].
 
@@ -102,7 +102,7 @@ def gravity_factors(a: float, b: float, p: NDArray[np.float64]) -> tuple[float, 
     return n_dot, d_alpha, d_beta
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def joint_torque(
     theta: float, dtheta: float, k: float, p: NDArray[np.float64], inv_qlim2: float
 ) -> float:
@@ -118,7 +118,7 @@ def joint_torque(
     return tau
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def rhs(
     x: NDArray[np.float64],
     dx: NDArray[np.float64],
