@@ -70,7 +70,7 @@ _FILLED = (
 _DEFAULTS = {f.name: f.default for f in fields(Measurement) if f.name not in _FILLED}
 if MISSING in _DEFAULTS.values():
     raise TypeError(f"Measurement fields {sorted(_DEFAULTS)} need plain defaults here")
-_new = object.__new__
+_new, _set = object.__new__, object.__setattr__
 
 
 def _measurement(m: NDArray[np.float64], clock: Clock) -> Measurement:
@@ -78,16 +78,18 @@ def _measurement(m: NDArray[np.float64], clock: Clock) -> Measurement:
 
     The 50 Hz boundary: one conversion to Python floats, and the frozen dataclass built the way
     :mod:`pickle` restores one (``object.__new__``, then its instance dictionary), since its
-    ``__init__`` sets the fourteen fields one ``object.__setattr__`` at a time, about 1.7 µs of
-    a 20 µs step; the object is the same (``tests/test_sim_measurement.py``).
+    ``__init__`` sets the fourteen fields one ``object.__setattr__`` at a time: the
+    conversion takes 1.8 µs of CPU instead of 3.1 µs (of a 15 µs step with its 20 ticks of
+    twin); the object is the same (``tests/test_sim_measurement.py``).
     """
     v = m.tolist()
     tick = int(v[Ly.M_TICK])
     out = _new(Measurement)
-    d = vars(out)
-    d.update(_DEFAULTS)
-    d.update(
+    _set(
+        out,
+        "__dict__",
         {
+            **_DEFAULTS,
             "tick": tick,
             "time_s": clock.tick_time(tick),
             "frame": int(v[Ly.M_FRAME]),
@@ -100,7 +102,7 @@ def _measurement(m: NDArray[np.float64], clock: Clock) -> Measurement:
             "tripped": bool(v[Ly.M_TRIPPED]),
             "saturated_ticks": int(v[Ly.M_SAT]),
             "valve_command": m[Ly.M_U : Ly.M_U + 3].copy(),
-        }
+        },
     )
     return out
 
