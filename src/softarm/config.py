@@ -463,6 +463,11 @@ class PickAndPlace(_Frozen):
     )
     trials: int = Field(50, ge=0, le=100000, description="consecutive trials after learning")
     iteration0_trials: int = Field(20, ge=0, le=10000, description="trials without learning")
+    trial_signals: bool = Field(
+        False,
+        description="write each trial's signals to KIND/signals/trial_NNNN.h5 (always in real "
+        "time: they hold the per-step link timing)",
+    )
     settle_s: float = Field(0.5, ge=0, le=30, description="open-loop rest between cycles")
     preroll_s: float = Field(1.0, ge=0, le=30, description="feedback hold before each cycle")
     mass_schedule: str = Field(

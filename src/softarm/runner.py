@@ -26,7 +26,8 @@ stepped and the loop sleeps until the next release. Garbage collection is collec
 disabled during the loop; with a backend's ``rt_priority`` > 0 the loop runs at that
 ``SCHED_FIFO`` priority where permitted. The per-step timing is logged as ``info/rt_*``
 columns and summarised in :attr:`RunLog.realtime`; a backend with
-``record_realtime(columns, scheduling)`` receives them.
+``record_realtime(columns, scheduling)`` receives them, and one with ``step_timing(n)`` adds
+its own per-step records (e.g. the link's ``info/link_*``, :mod:`softarm.backends.net_steps`).
 """
 
 from __future__ import annotations
@@ -207,6 +208,13 @@ class _RealTime:
         if self.on and self.gc_was_enabled:
             gc.enable()
 
+    def step_timing(self, n: int) -> dict[str, NDArray[np.float64]]:
+        """The backend's own per-step records of the run's ``n`` steps (real time only)."""
+        timing = getattr(self.backend, "step_timing", None)
+        if self.pacer is None or timing is None:
+            return {}
+        return dict(timing(n))
+
     def finish(self) -> None:
         """Restore scheduling and the collector; give the timing to the backend."""
         if self.pacer is None:
@@ -280,7 +288,9 @@ def run(
         raise
     finally:
         rt.finish()
-    return _build_log(times, cols, events, supervisor, pacer)
+    log = _build_log(times, cols, events, supervisor, pacer)
+    log.info.update(rt.step_timing(len(times)))
+    return log
 
 
 def _build_log(

@@ -27,6 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from softarm.backends.base import Command, Measurement
+from softarm.backends.net_steps import LinkSteps
 from softarm.net import protocol as P
 from softarm.net.config import Net
 from softarm.timing import Clock
@@ -64,6 +65,7 @@ class NetBackend:
         self.sock.connect((net.host, net.port))
         self.sock.setblocking(False)
         self.counter = P.DropCounter()
+        self.steps = LinkSteps()  # per-step timing of the current run (info/link_* columns)
         self.realtime_columns: list[dict[str, NDArray[np.float64]]] = []
         self.scheduling: set[str] = set()
         self.last_latency_s = math.nan
@@ -102,26 +104,35 @@ class NetBackend:
                 continue
             msg = self.counter.receive(data)
             if isinstance(msg, P.State | P.Frame) and msg.rst != self._rst:
-                self.counter.add("foreign")
+                self._drop("foreign")
             elif isinstance(msg, P.State):
                 self._on_state(msg)
             elif isinstance(msg, P.Frame):
                 if self._frame is not None and msg.seq <= self._frame.seq:
-                    self.counter.add("stale")
+                    self._drop("stale")
                 else:
                     self._frame = msg
+                    self.steps.frames_rx += 1
             elif msg is not None:
-                self.counter.add("foreign")
+                self._drop("foreign")
+            else:
+                self.steps.dropped += 1
+
+    def _drop(self, reason: str) -> None:
+        self.counter.add(reason)
+        self.steps.dropped += 1
 
     def _on_state(self, st: P.State) -> None:
         if self._state is not None and st.seq <= self._state.seq:
-            self.counter.add("stale")
+            self._drop("stale")
             return
         now = time.perf_counter()
         self._state, self._state_rx = st, now
+        self.steps.states_rx += 1
         self._offset = min(self._offset, (now - self._t0) - st.bt)
         if st.ack > self._acked:
             self._acked = st.ack
+            self.steps.acknowledged(st.ack, st.tick, now - self._t0)
             if st.ack == self._pending:
                 self.last_latency_s = now - st.ack_ts
 
@@ -168,6 +179,7 @@ class NetBackend:
             self._wait(min(give_up, time.perf_counter() + RESET_RETRY_S), until_state=True)
         self._fresh = False
         self._t0, self._offset = self._state_rx, 0.0
+        self.steps.start(self._seq + 1)
         return self._measurement()
 
     def release_origin(self, now: float) -> float:
@@ -202,6 +214,7 @@ class NetBackend:
         )  # fmt: skip
         self._pending, self.last_latency_s = msg.seq, math.nan
         self._send(msg)
+        self.steps.sent(msg.seq, msg.ts - self._t0, self.steps.n * self.clock.outer_dt)
 
     def receive(self, deadline: float) -> Measurement:
         """Handle datagrams until ``deadline`` [s, perf_counter]; the newest measurement."""
@@ -220,6 +233,11 @@ class NetBackend:
                 self.send(Command(np.zeros(3)))
             self.sock.close()
 
+    def step_timing(self, n: int) -> dict[str, NDArray[np.float64]]:
+        """The current run's per-step link records, ``n`` rows (the real-time runner logs them
+        as ``info/link_*``; columns: :mod:`softarm.backends.net_steps`)."""
+        return self.steps.columns(n)
+
     def record_realtime(self, columns: dict[str, NDArray[np.float64]], scheduling: str) -> None:
         """Keep a run's per-step timing and scheduling (called by the real-time runner)."""
         self.realtime_columns.append(columns)
@@ -235,9 +253,11 @@ class NetBackend:
             frame, cap, a, b, ok = -1, -math.inf, math.nan, math.nan, False
         else:
             frame, cap, a, b, ok = fr.frame, fr.cap + self._offset, fr.a, fr.b, fr.ok
+        t = now - self._t0
+        self.steps.observed(st.tick, now - self._state_rx, frame, t - cap, st.vent)
         return Measurement(
             tick=st.tick,
-            time_s=now - self._t0,
+            time_s=t,
             frame=frame,
             capture_time_s=cap,
             alpha_rad=a,

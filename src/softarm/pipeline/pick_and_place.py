@@ -226,7 +226,9 @@ def run_trials(
     """``n`` consecutive cycles into ``run_dir/kind/manifest.jsonl`` (those there are kept).
 
     ``kind`` ``iteration0`` runs without correction, ``trials`` with the learnt one
-    (``run_dir/joint/learnt_correction.json``).
+    (``run_dir/joint/learnt_correction.json``). Each trial's signals go to
+    ``run_dir/kind/signals/trial_IIII.h5`` on a real-time backend (with the per-step link
+    timing) or with ``pick_and_place.trial_signals``.
     """
     from softarm.pipeline.cycle_trial import cycle_trial
     from softarm.tasks import pick_and_place_run as pr
@@ -250,7 +252,11 @@ def run_trials(
             arm.save(k)
             bar(k, total)
 
-        return pr.trials_stage(manifest, trial, corr, n, first, done)
+        realtime = bool(getattr(backend, "realtime", False))
+        signals = (
+            run_dir / kind / "signals" if realtime or cfg.pick_and_place.trial_signals else None
+        )
+        return pr.trials_stage(manifest, trial, corr, n, first, done, signals)
 
 
 def resampled_correction(source: Path, cycle: Any) -> dict[str, Any]:

@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 
 from softarm.ilc import TrialOutcome
 from softarm.ilc.lifted import output_window
-from softarm.results import append_manifest, read_manifest
+from softarm.results import append_manifest, read_manifest, save_signals
 from softarm.runner import RunLog
 from softarm.tasks.cycle import Cycle
 from softarm.tasks.cycle_record import (
@@ -157,23 +157,52 @@ def run_trials(
     first_index: int,
     manifest: Path,
     on_trial: Callable[[dict[str, Any]], None] | None = None,
+    signals_dir: Path | None = None,
 ) -> list[dict[str, Any]]:
     """``n_trials`` consecutive cycles with a fixed correction, one manifest line each.
 
     Trial i (0-based) resets the backend with index ``first_index + i``. Trials already in
     ``manifest`` (complete lines, a torn last line is ignored) are not run again, so a killed run
-    continues where it stopped without duplicates. Returns all records in order.
+    continues where it stopped without duplicates. Returns all records in order. With
+    ``signals_dir``, trial i's whole run log (pre-roll included; in real time with its
+    ``info/rt_*`` and ``info/link_*`` per-step timing) is written to
+    ``signals_dir/trial_IIII.h5`` (:func:`softarm.results.save_signals`). A real-time trial's
+    file is written after the stage (or every :data:`SIGNALS_BATCH` trials, and on any exit):
+    writing one takes 0.1-0.2 s, which between two trials would outlast the board's heartbeat
+    and vent the arm while the next trial is prepared.
     """
     done = [r for r in read_manifest(manifest) if "trial" in r]
     for i, r in enumerate(done):
         if r["trial"] != i:
             raise ValueError(f"{manifest}: line {i + 1} is trial {r['trial']}, expected {i}")
     records = list(done[:n_trials])
-    for i in range(len(records), n_trials):
-        _, rec = trial.run(correction, first_index + i)
-        rec = {"trial": i, **rec}
-        append_manifest(manifest, rec)
-        records.append(rec)
-        if on_trial is not None:
-            on_trial(rec)
+    pending: list[tuple[int, RunLog]] = []
+    try:
+        for i in range(len(records), n_trials):
+            _, rec = trial.run(correction, first_index + i)
+            rec = {"trial": i, **rec}
+            if signals_dir is not None and trial.last_log is not None:
+                pending.append((i, trial.last_log))
+                if not trial.last_log.realtime or len(pending) >= SIGNALS_BATCH:
+                    _write_signals(signals_dir, pending, first_index)
+            append_manifest(manifest, rec)
+            records.append(rec)
+            if on_trial is not None:
+                on_trial(rec)
+    finally:
+        if signals_dir is not None:
+            _write_signals(signals_dir, pending, first_index)
     return records
+
+
+SIGNALS_BATCH = 50  # real-time trials whose signals are kept in memory before a write
+
+
+def _write_signals(folder: Path, pending: list[tuple[int, RunLog]], first_index: int) -> None:
+    """Write the pending trials' logs to ``folder/trial_IIII.h5`` and empty the list."""
+    if pending:
+        folder.mkdir(parents=True, exist_ok=True)
+    for i, log in pending:
+        attrs = {"trial": i, "index": first_index + i, "kind": "trial"}
+        save_signals(folder / f"trial_{i:04d}.h5", log, attrs)
+    pending.clear()

@@ -236,8 +236,11 @@ def trials_stage(
     n_trials: int,
     first_index: int,
     progress: Progress | None = None,
+    signals_dir: Path | None = None,
 ) -> list[dict[str, Any]]:
-    """N consecutive trials (resumable, one manifest line each); zero correction if None."""
+    """N consecutive trials (resumable, one manifest line each); zero correction if None;
+    each trial's signals into ``signals_dir`` if given (``run_trials`` of
+    :mod:`softarm.tasks.cycle_trial`)."""
     n = trial.cycle.trajectory.n_samples
     corr: dict[str, np.ndarray] = (
         {a: np.zeros(n) for a in AXES} if correction is None else dict(correction)
@@ -250,7 +253,7 @@ def trials_stage(
             progress(count[0], n_trials)
 
     manifest.parent.mkdir(parents=True, exist_ok=True)
-    return pp.run_trials(trial, corr, n_trials, first_index, manifest, tick)
+    return pp.run_trials(trial, corr, n_trials, first_index, manifest, tick, signals_dir)
 
 
 def run_metrics(
