@@ -18,6 +18,7 @@ from softarm.simconfig import SimConfig
 from softarm.timing import Clock
 from softarm.twin import disturbances as dist
 from softarm.twin import layout as Ly
+from softarm.twin import pidx as P
 from softarm.twin.core import NWORK, advance
 from softarm.twin.faults import FaultInjector
 from softarm.twin.lanes_run import advance_lanes_schedule
@@ -41,6 +42,25 @@ class Truth:
     tip_alpha_rad: float
     tip_beta_rad: float
     load_kg: float
+
+
+_MASK64 = (1 << 64) - 1
+OUTPUT_DRAWS = 6  # uniforms a measurement's pressure sample draws: 3 Box-Muller normals
+
+
+def rewind_noise(state: int, draws: int) -> int:
+    r"""The arm's xorshift64* noise state ``draws`` uniforms earlier.
+
+    Inverts the update of :func:`softarm.twin.core.rand_u01`
+    (:math:`s \mathrel{\wedge}= s \gg 12`, :math:`s \mathrel{\wedge}= s \ll 25`,
+    :math:`s \mathrel{\wedge}= s \gg 27`, 64-bit), one xorshift at a time in reverse order.
+    """
+    s = state & _MASK64
+    for _ in range(draws):
+        s ^= (s >> 27) ^ (s >> 54)
+        s = (s ^ (s << 25) ^ (s << 50)) & _MASK64
+        s ^= (s >> 12) ^ (s >> 24) ^ (s >> 36) ^ (s >> 48) ^ (s >> 60)
+    return s
 
 
 def _truth(t: NDArray[np.float64]) -> Truth:
@@ -213,14 +233,27 @@ class SimBackend:
         self._started = True
         return _measurement(self._meas, self.clock)
 
-    def step(self, command: Command) -> Measurement:
-        """Run one outer period (``clock.ratio`` inner ticks) with the command held."""
+    def step(self, command: Command, *, fresh_sample: bool = True) -> Measurement:
+        """Run one outer period (``clock.ratio`` inner ticks) with the command held.
+
+        The measurement's pressures are a fresh noisy sample of the chambers at the period's
+        end, drawn from the arm's one noise stream (:mod:`softarm.twin.core`,
+        ``fill_outputs``), which the sensor, torque and capture noise of every tick also draw
+        from. A caller that reads the arm more often than the stack's outer period (the virtual
+        valve board reports every capture period, :mod:`softarm.sim.board`) passes
+        ``fresh_sample=False`` for the reports inside a period: the stream is wound back over
+        that sample's draws (:func:`rewind_noise`), so the next tick's sensor samples draw the
+        same numbers (the report is the sample the loops read next) and the arm's realisation
+        stays the one of the same arm stepped once per outer period (the in-process run).
+        """
         n = self.clock.ratio
         sp = np.asarray(command.p_sp_bar, dtype=float).reshape(3)
         if self.faults.faults:
             sp = self.faults.setpoints(sp, self.tick)
         log = np.zeros((n, Ly.NL)) if self.record_ticks else None
         self._advance(sp, command.vacuum, n, self.tick, log)
+        if not fresh_sample and self.p[P.E_SNOISE] > 0.0:
+            self.rng[0] = np.uint64(rewind_noise(int(self.rng[0]), OUTPUT_DRAWS))
         self.tick += n
         if log is not None:
             self.tick_log.append(log)

@@ -7,7 +7,11 @@ motion-capture period (5 inner ticks = 5 ms at 1 kHz / 200 Hz): the 1 kHz pressu
 inside each chunk on the newest accepted setpoint. After each chunk it sends a ``st`` state
 message and a ``mc`` frame (the twin's newest available frame, so its capture latency is the
 twin's). A reset is simulated as fast as it computes (the rest at the setpoints is simulated
-time); the board clock restarts at tick 0 when the reset is acknowledged.
+time); the board clock restarts at tick 0 when the reset is acknowledged. The reports inside a
+stack period carry the loops' own pressure samples, so that the twin draws its noise as when
+stepped once per stack period: with every setpoint applied at its tick, a trial over the link
+is the in-process trial of the same seed, bit for bit (``fresh_sample`` of
+:meth:`~softarm.sim.backend.SimBackend.step`; per-step link timing: ``info/link_*``).
 
 Heartbeat (R6): when no valid setpoint has arrived for ``net.heartbeat_timeout_s`` of wall
 time, the board vents (all setpoints 0, i.e. the loops exhaust; vacuum kept on if it was on, an
@@ -255,7 +259,11 @@ class VirtualBoard:
         sp, vac = self._sp, self._vac
         if self._vented:
             sp, vac = np.zeros(3), Vacuum.ON if self._vac is Vacuum.ON else Vacuum.OFF
-        m = self.arm.step(Command(sp, vac))
+        # a fresh pressure sample only at the stack's period ends: the twin's noise stream is
+        # then the in-process run's (SimBackend.step), the link's timing the only difference
+        ticks = self.arm.clock.ratio
+        period_end = (self.arm.tick + ticks) % (ticks * max(1, self.window)) == 0
+        m = self.arm.step(Command(sp, vac), fresh_sample=period_end)
         self._meas = m
         self._window.append((m.saturated_ticks, np.asarray(m.valve_command, dtype=float)))
         self.stats.chunks += 1
