@@ -8,12 +8,15 @@ import sys
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from typer.testing import CliRunner
 
 from softarm.cli import app
 from softarm.net import protocol as P
+from softarm.net.config import Net
+from softarm.timing import Clock
 from tests.net_support import (
     HOLD_BAR,
     RT_PRIORITY,
@@ -97,7 +100,7 @@ def _fake_board(sock, silent_after_s: float, vent: bool, done: threading.Event) 
         time.sleep(max(0.0, t0 + k * 0.005 - time.perf_counter()))
 
 
-def _against_fake(silent_after_s: float, vent: bool) -> float | None:
+def _against_fake_log(silent_after_s: float, vent: bool) -> Any:
     from softarm.simconfig import load_config
 
     sock = free_socket()
@@ -113,17 +116,37 @@ def _against_fake(silent_after_s: float, vent: bool) -> float | None:
         sock.close()
     assert log.stopped
     assert any("valve-board link" in e["detail"] for e in log.events)
-    return stop_time(log)
+    return log
 
 
 def test_stack_stops_on_a_silent_board_within_the_timeout() -> None:
-    t = _against_fake(silent_after_s=0.2, vent=False)
-    assert t is not None and 0.2 < t <= 0.2 + 0.1 + 0.02 + 0.05  # timeout + step + slack
+    """What the stack guarantees, from its own per-step records (``info/link_*``, ``rt_*``):
+    it stops at the first step whose measurement's newest board state is older than
+    ``net.board_timeout_s`` (the step before saw a younger one), so that step's measurement,
+    taken at its release, comes at most one period after the timeout ran out, plus the
+    lateness of that step's wake-up (measured, ``rt_wake_late_s``). The board's own timing
+    under load does not enter: the age counts from the last state's arrival. (The old bound,
+    stop step time <= 0.2 + 0.1 + 0.02 + 0.05 s, counted from the board thread's schedule,
+    which an unprivileged thread of the test process keeps only without load.)"""
+    log = _against_fake_log(silent_after_s=0.2, vent=False)
+    t, dt, timeout = stop_time(log), Clock().outer_dt, Net().board_timeout_s
+    assert t is not None
+    n = round(t / dt)
+    age = log.info["link_state_age_s"]
+    assert log.info["link_state_tick"][n] == 5 * round(0.2 / 0.005)  # the board's last state
+    assert age[n - 1] <= timeout < age[n]
+    assert age[n] <= timeout + dt + log.info["rt_wake_late_s"][n]
 
 
 def test_stack_stops_when_the_board_reports_its_heartbeat_vent() -> None:
-    t = _against_fake(silent_after_s=10.0, vent=True)
-    assert t is not None and 0.2 < t <= 0.2 + 0.02 + 0.05
+    """The stack stops at the first step whose measurement carries the board's vent flag (the
+    fake board sets it after its tick 200)."""
+    log = _against_fake_log(silent_after_s=10.0, vent=True)
+    t = stop_time(log)
+    assert t is not None
+    n = round(t / Clock().outer_dt)
+    vent, tick = log.info["link_vent"], log.info["link_state_tick"]
+    assert vent[n] == 1 and vent[n - 1] == 0 and tick[n - 1] <= 200 < tick[n]
 
 
 def test_realtime_run_over_the_link_reports_its_timing() -> None:
