@@ -10,8 +10,10 @@ generator seeded by ``[seed, trial, 99]``:
 * with probability ``p_late`` the step's command reaches the board one chunk late (its first
   5 ms run on the previous command).
 
-Either way a random 5 ms of loop delay on a share of the steps. With both 0 the signals equal
-the plain twin's. Run it as::
+Either way a random 5 ms of loop delay on a share of the steps. As on the board, only the last
+chunk of a step draws a fresh pressure sample (:meth:`softarm.sim.backend.SimBackend.step`,
+``fresh_sample``), so the twin's noise realisation is the plain twin's: with both 0 the signals
+equal the plain twin's bit for bit. Run it as::
 
     softarm pick-and-place --backend benchmarks/link_timing_cell.py:LinkTimingCell \\
         --backend-option p_stale=0.5 --model RUN/identify/model.json --warm-start-from RUN \\
@@ -59,7 +61,10 @@ class Chunked:
         late = self.rng.random() < self.p_late
         stale = self.rng.random() < self.p_stale
         chunks = self.clock.ratio // self.inner.clock.ratio
-        out = [self.inner.step(self.prev if k == 0 and late else command) for k in range(chunks)]
+        out = [
+            self.inner.step(self.prev if k == 0 and late else command, fresh_sample=k == chunks - 1)
+            for k in range(chunks)
+        ]
         self.prev = command
         return out[-2] if stale else out[-1]
 

@@ -25,12 +25,13 @@ def _angles(backend, trial: int = 3) -> np.ndarray:
     )
 
 
-def test_no_artefact_is_the_plain_twin(quiet_cfg: SimConfig) -> None:
-    """Bit for bit without random effects. With them the realisation differs (not the
-    distribution): the twin draws the pressure samples' noise once per output, i.e. per chunk,
-    from the stream its torque and capture noise also use (as the sim-server's board does)."""
-    plain = _angles(TwinCell(quiet_cfg, 4).backend())
-    chunked = _angles(LinkTimingCell(quiet_cfg, 4).backend())
+@pytest.mark.parametrize("noisy", [False, True])
+def test_no_artefact_is_the_plain_twin(quiet_cfg: SimConfig, cfg: SimConfig, noisy: bool) -> None:
+    """Bit for bit, with the twin's noise too: only a step's last chunk draws a fresh pressure
+    sample (as the sim-server's board does), so the chunks keep the twin's noise stream."""
+    c = cfg if noisy else quiet_cfg
+    plain = _angles(TwinCell(c, 4).backend())
+    chunked = _angles(LinkTimingCell(c, 4).backend())
     assert np.array_equal(plain, chunked)
 
 
