@@ -199,9 +199,8 @@ SIGNALS_BATCH = 50  # real-time trials whose signals are kept in memory before a
 
 
 def _write_signals(folder: Path, pending: list[tuple[int, RunLog]], first_index: int) -> None:
-    """Write the pending trials' logs to ``folder/trial_IIII.h5`` and empty the list."""
-    if pending:
-        folder.mkdir(parents=True, exist_ok=True)
+    """Write the pending trials' logs to ``folder/trial_IIII.h5`` (the folder made, and
+    recorded in the run's ledger, by the first write) and empty the list."""
     for i, log in pending:
         attrs = {"trial": i, "index": first_index + i, "kind": "trial"}
         save_signals(folder / f"trial_{i:04d}.h5", log, attrs)
