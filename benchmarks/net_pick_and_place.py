@@ -29,7 +29,10 @@ of every seed with their spread.
 Run: ``python benchmarks/net_pick_and_place.py [--learnt RUN] [--work DIR]`` (about 40 minutes
 on 2 idle cores with ``--learnt``, of which 14 in real time; the learning adds about 7). With
 ``--work DIR``, each run's figures are kept as ``DIR/local_seedS.json`` / ``DIR/net_seedS.json``
-and a later call reads them instead of running again (runs can be split over calls).
+and a later call reads them instead of running again (runs can be split over calls). Both
+kinds of run keep each trial's signals (``RUN/trials/signals``, over the link with the per-step
+link timing), for ``benchmarks/link_step_by_step.py --link DIR/net_seedS --local
+DIR/local_seedS``.
 """
 
 from __future__ import annotations
@@ -162,10 +165,14 @@ def _task(args: argparse.Namespace, learnt: Path) -> list[str]:
 def in_process(args: argparse.Namespace, learnt: Path, seed: int, work: Path) -> dict[str, Any]:
     """The same task on the twin in simulated time, seed ``seed``."""
     run = work / f"local_seed{seed}"
+    signals = ["--set", "pick_and_place.trial_signals=true"]  # for link_step_by_step.py
     _check(
-        _cli("pick-and-place", "--seed", str(seed), *_task(args, learnt), "--out", str(run)),
+        _cli(
+            "pick-and-place", "--seed", str(seed), *_task(args, learnt), *signals,
+            "--out", str(run),
+        ),
         nice=args.nice,
-    )
+    )  # fmt: skip
     return run_figures(run)
 
 

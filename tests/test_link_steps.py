@@ -126,3 +126,26 @@ def test_real_time_trials_write_their_signals_after_the_stage_and_on_any_exit(
     except KeyboardInterrupt:
         pass
     assert sorted(p.name for p in sig2.iterdir()) == ["trial_0000.h5", "trial_0001.h5"]
+
+
+def test_step_by_step_comparison_names_the_link_timing_events() -> None:
+    """benchmarks/link_step_by_step.py: which steps of a link trial had a timing event."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from link_step_by_step import timing_events
+
+    n = 6
+    s = {
+        "alpha_rad": np.zeros(n),
+        "link_state_tick": 20.0 * np.arange(n),
+        "link_frame_advance": np.array([np.nan, 4, 4, 4, 4, 4]),
+        "link_ack_tick": 20.0 * np.arange(n) + 5,
+    }
+    assert timing_events(s, (20, 4, 5, 1000))["steps"] == []
+    s["link_state_tick"][2] -= 5  # the board a chunk late: step 2 read tick 35
+    s["link_frame_advance"][2:4] = [3, 5]
+    s["link_ack_tick"][4] = np.nan  # step 4's setpoint never applied (superseded)
+    ev = timing_events(s, (20, 4, 5, 1000))
+    assert ev["steps"] == [2, 3, 4]
+    assert ev["state_not_of_its_tick"] == [2] and ev["setpoint_not_applied_at_its_tick"] == [4]
