@@ -221,6 +221,29 @@ def compare(local: dict[int, dict[str, Any]], net: dict[int, dict[str, Any]]) ->
     return out
 
 
+def paired(local: dict[int, dict[str, Any]], net: dict[int, dict[str, Any]]) -> dict[str, Any]:
+    """Per link seed that is also an in-process seed: link − in-process of each headline figure,
+    beside the in-process range's width (max − min). The board keeps the twin's noise
+    realisation, so link seed S is in-process seed S plus what the link changes (its timing
+    events, the time between trials); where seed S bounds the in-process range, the range test
+    above flags a difference of any sign on one side, and this is the comparison to read."""
+    ref = [headline(f["trials"]) for f in local.values()]
+    out: dict[str, Any] = {}
+    for s in sorted(set(net) & set(local)):
+        a, b = headline(net[s]["trials"]), headline(local[s]["trials"])
+        out[f"seed{s}"] = {
+            k: {
+                "link_minus_in_process": round(a[k] - b[k], 4),
+                "in_process_range_width": round(
+                    max(r[k] for r in ref if k in r) - min(r[k] for r in ref if k in r), 4
+                ),
+            }
+            for k in a
+            if k in b
+        }
+    return out
+
+
 def _cached(path: Path, make: Any) -> dict[str, Any]:
     """``make()``'s figures, kept in ``path``; read from it when it exists (``--work`` reuse)."""
     if path.is_file():
@@ -272,6 +295,7 @@ def main() -> None:
         "in_process": {f"seed{s}": m for s, m in local.items()},
         "in_process_spread_over_seeds": spread(local),
         "link_against_in_process": compare(local, net),
+        "link_minus_same_seed_in_process": paired(local, net),
     }
     print(json.dumps(result["link_against_in_process"], indent=1))
     args.out.parent.mkdir(parents=True, exist_ok=True)
