@@ -29,7 +29,10 @@ of every seed with their spread.
 Run: ``python benchmarks/net_pick_and_place.py [--learnt RUN] [--work DIR]`` (about 40 minutes
 on 2 idle cores with ``--learnt``, of which 14 in real time; the learning adds about 7). With
 ``--work DIR``, each run's figures are kept as ``DIR/local_seedS.json`` / ``DIR/net_seedS.json``
-and a later call reads them instead of running again (runs can be split over calls).
+and a later call reads them instead of running again (runs can be split over calls). Both
+kinds of run keep each trial's signals (``RUN/trials/signals``, over the link with the per-step
+link timing), for ``benchmarks/link_step_by_step.py --link DIR/net_seedS --local
+DIR/local_seedS``.
 """
 
 from __future__ import annotations
@@ -162,10 +165,14 @@ def _task(args: argparse.Namespace, learnt: Path) -> list[str]:
 def in_process(args: argparse.Namespace, learnt: Path, seed: int, work: Path) -> dict[str, Any]:
     """The same task on the twin in simulated time, seed ``seed``."""
     run = work / f"local_seed{seed}"
+    signals = ["--set", "pick_and_place.trial_signals=true"]  # for link_step_by_step.py
     _check(
-        _cli("pick-and-place", "--seed", str(seed), *_task(args, learnt), "--out", str(run)),
+        _cli(
+            "pick-and-place", "--seed", str(seed), *_task(args, learnt), *signals,
+            "--out", str(run),
+        ),
         nice=args.nice,
-    )
+    )  # fmt: skip
     return run_figures(run)
 
 
@@ -210,6 +217,29 @@ def compare(local: dict[int, dict[str, Any]], net: dict[int, dict[str, Any]]) ->
                 if group and len(set(values + group)) > 1
                 else None
             ),
+        }
+    return out
+
+
+def paired(local: dict[int, dict[str, Any]], net: dict[int, dict[str, Any]]) -> dict[str, Any]:
+    """Per link seed that is also an in-process seed: link − in-process of each headline figure,
+    beside the in-process range's width (max − min). The board keeps the twin's noise
+    realisation, so link seed S is in-process seed S plus what the link changes (its timing
+    events, the time between trials); where seed S bounds the in-process range, the range test
+    above flags a difference of any sign on one side, and this is the comparison to read."""
+    ref = [headline(f["trials"]) for f in local.values()]
+    out: dict[str, Any] = {}
+    for s in sorted(set(net) & set(local)):
+        a, b = headline(net[s]["trials"]), headline(local[s]["trials"])
+        out[f"seed{s}"] = {
+            k: {
+                "link_minus_in_process": round(a[k] - b[k], 4),
+                "in_process_range_width": round(
+                    max(r[k] for r in ref if k in r) - min(r[k] for r in ref if k in r), 4
+                ),
+            }
+            for k in a
+            if k in b
         }
     return out
 
@@ -265,6 +295,7 @@ def main() -> None:
         "in_process": {f"seed{s}": m for s, m in local.items()},
         "in_process_spread_over_seeds": spread(local),
         "link_against_in_process": compare(local, net),
+        "link_minus_same_seed_in_process": paired(local, net),
     }
     print(json.dumps(result["link_against_in_process"], indent=1))
     args.out.parent.mkdir(parents=True, exist_ok=True)
