@@ -94,3 +94,38 @@ def test_setpoint_offsets_add_the_seal_lift_to_the_release_pose() -> None:
     log = RunLog(info={"eject_offset_beta_rad": eject, "seal_lift_beta_rad": lift})
     assert np.allclose(eject_offsets(log, "beta", 6), eject + lift)
     assert np.allclose(eject_offsets(log, "alpha", 6), 0.0)  # logged none
+
+
+def _supervised(vac: list[float]) -> tuple[GripScheduledPolicy, list[dict]]:
+    """A known-mass policy with grip supervision on the default cycle, fed cup pressures."""
+    c = cy.build_cycle(PickAndPlace(), 0.2, (1.0, 1.2), dt_s=DT)
+    t = c.trajectory
+    pol = GripScheduledPolicy(
+        _model(), FeedbackConfig(kappa_alpha=1.0, kappa_beta=1.0), t, None, list(c.vacuum),
+        3.0, load_kg=0.2, release_start=t.phase("E").start, grip_on_bar=-0.2,
+        grip_off_bar=-0.1, ramp_steps=5, confirm_by=t.phase("adhere").stop + 5,
+        retract_end=t.phase("retract").stop,
+    )  # fmt: skip
+    return pol, [pol.command(k, k * DT, _meas(k, v))[1] for k, v in enumerate(vac)]
+
+
+def test_a_grip_during_the_retract_is_late_not_missed() -> None:
+    t = cy.build_cycle(PickAndPlace(), 0.2, (1.0, 1.2), dt_s=DT).trajectory
+    dwell_end, retract_end = t.phase("adhere").stop, t.phase("retract").stop
+    late = dwell_end + 8  # after the dwell + 0.1 s, before the carry
+    assert late < retract_end
+    n = retract_end + 10
+    pol, infos = _supervised([-0.05] * late + [-0.6] * (n - late))
+    assert not pol.missed and all(i["missed_pick"] == 0.0 for i in infos)
+    assert pol.vacuum[retract_end + 5].name == "ON"  # the carry starts gripped
+    assert infos[-1]["mass_kg"] == pytest.approx(0.2)
+
+
+def test_no_grip_by_the_end_of_the_retract_is_a_missed_pick() -> None:
+    t = cy.build_cycle(PickAndPlace(), 0.2, (1.0, 1.2), dt_s=DT).trajectory
+    retract_end = t.phase("retract").stop
+    pol, infos = _supervised([-0.05] * (retract_end + 5))
+    flags = [i["missed_pick"] for i in infos]
+    assert flags[retract_end - 1] == 0.0 and flags[retract_end] == 1.0
+    assert pol.hold_at == retract_end
+    assert all(v.name == "OFF" for v in pol.vacuum[retract_end:])  # no blind carry

@@ -486,7 +486,11 @@ class PickAndPlace(_Frozen):
     )
     grip_ramp_s: float = Field(0.1, gt=0, le=2, description="scheduled m ramps 0 → m over this")
     grip_timeout_s: float = Field(
-        0.1, ge=0, le=2, description="grip must be measured by the end of the dwell + this [s]"
+        0.1,
+        ge=0,
+        le=2,
+        description="grip must be measured by the end of the dwell + this [s], or by the end of "
+        "the retract if later (a grip during the retract is late, not missed)",
     )
     correction_bound_deg: float = Field(90.0, gt=0, le=120, description="joint clamp |δr|")
     seal_weight: float = Field(

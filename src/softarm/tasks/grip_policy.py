@@ -31,9 +31,14 @@ class GripScheduledPolicy(TrackingPolicy):
     except when an object is lost, which the plan cannot know.
 
     Grip supervision (reliability R8): if no grip is measured by sample ``confirm_by`` (the end
-    of the dwell plus a time-out), the pick *missed*: the policy finishes the retract, then holds
-    the pick pose with the vacuum off instead of carrying blindly. A grip lost before the release
-    phase while the vacuum is on is a *lost load*: the policy holds where it is, vacuum off.
+    of the dwell plus a time-out), and none by the end of the retract ``retract_end`` (the
+    deadline is the later of the two), the pick *missed*: the policy holds the pick pose from the
+    end of the retract with the vacuum off instead of carrying blindly. A grip measured during
+    the retract is late, not missed: the carry starts gripped (the vacuum was on until then, so
+    an earlier verdict would only have dropped a sealed object onto the tray; on the twin, an
+    object 7.9 mm off its place seals 0.32 s after the first touch, whatever the cycle time).
+    A grip lost before the release phase while the vacuum is on is a *lost load*: the policy
+    holds where it is, vacuum off.
     Both are logged (``missed_pick``, ``load_lost``) and make the trial a failed, invalid one.
 
     Mass estimation (optional ``estimator``, :mod:`softarm.control.mass_estimator`): every step
@@ -81,7 +86,7 @@ class GripScheduledPolicy(TrackingPolicy):
         self.use_estimate = use_estimate
         self.mass_belief = load_kg
         self.estimate: MassEstimate | None = None
-        self.confirm_by = confirm_by
+        self.confirm_by = None if confirm_by is None else max(confirm_by, retract_end)
         self.retract_end = retract_end
         self.ever_gripped = False
         self.missed = False
