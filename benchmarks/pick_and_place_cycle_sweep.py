@@ -17,7 +17,11 @@ phase onto the new cycle::
 The sweep stops after the first cycle time with a failed trial (``--keep-going`` runs all, as
 for the committed result: at 2.78 s the twin already shows rare tray collisions).
 Results: ``benchmarks/results/pick_and_place_cycle_sweep.json`` (per cycle time: successes,
-failures by cause, (E) errors, joint iterations used and their error). This script only measures.
+failures by cause, (E) errors, joint iterations used and their error). Beside the shortest cycle
+with every trial successful it records the minimum-time bound the valves allow
+(:func:`softarm.tasks.min_cycle.cycle_bound` on the first point's identified model and
+configuration: its valve-bounded phases and the task's fixed parts; per point, the bound with that
+point's time-scaled seal dwell). This script only measures.
 """
 
 from __future__ import annotations
@@ -92,6 +96,16 @@ def summary(run: Path, src: Path | None) -> dict[str, Any]:
     }
 
 
+def bound(run: Path, model: Path) -> dict[str, Any]:
+    """The valves' bound of the cycle for ``RUN/config.yaml`` on the identified ``model``."""
+    from softarm.config import load_stack_config
+    from softarm.model.lpv import LPVModel
+    from softarm.tasks.min_cycle import cycle_bound
+
+    cfg = load_stack_config(run / "config.yaml", other_sections=("twin",))
+    return cycle_bound(cfg, LPVModel.load(model)).to_dict()
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path("runs/cycle_sweep"))
@@ -122,12 +136,14 @@ def main() -> None:
                 rows.append({"cycle_time_s": c, "error": f"exit code {res.returncode}"})
                 break
         row = summary(run, src)
+        row["min_time_bound_s"] = bound(run, base / "identify" / "model.json")["cycle_s"]
         rows.append(row)
         learnt.append(c)
         print(f"  {c:.2f} s: {row['successes']}/{row['trials']} {row['failures']}", flush=True)
         if row["successes"] < row["trials"] and not a.keep_going:
             break
     full = [r for r in rows if r.get("trials") and r["successes"] == r["trials"]]
+    valves = bound(base, base / "identify" / "model.json") if rows and "trials" in rows[0] else {}
     out = {
         "benchmark": "pick-and-place cycle-time sweep on the twin (seed 0, default config)",
         "command": (
@@ -143,12 +159,25 @@ def main() -> None:
             "(softarm.tasks.cycle.resample); then N consecutive trials judged by the twin"
         ),
         "shortest_cycle_s_all_successful": min(r["cycle_time_s"] for r in full) if full else None,
+        "minimum_cycle_bound_s": valves.get("cycle_s"),
+        "minimum_cycle_bound": {
+            **valves,
+            "what": (
+                "lower bound of the period from the arm description and the identified model "
+                "(softarm.tasks.min_cycle, docs/min_time.md): bounded by the valves - the p-bar "
+                "ramps of the approach and retract at the fill and vent rates, the carry (with "
+                "the object) and the return as rest-to-rest moves of the identified model with "
+                "every bellows' rate, pressure and dp limits; fixed by the task - the adhere "
+                "dwell (seal) and the ejection pulse, at the default time scale"
+            ),
+        },
         "points": rows,
     }
     a.json.parent.mkdir(parents=True, exist_ok=True)
     a.json.write_text(json.dumps(out, indent=2) + "\n")
     print(f"wrote {a.json}; shortest cycle with all trials successful: "
-          f"{out['shortest_cycle_s_all_successful']} s")  # fmt: skip
+          f"{out['shortest_cycle_s_all_successful']} s; the valves' bound "
+          f"{out['minimum_cycle_bound_s']} s")  # fmt: skip
 
 
 if __name__ == "__main__":
