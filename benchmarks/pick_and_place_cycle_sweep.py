@@ -114,6 +114,7 @@ def main() -> None:
     ap.add_argument("--resume", action="store_true", help="reuse completed points")
     ap.add_argument("--keep-going", action="store_true", help="do not stop at the first failure")
     ap.add_argument("--json", type=Path, default=RESULT)
+    ap.add_argument("--note", default="", help="recorded in the JSON (e.g. which points resumed)")
     a = ap.parse_args()
     cycles = [float(c) for c in a.cycles.split(",")]
     a.out.mkdir(parents=True, exist_ok=True)
@@ -173,6 +174,8 @@ def main() -> None:
         },
         "points": rows,
     }
+    if a.note:
+        out["note"] = a.note
     a.json.parent.mkdir(parents=True, exist_ok=True)
     a.json.write_text(json.dumps(out, indent=2) + "\n")
     print(f"wrote {a.json}; shortest cycle with all trials successful: "
