@@ -489,6 +489,13 @@ class PickAndPlace(_Frozen):
         0.1, ge=0, le=2, description="grip must be measured by the end of the dwell + this [s]"
     )
     correction_bound_deg: float = Field(90.0, gt=0, le=120, description="joint clamp |δr|")
+    joint_best_growth_limit: float | None = Field(
+        1.5,
+        gt=1,
+        le=100,
+        description="joint learning: a cycle scored above this × the best counts as worse "
+        "(two in a row: back to the best, W_Δu × 4); null: only growth against the last",
+    )
     seal_weight: float = Field(
         10.0, ge=1, le=1e4, description="W_e, W_Δu factor over approach + adhere (the seal)"
     )

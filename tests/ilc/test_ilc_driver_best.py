@@ -97,3 +97,28 @@ def test_constrained_update_is_used_when_the_trial_reports_its_actuation(tmp_pat
     # every trial after the first (exact actuation model) respects the rate limit
     for dp in dps[1:]:
         assert lim.violation(dp)["rate"] <= 1e-6
+
+
+def test_a_failed_trial_is_never_the_best_and_counts_as_worse(tmp_path: Path) -> None:
+    """A trial the stack measured as failed (e.g. a missed pick, whose mask leaves only phase I
+    and so a small norm) scores 0.1 here, far below the others: it must not become the best,
+    and two failed trials in a row revert to the best correction (raising W_Δu)."""
+    prob, P = axis()
+    plan = iter([(1.0, False), (0.9, False), (0.1, True), (0.1, True), (1.0, False)])
+    inputs: list[np.ndarray] = []
+
+    def trial(u: dict[str, np.ndarray], index: int) -> TrialOutcome:
+        inputs.append(u["a"].copy())
+        s, failed = next(plan)
+        return TrialOutcome({"a": P @ u["a"]}, score=s, failed=failed)
+
+    d = LearningDriver(
+        {"a": prob}, trial, tmp_path, DriverConfig(5), None, override_certificate=True
+    )
+    d.run()
+    hist = d.state.history
+    assert d.state.best_trial == 2 and np.array_equal(d.best_correction["a"], inputs[1])
+    assert [h["action"] for h in hist][:4] == ["update", "update", "update", "revert"]
+    assert hist[2]["failed"] and hist[2]["score"] is None
+    assert d.state.du_scale == 4.0
+    assert np.array_equal(inputs[4], inputs[1])  # the best (trial 2) is re-applied

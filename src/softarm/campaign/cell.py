@@ -155,16 +155,24 @@ def trials_from(
     (:func:`softarm.pipeline.resampled_correction`) and stored as this cell's
     ``joint/learnt_correction.json``, so the trials are the pipeline's own trial stage
     (:func:`softarm.pipeline.run_trials`: trials already in ``trials/manifest.jsonl`` are kept,
-    the arm's state restored). The source is recorded in ``source.json``.
+    the arm's state restored). The source is recorded in ``source.json``. With an object of
+    unknown mass (``pick_and_place.object_mass_prior_kg``) the source's mass calibration
+    (``mass_calibration/calibration.json``, its measurement of the estimator's gain and bias)
+    is copied too: without it the trials' mass estimates would be uncalibrated.
     """
     from softarm import pipeline
     from softarm.model.params import AXES
+    from softarm.pipeline.mass_calibration import load_calibration
     from softarm.store import write_json
+    from softarm.tasks.cycle import mass_unknown
 
     model = source_model(source)
     cycle = pipeline.build_cycle(cfg, model)
     corr = pipeline.resampled_correction(source, cycle)
     write_json(run_dir / "source.json", {"run": str(source)})
+    calibration = load_calibration(source)
+    if mass_unknown(cfg) and calibration is not None:
+        write_json(run_dir / "mass_calibration" / "calibration.json", calibration)
     write_json(
         run_dir / "joint" / "learnt_correction.json",
         {"trial": None, **{a: [float(v) for v in corr[a]] for a in AXES}},

@@ -28,7 +28,8 @@ Rules
   their number and the threshold per axis (``guarded_samples``, ``guard_threshold_deg``).
 * Judging and keeping the best: each valid trial is scored by what the stack measured — the
   trial's own ``score`` when it gives one (e.g. errors in the phases that matter, grip events),
-  else the norm of its error. The best-scored correction so far is kept
+  else the norm of its error; a trial the stack measured as failed (``failed``, e.g. a missed
+  pick) is never the best and counts as worse. The best-scored correction so far is kept
   (:attr:`LearningDriver.best_correction`, the one to use afterwards). A trial scoring above
   ``growth_limit`` (10 %) times the last one — or, with ``best_growth_limit``, above that factor
   times the *best* (a slow drift) — in ``growth_patience`` (2) consecutive valid trials makes
@@ -106,7 +107,10 @@ class TrialOutcome:
         Controller output Δp [bar] at samples 0..N-1 (for the constrained update).
     score : float, optional
         The trial's own figure of merit from what the stack measured (lower is better); the
-        driver judges the trial by it instead of the weighted error norm.
+        driver judges the trial by it instead of the error norm.
+    failed : bool
+        The trial failed by the stack's own measure (e.g. a missed pick, whose mask leaves only
+        phase I): it still drives the update, but it is never the best and counts as worse.
     """
 
     outputs: Mapping[str, npt.ArrayLike]
@@ -115,6 +119,7 @@ class TrialOutcome:
     info: Mapping[str, Any] = field(default_factory=dict)
     actuation: Mapping[str, npt.ArrayLike] | None = None
     score: float | None = None
+    failed: bool = False
 
 
 @dataclass(frozen=True)
@@ -435,13 +440,17 @@ class LearningDriver:
             }
         return errors, metrics
 
-    def _judge(self, score: float, u: Mapping[str, FloatArray]) -> bool:
+    def _judge(self, score: float | None, u: Mapping[str, FloatArray]) -> bool:
         """Keep the best; True when the patience for worse trials ran out.
 
         Worse: above ``growth_limit`` × the last score, or, with ``best_growth_limit``, above
-        that factor × the best score (a slow drift away from the best).
+        that factor × the best score (a slow drift away from the best); a failed trial
+        (``score`` None) is always worse, never the best, and leaves the last score as it was.
         """
         st, cfg = self.state, self._cfg
+        if score is None:
+            st.growth_count += 1
+            return st.growth_count >= cfg.growth_patience
         if st.best_norm is None or score < st.best_norm:
             st.best_norm, st.best_trial = score, st.trial + 1
             st.best_correction = {k: v.tolist() for k, v in u.items()}
@@ -492,8 +501,11 @@ class LearningDriver:
             st.consecutive_invalid = 0
             norm = float(np.sqrt(sum(float(e @ e) for e in errors.values())))
             score = norm if outcome.score is None else float(outcome.score)
-            rec |= {"valid": True, "error_norm": norm, "score": score, "axes": metrics}
-            if self._judge(score, u):
+            judged = None if outcome.failed or not np.isfinite(score) else score
+            rec |= {"valid": True, "error_norm": norm, "score": judged, "axes": metrics}
+            if judged is None:
+                rec["failed"] = True
+            if self._judge(judged, u):
                 st.correction = {k: list(v) for k, v in st.best_correction.items()}
                 st.du_scale = min(st.du_scale * self._cfg.du_scale_factor, self._cfg.max_du_scale)
                 st.growth_count, st.last_norm = 0, None

@@ -83,11 +83,13 @@ def window_max(err: Mapping[str, Array], cycle: Cycle, window: slice) -> dict[st
 
 
 def trial_summary(log: RunLog, cycle: Cycle) -> dict[str, Any]:
-    """Measured part of a trial's record: (E) errors, cycle RMS/max errors [deg]."""
+    """Measured part of a trial's record: (E) errors, seal-window errors (phases ``approach``
+    and ``adhere``), cycle RMS/max errors [deg]."""
     err = cycle_errors(log, cycle)
     t = cycle.trajectory
     e_win = t.phase("E")
     post = slice(e_win.start, t.phase("release").stop)
+    seal = slice(t.phase("approach").start, t.phase("adhere").stop)
     rms, mx = {}, {}
     for a in AXES:
         e = err[a][np.isfinite(err[a])]
@@ -96,9 +98,36 @@ def trial_summary(log: RunLog, cycle: Cycle) -> dict[str, Any]:
     return {
         "eject_max_error_deg": window_max(err, cycle, e_win),
         "post_eject_max_error_deg": window_max(err, cycle, post),
+        "seal_max_error_deg": window_max(err, cycle, seal),
         "rms_error_deg": rms,
         "max_error_deg": mx,
     }
+
+
+def cycle_score(rec: Mapping[str, Any]) -> float | None:
+    r"""The stack's own judgement of one cycle from its measured record (lower is better) [deg]:
+
+    .. math:: s = \sqrt{\textstyle\sum_{a \in \{\alpha, \beta\}}
+              \mathrm{RMS}_a^2 + \max_{E} |e_a|^2 + \max_{seal} |e_a|^2}
+
+    the cycle's RMS error, the worst error at the ejection (where the object leaves: it decides
+    the landing) and the worst error over ``approach`` + ``adhere`` (the cup seals only within
+    about a degree), each an angle error of the axis, added in quadrature. None when the stack
+    measured a deviation (``rec["measured"]["deviation"]``: a missed pick, a lost load) or an
+    error is not finite: such a cycle failed by the stack's own measure, and a norm over its
+    remaining samples (a missed pick masks all after phase I) is not comparable with a whole
+    cycle's. The experiment's score (the twin's verdict) is never used.
+    """
+    if (rec.get("measured") or {}).get("deviation") is not None:
+        return None
+    total = 0.0
+    for key in ("rms_error_deg", "eject_max_error_deg", "seal_max_error_deg"):
+        for a in AXES:
+            v = float(rec[key][a])
+            if not math.isfinite(v):
+                return None
+            total += v * v
+    return math.sqrt(total)
 
 
 def mass_record(log: RunLog, cycle: Cycle) -> dict[str, Any]:

@@ -22,6 +22,7 @@ from softarm.runner import RunLog
 from softarm.tasks.cycle import Cycle
 from softarm.tasks.cycle_record import (
     ScoreFn,
+    cycle_score,
     eject_offsets,
     mass_record,
     score_record,
@@ -59,6 +60,9 @@ class CycleTrial:
     (``pick_and_place.grip_on_bar``/``grip_off_bar``). ``score`` is the experiment's judge
     (:class:`Score`); it is called only after the trial is decided, and only to record the score.
     After each call :attr:`last` holds the manifest record and :attr:`last_log` the run log.
+    The outcome's ``score`` is :func:`~softarm.tasks.cycle_record.cycle_score` of the measured
+    record (the driver keeps the correction it judges best by it); a measured deviation (missed
+    pick, lost load) makes the outcome ``failed``.
 
     ``unlearnt_seal`` (an object of unknown mass): the seal transient, from the measured seal to
     the end of the retract, is masked from the learning. The plant's load steps there before the
@@ -133,7 +137,12 @@ class CycleTrial:
             a: np.asarray(y, float) - output_window(eject_offsets(log, a, n + 1), n)
             for a, y in out.outputs.items()
         }
-        return TrialOutcome(outputs, valid, mask, info, out.actuation), rec
+        score = cycle_score(rec)  # the stack's judgement of the cycle (None: it failed)
+        rec["cycle_score_deg"] = score
+        outcome = TrialOutcome(
+            outputs, valid, mask, info, out.actuation, score=score, failed=score is None
+        )
+        return outcome, rec
 
     def run(
         self, correction: Mapping[str, Array], index: int
@@ -144,7 +153,10 @@ class CycleTrial:
         scored = score_record(self.score() if self.score is not None else None)
         rec.update(scored)
         info = {**out.info, "success": scored["success"], "cause": scored["cause"]}
-        return TrialOutcome(out.outputs, out.valid, out.mask, info, out.actuation), rec
+        judged = TrialOutcome(
+            out.outputs, out.valid, out.mask, info, out.actuation, out.score, out.failed
+        )
+        return judged, rec
 
     def __call__(self, correction: Mapping[str, Array], index: int) -> TrialOutcome:
         return self.run(correction, index)[0]

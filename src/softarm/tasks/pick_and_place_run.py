@@ -9,8 +9,18 @@ The serial norm-optimal ILC of :mod:`softarm.tasks.learning` on the whole pre-ro
 certificate set as the phases learnt alone. Iteration j runs the correction :math:`u^j` on the
 backend with the object in place (trial index j); the driver skips the update of a trial the
 stack measured as bad (:class:`softarm.tasks.pick_and_place.MeasuredGrip`). Learning stops after
-the configured iterations or, with ``pick_and_place.converged_rel`` > 0, once converged. The
-correction used afterwards is the driver's best (lowest error norm among the valid trials).
+the configured iterations or, with ``pick_and_place.converged_rel`` > 0, once converged.
+
+Each iteration is judged by what the stack measured
+(:func:`softarm.tasks.cycle_record.cycle_score`: cycle RMS, worst (E) error and worst seal-window
+error in quadrature; a measured missed pick or lost load fails the iteration). The correction
+used afterwards is the driver's best by that judgement, not merely the last; two iterations in a
+row scored above ``pick_and_place.joint_best_growth_limit`` × the best (or 10 % above the one
+before) send the learning back to the best with :math:`W_{\Delta u}` × 4. Measured on an arm with
+30 % less actuation gain (η 7 instead of 10 N·m/bar, re-identified, seed 1): the (E) error in α
+grew from 0.8° to 4.6° over 33 iterations while the cycle RMS stayed at 1.2–1.5°, and the
+error norm, over a missed pick's phase I only, chose that trial's correction (2 of 30 trials);
+the corrections of iterations 2 and 3 gave 20 of 20 each.
 
 Files in ``RUN/joint/``: ``learning/`` (driver state), ``certificate.json``,
 ``warm_start_correction.json``, ``learnt_correction.json``, ``iterations.jsonl`` (one trial
@@ -108,6 +118,7 @@ def joint_learning(
         correction_bound=math.radians(ppc.correction_bound_deg),
         # a missed pick masks everything after phase I (it still teaches the pick)
         max_masked_fraction=0.95,
+        best_growth_limit=ppc.joint_best_growth_limit,
     )
     driver = LearningDriver(
         axes,
