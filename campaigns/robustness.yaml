@@ -3,22 +3,28 @@
 #   softarm campaign campaigns/robustness.yaml --out runs/campaign-robustness
 #   softarm report runs/campaign-robustness
 #
-# Question 1 (study "learnt"): does the cycle learnt once on the default arm survive a changed
-# arm? Every variant x 5 seeds runs 30 trials with the model and the learnt correction of the
-# default run (study "source"), on the changed twin, without relearning. A trial costs about
-# 0.3 s here, so these 12 x 5 x 30 = 1,800 trials take a few minutes on 2 workers.
+# The verdict per arm variant (study "relearn"): the whole pipeline (identification, design,
+# phases, warm start, joint learning, 30 trials) run on the changed arm, as a user with that arm
+# would run it. A pipeline costs about 65 s of CPU (2-4 minutes of wall time on this shared
+# 2-core machine), so it runs once per variant (seed index 1, a seed the sources did not use):
+# 8 runs. Five seeds each (40 runs) would take about two hours here.
 #
-# Question 2 (studies "relearn" and "relearn-object"): does the pipeline (identification,
-# design, learning) work on the changed arm, and learning from the default run's state on a
-# changed object? A pipeline run costs 2-3 minutes of wall time here (about 65 s of
-# CPU), so it runs for the arm changes once (seed index 1, a seed the source did not use), not
-# for every seed: 8 runs instead of 60. The object masses are not relearnt: the stack is told
-# the object's mass (pick_and_place.object_mass_kg, scheduling and feedforward) and the learnt
-# correction is resampled onto that object's cycle.
+# Objects of unknown mass (issue #13): the object's mass is the twin's (truth,
+# twin.scene.object_mass_kg) and the stack is told only the prior range
+# (pick_and_place.object_mass_prior_kg: [0.05, 0.35] kg) and estimates it online, as in
+# benchmarks/unknown_mass.py and docs/mass_estimation.md. Study "source-range" is that
+# benchmark's range run: the pipeline on the default arm with each trial's object drawn from
+# 0.05-0.35 kg. Study "learnt-object" runs its learnt state (model, correction, mass calibration)
+# on fixed objects of 0.05, 0.125, 0.275 and 0.35 kg, 5 seeds; "relearn-object" learns the
+# joint cycle again from it on each fixed object (no identification, no phases alone).
+#
+# Sensitivity (study "learnt"): the model and correction learnt once on the default arm with the
+# default 0.2 kg object known (study "source") used without relearning on each changed arm,
+# 5 seeds x 30 trials: how far the learnt cycle carries. Not the verdict of a variant.
 #
 # Seed index k is the k-th child of SeedSequence(seed) in every study and variant, so variants
 # are compared on the same disturbance draws. Estimated wall time on this 2-core machine,
-# shared: 20-30 minutes.
+# shared: 35-50 minutes.
 name: robustness
 seed: 14
 seeds: 5
@@ -39,15 +45,6 @@ variants:
   # the valves' sonic conductance, supply and exhaust
   valve-30:
     twin.pneumatics.sonic_conductance_dm3_s_bar: {scale: 0.7}
-  # objects from 0.05 to 0.35 kg (default 0.2 kg), their mass known to the stack
-  mass0.05:
-    pick_and_place.object_mass_kg: 0.05
-  mass0.125:
-    pick_and_place.object_mass_kg: 0.125
-  mass0.275:
-    pick_and_place.object_mass_kg: 0.275
-  mass0.35:
-    pick_and_place.object_mass_kg: 0.35
   # a slower motion capture: 100 Hz frames available 10 ms after capture (default 200 Hz, 5 ms)
   mocap100hz-10ms:
     twin.mocap.rate_hz: 100
@@ -55,16 +52,33 @@ variants:
   # a softer link: first flexible mode at 14 Hz (default 20 Hz)
   flex14hz:
     twin.joint.flex_freq_hz: 14.0
+  # objects of unknown mass: each trial's object drawn from 0.05-0.35 kg, the stack told the range
+  object-range:
+    twin.scene.object_mass_range_kg: [0.05, 0.35]
+    pick_and_place.object_mass_prior_kg: [0.05, 0.35]
+  # fixed objects of 0.05-0.35 kg (default 0.2 kg), the stack told only the range
+  mass0.05:
+    twin.scene.object_mass_kg: 0.05
+    pick_and_place.object_mass_prior_kg: [0.05, 0.35]
+  mass0.125:
+    twin.scene.object_mass_kg: 0.125
+    pick_and_place.object_mass_prior_kg: [0.05, 0.35]
+  mass0.275:
+    twin.scene.object_mass_kg: 0.275
+    pick_and_place.object_mass_prior_kg: [0.05, 0.35]
+  mass0.35:
+    twin.scene.object_mass_kg: 0.35
+    pick_and_place.object_mass_prior_kg: [0.05, 0.35]
 studies:
   - name: source
     kind: pipeline
     variants: [nominal]
     seeds: [0]
     trials: 30
-  - name: learnt
-    kind: trials
-    from_cell: source/nominal/seed0
-    variants: all
+  - name: source-range
+    kind: pipeline
+    variants: [object-range]
+    seeds: [0]
     trials: 30
   - name: relearn
     kind: pipeline
@@ -72,12 +86,20 @@ studies:
                mocap100hz-10ms, flex14hz]
     seeds: [1]
     trials: 30
-  # an object of another mass changes the cycle the stack plans (scheduling, feedforward): the
-  # learnt correction resampled onto it is a start, not a solution (study "learnt"), so these
-  # cells learn the joint cycle again from it (no identification, no phases: about 1 minute)
+  - name: learnt
+    kind: trials
+    from_cell: source/nominal/seed0
+    variants: [nominal, stiffness-30, stiffness+30, gain-30, gain+30, valve-30,
+               mocap100hz-10ms, flex14hz]
+    trials: 30
+  - name: learnt-object
+    kind: trials
+    from_cell: source-range/object-range/seed0
+    variants: [mass0.05, mass0.125, mass0.275, mass0.35]
+    trials: 30
   - name: relearn-object
     kind: learn
-    from_cell: source/nominal/seed0
+    from_cell: source-range/object-range/seed0
     variants: [mass0.05, mass0.125, mass0.275, mass0.35]
     seeds: [1]
     trials: 30
