@@ -252,3 +252,31 @@ def test_killing_a_worker_loses_no_finished_cell(tmp_path: Path, dask_client: An
     while len(dask_client.scheduler_info()["workers"]) < 2 and time.monotonic() < deadline:
         time.sleep(0.2)
     assert len(dask_client.scheduler_info()["workers"]) == 2
+
+
+@pytest.mark.parametrize("unknown", [True, False])
+def test_trials_cell_of_an_unknown_mass_uses_the_sources_calibration(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, unknown: bool
+) -> None:
+    """A trials cell with the mass unknown to the stack runs with the source's mass calibration
+    (copied into the cell); with a known mass nothing is copied."""
+    from softarm import pipeline
+    from softarm.campaign.cell import trials_from
+    from softarm.pipeline.mass_calibration import load_calibration
+    from softarm.simconfig import load_config
+
+    source = _source(tmp_path / "source")
+    calib = {"gain": 0.82, "bias_nm": -0.06}
+    (source / "mass_calibration").mkdir()
+    (source / "mass_calibration" / "calibration.json").write_text(json.dumps(calib))
+    prior = ["pick_and_place.object_mass_prior_kg=[0.05, 0.35]"] if unknown else []
+    cfg = load_config(overrides=FAST + prior).stack()
+    seen: list[Any] = []
+
+    def fake_run_trials(cfg: Any, twin: Any, model: Any, cycle: Any, run_dir: Path, *a: Any):
+        seen.append(load_calibration(run_dir))
+        return []
+
+    monkeypatch.setattr(pipeline, "run_trials", fake_run_trials)
+    trials_from(cfg, None, source, tmp_path / "cell", 1)
+    assert seen == [calib if unknown else None]
