@@ -15,16 +15,18 @@
 # benchmarks/unknown_mass.py and docs/mass_estimation.md. Study "source-range" is that
 # benchmark's range run: the pipeline on the default arm with each trial's object drawn from
 # 0.05-0.35 kg. Study "learnt-object" runs its learnt state (model, correction, mass calibration)
-# on fixed objects of 0.05, 0.125, 0.275 and 0.35 kg, 5 seeds; "relearn-object" learns the
+# on fixed objects of 0.05, 0.125, 0.275 and 0.35 kg, 2 seeds; "relearn-object" learns the
 # joint cycle again from it on each fixed object (no identification, no phases alone).
 #
 # Sensitivity (study "learnt"): the model and correction learnt once on the default arm with the
 # default 0.2 kg object known (study "source") used without relearning on each changed arm,
-# 5 seeds x 30 trials: how far the learnt cycle carries. Not the verdict of a variant.
+# 2 seeds x 30 trials: how far the learnt cycle carries. Not the verdict of a variant. (Two
+# seeds, not five, so that the campaign fits the session that ran it; the spec's `seeds: 5`
+# keeps the seed indices of the earlier campaign.)
 #
 # Seed index k is the k-th child of SeedSequence(seed) in every study and variant, so variants
 # are compared on the same disturbance draws. Estimated wall time on this 2-core machine,
-# shared: 35-50 minutes.
+# shared: 45-55 minutes.
 name: robustness
 seed: 14
 seeds: 5
@@ -91,11 +93,13 @@ studies:
     from_cell: source/nominal/seed0
     variants: [nominal, stiffness-30, stiffness+30, gain-30, gain+30, valve-30,
                mocap100hz-10ms, flex14hz]
+    seeds: [0, 1]
     trials: 30
   - name: learnt-object
     kind: trials
     from_cell: source-range/object-range/seed0
     variants: [mass0.05, mass0.125, mass0.275, mass0.35]
+    seeds: [0, 1]
     trials: 30
   - name: relearn-object
     kind: learn

@@ -209,10 +209,13 @@ def test_cycle_trial_decides_without_the_judge(fault: str | None) -> None:
         assert rec["measured"]["sealed"] and rec["measured"]["released"]
         assert rec["measured"]["deviation"] is None and after_pick.mean() > 0.9
         assert verdict.cause != "no_seal"
+        assert not out.failed and rec["cycle_score_deg"] is not None
     else:
         assert not rec["measured"]["sealed"] and rec["measured"]["deviation"] == "missed_pick"
         assert not after_pick.any()  # only the pick is learnt
         assert verdict.cause == "no_seal"
+        # failed by the stack's own measure: learnt from, never kept as the best
+        assert out.failed and rec["cycle_score_deg"] is None
     assert math.isfinite(rec["eject_max_error_deg"]["alpha"])
     with pytest.raises(AssertionError, match="judge was asked"):
         cell.trial.run(zero, 0)  # the judge is wired: only the decision never asks it

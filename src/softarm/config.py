@@ -490,11 +490,11 @@ class PickAndPlace(_Frozen):
     )
     correction_bound_deg: float = Field(90.0, gt=0, le=120, description="joint clamp |δr|")
     joint_best_growth_limit: float | None = Field(
-        1.5,
+        None,
         gt=1,
         le=100,
-        description="joint learning: a cycle scored above this × the best counts as worse "
-        "(two in a row: back to the best, W_Δu × 4); null: only growth against the last",
+        description="joint learning: an error norm above this × the best counts as worse "
+        "(two in a row: back to the best, W_Δu × 4); null (default): only against the last",
     )
     seal_weight: float = Field(
         10.0, ge=1, le=1e4, description="W_e, W_Δu factor over approach + adhere (the seal)"

@@ -36,10 +36,8 @@ Rules
   the next correction the best one, and :math:`W_{\Delta u}` is multiplied by
   ``du_scale_factor`` (solvers refactored, at most ``max_du_scale``). Judging against the best
   with a tight factor freezes the learning near the non-repetitive floor (measured on the joint
-  learning: 11 reverts in 33 iterations, 34 of 50 trials), so it is off by default; the joint
-  learning of the pick-and-place uses 1.5 with its measured cycle score
-  (``pick_and_place.joint_best_growth_limit``, :mod:`softarm.tasks.pick_and_place_run`: 0
-  reverts on the default arm, 3–4 on the arms with 30 % less actuation gain or stiffness).
+  learning: 11 reverts in 33 iterations, 34 of 50 trials), so it is off by default (the joint
+  learning's ``pick_and_place.joint_best_growth_limit``).
 * Trial index: the driver calls ``trial_fn(correction, index)`` with
   ``index = index_offset + trial`` (the backend's reset uses it for its disturbances).
 * Constraints: with a ``constrained`` update (:mod:`softarm.ilc.constrained`) and a trial that

@@ -60,9 +60,16 @@ class CycleTrial:
     (``pick_and_place.grip_on_bar``/``grip_off_bar``). ``score`` is the experiment's judge
     (:class:`Score`); it is called only after the trial is decided, and only to record the score.
     After each call :attr:`last` holds the manifest record and :attr:`last_log` the run log.
-    The outcome's ``score`` is :func:`~softarm.tasks.cycle_record.cycle_score` of the measured
-    record (the driver keeps the correction it judges best by it); a measured deviation (missed
-    pick, lost load) makes the outcome ``failed``.
+    A measured deviation (missed pick, lost load) makes the outcome ``failed``: the driver learns
+    from its phase I but never keeps its correction as the best (its error norm, over phase I
+    only, is not comparable with a whole cycle's; on an arm with 30 % less actuation gain that
+    norm chose a missed pick's correction, 2 of 30 trials). The driver judges the other trials
+    by their error norm. :func:`~softarm.tasks.cycle_record.cycle_score` (RMS, worst (E) and
+    seal-window errors) is recorded per trial (``cycle_score_deg``) but not used to judge: with
+    objects of unknown mass, each iteration carrying its own object, the lowest single-trial
+    score was an early iteration whose correction landed heavy objects short (24 of 30 trials;
+    the last iteration's 30 of 30), and on the default arm it lost a marginal seal the norm's
+    choice kept (149 against 150 of 150).
 
     ``unlearnt_seal`` (an object of unknown mass): the seal transient, from the measured seal to
     the end of the retract, is masked from the learning. The plant's load steps there before the
@@ -137,11 +144,9 @@ class CycleTrial:
             a: np.asarray(y, float) - output_window(eject_offsets(log, a, n + 1), n)
             for a, y in out.outputs.items()
         }
-        score = cycle_score(rec)  # the stack's judgement of the cycle (None: it failed)
-        rec["cycle_score_deg"] = score
-        outcome = TrialOutcome(
-            outputs, valid, mask, info, out.actuation, score=score, failed=score is None
-        )
+        rec["cycle_score_deg"] = cycle_score(rec)  # recorded only (see the class docstring)
+        failed = valid and deviation is not None  # a missed pick: learnt from, never the best
+        outcome = TrialOutcome(outputs, valid, mask, info, out.actuation, failed=failed)
         return outcome, rec
 
     def run(

@@ -11,16 +11,13 @@ backend with the object in place (trial index j); the driver skips the update of
 stack measured as bad (:class:`softarm.tasks.pick_and_place.MeasuredGrip`). Learning stops after
 the configured iterations or, with ``pick_and_place.converged_rel`` > 0, once converged.
 
-Each iteration is judged by what the stack measured
-(:func:`softarm.tasks.cycle_record.cycle_score`: cycle RMS, worst (E) error and worst seal-window
-error in quadrature; a measured missed pick or lost load fails the iteration). The correction
-used afterwards is the driver's best by that judgement, not merely the last; two iterations in a
-row scored above ``pick_and_place.joint_best_growth_limit`` × the best (or 10 % above the one
-before) send the learning back to the best with :math:`W_{\Delta u}` × 4. Measured on an arm with
-30 % less actuation gain (η 7 instead of 10 N·m/bar, re-identified, seed 1): the (E) error in α
-grew from 0.8° to 4.6° over 33 iterations while the cycle RMS stayed at 1.2–1.5°, and the
-error norm, over a missed pick's phase I only, chose that trial's correction (2 of 30 trials);
-the corrections of iterations 2 and 3 gave 20 of 20 each.
+The correction used afterwards is the driver's best: the lowest error norm among the valid
+trials that the stack did not measure as failed (a missed pick or a lost load:
+:class:`~softarm.tasks.cycle_trial.CycleTrial`, which says why the error norm and not a phase
+score judges). Measured on an arm with 30 % less actuation gain (η 7 instead of 10 N·m/bar,
+re-identified, seed 1): a missed pick at iteration 31, whose norm covers phase I only, was
+chosen as the best and gave 2 of 30 trials; excluding it, the norm chooses iteration 13
+(28 of 30). ``pick_and_place.joint_best_growth_limit`` also reverts a drift away from the best.
 
 Files in ``RUN/joint/``: ``learning/`` (driver state), ``certificate.json``,
 ``warm_start_correction.json``, ``learnt_correction.json``, ``iterations.jsonl`` (one trial
