@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
+
+import numpy as np
 
 from softarm.tasks.cycle_record import cycle_score
 
@@ -31,3 +34,29 @@ def test_a_measured_deviation_or_a_missing_error_fails_the_cycle() -> None:
     assert cycle_score(record("missed_pick")) is None
     assert cycle_score(record("load_lost")) is None
     assert cycle_score(record(eject_alpha=math.nan)) is None
+
+
+def test_last_good_correction_is_the_one_the_last_unfailed_trial_ran(tmp_path: Path) -> None:
+    """With an object of unknown mass the joint learning uses the correction of its last valid,
+    not failed trial: a failed last trial (a missed pick) falls back to the one before it."""
+    from softarm.ilc import DriverConfig, LearningDriver, TrialOutcome
+    from softarm.tasks.pick_and_place_run import last_good_correction
+    from tests.ilc.test_ilc_driver_best import axis
+
+    prob, P = axis()
+    failed = iter([False, False, False, True])
+    inputs: list[np.ndarray] = []
+
+    def trial(u: dict[str, np.ndarray], index: int) -> TrialOutcome:
+        inputs.append(u["a"].copy())
+        return TrialOutcome({"a": P @ u["a"]}, failed=next(failed))
+
+    warm = {"a": np.full(prob.solver.n, 0.01)}
+    d = LearningDriver(
+        {"a": prob}, trial, tmp_path, DriverConfig(4), None, override_certificate=True,
+        initial_correction=warm,
+    )  # fmt: skip
+    d.run()
+    got = last_good_correction(tmp_path, warm)
+    assert got is not None and got[0] == 3
+    assert np.array_equal(got[1]["a"], inputs[2]) and not np.array_equal(inputs[2], inputs[0])

@@ -19,6 +19,13 @@ re-identified, seed 1): a missed pick at iteration 31, whose norm covers phase I
 chosen as the best and gave 2 of 30 trials; excluding it, the norm chooses iteration 13
 (28 of 30). ``pick_and_place.joint_best_growth_limit`` also reverts a drift away from the best.
 
+With an object of unknown mass (``pick_and_place.object_mass_prior_kg``) every iteration
+carries its own object, so one trial judges the object as much as the correction: the
+correction used is the last one whose trial was valid and not failed
+(:func:`last_good_correction`, the paper's rule: the correction after the iterations). Measured
+(campaign, objects 0.05–0.35 kg): the lowest error norm was iteration 2, whose correction
+landed objects of 0.29–0.37 kg 3.3 cm short (23 of 30 trials); the last one's 30 of 30.
+
 Files in ``RUN/joint/``: ``learning/`` (driver state), ``certificate.json``,
 ``warm_start_correction.json``, ``learnt_correction.json``, ``iterations.jsonl`` (one trial
 record per iteration), ``warm_start_cycle.h5`` and ``final_cycle.h5`` (signals with the truth
@@ -153,13 +160,39 @@ def joint_learning(
         last = driver.state.trial - 1
         _save_log(run_dir / "final_cycle.h5", trial, {"iteration": last, "kind": "final"})
     st = driver.state
+    used, corr, rule = st.best_trial, driver.best_correction, "best"
+    if cy.mass_unknown(cfg) and (good := last_good_correction(run_dir / "learning", warm)):
+        (used, corr), rule = good, "last"
     write_json(
         run_dir / "learnt_correction.json",
-        {"trial": st.best_trial, **{a: driver.best_correction[a] for a in AXES}},
+        {"trial": used, "rule": rule, **{a: corr[a] for a in AXES}},
     )
     metrics = _joint_metrics(st, read_manifest(it_file), traj, initial is None, cert)
+    metrics |= {"used_trial": used, "used_rule": rule}
     write_json(run_dir / "metrics.json", metrics)
     return metrics
+
+
+def last_good_correction(
+    learn_dir: Path, warm: Mapping[str, np.ndarray]
+) -> tuple[int, dict[str, np.ndarray]] | None:
+    """(trial number, correction [rad]) of the last trial of the driver's run in ``learn_dir``
+    that was valid and not measured as failed (None: there is none), for the axes of ``warm``.
+
+    The correction a trial ran is the state saved after the trial before it (``warm`` for the
+    first), so a revert's correction is the one it went back to.
+    """
+    from softarm.ilc.storage import read_records
+
+    recs = read_records(learn_dir / "manifest.jsonl")
+    for k in range(len(recs), 0, -1):
+        if recs[k - 1]["valid"] and not recs[k - 1].get("failed"):
+            if k == 1:
+                return 1, {a: np.asarray(v, dtype=float) for a, v in warm.items()}
+            prev = recs[k - 2]
+            state = read_json(learn_dir / prev["state"], expect_sha256=prev["sha256"])
+            return k, {a: np.asarray(state["correction"][a], dtype=float) for a in warm}
+    return None
 
 
 def _initial_correction(
