@@ -5,9 +5,10 @@
 #
 # The verdict per arm variant (study "relearn"): the whole pipeline (identification, design,
 # phases, warm start, joint learning, 30 trials) run on the changed arm, as a user with that arm
-# would run it. A pipeline costs about 65 s of CPU (2-4 minutes of wall time on this shared
-# 2-core machine), so it runs once per variant (seed index 1, a seed the sources did not use):
-# 8 runs. Five seeds each (40 runs) would take about two hours here.
+# would run it. A pipeline costs 3-4 minutes of wall time alone on this 2-core machine and about
+# 13 minutes on a worker when other sessions load it to 12-17, so it runs once per variant
+# (seed index 1, a seed the sources did not use): 8 runs. Five seeds each (40 runs) would take
+# two to four hours here.
 #
 # Objects of unknown mass (issue #13): the object's mass is the twin's (truth,
 # twin.scene.object_mass_kg) and the stack is told only the prior range
@@ -15,18 +16,19 @@
 # benchmarks/unknown_mass.py and docs/mass_estimation.md. Study "source-range" is that
 # benchmark's range run: the pipeline on the default arm with each trial's object drawn from
 # 0.05-0.35 kg. Study "learnt-object" runs its learnt state (model, correction, mass calibration)
-# on fixed objects of 0.05, 0.125, 0.275 and 0.35 kg, 2 seeds; "relearn-object" learns the
+# on fixed objects of 0.05, 0.125, 0.275 and 0.35 kg, 1 seed; "relearn-object" learns the
 # joint cycle again from it on each fixed object (no identification, no phases alone).
 #
 # Sensitivity (study "learnt"): the model and correction learnt once on the default arm with the
 # default 0.2 kg object known (study "source") used without relearning on each changed arm,
-# 2 seeds x 30 trials: how far the learnt cycle carries. Not the verdict of a variant. (Two
-# seeds, not five, so that the campaign fits the session that ran it; the spec's `seeds: 5`
-# keeps the seed indices of the earlier campaign.)
+# 1 seed x 30 trials: how far the learnt cycle carries. Not the verdict of a variant. (One
+# seed, not five, so that the campaign fits the session that ran it on a machine loaded 12-17;
+# the spec's `seeds: 5` keeps the seed indices of the earlier campaign; relearn runs the
+# variants the learning issue names first.)
 #
 # Seed index k is the k-th child of SeedSequence(seed) in every study and variant, so variants
-# are compared on the same disturbance draws. Estimated wall time on this 2-core machine,
-# shared: 45-55 minutes.
+# are compared on the same disturbance draws. Estimated wall time on 2 workers: about 45 minutes
+# on a quiet machine, 90-100 minutes at a load of 12-17.
 name: robustness
 seed: 14
 seeds: 5
@@ -84,8 +86,8 @@ studies:
     trials: 30
   - name: relearn
     kind: pipeline
-    variants: [nominal, stiffness-30, stiffness+30, gain-30, gain+30, valve-30,
-               mocap100hz-10ms, flex14hz]
+    variants: [gain-30, stiffness-30, valve-30, gain+30, stiffness+30, mocap100hz-10ms,
+               flex14hz, nominal]
     seeds: [1]
     trials: 30
   - name: learnt
@@ -93,13 +95,13 @@ studies:
     from_cell: source/nominal/seed0
     variants: [nominal, stiffness-30, stiffness+30, gain-30, gain+30, valve-30,
                mocap100hz-10ms, flex14hz]
-    seeds: [0, 1]
+    seeds: [0]
     trials: 30
   - name: learnt-object
     kind: trials
     from_cell: source-range/object-range/seed0
     variants: [mass0.05, mass0.125, mass0.275, mass0.35]
-    seeds: [0, 1]
+    seeds: [0]
     trials: 30
   - name: relearn-object
     kind: learn
