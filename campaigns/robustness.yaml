@@ -7,11 +7,9 @@
 # phases, warm start, joint learning, 30 trials) run on the changed arm, as a user with that arm
 # would run it. A pipeline costs 3-4 minutes of wall time alone on this 2-core machine and about
 # 13 minutes on a worker when other sessions load it to 12-17, so it runs once per variant
-# (seed index 1, a seed the sources did not use): the five arm changes the learning issue names.
-# The motion-capture and flexible-mode variants, whose pipelines gave 30/30 each with the earlier
-# stack (and whose only change is in the twin, not in what the stack plans), are judged here by
-# the sensitivity study; add them to `relearn` for their pipeline verdict (13 minutes each at
-# this load). Five seeds each (25 runs) would take two to four hours here.
+# (seed index 1, a seed the sources did not use): 7 runs, the five arm changes the learning
+# issue names first. The nominal arm's pipeline verdict is study "source". Five seeds each
+# (35 runs) would take two to four hours here.
 #
 # Objects of unknown mass (issue #13): the object's mass is the twin's (truth,
 # twin.scene.object_mass_kg) and the stack is told only the prior range
@@ -89,7 +87,8 @@ studies:
     trials: 30
   - name: relearn
     kind: pipeline
-    variants: [gain-30, stiffness-30, valve-30, gain+30, stiffness+30]
+    variants: [gain-30, stiffness-30, valve-30, gain+30, stiffness+30, mocap100hz-10ms,
+               flex14hz]
     seeds: [1]
     trials: 30
   - name: learnt
