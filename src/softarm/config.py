@@ -516,6 +516,13 @@ class PickAndPlace(_Frozen):
         "the retract if later (a grip during the retract is late, not missed)",
     )
     correction_bound_deg: float = Field(90.0, gt=0, le=120, description="joint clamp |δr|")
+    joint_best_growth_limit: float | None = Field(
+        None,
+        gt=1,
+        le=100,
+        description="joint learning: an error norm above this × the best counts as worse "
+        "(two in a row: back to the best, W_Δu × 4); null (default): only against the last",
+    )
     seal_weight: float = Field(
         10.0, ge=1, le=1e4, description="W_e, W_Δu factor over approach + adhere (the seal)"
     )

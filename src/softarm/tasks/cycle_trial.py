@@ -22,6 +22,7 @@ from softarm.runner import RunLog
 from softarm.tasks.cycle import Cycle
 from softarm.tasks.cycle_record import (
     ScoreFn,
+    cycle_score,
     eject_offsets,
     mass_record,
     score_record,
@@ -59,6 +60,16 @@ class CycleTrial:
     (``pick_and_place.grip_on_bar``/``grip_off_bar``). ``score`` is the experiment's judge
     (:class:`Score`); it is called only after the trial is decided, and only to record the score.
     After each call :attr:`last` holds the manifest record and :attr:`last_log` the run log.
+    A measured deviation (missed pick, lost load) makes the outcome ``failed``: the driver learns
+    from its phase I but never keeps its correction as the best (its error norm, over phase I
+    only, is not comparable with a whole cycle's; on an arm with 30 % less actuation gain that
+    norm chose a missed pick's correction, 2 of 30 trials). The driver judges the other trials
+    by their error norm. :func:`~softarm.tasks.cycle_record.cycle_score` (RMS, worst (E) and
+    seal-window errors) is recorded per trial (``cycle_score_deg``) but not used to judge: with
+    objects of unknown mass, each iteration carrying its own object, the lowest single-trial
+    score was an early iteration whose correction landed heavy objects short (24 of 30 trials;
+    the last iteration's 30 of 30), and on the default arm it lost a marginal seal the norm's
+    choice kept (149 against 150 of 150).
 
     ``unlearnt_seal`` (an object of unknown mass): the seal transient, from the measured seal to
     the end of the retract, is masked from the learning. The plant's load steps there before the
@@ -133,7 +144,10 @@ class CycleTrial:
             a: np.asarray(y, float) - output_window(eject_offsets(log, a, n + 1), n)
             for a, y in out.outputs.items()
         }
-        return TrialOutcome(outputs, valid, mask, info, out.actuation), rec
+        rec["cycle_score_deg"] = cycle_score(rec)  # recorded only (see the class docstring)
+        failed = valid and deviation is not None  # a missed pick: learnt from, never the best
+        outcome = TrialOutcome(outputs, valid, mask, info, out.actuation, failed=failed)
+        return outcome, rec
 
     def run(
         self, correction: Mapping[str, Array], index: int
@@ -144,7 +158,10 @@ class CycleTrial:
         scored = score_record(self.score() if self.score is not None else None)
         rec.update(scored)
         info = {**out.info, "success": scored["success"], "cause": scored["cause"]}
-        return TrialOutcome(out.outputs, out.valid, out.mask, info, out.actuation), rec
+        judged = TrialOutcome(
+            out.outputs, out.valid, out.mask, info, out.actuation, out.score, out.failed
+        )
+        return judged, rec
 
     def __call__(self, correction: Mapping[str, Array], index: int) -> TrialOutcome:
         return self.run(correction, index)[0]
