@@ -21,10 +21,9 @@ chosen as the best and gave 2 of 30 trials; excluding it, the norm chooses itera
 
 With an object of unknown mass (``pick_and_place.object_mass_prior_kg``) every iteration
 carries its own object, so one trial judges the object as much as the correction: the
-correction used is the last one whose trial was valid and not failed
-(:func:`last_good_correction`, the paper's rule: the correction after the iterations). Measured
-(campaign, objects 0.05–0.35 kg): the lowest error norm was iteration 2, whose correction
-landed objects of 0.29–0.37 kg 3.3 cm short (23 of 30 trials); the last one's 30 of 30.
+correction used is the mean of those the valid, not-failed trials of the last half ran
+(:func:`mean_good_correction`, iterate averaging). Measured against the lowest norm and the last
+iteration on two range runs (docs/mass_estimation.md): 128 of 130 trials against 123 and 127.
 
 Files in ``RUN/joint/``: ``learning/`` (driver state), ``certificate.json``,
 ``warm_start_correction.json``, ``learnt_correction.json``, ``iterations.jsonl`` (one trial
@@ -161,8 +160,8 @@ def joint_learning(
         _save_log(run_dir / "final_cycle.h5", trial, {"iteration": last, "kind": "final"})
     st = driver.state
     used, corr, rule = st.best_trial, driver.best_correction, "best"
-    if cy.mass_unknown(cfg) and (good := last_good_correction(run_dir / "learning", warm)):
-        (used, corr), rule = good, "last"
+    if cy.mass_unknown(cfg) and (good := mean_good_correction(run_dir / "learning", warm)):
+        (used, corr), rule = good, "mean of the last half"
     write_json(
         run_dir / "learnt_correction.json",
         {"trial": used, "rule": rule, **{a: corr[a] for a in AXES}},
@@ -173,26 +172,57 @@ def joint_learning(
     return metrics
 
 
+def _trial_corrections(
+    learn_dir: Path, warm: Mapping[str, np.ndarray]
+) -> tuple[int, list[tuple[int, dict[str, np.ndarray]]]]:
+    """(number of trials, [(trial number, correction [rad])]) of the driver's run in
+    ``learn_dir``: the corrections of its valid trials not measured as failed, in order, for the
+    axes of ``warm``. The correction a trial ran is the state saved after the trial before it
+    (``warm`` for the first), so a revert's correction is the one it went back to."""
+    from softarm.ilc.storage import read_records
+
+    recs = read_records(learn_dir / "manifest.jsonl")
+    out: list[tuple[int, dict[str, np.ndarray]]] = []
+    for k in range(1, len(recs) + 1):
+        if not recs[k - 1]["valid"] or recs[k - 1].get("failed"):
+            continue
+        if k == 1:
+            out.append((1, {a: np.asarray(v, dtype=float) for a, v in warm.items()}))
+            continue
+        prev = recs[k - 2]
+        state = read_json(learn_dir / prev["state"], expect_sha256=prev["sha256"])
+        out.append((k, {a: np.asarray(state["correction"][a], dtype=float) for a in warm}))
+    return len(recs), out
+
+
 def last_good_correction(
     learn_dir: Path, warm: Mapping[str, np.ndarray]
 ) -> tuple[int, dict[str, np.ndarray]] | None:
     """(trial number, correction [rad]) of the last trial of the driver's run in ``learn_dir``
-    that was valid and not measured as failed (None: there is none), for the axes of ``warm``.
+    that was valid and not measured as failed (None: there is none), for the axes of ``warm``."""
+    runs = _trial_corrections(learn_dir, warm)[1]
+    return runs[-1] if runs else None
 
-    The correction a trial ran is the state saved after the trial before it (``warm`` for the
-    first), so a revert's correction is the one it went back to.
+
+def mean_good_correction(
+    learn_dir: Path, warm: Mapping[str, np.ndarray]
+) -> tuple[int, dict[str, np.ndarray]] | None:
+    r"""(last trial number, correction [rad]): the mean of the corrections that the valid, not
+    failed trials of the last half of the driver's run in ``learn_dir`` ran (None: there is
+    none; the last good one if none is in the last half).
+
+    With a new object every iteration, the error each update sees carries that object's own,
+    non-repetitive part, so the iterates fluctuate about the fixed point of the mass-averaged
+    problem. Their mean over the last half, :math:`\bar u = \frac{1}{|K|}\sum_{k\in K} u^k`
+    (iterate averaging, Polyak and Juditsky 1992), estimates that fixed point with about 1/|K|
+    of one iterate's variance, where a single iterate (the last, or the lowest norm) carries the
+    part of the last objects it learnt from.
     """
-    from softarm.ilc.storage import read_records
-
-    recs = read_records(learn_dir / "manifest.jsonl")
-    for k in range(len(recs), 0, -1):
-        if recs[k - 1]["valid"] and not recs[k - 1].get("failed"):
-            if k == 1:
-                return 1, {a: np.asarray(v, dtype=float) for a, v in warm.items()}
-            prev = recs[k - 2]
-            state = read_json(learn_dir / prev["state"], expect_sha256=prev["sha256"])
-            return k, {a: np.asarray(state["correction"][a], dtype=float) for a in warm}
-    return None
+    n, runs = _trial_corrections(learn_dir, warm)
+    half = [(k, u) for k, u in runs if k > n // 2] or runs[-1:]
+    if not half:
+        return None
+    return half[-1][0], {a: np.mean([u[a] for _, u in half], axis=0) for a in warm}
 
 
 def _initial_correction(
