@@ -108,7 +108,7 @@ def test_shaped_reference_starts_and_ends_on_time_and_moves_monotonically() -> N
 
 def test_shaped_reference_refuses_a_move_the_valves_cannot_make_on_time() -> None:
     # Holding +30° puts bellows B 0.68 bar above p̄ and −30° puts it at p̄: venting that within
-    # the 0.3 s of the move needs at least 0.68 / 0.3 = 2.26 bar/s, so at 2 bar/s no schedule exists.
+    # the 0.3 s of the move needs at least 0.68 / 0.3 = 2.26 bar/s; at 2 bar/s nothing is feasible.
     ref, t = _return()
     move = t.phase("return")
     slow = ValveLimits(fill_rate_bar_s=8.0, vent_rate_bar_s=2.0, max_pressure_bar=3.0,
