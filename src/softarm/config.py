@@ -14,6 +14,7 @@ allowed range; :class:`ConfigError` carries the message for the command line.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any, Literal, Self, TypeVar
 
@@ -526,6 +527,12 @@ class PickAndPlace(_Frozen):
     seal_weight: float = Field(
         10.0, ge=1, le=1e4, description="W_e, W_Δu factor over approach + adhere (the seal)"
     )
+    stiffness_path_bar: tuple[float, float, float] = Field(
+        (0.0, 0.0, 0.0),
+        description="planned p̄ offsets [bar] of the carry, ejection and return basis functions "
+        "(softarm.control.stiffness_path), each in [0, p̄_hi − p̄_lo]; (0, 0, 0) (default): p̄ "
+        "stays at p̄_lo outside the pick",
+    )
 
     @model_validator(mode="after")
     def _seal(self) -> Self:
@@ -534,6 +541,13 @@ class PickAndPlace(_Frozen):
                 f"seal_on_bar must lie in [grip_on_bar, grip_off_bar) = [{self.grip_on_bar:g}, "
                 f"{self.grip_off_bar:g}) bar, got {self.seal_on_bar:g}"
             )
+        return self
+
+    @model_validator(mode="after")
+    def _stiffness_path(self) -> Self:
+        bad = [v for v in self.stiffness_path_bar if not (math.isfinite(v) and 0.0 <= v <= 5.0)]
+        if bad:
+            raise ValueError(f"stiffness_path_bar: each offset must be in [0, 5] bar, got {bad[0]}")
         return self
 
     @model_validator(mode="after")

@@ -39,10 +39,25 @@ def build_cycle(cfg: Any, model: Any) -> Any:
             cfg.arm.pbar_range_bar,
             dt_s=cfg.timing.outer_dt_s,
         )
+        cycle = _with_stiffness_path(cycle, cfg, model)
         cy.check_cycle(cycle, model, te.limits(cfg))
     except TrajectoryError as exc:
         raise UserError(f"pick_and_place: the cycle fails the trajectory checks: {exc}") from None
     return cycle.with_preroll(cfg.pick_and_place.preroll_s)
+
+
+def _with_stiffness_path(cycle: Any, cfg: Any, model: Any) -> Any:
+    """The cycle with ``pick_and_place.stiffness_path_bar`` added to its planned p̄, bounded by
+    the identified model's p̄ range (the arm's when no model is given yet)."""
+    import dataclasses
+
+    from softarm.control import stiffness_path as sp
+
+    path = sp.StiffnessPath.from_vector(cfg.pick_and_place.stiffness_path_bar)
+    if path.is_zero:
+        return cycle
+    rng = cfg.arm.pbar_range_bar if model is None else model.pbar_range_bar
+    return dataclasses.replace(cycle, trajectory=sp.apply_path(cycle.trajectory, path, rng))
 
 
 def pick_and_place(

@@ -53,6 +53,7 @@ from softarm.control.feedback import (
     controller_matrices,
     scheduled_gains,
 )
+from softarm.control.stiffness_path import StiffnessPath, apply_path
 from softarm.control.tuning import transport_delay_s
 from softarm.ilc import (
     AxisProblem,
@@ -107,7 +108,9 @@ def task_trajectory(
 
     The phases are those of the pick-and-place cycle (:mod:`softarm.tasks.cycle`, config
     ``pick_and_place``: locations, durations × ``time_scale``, lift). ``carry``: the paper's phase
-    II with the object mass mounted and scheduled; ``return``: phase III without load; ``pick``:
+    II with the object mass mounted and scheduled (and the carry part of
+    ``pick_and_place.stiffness_path_bar``, :mod:`softarm.control.stiffness_path`);
+    ``return``: phase III without load; ``pick``:
     phase I, the axial approach — p̄ ramps over the model's range, low → high (1.0 → 1.2 bar on
     the paper's arm: R 347.9 → 353.9 mm) at held angles, dwell, ramp back, then
     ``learning.pick_hold_after_s`` of hold; no object, so the scheduled load stays 0. Every task
@@ -138,6 +141,7 @@ def task_trajectory(
             pbar_bar=lo,
             dt_s=dt,
         )
+        traj = apply_path(traj, StiffnessPath.from_vector(pp.stiffness_path_bar), (lo, hi))
     elif task == "return":
         m = 0.0
         back = {
