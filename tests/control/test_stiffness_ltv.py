@@ -136,3 +136,52 @@ def test_apply_path_bounds_and_names_the_coefficient() -> None:
     with pytest.raises(ValueError, match=r"stiffness_path.carry_bar must be in \[0, 5\]"):
         sp.StiffnessPath(carry_bar=-0.1)
     assert sp.apply_path(t, sp.StiffnessPath(), (1.0, 1.2)) is t
+
+
+# --- the cycle: config hook, predictions and the outer optimisation -------------------------------
+def _cycle_setup(path=(0.0, 0.0, 0.0)):
+    from softarm import pipeline
+    from softarm.config import load_stack_config
+    from softarm.tasks import track_experiment as te
+
+    over = [f"pick_and_place.stiffness_path_bar=[{path[0]}, {path[1]}, {path[2]}]"]
+    cfg = load_stack_config(None, over)
+    return cfg, pipeline.build_cycle(cfg, MODEL).trajectory, te.limits(cfg)
+
+
+def test_config_applies_the_path_and_refuses_a_path_beyond_the_range() -> None:
+    from softarm.config import ConfigError, load_stack_config
+    from softarm.pipeline.errors import UserError
+
+    _, base, _ = _cycle_setup()
+    _, stiff, _ = _cycle_setup((0.2, 0.1, 0.0))
+    sl = base.phase("eject")
+    np.testing.assert_allclose(stiff.pbar_bar[sl], base.pbar_bar[sl] + 0.1, atol=1e-12)
+    assert np.max(stiff.pbar_bar[base.phase("carry")]) == pytest.approx(1.2)
+    np.testing.assert_array_equal(stiff.pbar_bar[: base.phase("carry").start],
+                                  base.pbar_bar[: base.phase("carry").start])  # fmt: skip
+    with pytest.raises(UserError, match=r"stiffness_path.carry_bar = 0.3 .*allowed \[0, 0.200\]"):
+        _cycle_setup((0.3, 0.0, 0.0))
+    with pytest.raises((ConfigError, ValueError), match="stiffness_path_bar"):
+        load_stack_config(None, ["pick_and_place.stiffness_path_bar=[-0.1, 0, 0]"])
+
+
+def test_predictions_and_optimisation_on_the_stand_in() -> None:
+    from softarm.tasks import stiffness_opt as so
+
+    _, base, lim = _cycle_setup()
+    _, stiff, _ = _cycle_setup((0.0, 0.2, 0.0))
+    ref = so.predict(MODEL, CFG, base, base, lim, 1)
+    fig = so.predict(MODEL, CFG, stiff, base, lim, 1)
+    for a in ("alpha", "beta"):
+        # k rises 20 % over the range: the load-release step and the impulse deflect less
+        assert fig["eject_step_peak_deg"][a] < 0.95 * ref["eject_step_peak_deg"][a]
+        assert fig["eject_peak_deg"][a] < ref["eject_peak_deg"][a]
+    assert fig["pressure_integral_bar2_s"] > 0.0 == ref["pressure_integral_bar2_s"]
+    assert fig["headroom_min_bar"] < ref["headroom_min_bar"]  # the cost: less Δp before p_max
+    # a heavy pressure weight keeps p̄ constant; without it the path goes to its bounds
+    cheap = so.optimise(MODEL, CFG, base, lim, so.OptimisationSettings(lam=1e4), 1)
+    free = so.optimise(MODEL, CFG, base, lim, so.OptimisationSettings(lam=0.0), 1)
+    assert max(cheap["coefficients_bar"].values()) < 0.01
+    assert free["coefficients_bar"]["eject_bar"] == pytest.approx(0.2, abs=1e-6)
+    assert free["objective"] < free["objective_constant"]

@@ -16,6 +16,10 @@ Figures of a path (:func:`predict`)
     angular impulse of 1 mN·m·s on the joint at the start of ``eject``, over ``eject`` to the
     start of ``return``. The model is linear, so this is the non-repetitive ejection error per
     unit of impulse; the ratio to the constant-p̄ cycle is what matters.
+``eject_step``
+    The same for a torque step of 10 mN·m from the start of ``eject`` on (the object's weight
+    leaving the cup: the gravity torque the feed-forward and the integrator must give back), peak
+    angle [deg] over the same window.
 ``cost``
     :math:`\int (\bar p - \bar p_{base})^2\,dt` [bar²·s] (the extra pressure held, a proxy for
     air and for the bellows' fatigue) and the static bellows headroom
@@ -28,13 +32,13 @@ Objective (:func:`objective`)
 -----------------------------
 .. math::
 
-    J(c) = \sum_{i \in \{\alpha, \beta\}} \Big[\frac{E_i(c)}{E_i(0)}
+    J(c) = \sum_{i \in \{\alpha, \beta\}} \Big[\frac{E_i(c)}{E_i(0)} + \frac{S_i(c)}{S_i(0)}
         + w_{lag}\,\frac{\mathrm{RMS}(e^0_i(c))}{\mathrm{RMS}(e^0_i(0))}\Big]
         + \lambda \frac{\int (\bar p - \bar p_{base})^2 dt}{(\bar p_{hi} - \bar p_{lo})^2\,T_{cyc}},
 
-minimised over the three coefficients :math:`c \in [0, c_{max}]` (the identified range, and the
-bellows limit as a constraint on the static headroom ≥ ``headroom_min_bar``) with SciPy's
-SLSQP from :math:`c = c_{max}/2`.
+(:math:`E` the impulse peak, :math:`S` the step peak), minimised over the three coefficients
+:math:`c \in [0, c_{max}]` (the identified range; the bellows limit as a constraint on the
+static headroom ≥ ``headroom_min_bar``) with SciPy's SLSQP from :math:`c = c_{max}/2`.
 """
 
 from __future__ import annotations
@@ -57,6 +61,7 @@ from softarm.model.params import AXES
 
 Array = NDArray[np.float64]
 IMPULSE_NMS = 1e-3  # angular impulse of the sensitivity figure [N·m·s]
+STEP_NM = 1e-2  # torque step of the load-release figure [N·m]
 
 
 def _window(traj: tr.Trajectory, first: str, last_excl: str) -> slice:
@@ -91,7 +96,7 @@ def predict(
     carry = traj.phase("carry")
     k0 = traj.phase("eject").start
     win = _window(traj, "eject", "return")
-    out: dict[str, Any] = {"lag": {}, "eject_peak_deg": {}}
+    out: dict[str, Any] = {"lag": {}, "eject_peak_deg": {}, "eject_step_peak_deg": {}}
     for a in AXES:
         loops = ltv.ltv_loops(model, fb, a, traj.pbar_bar, traj.mass_kg, delay_samples)
         r = np.asarray(getattr(traj, f"{a}_rad"), dtype=float)
@@ -99,10 +104,14 @@ def predict(
         y = ltv.ltv_response(loops, r, z0)
         e = np.degrees(np.append(r[1:], r[-1]) - y)[carry]
         out["lag"][a] = {"rms_deg": float(np.sqrt(np.mean(e**2))), "max_deg": float(np.max(abs(e)))}
+        g = ltv.torque_columns(model, loops)
         w = np.zeros(n)
         w[k0] = IMPULSE_NMS / fb.dt_s  # the impulse as one sample of torque
-        yd = ltv.ltv_response(loops, np.zeros(n), None, w, ltv.torque_columns(model, loops))
+        yd = ltv.ltv_response(loops, np.zeros(n), None, w, g)
         out["eject_peak_deg"][a] = float(np.degrees(np.max(np.abs(yd[win]))))
+        w = np.where(np.arange(n) >= k0, STEP_NM, 0.0)  # the load leaving: a torque step
+        ys = ltv.ltv_response(loops, np.zeros(n), None, w, g)
+        out["eject_step_peak_deg"][a] = float(np.degrees(np.max(np.abs(ys[win]))))
     dp = np.asarray(traj.pbar_bar - base.pbar_bar, dtype=float)
     out["pressure_integral_bar2_s"] = float(np.sum(dp**2) * traj.dt_s)
     path_win = slice(carry.start, traj.phase("return").stop)
@@ -126,6 +135,7 @@ def objective(fig: Mapping[str, Any], ref: Mapping[str, Any], norm: float, s: An
     j = 0.0
     for a in AXES:
         j += fig["eject_peak_deg"][a] / ref["eject_peak_deg"][a]
+        j += fig["eject_step_peak_deg"][a] / ref["eject_step_peak_deg"][a]
         j += s.w_lag * fig["lag"][a]["rms_deg"] / ref["lag"][a]["rms_deg"]
     return j + s.lam * fig["pressure_integral_bar2_s"] / norm
 
