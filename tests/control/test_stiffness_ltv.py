@@ -184,4 +184,4 @@ def test_predictions_and_optimisation_on_the_stand_in() -> None:
     free = so.optimise(MODEL, CFG, base, lim, so.OptimisationSettings(lam=0.0), 1)
     assert max(cheap["coefficients_bar"].values()) < 0.01
     assert free["coefficients_bar"]["eject_bar"] == pytest.approx(0.2, abs=1e-6)
-    assert free["objective"] < free["objective_constant"]
+    assert free["objective"] < free["objective_constant"] and free["converged"]

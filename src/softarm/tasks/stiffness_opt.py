@@ -181,7 +181,7 @@ def optimise(
         "max_coefficients_bar": dict(zip(sp.COEFFS, map(float, cmax), strict=True)),
         "objective": objective(best, ref, norm, s),
         "objective_constant": objective(ref, ref, norm, s),
-        "success": bool(res.success),
+        "converged": bool(res.status == 0),  # SLSQP: 0 = optimisation terminated successfully
         "message": str(res.message),
         "evaluations": len(cache),
         "settings": dataclasses.asdict(s),
