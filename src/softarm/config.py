@@ -20,7 +20,14 @@ from typing import Any, Literal, Self, TypeVar
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from softarm import fileload
-from softarm.arm_spec import PAPER_ANGLES_DEG, PRESSURE_UNITS, check_geometry_keys, to_bar
+from softarm.arm_spec import (
+    PAPER_ANGLES_DEG,
+    PRESSURE_UNITS,
+    balance_weights,
+    check_geometry_keys,
+    lever_directions,
+    to_bar,
+)
 from softarm.net.config import Net
 
 M = TypeVar("M", bound=BaseModel)
@@ -317,7 +324,22 @@ class Control(_Frozen):
     kappa_alpha: float | None = Field(None, gt=0, le=1000, description="κ_α; else ω_c/η_α")
     kappa_beta: float | None = Field(None, gt=0, le=1000, description="κ_β; else ω_c/η_β")
     tau_f_s: float = Field(0.01, ge=0.01, le=1, description="roll-off time constant τ_f [s]")
-    dp_limit_bar: float = Field(1.5, gt=0, le=5, description="|Δp_i| limit of the controller")
+    dp_limit_bar: float | None = Field(
+        None,
+        gt=0,
+        le=5,
+        description="optional per-axis cap |Δp_i| of the controller [bar]; None: the bellows "
+        "limit alone (every setpoint ξ(p̄, Δp) ≤ safety.max_pressure_bar − pressure_margin_bar, "
+        "softarm.control.dp_region)",
+    )
+    pressure_margin_bar: float = Field(
+        0.0,
+        ge=0,
+        le=1,
+        description="back-off of the controller's output limit below safety.max_pressure_bar "
+        "[bar]; 0: the limit is exact at the command's p̄ (same ξ as the setpoints), so the "
+        "setpoints reach the safety clamp but never pass it",
+    )
     measurement_delay_s: float = Field(
         0.005, ge=0, le=0.5, description="motion-capture latency (margins: rounded up to samples)"
     )
@@ -359,7 +381,8 @@ class Learning(_Frozen):
     constraints: bool = Field(
         False,
         description="constrained update: bellows pressure ≤ safety.max_pressure_bar, "
-        "|Δp| ≤ control.dp_limit_bar and the valve rate, as a QP (softarm.ilc.constrained)",
+        "|Δp| ≤ control.dp_limit_bar (when set) and the valve rate, as a QP "
+        "(softarm.ilc.constrained)",
     )
     valve_rate_bar_s: float = Field(
         4.0, ge=0, le=1000, description="venting limit of a bellows pressure [bar/s]; 0: none"
@@ -605,7 +628,24 @@ class StackSections(_Frozen):
                 f"experiments.lissajous.pbar_bar={p} outside arm.pbar_range_bar [{lo}, {hi}] bar"
             )
         _check_identification_levels(self.experiments.identification, (lo, hi))
+        _check_output_room(self)
         return self
+
+
+def _check_output_room(cfg: StackSections) -> None:
+    """The controller's output limit (softarm.control.dp_region) is not empty at the top of
+    ``arm.pbar_range_bar``: with Δp = 0 the highest bellows is p̄ · max n / min n (n the
+    placement's balance pattern; p̄ for the paper's), which must stay below
+    ``safety.max_pressure_bar − control.pressure_margin_bar``."""
+    n = balance_weights(lever_directions(cfg.arm.bellows_angles_deg))
+    top = cfg.arm.pbar_range_bar[1] * float(n.max() / n.min())
+    room = cfg.safety.max_pressure_bar - cfg.control.pressure_margin_bar
+    if top >= room:
+        raise ValueError(
+            f"control.pressure_margin_bar={cfg.control.pressure_margin_bar}: the highest bellows "
+            f"at the top of arm.pbar_range_bar with Δp = 0 is {top:.3g} bar, not below "
+            f"safety.max_pressure_bar − control.pressure_margin_bar = {room:.3g} bar"
+        )
 
 
 def _check_identification_levels(ident: Identification, pbar_range: tuple[float, float]) -> None:

@@ -53,10 +53,23 @@ Scheduling, bumpless transfer, anti-windup
 ------------------------------------------
 The gains are recomputed every step from ``model.axis_params(axis, p̄)`` and ``model.inertia(m)``.
 ``I`` is stored as the integral of :math:`\\kappa k x`, i.e. as its contribution to the output in
-bar, so a gain change at zero error does not move the output. The output is clipped to
-:math:`\\pm\\Delta p_{max}`; while clipped, the integrator is frozen whenever its increment would
-push further into the limit (conditional integration), and it is always kept within
-:math:`[-\\Delta p_{max} - u_{ff}, \\Delta p_{max} - u_{ff}]`.
+bar, so a gain change at zero error does not move the output.
+
+The output limit is the set :math:`\\mathcal U(\\bar p)` of Δp for which every bellows setpoint
+ξ(p̄, Δp) stays at or below ``p_max_bar − pressure_margin_bar`` (``safety.max_pressure_bar`` and
+``control.pressure_margin_bar`` in the stack), intersected with the optional per-axis cap
+:math:`|\\Delta p_i| \\le` ``dp_limit_bar``: a convex polygon, the exact hexagon
+:math:`\\|S\\Delta p\\|_\\infty \\le p_{max} - \\bar p - \\text{margin}` for the paper's placement
+(:mod:`softarm.control.dp_region`), evaluated at the p̄ of the command (not the clipped
+scheduling p̄). The unsaturated output :math:`u` is replaced by its nearest point
+:math:`P(u)` of :math:`\\mathcal U` (on a face: the component along the face's normal is clipped,
+the other kept; with only the cap, the per-axis clip). Anti-windup (conditional integration):
+while :math:`u \\notin \\mathcal U`, the integrator of axis i is frozen when its increment points
+outwards, :math:`(u - P(u))_i\\, \\Delta I_i > 0`; and it is always kept within
+:math:`[\\underline u_i - u_{ff,i}, \\overline u_i - u_{ff,i}]`, the extent of
+:math:`\\mathcal U` along axis i. With only the cap this is the per-axis rule
+:math:`u_i > \\Delta p_{cap}, \\Delta I_i > 0` (or mirrored) and the box
+:math:`[-\\Delta p_{cap} - u_{ff}, \\Delta p_{cap} - u_{ff}]`.
 
 The controller outputs the Delta Representation :math:`(\\Delta p_\\alpha, \\Delta p_\\beta)` [bar];
 p̄ is an input chosen by the task and never changed here. A serial ILC correction is added to the
@@ -74,6 +87,7 @@ from numpy.typing import NDArray
 
 from softarm.allocation import PAPER_GEOMETRY, BellowsGeometry
 from softarm.arm_spec import UPRIGHT
+from softarm.control.dp_region import DpRegion, dp_region
 from softarm.model.params import AXES, Axis, AxisParams
 
 Pair = tuple[float, float]
@@ -118,8 +132,14 @@ class FeedbackConfig:
         the roll-off and the sample-and-hold lag are included.
     tau_f_s : float
         Roll-off time constant τ_f [s], in [dt/2, 1].
-    dp_limit_bar : float
-        Output limit |Δp_i| ≤ dp_limit_bar [bar], in (0, 10].
+    dp_limit_bar : float or None
+        Per-axis cap |Δp_i| ≤ dp_limit_bar [bar], in (0, 10]; None: no cap (the bellows limit
+        alone). At least one of ``dp_limit_bar`` and ``p_max_bar`` must be set.
+    p_max_bar : float or None
+        Highest bellows setpoint the output may produce through ξ [bar], in (0, 50]
+        (``safety.max_pressure_bar``); None: no pressure limit (the cap alone).
+    pressure_margin_bar : float
+        Back-off below ``p_max_bar`` [bar], in [0, p_max_bar).
     dt_s : float
         Controller period [s], in (0, 1]; the paper runs at 50 Hz.
     anti_windup : bool
@@ -135,18 +155,43 @@ class FeedbackConfig:
     kappa_alpha: float = 1.0
     kappa_beta: float = 1.0
     tau_f_s: float = 0.01
-    dp_limit_bar: float = 2.5
+    dp_limit_bar: float | None = 2.5
     dt_s: float = 0.02
     anti_windup: bool = True
     gravity_dir: tuple[float, float, float] = UPRIGHT
     bellows: BellowsGeometry = PAPER_GEOMETRY
+    p_max_bar: float | None = None
+    pressure_margin_bar: float = 0.0
 
     def __post_init__(self) -> None:
         _check_range("dt_s", self.dt_s, 0.0, 1.0, lo_open=True)
         _check_range("kappa_alpha", self.kappa_alpha, 0.0, 1000.0, lo_open=True)
         _check_range("kappa_beta", self.kappa_beta, 0.0, 1000.0, lo_open=True)
         _check_range("tau_f_s", self.tau_f_s, self.dt_s / 2.0, 1.0)
-        _check_range("dp_limit_bar", self.dp_limit_bar, 0.0, 10.0, lo_open=True)
+        if self.dp_limit_bar is not None:
+            _check_range("dp_limit_bar", self.dp_limit_bar, 0.0, 10.0, lo_open=True)
+        if self.p_max_bar is not None:
+            _check_range("p_max_bar", self.p_max_bar, 0.0, 50.0, lo_open=True)
+            _check_range("pressure_margin_bar", self.pressure_margin_bar, 0.0, self.p_max_bar)
+            if self.pressure_margin_bar >= self.p_max_bar:
+                raise ValueError(
+                    f"pressure_margin_bar must be below p_max_bar = {self.p_max_bar:g}, "
+                    f"got {self.pressure_margin_bar!r}"
+                )
+        elif self.dp_limit_bar is None:
+            raise ValueError("FeedbackConfig needs an output limit: dp_limit_bar or p_max_bar")
+
+    def output_region(self, pbar_bar: float) -> DpRegion:
+        """Allowed outputs Δp at stiffness ``pbar_bar`` [bar] (module docstring).
+
+        Raises
+        ------
+        ValueError
+            A p̄ that leaves no room below ``p_max_bar − pressure_margin_bar``.
+        """
+        return dp_region(
+            self.bellows, pbar_bar, self.p_max_bar, self.pressure_margin_bar, self.dp_limit_bar
+        )
 
     def kappa(self, axis: Axis) -> float:
         """κ of ``axis`` [bar/(N·m·s)]."""
@@ -299,7 +344,8 @@ class FeedbackController:
         -------
         state : FeedbackState
         dp_bar : (float, float)
-            (Δp_α, Δp_β) [bar], within ±``dp_limit_bar``.
+            (Δp_α, Δp_β) [bar], inside the output region at ``pbar_bar``
+            (:meth:`FeedbackConfig.output_region`).
         info : FeedbackInfo
         """
         values = (*ref_rad, *meas_rad, pbar_bar, mass_kg, *feedforward_bar)
@@ -310,31 +356,34 @@ class FeedbackController:
         pbar_sched = clip_pbar(self.model, pbar_bar)
         cfg = self.config
         a, b = filter_coefficients(cfg)
-        limit = cfg.dp_limit_bar
-        new, outs, unsats, integs, sats, gains_all, errs = [], [], [], [], [], [], []
+        region = cfg.output_region(pbar_bar)
+        lo, hi = region.extent
+        new, rests, integs, d_integs, gains_all, errs = [], [], [], [], [], []
         for n, axis in enumerate(AXES):
             s = state.axis(axis)
             g = scheduled_gains(self.model, cfg, axis, pbar_sched, mass_kg)
-            ff = feedforward_bar[n]
             e = ref_rad[n] - meas_rad[n]
             x = a * s.x_filt + b * (e + s.e_prev)
-            d_integ = g.ki * cfg.dt_s / 2.0 * (x + s.x_filt)
-            rest = g.kp * x + g.kd * (e - x) / cfg.tau_f_s + ff
-            integ = s.integ_bar + d_integ
-            u = rest + integ
-            if cfg.anti_windup:
-                if (u > limit and d_integ > 0.0) or (u < -limit and d_integ < 0.0):
-                    integ = s.integ_bar
-                integ = min(max(integ, -limit - ff), limit - ff)
-                u = rest + integ
-            u_sat = min(max(u, -limit), limit)
-            new.append(AxisState(e, x, integ))
-            outs.append(u_sat)
-            unsats.append(u)
-            integs.append(integ)
-            sats.append(u != u_sat)
+            d_integs.append(g.ki * cfg.dt_s / 2.0 * (x + s.x_filt))
+            rests.append(g.kp * x + g.kd * (e - x) / cfg.tau_f_s + feedforward_bar[n])
+            integs.append(s.integ_bar + d_integs[n])
+            new.append((e, x))
             gains_all.append(g)
             errs.append(e)
+        if cfg.anti_windup:
+            u = np.array(rests) + np.array(integs)
+            out = u - region.project(u)  # outward normal while saturated, else 0
+            for n, axis in enumerate(AXES):
+                if out[n] * d_integs[n] > 0.0:
+                    integs[n] = state.axis(axis).integ_bar
+                ff = feedforward_bar[n]
+                integs[n] = min(max(integs[n], float(lo[n]) - ff), float(hi[n]) - ff)
+        unsat = np.array(rests) + np.array(integs)
+        sat = region.project(unsat)
+        outs = [float(sat[0]), float(sat[1])]
+        unsats = [float(unsat[0]), float(unsat[1])]
+        sats = [outs[0] != unsats[0], outs[1] != unsats[1]]
+        new_states = [AxisState(e, x, i) for (e, x), i in zip(new, integs, strict=True)]
         info = FeedbackInfo(
             error_rad=(errs[0], errs[1]),
             dp_unsat_bar=(unsats[0], unsats[1]),
@@ -344,4 +393,4 @@ class FeedbackController:
             gains=(gains_all[0], gains_all[1]),
             pbar_sched_bar=pbar_sched,
         )
-        return FeedbackState(alpha=new[0], beta=new[1]), (outs[0], outs[1]), info
+        return FeedbackState(alpha=new_states[0], beta=new_states[1]), (outs[0], outs[1]), info

@@ -25,7 +25,9 @@ with the pressures held). What the valves allow is, for every bellows and all t:
 with the filling and venting rates :math:`r_f, r_v` [bar/s] (``learning.valve_fill_rate_bar_s``,
 ``learning.valve_rate_bar_s``: the user's statement of the valve capacity, e.g. choked flow
 :math:`\dot p_{max} = \kappa R T \dot m_{max} / V` into a bellows of volume V),
-:math:`p_{max}` = ``safety.max_pressure_bar`` and :math:`\Delta p_{lim}` = ``control.dp_limit_bar``.
+:math:`p_{max}` = ``safety.max_pressure_bar`` and :math:`\Delta p_{lim}` = ``control.dp_limit_bar``
+(when the user caps the controller; without the cap the bellows bounds alone limit Δp, which is
+exactly the controller's derived output limit, :mod:`softarm.control.dp_region`).
 The start pressures are the Delta Representation's at rest, :math:`\xi(\bar p, \Delta p_0,
 \Delta p_{other})`. :func:`move_bound` returns the least time :math:`T^*` for which such a
 pressure trajectory exists.
@@ -83,10 +85,12 @@ class ValveLimits:
     fill_rate_bar_s: float
     vent_rate_bar_s: float
     max_pressure_bar: float
-    dp_limit_bar: float
+    dp_limit_bar: float | None = None
 
     def __post_init__(self) -> None:
         for name, v in vars(self).items():
+            if v is None and name == "dp_limit_bar":
+                continue
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise ValueError(f"ValveLimits.{name} must be a finite number > 0, got {v!r}")
 
@@ -172,12 +176,15 @@ def _feasible(
     r += 7
     a_eq = sp.csr_matrix((vals, (rows, cols)), shape=(r, npv + nx))
     d = sp.diags([-np.ones(3 * n), np.ones(3 * n)], [0, 3], shape=(3 * n, npv))  # p_{k+1} - p_k
-    cu = sp.kron(sp.eye(n + 1), c.reshape(1, 3))  # Δp_k
-    zero = sp.csr_matrix((3 * n + n + 1, nx))
-    rate_dp = sp.vstack([d, cu])
+    up = [np.full(3 * n, lim.fill_rate_bar_s * dt)]
+    down = [np.full(3 * n, lim.vent_rate_bar_s * dt)]
+    rate_dp = d
+    if lim.dp_limit_bar is not None:  # the user's cap |Δp_k| ≤ Δp_lim
+        rate_dp = sp.vstack([d, sp.kron(sp.eye(n + 1), c.reshape(1, 3))])
+        up.append(np.full(n + 1, lim.dp_limit_bar))
+        down.append(np.full(n + 1, lim.dp_limit_bar))
+    zero = sp.csr_matrix((rate_dp.shape[0], nx))
     a_ub = sp.vstack([sp.hstack([rate_dp, zero]), sp.hstack([-rate_dp, zero])]).tocsr()
-    up = [np.full(3 * n, lim.fill_rate_bar_s * dt), np.full(n + 1, lim.dp_limit_bar)]
-    down = [np.full(3 * n, lim.vent_rate_bar_s * dt), np.full(n + 1, lim.dp_limit_bar)]
     res = linprog(
         np.zeros(npv + nx),
         A_ub=a_ub,
@@ -256,7 +263,7 @@ def move_bound(
     j = model.inertia(mass_kg)
     u0, u1 = prm.k * th0 / prm.eta, prm.k * th1 / prm.eta
     for name, u in (("start_deg", u0), ("end_deg", u1)):
-        if abs(u) > limits.dp_limit_bar:
+        if limits.dp_limit_bar is not None and abs(u) > limits.dp_limit_bar:
             raise ValueError(f"{name}: holding it needs |Δp| = {abs(u):.3g} bar > dp_limit")
     pk = xi(pbar, u0, 0.0, geo) if axis == "alpha" else xi(pbar, 0.0, u0, geo)
     p0 = np.array([float(v) for v in pk])

@@ -129,12 +129,16 @@ def tuned_config(
     model: LPVModelLike,
     crossover_rad_s: float = 5.0,
     tau_f_s: float = 0.01,
-    dp_limit_bar: float = 1.5,
+    dp_limit_bar: float | None = 1.5,
     dt_s: float = 0.02,
     kappa: tuple[float | None, float | None] = (None, None),
     pbar_nominal_bar: float | None = None,
+    p_max_bar: float | None = None,
+    pressure_margin_bar: float = 0.0,
 ) -> FeedbackConfig:
-    """:class:`FeedbackConfig` with κ from :func:`kappa_from_crossover` unless in ``kappa``."""
+    """:class:`FeedbackConfig` with κ from :func:`kappa_from_crossover` unless in ``kappa``;
+    the output limit is the cap ``dp_limit_bar`` and/or the bellows limit ``p_max_bar`` −
+    ``pressure_margin_bar`` [bar] (:meth:`FeedbackConfig.output_region`)."""
     ka, kb = kappa_from_crossover(model, crossover_rad_s, pbar_nominal_bar)
     return FeedbackConfig(
         kappa_alpha=ka if kappa[0] is None else kappa[0],
@@ -142,4 +146,6 @@ def tuned_config(
         tau_f_s=tau_f_s,
         dp_limit_bar=dp_limit_bar,
         dt_s=dt_s,
+        p_max_bar=p_max_bar,
+        pressure_margin_bar=pressure_margin_bar,
     )

@@ -36,7 +36,8 @@ def _hold_regression(cfg: Any, cell: Cell, model: Any, load_kg: float) -> tuple[
     traj = tr.hold(HOLD_S, pp.pick_alpha_deg, beta, lo, load_kg, name="h", dt_s=dt)
     backend = cell.backend(load_kg=load_kg)
     try:
-        pol = TrackingPolicy(model, te.feedback_config(cfg, model), traj, None, None, 3.0)
+        fb = te.feedback_config(cfg, model)
+        pol = TrackingPolicy(model, fb, traj, None, None, cfg.safety.max_pressure_bar)
         sp = start_setpoints(model, traj)
         log = run(backend, pol, traj.n_samples, sp, cfg.learning.settle_s, None)
     finally:

@@ -62,7 +62,13 @@ def crossover_rad_s(cfg: StackConfig, model: LPVModelLike) -> float:
             return hit[1]
         from softarm.control.margins import crossover_for_grid_margins
 
-        base = FeedbackConfig(tau_f_s=c.tau_f_s, dp_limit_bar=c.dp_limit_bar, dt_s=dt)
+        base = FeedbackConfig(
+            tau_f_s=c.tau_f_s,
+            dp_limit_bar=c.dp_limit_bar,
+            dt_s=dt,
+            p_max_bar=cfg.safety.max_pressure_bar,
+            pressure_margin_bar=c.pressure_margin_bar,
+        )
         w = crossover_for_grid_margins(
             model,
             base,
@@ -91,7 +97,10 @@ def feedback_config(cfg: StackConfig, model: LPVModelLike) -> FeedbackConfig:
     middle of the model's range and ω_c from :func:`crossover_rad_s`.
 
     The gravity direction of the feedforward and the bellows placement of ξ come from the arm
-    description (``arm.orientation``, ``arm.bellows_angles_deg``).
+    description (``arm.orientation``, ``arm.bellows_angles_deg``). The output limit is the
+    bellows limit through that ξ: every setpoint ≤ ``safety.max_pressure_bar`` −
+    ``control.pressure_margin_bar`` at the command's p̄ (the exact hexagon for the paper's
+    placement), capped per axis by ``control.dp_limit_bar`` when it is set.
     """
     c = cfg.control
     fb = tuned_config(
@@ -102,6 +111,8 @@ def feedback_config(cfg: StackConfig, model: LPVModelLike) -> FeedbackConfig:
         dt_s=1.0 / cfg.timing.outer_rate_hz,
         kappa=(c.kappa_alpha, c.kappa_beta),
         pbar_nominal_bar=nominal_pbar_bar(model),
+        p_max_bar=cfg.safety.max_pressure_bar,
+        pressure_margin_bar=c.pressure_margin_bar,
     )
     return replace(
         fb,
