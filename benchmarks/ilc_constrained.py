@@ -82,7 +82,9 @@ def case(n: int) -> tuple[Any, ...]:
     h = {a: lp.angle for a, lp in loops.items()}
     e = {a: ref[a] - toeplitz_matvec(_markov(h[a], n), ref[a]) for a in AXES}
     dp = {a: toeplitz_matvec(loops[a].actuation_markov(n), ref[a]) for a in AXES}
-    lim = ActuationLimits(np.full(n, 1.0), 3.0, fb.dp_limit_bar, 4.0, 0.05, fb.dt_s, 8.0)
+    # the per-axis Δp rows of the 1.5 bar cap the committed results were measured with (the
+    # controller's default is now the bellows limit alone, control.dp_limit_bar None)
+    lim = ActuationLimits(np.full(n, 1.0), 3.0, 1.5, 4.0, 0.05, fb.dt_s, 8.0)
     return loops, lim, u, e, dp, {a: w for a in AXES}, h
 
 

@@ -46,7 +46,7 @@ def case(n: int, bound: float | None = None):  # type: ignore[no-untyped-def]
     u = {a: np.zeros(n) for a in AXES}
     e = {a: ref[a] - toeplitz_matvec(markov_parameters(loops[a].angle, n), ref[a]) for a in AXES}
     dp = {a: toeplitz_matvec(loops[a].actuation_markov(n), ref[a]) for a in AXES}
-    lim = ActuationLimits(np.full(n, 1.0), 3.0, fb.dp_limit_bar, 4.0, 0.05, fb.dt_s, 8.0)
+    lim = ActuationLimits(np.full(n, 1.0), 3.0, 1.5, 4.0, 0.05, fb.dt_s, 8.0)  # with a 1.5 bar cap
     return loops, lim, u, e, dp, {a: w for a in AXES}
 
 
