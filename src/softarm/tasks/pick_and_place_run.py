@@ -11,6 +11,10 @@ backend with the object in place (trial index j); the driver skips the update of
 stack measured as bad (:class:`softarm.tasks.pick_and_place.MeasuredGrip`). Learning stops after
 the configured iterations or, with ``pick_and_place.converged_rel`` > 0, once converged.
 
+The approach and adhere samples weigh ``pick_and_place.seal_weight`` times more
+(:func:`joint_error_weight`); when the certificate of that law does not converge, the factor is
+halved down to 1 until it does (:func:`_joint_problem`; ``certificate.json`` records it).
+
 The correction used afterwards is the driver's best: the lowest error norm among the valid
 trials that the stack did not measure as failed (a missed pick or a lost load:
 :class:`~softarm.tasks.cycle_trial.CycleTrial`, which says why the error norm and not a phase
@@ -83,6 +87,30 @@ def joint_error_weight(cycle: cy.Cycle, w_e: float, seal_factor: float) -> np.nd
     return w
 
 
+def _joint_problem(cfg: Any, model: Any, fb: Any, cycle: cy.Cycle) -> Any:
+    """The joint ILC problem with the largest seal factor ``pick_and_place.seal_weight``,
+    halved down to 1, whose certificate converges (the first, not converging, when none does).
+
+    The seal weighting is a preference, the certificate the gate: on an arm with a 100 Hz,
+    10 ms motion capture (identified τ 12 ms, the certified delays 0–3 samples) the factor 10
+    gave ρ 1.15 at a delay of 3 samples, the factor 1 0.97 (``cert["seal_weight"]`` records
+    the one used).
+    """
+    ls, factor, first = cfg.learning, float(cfg.pick_and_place.seal_weight), None
+    while True:
+        w_e = joint_error_weight(cycle, ls.w_e, factor)
+        w_du = ls.w_du * w_e / ls.w_e if ls.w_e > 0 else None
+        problem = lt.ilc_problem(
+            model, fb, cycle.trajectory, ls, w_e=w_e, w_du=w_du,
+            p_max_bar=cfg.safety.max_pressure_bar,
+        )  # fmt: skip
+        problem.summary["seal_weight"] = factor
+        first = first or problem
+        if problem.summary["converges"] or factor <= 1.0:
+            return problem if problem.summary["converges"] else first
+        factor = max(factor / 2.0, 1.0)
+
+
 def joint_learning(
     run_dir: Path,
     cfg: Any,
@@ -99,16 +127,12 @@ def joint_learning(
     The learning starts from ``initial`` [rad per axis, on the pre-rolled cycle] when given
     (a correction learnt on another cycle, resampled), else from the warm start of ``sources``.
     """
-    cycle, ls, ppc = trial.cycle, cfg.learning, cfg.pick_and_place
+    cycle, ppc = trial.cycle, cfg.pick_and_place
     traj = cycle.trajectory
     fb = trial.tracking.fb
     warm = _initial_correction(cycle, sources, initial, ppc.seam_blend_samples)
     write_json(run_dir / "warm_start_correction.json", {a: warm[a] for a in AXES})
-    w_e = joint_error_weight(cycle, ls.w_e, ppc.seal_weight)
-    w_du = ls.w_du * w_e / ls.w_e if ls.w_e > 0 else None
-    problem = lt.ilc_problem(
-        model, fb, traj, ls, w_e=w_e, w_du=w_du, p_max_bar=cfg.safety.max_pressure_bar
-    )
+    problem = _joint_problem(cfg, model, fb, cycle)
     axes, certs, cert = problem.axes, problem.certificates, problem.summary
     write_json(run_dir / "certificate.json", cert)
     if not cert["converges"] and not override_certificate:
