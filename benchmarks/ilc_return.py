@@ -103,7 +103,10 @@ def trial_limits(rec: dict[str, Any], cfg: Any, ticks: int) -> dict[str, Any]:
         "max_measured_bar": float(p.max()),
         "setpoints_above_max_pressure": int(np.sum(sp.max(axis=1) > cfg.safety.max_pressure_bar)),
         "max_abs_dp_bar": float(dp.max()),
-        "samples_at_dp_limit": int(np.sum(dp >= cfg.control.dp_limit_bar - 1e-9)),
+        # at the cap when one is set, else at the derived limit (the highest setpoint at p_max)
+        "samples_at_dp_limit": int(np.sum(dp >= cfg.control.dp_limit_bar - 1e-9))
+        if cfg.control.dp_limit_bar is not None
+        else int(np.sum(sp.max(axis=1) >= cfg.safety.max_pressure_bar - 1e-9)),
         "samples_valve_saturated": int(np.sum(sat > 0)),
         "samples_valve_fully_open": int(np.sum(sat >= ticks)),
         "longest_saturated_run": _longest(sat > 0),
@@ -179,7 +182,8 @@ def floors(overrides: list[str], model_path: Path) -> dict[str, Any]:
     ):
         lim = ValveLimits(
             ls.valve_fill_rate_bar_s, ls.valve_rate_bar_s,
-            cfg.safety.max_pressure_bar - margin, cfg.control.dp_limit_bar - margin,
+            cfg.safety.max_pressure_bar - margin,
+            None if cfg.control.dp_limit_bar is None else cfg.control.dp_limit_bar - margin,
         )  # fmt: skip
         f = tracking_floor(model, ref, float(traj.pbar_bar[0]), lim, substeps=sub,
                            allocation=alloc, **kw)  # type: ignore[arg-type]  # fmt: skip

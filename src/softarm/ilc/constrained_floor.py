@@ -376,9 +376,10 @@ def _inequalities(
     rhs = [np.full(3 * m, lim.fill_rate_bar_s * dt)]
     blocks.append(-blocks[0])
     rhs.append(np.full(3 * m, lim.vent_rate_bar_s * dt))
-    dpb = sp.hstack([dp, sp.csr_matrix((2 * (m + 1), ns + 1 - npv))])
-    blocks += [dpb, -dpb]
-    rhs += [np.full(2 * (m + 1), lim.dp_limit_bar)] * 2
+    if lim.dp_limit_bar is not None:  # the user's cap; without it the bellows bounds limit Δp
+        dpb = sp.hstack([dp, sp.csr_matrix((2 * (m + 1), ns + 1 - npv))])
+        blocks += [dpb, -dpb]
+        rhs += [np.full(2 * (m + 1), lim.dp_limit_bar)] * 2
     n = ref["alpha"].size - 1
     for i, a in enumerate(AXES):  # ±(SP_k − θ(t_k)) ≤ w s at the weighted samples
         ks = np.arange(max(k0, 1), n + 1)
