@@ -29,6 +29,7 @@ def _reference(m: np.ndarray, b: SimBackend) -> Measurement:
         tripped=bool(m[Ly.M_TRIPPED]),
         saturated_ticks=int(m[Ly.M_SAT]),
         valve_command=m[Ly.M_U : Ly.M_U + 3].copy(),
+        radius_m=float(m[Ly.M_RADIUS]),
     )
 
 
@@ -49,7 +50,8 @@ def test_measurement_equals_the_constructors(cfg: SimConfig) -> None:
                 assert math.isnan(a), f.name
             else:
                 assert a == r, f.name
-    assert got.link_ok and math.isnan(got.radius_m)
+    assert got.link_ok and got.valid
+    assert abs(got.radius_m - b.truth.radius_m) < 1e-3  # the capture's R, 0.1 mm noise
     with pytest.raises(dataclasses.FrozenInstanceError):
         got.tick = 0  # type: ignore[misc]
     moved = dataclasses.replace(got, tick=got.tick + 1)

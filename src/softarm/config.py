@@ -70,6 +70,16 @@ class Arm(_Frozen):
 
     link_mass_kg: float = Field(0.2, gt=0, le=5, description="M, weighed; paper Sec. II")
     radius_m: float = Field(0.3479, gt=0.05, le=2, description="R0, measured; paper Fig. 9")
+    elongation_m_per_bar: float = Field(
+        0.030,
+        gt=0,
+        le=0.5,
+        description="dR/dp̄, measured [m/bar]; paper Fig. 9 (347.9 -> 353.9 mm "
+        "for p̄ 1.0 -> 1.2 bar)",
+    )
+    radius_ref_pressure_bar: float | None = Field(
+        None, ge=0, le=5, description="p̄ at which R = radius_m [bar]; None: pbar_range_bar low end"
+    )
     load_mass_kg: float = Field(0.2, ge=0, le=5, description="object mass, weighed")
     pbar_range_bar: tuple[float, float] = Field(
         (1.0, 1.2), description="operating range of p̄ [bar]; paper Sec. V-B"
@@ -414,6 +424,24 @@ class MassEstimation(_Frozen):
     )
 
 
+class Elongation(_Frozen):
+    """Elongation feedback during the pick (:mod:`softarm.control.elongation`, docs/elongation.md).
+
+    ``mode = "feedback"`` closes a PI loop from the measured radius R onto p̄ over the approach
+    and the dwell; with ``"feedforward"`` (or a backend that does not measure R) the pick is the
+    paper's p̄ ramp.
+    """
+
+    mode: Literal["feedforward", "feedback"] = Field(
+        "feedforward", description="feedforward: the paper's p̄ ramp; feedback: R closed on p̄"
+    )
+    ki: float = Field(0.2, gt=0, lt=1, description="integral gain per 50 Hz step (stable < 0.62)")
+    kp: float = Field(0.2, ge=0, le=2, description="proportional gain (dimensionless)")
+    max_raise_bar: float = Field(
+        0.2, ge=0, le=2, description="p̄ may rise this far above the arm's p̄ range [bar]"
+    )
+
+
 class PickAndPlace(_Frozen):
     """``softarm pick-and-place``: the cycle of paper Sec. VI-B, its learning and the trials.
 
@@ -438,6 +466,7 @@ class PickAndPlace(_Frozen):
         "online and object_mass_kg must be unset",
     )
     mass_estimation: MassEstimation = MassEstimation()
+    elongation: Elongation = Elongation()
     eject_adapt: bool = Field(
         True, description="schedule the release pose on the believed mass (tasks.eject_schedule)"
     )

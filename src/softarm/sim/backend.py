@@ -85,7 +85,7 @@ def _truth(t: NDArray[np.float64]) -> Truth:
 #: their dataclass defaults (a field added without a plain default fails here, at import).
 _FILLED = (
     "tick", "time_s", "frame", "capture_time_s", "alpha_rad", "beta_rad", "valid", "p_bar",
-    "vacuum_bar", "tripped", "saturated_ticks", "valve_command",
+    "vacuum_bar", "tripped", "saturated_ticks", "valve_command", "radius_m",
 )  # fmt: skip
 _DEFAULTS = {f.name: f.default for f in fields(Measurement) if f.name not in _FILLED}
 if MISSING in _DEFAULTS.values():
@@ -98,7 +98,7 @@ def _measurement(m: NDArray[np.float64], clock: Clock) -> Measurement:
 
     The 50 Hz boundary: one conversion to Python floats, and the frozen dataclass built the way
     :mod:`pickle` restores one (``object.__new__``, then its instance dictionary), since its
-    ``__init__`` sets the fourteen fields one ``object.__setattr__`` at a time: the
+    ``__init__`` sets the fifteen fields one ``object.__setattr__`` at a time: the
     conversion takes 1.8 µs of CPU instead of 3.1 µs (of a 15 µs step with its 20 ticks of
     twin); the object is the same (``tests/test_sim_measurement.py``).
     """
@@ -122,6 +122,7 @@ def _measurement(m: NDArray[np.float64], clock: Clock) -> Measurement:
             "tripped": bool(v[Ly.M_TRIPPED]),
             "saturated_ticks": int(v[Ly.M_SAT]),
             "valve_command": m[Ly.M_U : Ly.M_U + 3].copy(),
+            "radius_m": v[Ly.M_RADIUS],
         },
     )
     return out

@@ -103,7 +103,9 @@ class TwinCell:
         assert isinstance(backend, SimBackend)
         backend.x[:] = np.asarray(state["x"], dtype=float)
         backend.d[:] = np.asarray(state["d"], dtype=float)
-        backend.ring[:] = np.asarray(state["ring"], dtype=float)
+        ring = np.asarray(state["ring"], dtype=float)
+        backend.ring[:] = np.nan  # a state saved before the ring held the radius: R unknown
+        backend.ring[:, : ring.shape[1]] = ring
         backend.tick = int(state["tick"])
         backend._started = bool(state["started"])
 

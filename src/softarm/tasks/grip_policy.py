@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from softarm.backends.base import Command, Measurement, Vacuum
+from softarm.control.elongation import ElongationLoop
 from softarm.control.mass_estimator import MassEstimate, MassEstimator, RateLimiter
 from softarm.tasks.eject_schedule import EjectModel, eject_offset
 from softarm.tasks.grip import GripDetector
@@ -52,6 +53,11 @@ class GripScheduledPolicy(TrackingPolicy):
     (:func:`softarm.tasks.seal.seal_lift_weight`, ``seal_lift_steps`` samples).
     Logged per step: ``mass_est_kg``, ``mass_sigma_kg``, ``mass_sched_kg``,
     ``mass_active_alpha``/``_beta`` (the excitation gate), ``sealed``, ``seal_lift_beta_rad``.
+
+    Elongation feedback (optional ``elongation``, :mod:`softarm.control.elongation`): the
+    measured radius ``meas.radius_m`` and the seal state give δp̄, added to the plan's p̄ (the
+    pick's approach, dwell and retract; none once the policy holds). Logged: ``radius_m``
+    (measured), ``elong_ref_m``, ``elong_dpbar_bar``.
     """
 
     def __init__(
@@ -71,6 +77,7 @@ class GripScheduledPolicy(TrackingPolicy):
         seal_on_bar: float | None = None,
         seal_lift_rad: float = 0.0,
         seal_lift_steps: int = 1,
+        elongation: ElongationLoop | None = None,
         **kwargs: Any,
     ) -> None:
         super().__init__(*args, **kwargs)
@@ -105,6 +112,8 @@ class GripScheduledPolicy(TrackingPolicy):
         self.gripped_at: int | None = None
         self.grip = 0.0
         self._step = 0
+        self.elongation = elongation
+        self.dpbar = 0.0
 
     def command(
         self, step: int, time_s: float, meas: Measurement
@@ -129,7 +138,15 @@ class GripScheduledPolicy(TrackingPolicy):
             self.grip = tau**3 * (10.0 - 15.0 * tau + 6.0 * tau**2)
         self._supervise_grip(step)
         self._step = step
+        el = self.elongation
+        if el is not None:
+            sealed = self.sealed_at is not None
+            self.dpbar = 0.0 if self.hold_at is not None else el.update(step, meas.radius_m, sealed)
         cmd, info = super().command(step, time_s, meas)
+        if el is not None:
+            info["radius_m"] = float(meas.radius_m)
+            info["elong_ref_m"] = el.ref_m
+            info["elong_dpbar_bar"] = self.dpbar
         info["grip"] = self.grip
         info["sealed"] = float(self.sealed_at is not None)
         info["missed_pick"] = float(self.missed)
@@ -233,4 +250,4 @@ class GripScheduledPolicy(TrackingPolicy):
         # known mass: the grip ramp softens the scheduled load's step at the seal; unknown: the
         # estimate (prior centre at the seal, then the data) is the schedule, from the seal on
         held = 1.0 if self.sealed_at is not None else 0.0
-        return (*ref[:5], (held if self.use_estimate else self.grip) * plan)
+        return (*ref[:4], ref[4] + self.dpbar, (held if self.use_estimate else self.grip) * plan)

@@ -15,6 +15,7 @@ from softarm.control.mass_estimator import MassEstimator, MassEstimatorConfig, R
 from softarm.tasks.cycle import Cycle
 from softarm.tasks.eject_schedule import EjectModel
 from softarm.tasks.grip_policy import GripScheduledPolicy
+from softarm.tasks.pick_elongation import elongation_loop
 from softarm.tasks.tracking import TrackingPolicy
 
 Array = NDArray[np.float64]
@@ -85,6 +86,7 @@ def policy_factory(
             seal_on_bar=ppc.seal_on_bar,
             seal_lift_rad=math.radians(ppc.seal_lift_deg),
             seal_lift_steps=round(ppc.seal_lift_s / t.dt_s),
+            elongation=elongation_loop(cfg, t),
         )
 
     return make

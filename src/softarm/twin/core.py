@@ -172,7 +172,8 @@ def store_frame(
     d: F64, ring: F64, tick: int, nx: float, ny: float, nz: float, dropped: bool
 ) -> None:
     """Count the frame and store it at its ring row: the angles β = asin(n_x/|n|),
-    α = atan2(−n_y, n_z) of the measured tip vector, or NaN and not valid if ``dropped``."""
+    α = atan2(−n_y, n_z) and the radius R = |n| [m] (the elongation, pivot to tip) of the
+    measured tip vector, or NaN and not valid if ``dropped``."""
     d[Ly.D_FRAME] += 1.0
     row = int(d[Ly.D_FRAME]) % Ly.RING
     ring[row, Ly.R_TICK] = tick
@@ -181,9 +182,11 @@ def store_frame(
         ring[row, Ly.R_VALID] = 0.0
         ring[row, Ly.R_ALPHA] = np.nan
         ring[row, Ly.R_BETA] = np.nan
+        ring[row, Ly.R_RADIUS] = np.nan
         return
     norm = math.sqrt(nx * nx + ny * ny + nz * nz)
     ring[row, Ly.R_VALID] = 1.0
+    ring[row, Ly.R_RADIUS] = norm
     ring[row, Ly.R_BETA] = math.asin(nx / norm)
     ring[row, Ly.R_ALPHA] = math.atan2(-ny, nz)
 
@@ -388,12 +391,14 @@ def fill_outputs(
         meas[Ly.M_ALPHA] = ring[best, Ly.R_ALPHA]
         meas[Ly.M_BETA] = ring[best, Ly.R_BETA]
         meas[Ly.M_VALID] = ring[best, Ly.R_VALID]
+        meas[Ly.M_RADIUS] = ring[best, Ly.R_RADIUS]
     else:
         meas[Ly.M_FRAME] = -1.0
         meas[Ly.M_CAPTURE_TICK] = -1.0
         meas[Ly.M_ALPHA] = np.nan
         meas[Ly.M_BETA] = np.nan
         meas[Ly.M_VALID] = 0.0
+        meas[Ly.M_RADIUS] = np.nan
     for i in range(3):
         g = x[Ly.X_P + i] - p[P.PATM]
         if p[P.E_SNOISE] > 0.0:

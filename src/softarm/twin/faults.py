@@ -171,11 +171,13 @@ class FaultInjector:
                 continue
             self._count(f.kind)
             if f.kind == "mocap_dropout":
-                out = replace(out, alpha_rad=math.nan, beta_rad=math.nan, valid=False)
+                out = replace(
+                    out, alpha_rad=math.nan, beta_rad=math.nan, valid=False, radius_m=math.nan
+                )
             elif f.kind == "mocap_freeze" and self._last is not None:
                 out = _with_frame_of(out, self._last)
             elif f.kind == "mocap_nan":
-                out = replace(out, alpha_rad=math.nan, beta_rad=math.nan)
+                out = replace(out, alpha_rad=math.nan, beta_rad=math.nan, radius_m=math.nan)
             elif f.kind == "mocap_flip":
                 a = (out.alpha_rad + 2 * math.pi) % (2 * math.pi) - math.pi
                 out = replace(out, alpha_rad=a)
@@ -186,7 +188,7 @@ class FaultInjector:
 
 
 def _with_frame_of(m: Measurement, frame: Measurement) -> Measurement:
-    """``m`` with the motion-capture frame (number, capture time, angles, validity) of
+    """``m`` with the motion-capture frame (number, capture time, angles, radius, validity) of
     ``frame``; the pressures and the rest stay those of ``m``."""
     return replace(
         m,
@@ -195,4 +197,5 @@ def _with_frame_of(m: Measurement, frame: Measurement) -> Measurement:
         alpha_rad=frame.alpha_rad,
         beta_rad=frame.beta_rad,
         valid=frame.valid,
+        radius_m=frame.radius_m,
     )

@@ -46,7 +46,8 @@ ND = 26
 # --- motion-capture ring buffer (rows) --------------------------------------------------------
 RING = 16
 R_TICK, R_ALPHA, R_BETA, R_VALID, R_FRAME = 0, 1, 2, 3, 4
-NR = 5
+R_RADIUS = 5  # |measured tip vector| = R [m] (NaN on a dropout)
+NR = 6
 
 # --- measurement vector (what real hardware offers) --------------------------------------------
 M_TICK, M_FRAME, M_CAPTURE_TICK, M_ALPHA, M_BETA, M_VALID = 0, 1, 2, 3, 4, 5
@@ -55,7 +56,8 @@ M_PVAC = 9  # measured cup pressure [bar gauge]
 M_TRIPPED = 10
 M_SAT = 11  # valve-saturation ticks in the last step
 M_U = 12  # 12, 13, 14: mean valve command over the last step (valve-board telemetry)
-NM = 15
+M_RADIUS = 15  # measured radius R of the newest frame [m] (NaN: none or invalid)
+NM = 16
 
 # --- truth vector (ground truth; never fed to the controller) ----------------------------------
 T_ALPHA, T_BETA, T_DALPHA, T_DBETA, T_R = 0, 1, 2, 3, 4
