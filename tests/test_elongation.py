@@ -178,3 +178,19 @@ def test_feedforward_mode_opens_the_loop() -> None:
 def test_bad_gains_are_refused(field: str, value: float) -> None:
     with pytest.raises(ValueError, match="elongation"):
         _gains(**{field: value})
+
+
+def test_the_map_is_identified_from_a_ramp() -> None:
+    from softarm.tasks.elongation_record import fit_elongation
+
+    rng = np.random.default_rng(0)
+    p = 1.0 + 0.063 * min_jerk(8)
+    r = 0.3479 + 0.021 * (p - 1.0) + 1e-4 * rng.standard_normal(p.size)
+    fit = fit_elongation(p, r, 1.0)
+    assert fit is not None
+    # σ of the slope: 0.1 mm / (√Σ(p − p̄)²) ≈ 2.4 mm/bar here; 4σ
+    sxx = float(np.sum((p - p.mean()) ** 2))
+    assert abs(fit[1] - 0.021) < 4 * 1e-4 / math.sqrt(sxx)
+    assert fit_elongation(np.full(9, 1.0), r, 1.0) is None  # no p̄ spread: no slope
+    r[:6] = np.nan
+    assert fit_elongation(p, r, 1.0) is None  # fewer than 4 finite samples

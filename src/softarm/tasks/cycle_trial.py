@@ -28,6 +28,7 @@ from softarm.tasks.cycle_record import (
     score_record,
     trial_summary,
 )
+from softarm.tasks.elongation_record import elongation_record
 from softarm.tasks.grip import GripDetector, measure_grip
 from softarm.tasks.learning import TrackingTrial
 
@@ -131,6 +132,7 @@ class CycleTrial:
             valid = out.valid and deviation is None
         rec["measured"] = {**grip.__dict__, "deviation": deviation, "learning_valid": valid}
         rec["mass"] = mass_record(log, self.cycle)
+        rec["elongation"] = elongation_record(log, self.cycle)
         seal = rec["mass"].get("seal_sample")
         if self.unlearnt_seal and mask is not None and seal is not None:
             stop = self.tracking.traj.phase("retract").stop
