@@ -9,7 +9,8 @@ BASE``, which identifies the model and learns the cycle)::
 Each variant of the twin (an arm that differs from its description: ``short3mm`` R0 3 mm
 shorter than ``arm.radius_m``, ``gain±30`` the elongation per bar ±30 % of
 ``arm.elongation_m_per_bar``) runs the same trials twice, with
-``pick_and_place.elongation.mode`` ``feedforward`` (the paper's ramp) and ``feedback``::
+``pick_and_place.elongation.mode`` ``feedforward`` (the paper's ramp) and ``feedback`` (also
+with ``max_raise_bar=0``, p̄ held inside the arm's range: ``feedback_in_range``)::
 
     softarm pick-and-place --model BASE/identify/model.json --warm-start-from BASE
         --iterations 0 --set pick_and_place.iteration0_trials=0 --trials N
@@ -46,7 +47,16 @@ VARIANTS: dict[str, list[str]] = {
     "gain-30": ["twin.mechanics.axial_gain_m_per_bar=0.021"],
     "gain+30": ["twin.mechanics.axial_gain_m_per_bar=0.039"],
 }
-MODES = ("feedforward", "feedback")
+#: the pick of each run: the paper's ramp; R feedback with p̄ up to 0.2 bar above the arm's range
+#: (the default max_raise_bar); R feedback held inside the arm's p̄ range
+MODES: dict[str, list[str]] = {
+    "feedforward": ["pick_and_place.elongation.mode=feedforward"],
+    "feedback": ["pick_and_place.elongation.mode=feedback"],
+    "feedback_in_range": [
+        "pick_and_place.elongation.mode=feedback",
+        "pick_and_place.elongation.max_raise_bar=0",
+    ],
+}
 RECORD_KEYS = (
     "approach_rms_mm",
     "reach_max_mm",
@@ -69,7 +79,7 @@ def command(base: Path, run: Path, variant: str, mode: str, trials: int) -> list
     args = ["pick-and-place", "--model", str(base / "identify" / "model.json")]
     args += ["--warm-start-from", str(base), "--iterations", "0", "--trials", str(trials)]
     args += ["--set", "pick_and_place.iteration0_trials=0", "--out", str(run)]
-    for kv in [*VARIANTS[variant], f"pick_and_place.elongation.mode={mode}"]:
+    for kv in [*VARIANTS[variant], *MODES[mode]]:
         args += ["--set", kv]
     return args
 
@@ -119,13 +129,14 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=Path("runs/elongation"))
     ap.add_argument("--trials", type=int, default=20)
     ap.add_argument("--variants", default=",".join(VARIANTS))
+    ap.add_argument("--modes", default=",".join(MODES))
     ap.add_argument("--resume", action="store_true", help="reuse completed runs")
     ap.add_argument("--json", type=Path, default=RESULT)
     a = ap.parse_args()
     rows: dict[str, dict[str, Any]] = {}
     commands: list[str] = []
     for variant in a.variants.split(","):
-        for mode in MODES:
+        for mode in a.modes.split(","):
             run = a.out / f"{variant}_{mode}"
             args = command(a.base, run, variant, mode, a.trials)
             commands.append(_scrub("softarm " + " ".join(args), a.base, a.out))
@@ -141,10 +152,11 @@ def main() -> None:
         "benchmark": "elongation feedback vs the feed-forward p-bar ramp (twin, seed 0)",
         "command": (
             "OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/elongation_feedback.py "
-            f"--base BASE --out OUT --trials {a.trials} --variants {a.variants}"
+            f"--base BASE --out OUT --trials {a.trials} --variants {a.variants} --modes {a.modes}"
         ),
         "run_commands": commands,
         "variants": {k: VARIANTS[k] for k in rows},
+        "modes": {k: MODES[k] for k in a.modes.split(",")},
         "results": rows,
     }
     a.json.parent.mkdir(parents=True, exist_ok=True)

@@ -194,3 +194,45 @@ def test_the_map_is_identified_from_a_ramp() -> None:
     assert fit_elongation(np.full(9, 1.0), r, 1.0) is None  # no p̄ spread: no slope
     r[:6] = np.nan
     assert fit_elongation(p, r, 1.0) is None  # fewer than 4 finite samples
+
+
+# --- on the twin: an arm 3 mm shorter than its description ---------------------------------
+def _sheet_model() -> object:
+    """A plausible identified model (a parameter sheet, not the twin's internals)."""
+    from softarm.model.lpv import AxisModel, LPVModel, ParamPolynomial
+
+    ax = AxisModel(
+        eta=ParamPolynomial((8.5,)),
+        T=ParamPolynomial((0.01,)),
+        d=ParamPolynomial((0.1,)),
+        k=ParamPolynomial((-1.0, 10.0)),
+    )
+    return LPVModel(0.2, 0.3479, (1.0, 1.2), ax, ax)
+
+
+def _one_pick(mode: str) -> dict[str, object]:
+    from softarm.backends.registry import make_cell
+    from softarm.pipeline.cycle_trial import cycle_trial
+    from softarm.pipeline.pick_and_place import build_cycle
+
+    cfg = load_config(
+        overrides=["twin.mechanics.radius_m=0.3449", f"pick_and_place.elongation.mode={mode}"]
+    )
+    model = _sheet_model()
+    cyc = build_cycle(cfg, model)
+    trial = cycle_trial(cfg, make_cell("sim", cfg, seed=0), model, cyc)
+    zero = {a: np.zeros(cyc.trajectory.n_samples) for a in ("alpha", "beta")}
+    return trial.run(zero, 0)[1]
+
+
+@pytest.mark.slow
+def test_feedback_seals_where_the_ramp_falls_short() -> None:
+    """At p̄_hi the short arm's rest length (350.9 mm) stays short of the face (351 mm): the
+    ramp never touches it; the loop raises p̄ until the cup presses and the seal is measured."""
+    ff, fb = _one_pick("feedforward"), _one_pick("feedback")
+    assert not ff["measured"]["sealed"] and ff["elongation"]["dpbar_max_bar"] == 0.0
+    # touching at most: a 1 N press is 0.2 mm into the 5000 N/m contact, and the largest of
+    # ~25 measured frames adds up to 3σ = 0.3 mm of marker noise
+    assert ff["elongation"]["reach_max_mm"] < 351.0 + 0.2 + 0.3
+    assert fb["measured"]["sealed"]
+    assert 0.05 < fb["elongation"]["dpbar_max_bar"] <= 0.2 + 1e-9  # within max_raise_bar
