@@ -321,6 +321,13 @@ class Control(_Frozen):
     measurement_delay_s: float = Field(
         0.005, ge=0, le=0.5, description="motion-capture latency (margins: rounded up to samples)"
     )
+    reference_prefilter: str = Field(
+        "none",
+        pattern="^(none|inverse)$",
+        description="reference prefilter on the planned set point: none (the paper's feedback) "
+        "or inverse (low-order inverse of the nominal closed loop from the identified model, "
+        "outside the loop; softarm.control.prefilter, docs/feedback.md)",
+    )
 
 
 class Tracking(_Frozen):

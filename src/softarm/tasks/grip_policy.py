@@ -217,10 +217,12 @@ class GripScheduledPolicy(TrackingPolicy):
             n_off = max(self.hold_at, k)
             self.vacuum[n_off:] = [Vacuum.OFF] * (len(self.vacuum) - n_off)
 
-    def _reference(self, n: int) -> tuple[float, float, float, float, float, float]:
+    def _reference(
+        self, n: int, prefilter: bool = True
+    ) -> tuple[float, float, float, float, float, float]:
         if self.hold_at is not None:
             n = min(n, self.hold_at)
-        ref = super()._reference(n)
+        ref = super()._reference(n, prefilter and self.hold_at is None)  # a hold holds the pose
         k = min(n, self.traj.n_samples - 1)
         da, db = self._offset(n)
         db += self._lift(n)

@@ -53,6 +53,7 @@ from softarm.control.feedback import (
     controller_matrices,
     scheduled_gains,
 )
+from softarm.control.prefilter import prefilter_offset
 from softarm.control.tuning import transport_delay_s
 from softarm.ilc import (
     AxisProblem,
@@ -223,12 +224,24 @@ def kick_model(model: LPVModelLike, fb: FeedbackConfig, n: int) -> KickModel:
     return KickModel(h, delay_spread_samples(model, fb) + 1)
 
 
-def lifted_reference(traj: tr.Trajectory, axis: str) -> tuple[Array, Array]:
-    """(output window SP_1..SP_N, input window SP_0..SP_{N-1}) [rad] of ``axis``."""
+def lifted_reference(
+    traj: tr.Trajectory,
+    axis: str,
+    model: LPVModelLike | None = None,
+    fb: FeedbackConfig | None = None,
+) -> tuple[Array, Array]:
+    """(output window SP_1..SP_N, input window r_0..r_{N-1}) [rad] of ``axis``.
+
+    The input is what the loop is given without correction: the set point, or with ``fb``'s
+    reference prefilter on, the prefiltered set point F SP (:mod:`softarm.control.prefilter`).
+    """
     sp = np.asarray(getattr(traj, f"{axis}_rad"), dtype=float)
     n = sp.size
     ext = np.append(sp, sp[-1])  # the last set point is held for the extra step
-    return output_window(ext, n), input_window(ext, n)
+    r = sp
+    if model is not None and fb is not None:
+        r = sp + prefilter_offset(model, fb, sp, axis)  # type: ignore[arg-type]
+    return output_window(ext, n), input_window(np.append(r, sp[-1]), n)
 
 
 def make_weights(
@@ -615,7 +628,7 @@ def ilc_problem(
     certs: dict[str, Certificate] = {}
     for a in AXES:
         w = make_weights(n, fb.dt_s, settings, w_e=w_e, w_du=w_du)
-        ref = lifted_reference(traj, a)
+        ref = lifted_reference(traj, a, model, fb)
         dense = make_solver(nominal[a], w, "dense")
         plants = {"nominal": nominal[a], **certificate_plants(model, fb, a, settings)}
         certs[a] = certify_axis(dense, plants, ref)  # type: ignore[arg-type]

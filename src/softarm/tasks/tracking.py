@@ -5,8 +5,10 @@ At outer step n (t_n = n·dt) the policy
 1. takes the trajectory sample n (the last one after the end): set point
    :math:`(\\alpha_{SP}, \\beta_{SP})_n` [rad], stiffness :math:`\\bar p_n` [bar] and the load the
    task knows it carries, :math:`m_n` [kg] (continuous where the trajectory changes it);
-2. adds the serial ILC correction :math:`\\delta r_n` [rad] per axis to form the reference
-   :math:`r_n = SP_n + \\delta r_n`;
+2. adds the reference prefilter's offset :math:`(F SP)_n - SP_n` (zero unless
+   ``feedback.prefilter`` is on; :mod:`softarm.control.prefilter`) and the serial ILC
+   correction :math:`\\delta r_n` [rad] per axis to form the reference
+   :math:`r_n = (F SP)_n + \\delta r_n`;
 3. uses the newest *valid* measured angle; an invalid frame (``valid=False`` or NaN) is replaced
    by the last valid one and the integrators are held at their previous value for that step
    (counted in :attr:`TrackingPolicy.n_invalid`);
@@ -37,6 +39,7 @@ from softarm.allocation import xi
 from softarm.backends.base import Backend, Command, Measurement, Vacuum
 from softarm.control.feedback import FeedbackConfig, FeedbackController, LPVModelLike
 from softarm.control.feedforward import feedforward_pair, static_hold_dp
+from softarm.control.prefilter import prefilter_offsets
 from softarm.control.trajectories import Trajectory, TrajectoryError
 from softarm.model.params import AXES
 from softarm.runner import RunLog, run
@@ -113,6 +116,7 @@ class TrackingPolicy:
         self.traj = trajectory
         self.controller = FeedbackController(model, feedback)
         self.corr = _correction_arrays(correction, n)
+        self.pre = prefilter_offsets(model, feedback, trajectory.alpha_rad, trajectory.beta_rad)
         self.vacuum = list(vacuum) if vacuum is not None else [Vacuum.OFF] * n
         self.p_max_bar = p_max_bar
         self.state = self.controller.initial_state()
@@ -122,13 +126,16 @@ class TrackingPolicy:
         self.n_invalid = 0
         self.n_nonfinite = 0
 
-    def _reference(self, n: int) -> tuple[float, float, float, float, float, float]:
+    def _reference(
+        self, n: int, prefilter: bool = True
+    ) -> tuple[float, float, float, float, float, float]:
         t = self.traj
         k = min(n, t.n_samples - 1)
         sp_a, sp_b = float(t.alpha_rad[k]), float(t.beta_rad[k])
+        pa, pb = (float(self.pre[0][k]), float(self.pre[1][k])) if prefilter else (0.0, 0.0)
         return (
-            sp_a + float(self.corr[0][k]),
-            sp_b + float(self.corr[1][k]),
+            sp_a + pa + float(self.corr[0][k]),
+            sp_b + pb + float(self.corr[1][k]),
             sp_a,
             sp_b,
             float(t.pbar_bar[k]),
