@@ -362,6 +362,13 @@ class Learning(_Frozen):
     repeats: int = Field(5, ge=2, le=100, description="repeats of the final command (floor)")
     uncertainty_sigmas: float = Field(2.0, ge=0, le=10, description="parameter ±kσ corners")
     mass_max_kg: float = Field(0.3, ge=0, le=5, description="certified load range [0, m]")
+    certificate_latency: str = Field(
+        "whole_sample",
+        pattern="^(whole_sample|fractional)$",
+        description="measurement latency in the certified plant set: whole_sample (0 and 1 "
+        "more sample) or fractional (control.measurement_delay_s × {0, 1, 2}, discretised "
+        "exactly; softarm.tasks.learning.certificate_delays, docs/feedback.md)",
+    )
     pick_hold_after_s: float = Field(1.0, ge=0, le=30, description="hold after the pick [s]")
     constraints: bool = Field(
         False,

@@ -66,7 +66,7 @@ def test_outside_delay_is_inverted_too() -> None:
     # one whole sample of measurement delay in the loop: the prefilter told about it (θ = dt)
     # keeps the residual at the delay-free level; one told nothing leaves the c_1·θ·r̈ term
     sp, base = _carry(), _fb(10.0, prefilter="inverse")
-    told = replace(base, prefilter_delay_s=DT)
+    told = replace(base, measurement_delay_s=DT)
 
     def err(fb: FeedbackConfig, r: np.ndarray) -> float:
         return float(np.abs(np.degrees(sp - _simulate(fb, r, 1))).max())
@@ -101,7 +101,7 @@ def test_lifted_reference_input_includes_the_prefilter_output_does_not() -> None
 def test_bad_prefilter_names_the_field() -> None:
     with pytest.raises(ValueError, match="prefilter"):
         FeedbackConfig(prefilter="lead")
-    with pytest.raises(ValueError, match="prefilter_delay_s"):
-        FeedbackConfig(prefilter_delay_s=-0.1)
+    with pytest.raises(ValueError, match="measurement_delay_s"):
+        FeedbackConfig(measurement_delay_s=-0.1)
     with pytest.raises(ValueError, match="reference_prefilter"):
         StackConfig.model_validate({"control": {"reference_prefilter": "lead"}})

@@ -116,22 +116,43 @@ class DiscreteClosedLoop:
 
 
 def plant_with_delay(
-    model: LPVModelLike, axis: Axis, pbar_bar: float, mass_kg: float, dt: float, delay: int
+    model: LPVModelLike,
+    axis: Axis,
+    pbar_bar: float,
+    mass_kg: float,
+    dt: float,
+    delay: int,
+    fraction_s: float = 0.0,
 ) -> tuple[Array, Array, Array]:
-    """ZOH plant followed by ``delay`` unit delays on the measurement: (A, B, C), D = 0."""
+    """ZOH plant followed by a measurement delay of ``delay`` samples + ``fraction_s`` [s].
+
+    Returns (A, B, C), D = 0. A fraction f ∈ (0, dt) is discretised exactly (modified
+    z-transform): the angle measured at t_k is θ(t_k − f), kept in the state
+    :math:`q_{k+1} = C_p \\Phi(dt - f) x_k + C_p \\Gamma(dt - f) u_k` (``zoh`` over dt − f; the
+    input over [t_k, t_{k+1} − f] is u_k), then ``delay`` unit delays. f → 0 gives the
+    delay-free sample, f → dt one whole sample more.
+    """
+    if not 0.0 <= fraction_s < dt:
+        raise ValueError(f"fraction_s must be in [0, {dt:g}) s, got {fraction_s!r}")
     Ac, Bc, Cc = plant_matrices(model, axis, pbar_bar, mass_kg)
     Phi, Gam = zoh(Ac, Bc, dt)
     n = Phi.shape[0]
-    if delay == 0:
+    extra = int(fraction_s > 0.0)
+    if delay + extra == 0:
         return Phi, Gam, Cc
-    N = n + delay
+    N = n + delay + extra
     A = np.zeros((N, N))
-    A[:n, :n] = Phi
-    A[n, :n] = Cc[0]
-    for i in range(1, delay):
-        A[n + i, n + i - 1] = 1.0
     B = np.zeros((N, 1))
+    A[:n, :n] = Phi
     B[:n] = Gam
+    if extra:
+        Phi_f, Gam_f = zoh(Ac, Bc, dt - fraction_s)
+        A[n, :n] = Cc[0] @ Phi_f
+        B[n] = Cc[0] @ Gam_f
+    else:
+        A[n, :n] = Cc[0]
+    for i in range(1, delay + extra):
+        A[n + i, n + i - 1] = 1.0
     C = np.zeros((1, N))
     C[0, N - 1] = 1.0
     return A, B, C
@@ -154,6 +175,7 @@ def realised_closed_loop(
     delay_samples: int = 0,
     controller_mass_kg: float | None = None,
     controller_model: LPVModelLike | None = None,
+    fraction_s: float = 0.0,
 ) -> DiscreteClosedLoop:
     """The implemented discrete controller in feedback with the exactly discretised plant.
 
@@ -168,13 +190,14 @@ def realised_closed_loop(
     ``mass_kg`` is the load on the plant; ``controller_mass_kg`` (default: the same) the load the
     controller is scheduled on, to study a wrong mass schedule; ``controller_model`` (default:
     ``model``) the model the controller is designed and scheduled on, so that ``model`` can be
-    a perturbed "true" plant (the learning certificate's uncertainty set).
+    a perturbed "true" plant (the learning certificate's uncertainty set). ``fraction_s``
+    [s] adds a fractional measurement delay in [0, dt) (:func:`plant_with_delay`).
     """
     _check_delay(delay_samples)
     pbar_bar = nominal_pbar_bar(model) if pbar_bar is None else pbar_bar
     dt = config.dt_s
     m_ctrl = mass_kg if controller_mass_kg is None else controller_mass_kg
-    Ap, Bp, Cp = plant_with_delay(model, axis, pbar_bar, mass_kg, dt, delay_samples)
+    Ap, Bp, Cp = plant_with_delay(model, axis, pbar_bar, mass_kg, dt, delay_samples, fraction_s)
     Ak, Bk, Ck, Dk = controller_matrices(
         scheduled_gains(
             model if controller_model is None else controller_model, config, axis, pbar_bar, m_ctrl

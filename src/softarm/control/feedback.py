@@ -134,9 +134,9 @@ class FeedbackConfig:
         Reference prefilter on the planned set point (:mod:`softarm.control.prefilter`):
         ``"none"`` (the paper's feedback) or ``"inverse"`` (low-order inverse of the nominal
         closed loop, outside the loop; the ILC correction is added after it).
-    prefilter_delay_s : float
-        Delay outside the realised loop the prefilter also inverts [s], in [0, 1]: the
-        motion-capture latency.
+    measurement_delay_s : float
+        Motion-capture latency [s], in [0, 1]: what the prefilter inverts besides the loop,
+        and what a fractional-latency certificate covers (``learning.certificate_latency``).
     """
 
     kappa_alpha: float = 1.0
@@ -148,12 +148,12 @@ class FeedbackConfig:
     gravity_dir: tuple[float, float, float] = UPRIGHT
     bellows: BellowsGeometry = PAPER_GEOMETRY
     prefilter: str = "none"
-    prefilter_delay_s: float = 0.0
+    measurement_delay_s: float = 0.0
 
     def __post_init__(self) -> None:
         if self.prefilter not in ("none", "inverse"):
             raise ValueError(f"prefilter must be 'none' or 'inverse', got {self.prefilter!r}")
-        _check_range("prefilter_delay_s", self.prefilter_delay_s, 0.0, 1.0)
+        _check_range("measurement_delay_s", self.measurement_delay_s, 0.0, 1.0)
         _check_range("dt_s", self.dt_s, 0.0, 1.0, lo_open=True)
         _check_range("kappa_alpha", self.kappa_alpha, 0.0, 1000.0, lo_open=True)
         _check_range("kappa_beta", self.kappa_beta, 0.0, 1000.0, lo_open=True)

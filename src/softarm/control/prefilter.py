@@ -77,10 +77,10 @@ def inverse_coefficients(model: LPVModelLike, fb: FeedbackConfig, axis: Axis) ->
     """(c_1, c_2, c_3) of 1/T(s) = 1 + c_1 s + c_2 s² + c_3 s³ + … (module docstring).
 
     The delay outside the realised loop is θ = τ (``model.transport_delay_s``) +
-    ``fb.prefilter_delay_s`` [s].
+    ``fb.measurement_delay_s`` [s].
     """
     a1, a2, a3 = _inverse_coefficients_zero_delay(model, fb, axis)
-    th = transport_delay_s(model) + fb.prefilter_delay_s
+    th = transport_delay_s(model) + fb.measurement_delay_s
     return np.array([a1, a2 + th * a1, a3 + th * a2 + 0.5 * th * th * a1])
 
 

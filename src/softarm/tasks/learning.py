@@ -300,9 +300,11 @@ def true_closed_loop(
     mass_kg: float,
     delay: int = 0,
     label: str = "",
+    fraction_s: float = 0.0,
 ) -> DiscreteSISO:
     """Closed loop of the plant ``plant_model`` with the controller designed on ``ctrl_model``
-    (:func:`~softarm.control.closed_loop.realised_closed_loop` with a separate controller model).
+    (:func:`~softarm.control.closed_loop.realised_closed_loop` with a separate controller model),
+    measurement delay ``delay`` samples + ``fraction_s`` [s].
     """
     cl = realised_closed_loop(
         plant_model,
@@ -312,8 +314,33 @@ def true_closed_loop(
         mass_kg,
         delay,
         controller_model=ctrl_model,  # type: ignore[arg-type]
+        fraction_s=fraction_s,
     )
     return to_siso(cl, label)
+
+
+def certificate_delays(
+    model: LPVModelLike, fb: FeedbackConfig, settings: Learning, latency_samples: int = 0
+) -> list[tuple[int, float]]:
+    """Measurement delays (whole samples, fraction [s]) of the certified plant set.
+
+    ``whole_sample``: D − s … D + s + 1 samples (:func:`delay_spread_samples`; the + 1 is the
+    latency rounded up). ``fractional``: D − s … D + s samples, each plus the latency
+    τ_m = ``fb.measurement_delay_s`` × {0, 1, 2} discretised exactly (modified z-transform,
+    :func:`~softarm.control.closed_loop.plant_with_delay`): the stated latency, none, and twice
+    it, instead of a whole 20 ms sample for 5 ms.
+    """
+    d0, spread = loop_delay_samples(model, fb, latency_samples), delay_spread_samples(model, fb)
+    if settings.certificate_latency == "whole_sample":
+        return [(d, 0.0) for d in sorted({max(0, d0 + k) for k in range(-spread, spread + 2)})]
+    out: set[tuple[int, float]] = set()
+    for k in range(-spread, spread + 1):
+        for f in (0.0, fb.measurement_delay_s, 2.0 * fb.measurement_delay_s):
+            whole, frac = divmod(max(0, d0 + k) * fb.dt_s + f, fb.dt_s)
+            if frac > fb.dt_s * (1.0 - 1e-9):  # float divmod at a whole sample
+                whole, frac = whole + 1.0, 0.0
+            out.add((round(whole), float(frac) if frac > 1e-12 else 0.0))
+    return sorted(out)
 
 
 def certificate_plants(
@@ -323,14 +350,15 @@ def certificate_plants(
     lo, hi = model.pbar_range_bar
     mmax = settings.mass_max_kg
     masses = sorted({0.0, mmax / 3, 2 * mmax / 3, mmax})
-    d0, spread = loop_delay_samples(model, fb, latency_samples), delay_spread_samples(model, fb)
-    delays = sorted({max(0, d0 + k) for k in range(-spread, spread + 2)})  # the ±, and +1 latency
+    d0 = loop_delay_samples(model, fb, latency_samples)
+    delays = certificate_delays(model, fb, settings, latency_samples)
     out: dict[str, DiscreteSISO] = {}
     for p in np.linspace(lo, hi, 5):
         for m in masses:
-            for d in delays:
+            for d, frac in delays:
                 lab = f"grid p={p:.3f}bar m={m:.2f}kg delay={d}"
-                out[lab] = true_closed_loop(model, model, fb, axis, float(p), m, d, lab)
+                lab += f"+{1e3 * frac:g}ms" if frac else ""
+                out[lab] = true_closed_loop(model, model, fb, axis, float(p), m, d, lab, frac)
     k = settings.uncertainty_sigmas
     std = getattr(model, "param_std", None)
     if k <= 0 or std is None:

@@ -108,7 +108,7 @@ def feedback_config(cfg: StackConfig, model: LPVModelLike) -> FeedbackConfig:
         gravity_dir=gravity_direction(cfg.arm.orientation),
         bellows=BellowsGeometry(cfg.arm.bellows_angles_deg),
         prefilter=c.reference_prefilter,
-        prefilter_delay_s=c.measurement_delay_s,
+        measurement_delay_s=c.measurement_delay_s,
     )
 
 
