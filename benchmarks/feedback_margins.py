@@ -5,6 +5,10 @@ mass-schedule tolerance, the joint learning's certificate, and the release error
         [--crossovers 10 12 13 14 18] [--config FILE] [--set KEY=VALUE ...] \
         [--out benchmarks/results/feedback_margins.json]
 
+With ``--set learning.certificate_latency=fractional`` the joint certificate covers the
+measurement latency × {0, 1, 2} discretised exactly instead of one more whole sample
+(→ ``benchmarks/results/feedback_margins_fractional.json``).
+
 For each ω_c [rad/s] (κ_i = ω_c/η_i(p̄_nom)): the least phase/gain/delay margins and the largest
 spectral radius of the realised loop over the grid of the stability table (5 p̄ × the loads of
 :func:`softarm.tasks.track_experiment.mass_grid_kg`, at the loop delay rounded up to whole
@@ -88,7 +92,11 @@ def main() -> None:
     pbar = float(cycle.trajectory.pbar_bar[cycle.trajectory.phase("E").start])
     result = {
         "command": "PYTHONPATH=src python benchmarks/feedback_margins.py --model "
-        "RUN/identify/model.json",
+        "RUN/identify/model.json"
+        + "".join(f" --set {o}" for o in args.overrides)
+        + " --crossovers "
+        + " ".join(f"{w:g}" for w in args.crossovers),
+        "certificate_latency": cfg.learning.certificate_latency,
         "default_rule_crossover_rad_s": te.crossover_rad_s(cfg, model),
         "grid_margins_rule": {
             "phase_margin_deg": cfg.control.grid_phase_margin_deg,
