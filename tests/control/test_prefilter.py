@@ -105,3 +105,25 @@ def test_bad_prefilter_names_the_field() -> None:
         FeedbackConfig(measurement_delay_s=-0.1)
     with pytest.raises(ValueError, match="reference_prefilter"):
         StackConfig.model_validate({"control": {"reference_prefilter": "lead"}})
+
+
+def test_policy_gives_the_loop_the_prefiltered_reference_and_logs_the_set_point() -> None:
+    from softarm.backends.base import Measurement
+    from softarm.tasks.tracking import TrackingPolicy
+
+    sp = _carry()
+    n = sp.size
+    traj = Trajectory(DT, sp, np.zeros(n), np.full(n, 1.1), np.zeros(n))
+    fb = _fb(10.0, prefilter="inverse")
+    corr = {"alpha": np.full(n, 1e-3)}
+    policy = TrackingPolicy(MODEL, fb, traj, corr)
+    off = prefilter_offset(MODEL, fb, sp, "alpha")
+    k = int(np.argmax(off))
+    info: dict[str, float] = {}
+    for step in range(k + 1):
+        meas = Measurement(
+            step * 20, step * DT, step, step * DT, float(sp[step]), 0.0, True, np.zeros(3)
+        )
+        _, info = policy.command(step, step * DT, meas)
+    assert info["sp_alpha_rad"] == sp[k]  # errors are scored against the planned set point
+    assert info["ref_alpha_rad"] == pytest.approx(sp[k] + off[k] + 1e-3, abs=1e-12)
