@@ -150,6 +150,13 @@ class FeedbackConfig:
     bellows : BellowsGeometry
         Bellows placement for the Delta Representation ξ that turns the controller's output into
         the three setpoints; default the paper's 120°.
+    prefilter : str
+        Reference prefilter on the planned set point (:mod:`softarm.control.prefilter`):
+        ``"none"`` (the paper's feedback) or ``"inverse"`` (low-order inverse of the nominal
+        closed loop, outside the loop; the ILC correction is added after it).
+    measurement_delay_s : float
+        Motion-capture latency [s], in [0, 1]: what the prefilter inverts besides the loop,
+        and what a fractional-latency certificate covers (``learning.certificate_latency``).
     """
 
     kappa_alpha: float = 1.0
@@ -162,8 +169,13 @@ class FeedbackConfig:
     bellows: BellowsGeometry = PAPER_GEOMETRY
     p_max_bar: float | None = None
     pressure_margin_bar: float = 0.0
+    prefilter: str = "none"
+    measurement_delay_s: float = 0.0
 
     def __post_init__(self) -> None:
+        if self.prefilter not in ("none", "inverse"):
+            raise ValueError(f"prefilter must be 'none' or 'inverse', got {self.prefilter!r}")
+        _check_range("measurement_delay_s", self.measurement_delay_s, 0.0, 1.0)
         _check_range("dt_s", self.dt_s, 0.0, 1.0, lo_open=True)
         _check_range("kappa_alpha", self.kappa_alpha, 0.0, 1000.0, lo_open=True)
         _check_range("kappa_beta", self.kappa_beta, 0.0, 1000.0, lo_open=True)
