@@ -158,7 +158,8 @@ def trials_from(
     the arm's state restored). The source is recorded in ``source.json``. With an object of
     unknown mass (``pick_and_place.object_mass_prior_kg``) the source's mass calibration
     (``mass_calibration/calibration.json``, its measurement of the estimator's gain and bias)
-    is copied too: without it the trials' mass estimates would be uncalibrated.
+    is copied too: without it the trials' mass estimates would be uncalibrated; and so is its
+    measured landing residual (``joint/eject_landing.json``, :mod:`softarm.tasks.eject_landing`).
     """
     from softarm import pipeline
     from softarm.model.params import AXES
@@ -173,6 +174,9 @@ def trials_from(
     calibration = load_calibration(source)
     if mass_unknown(cfg) and calibration is not None:
         write_json(run_dir / "mass_calibration" / "calibration.json", calibration)
+    landing = source / "joint" / "eject_landing.json"
+    if mass_unknown(cfg) and landing.is_file():  # the measured landing residual goes along
+        write_json(run_dir / "joint" / landing.name, json.loads(landing.read_text()))
     write_json(
         run_dir / "joint" / "learnt_correction.json",
         {"trial": None, **{a: [float(v) for v in corr[a]] for a in AXES}},

@@ -226,9 +226,10 @@ def run_trials(
     """``n`` consecutive cycles into ``run_dir/kind/manifest.jsonl`` (those there are kept).
 
     ``kind`` ``iteration0`` runs without correction, ``trials`` with the learnt one
-    (``run_dir/joint/learnt_correction.json``). Each trial's signals go to
-    ``run_dir/kind/signals/trial_IIII.h5`` on a real-time backend (with the per-step link
-    timing) or with ``pick_and_place.trial_signals``.
+    (``run_dir/joint/learnt_correction.json``) and, with the mass unknown, the measured landing
+    residual (``run_dir/joint/eject_landing.json``, :mod:`softarm.tasks.eject_landing`). Each
+    trial's signals go to ``run_dir/kind/signals/trial_IIII.h5`` on a real-time backend (with
+    the per-step link timing) or with ``pick_and_place.trial_signals``.
     """
     from softarm.pipeline.cycle_trial import cycle_trial
     from softarm.tasks import pick_and_place_run as pr
@@ -242,10 +243,13 @@ def run_trials(
     arm = CellState(cell, backend, run_dir / kind / "cell_state.json")
     settled = arm.restore(len([r for r in read_manifest(manifest) if "trial" in r]))
     from softarm.pipeline.mass_calibration import load_calibration
+    from softarm.tasks.eject_landing import load_landing_residual
 
+    residual = None if kind == "iteration0" else load_landing_residual(run_dir / "joint")
     trial = cycle_trial(
-        cfg, cell, model, cycle, backend, settled, mass_calibration=load_calibration(run_dir)
-    )
+        cfg, cell, model, cycle, backend, settled, mass_calibration=load_calibration(run_dir),
+        eject_residual=residual,
+    )  # fmt: skip
     with progress(kind, n) as bar:
 
         def done(k: int, total: int) -> None:

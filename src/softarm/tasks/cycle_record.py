@@ -134,7 +134,8 @@ def mass_record(log: RunLog, cycle: Cycle) -> dict[str, Any]:
     """The mass estimate of a trial from the policy's logged values (measurements only): the
     estimate, its σ and the scheduled load at the start of the ejection [kg], the first sample
     after the seal at which σ fell below 10 % of the estimate (time to converge, from the seal
-    [s]), and the release-pose offset [deg]."""
+    [s]), the release-pose offset [deg] and the landing residual the policy measured at the
+    start of the ejection [m] (:mod:`softarm.tasks.eject_landing`; None if not measured)."""
     info = log.info
     if "mass_est_kg" not in info:
         return {}
@@ -147,7 +148,11 @@ def mass_record(log: RunLog, cycle: Cycle) -> dict[str, Any]:
     if seal is not None:
         ok = np.nonzero((sig[seal:e] <= 0.1 * np.maximum(est[seal:e], 1e-9)) & (sig[seal:e] > 0))
         conv = float(ok[0][0] * t.dt_s) if ok[0].size else None
+    res = [
+        float(np.asarray(info.get(f"eject_residual_{c}_m", [np.nan] * (e + 1)))[e]) for c in "yz"
+    ]
     return {
+        "eject_residual_m": res if all(math.isfinite(v) for v in res) else None,
         "estimate_at_eject_kg": float(est[e]),
         "sigma_at_eject_kg": float(sig[e]),
         "scheduled_at_eject_kg": float(info["mass_sched_kg"][e]),

@@ -27,6 +27,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
 
 
 @dataclass(frozen=True)
@@ -46,40 +49,83 @@ class EjectModel:
     target_m: float = 0.02
 
 
-def landing_offset(
-    em: EjectModel, mass_kg: float, dalpha_rad: float, dbeta_rad: float, impulse_ns: float
-) -> tuple[float, float]:
-    """Predicted landing offset (y, z) [m] from the box centre for a release at the place pose
-    + (δα, δβ), an object of ``mass_kg`` and the impulse ``impulse_ns``."""
-    r, g = em.radius_m, em.gravity_m_s2
+def _unit(a: float, b: float) -> Array:
+    """The tip direction at (α, β) [rad] (x up): (sin β, −cos β sin α, cos β cos α)."""
+    return np.array([math.sin(b), -math.cos(b) * math.sin(a), math.cos(b) * math.cos(a)])
+
+
+def _flight(em: EjectModel, pos: Array, vel: Array) -> tuple[float, float]:
+    """Landing offset (y, z) [m] from the box centre of a release at ``pos`` with ``vel``."""
+    g = em.gravity_m_s2
     a0, b0 = math.radians(em.place_alpha_deg), math.radians(em.place_beta_deg)
-    a, b = a0 + dalpha_rad, b0 + dbeta_rad
-    unit = np.array([math.sin(b), -math.cos(b) * math.sin(a), math.cos(b) * math.cos(a)])
-    pos = r * unit
-    vel = impulse_ns / max(mass_kg, 1e-3) * unit
-    plane = r * math.sin(b0) - em.box_drop_m
+    plane = em.radius_m * math.sin(b0) - em.box_drop_m
     disc = vel[0] ** 2 + 2.0 * g * (pos[0] - plane)
     t = (vel[0] + math.sqrt(max(disc, 0.0))) / g
-    centre = r * np.array([math.sin(b0), -math.cos(b0) * math.sin(a0), math.cos(b0) * math.cos(a0)])
+    centre = em.radius_m * _unit(a0, b0)
     land = pos + vel * t
     return float(land[1] - centre[1]), float(land[2] - centre[2])
 
 
-def eject_offset(em: EjectModel, mass_kg: float, n_grid: int = 17) -> tuple[float, float]:
-    """(δα, δβ) [rad] of the release pose for an object believed to weigh ``mass_kg``: the
+def landing_offset(
+    em: EjectModel, mass_kg: float, dalpha_rad: float, dbeta_rad: float, impulse_ns: float
+) -> tuple[float, float]:
+    """Predicted landing offset (y, z) [m] from the box centre for a release at the place pose
+    + (δα, δβ), an object of ``mass_kg`` and the impulse ``impulse_ns`` (the tip at rest)."""
+    a = math.radians(em.place_alpha_deg) + dalpha_rad
+    b = math.radians(em.place_beta_deg) + dbeta_rad
+    unit = _unit(a, b)
+    return _flight(em, em.radius_m * unit, impulse_ns / max(mass_kg, 1e-3) * unit)
+
+
+def measured_landing_offset(
+    em: EjectModel,
+    mass_kg: float,
+    theta_rad: tuple[float, float],
+    rate_rad_s: tuple[float, float],
+    impulse_ns: float,
+) -> tuple[float, float]:
+    r"""Predicted landing offset (y, z) [m] of a release from a *measured* tip state: angles
+    (α, β) [rad] and rates (α̇, β̇) [rad/s], the tip at :math:`p = R_0 n(\alpha, \beta)` moving
+    with :math:`\dot p = R_0 (n_\alpha \dot\alpha + n_\beta \dot\beta)`, plus
+    :math:`\Delta v = I/m` along n. With the rates 0 and the angles of the planned release pose
+    it is :func:`landing_offset`."""
+    a, b = theta_rad
+    da, db = rate_rad_s
+    unit = _unit(a, b)
+    n_a = np.array([0.0, -math.cos(b) * math.cos(a), -math.cos(b) * math.sin(a)])
+    n_b = np.array([math.cos(b), math.sin(b) * math.sin(a), -math.sin(b) * math.cos(a)])
+    vel = em.radius_m * (n_a * da + n_b * db) + impulse_ns / max(mass_kg, 1e-3) * unit
+    return _flight(em, em.radius_m * unit, vel)
+
+
+def eject_offset(
+    em: EjectModel,
+    mass_kg: float,
+    n_grid: int = 17,
+    sigma_kg: float = 0.0,
+    residual_m: tuple[float, float] = (0.0, 0.0),
+) -> tuple[float, float]:
+    r"""(δα, δβ) [rad] of the release pose for an object believed to weigh ``mass_kg``: the
     smallest tilt whose worst predicted landing offset is within ``em.target_m`` [m], (0, 0)
     (the paper's pose) if the nominal pose already is, else the best on the grid (module
-    docstring)."""
+    docstring).
+
+    ``sigma_kg`` (the estimate's σ) widens the impulse spread: Δv = I/m, so a relative mass
+    error acts as an impulse error, :math:`\sigma_{rel} = \sqrt{\sigma_I^2 + (\sigma_m/m)^2}`.
+    ``residual_m`` (y, z) [m] is added to every predicted landing: the landing error the
+    ballistic model of a tip at rest misses, measured by the stack at this mass
+    (:mod:`softarm.tasks.eject_landing`)."""
     target_m = em.target_m
     sin_max = (em.box_drop_m - em.object_half_m - em.clearance_m) / em.radius_m
     db_max = math.asin(min(max(sin_max, 0.0), 1.0))
     da_max = math.radians(em.max_dalpha_deg)
-    impulses = [em.impulse_ns * (1.0 + s * em.impulse_rel_spread) for s in (-1.5, 0.0, 1.5)]
+    rel = math.hypot(em.impulse_rel_spread, sigma_kg / max(mass_kg, 1e-3))
+    impulses = [em.impulse_ns * (1.0 + s * rel) for s in (-1.5, 0.0, 1.5)]
+    ry, rz = residual_m
 
     def worst(da: float, db: float) -> float:
-        return max(
-            max(abs(c) for c in landing_offset(em, mass_kg, da, db, i)) for i in impulses if i > 0
-        )
+        lands = [landing_offset(em, mass_kg, da, db, i) for i in impulses if i > 0]
+        return max(max(abs(y + ry), abs(z + rz)) for y, z in lands)
 
     best = (worst(0.0, 0.0), 0.0, 0.0)
     if best[0] <= target_m:

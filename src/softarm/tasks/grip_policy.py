@@ -7,12 +7,14 @@ online mass estimate when the object's mass is unknown (docs/mass_estimation.md)
 from __future__ import annotations
 
 import math
+from collections import deque
 from typing import Any
 
 import numpy as np
 
 from softarm.backends.base import Command, Measurement, Vacuum
 from softarm.control.mass_estimator import MassEstimate, MassEstimator, RateLimiter
+from softarm.tasks.eject_landing import LandingResidual, landing_residual
 from softarm.tasks.eject_schedule import EjectModel, eject_offset
 from softarm.tasks.grip import GripDetector
 from softarm.tasks.seal import seal_lift_weight
@@ -52,6 +54,12 @@ class GripScheduledPolicy(TrackingPolicy):
     (:func:`softarm.tasks.seal.seal_lift_weight`, ``seal_lift_steps`` samples).
     Logged per step: ``mass_est_kg``, ``mass_sigma_kg``, ``mass_sched_kg``,
     ``mass_active_alpha``/``_beta`` (the excitation gate), ``sealed``, ``seal_lift_beta_rad``.
+
+    Ejection (optional ``eject``): the release-pose offset is decided at the start of the carry
+    from the believed mass, its σ and the measured landing residual at that mass
+    (``eject_residual``, :mod:`softarm.tasks.eject_landing`; None: none). At the first sample of
+    (E) the policy logs the residual of this cycle, ``eject_residual_y_m``/``_z_m`` (NaN on the
+    other samples), from the measured frames of samples E−2…E.
     """
 
     def __init__(
@@ -71,10 +79,13 @@ class GripScheduledPolicy(TrackingPolicy):
         seal_on_bar: float | None = None,
         seal_lift_rad: float = 0.0,
         seal_lift_steps: int = 1,
+        eject_residual: LandingResidual | None = None,
         **kwargs: Any,
     ) -> None:
         super().__init__(*args, **kwargs)
         self.eject = eject
+        self.residual = eject_residual
+        self._frames: deque[tuple[float, float]] = deque(maxlen=3)
         self.offset = (0.0, 0.0)
         self._offset_step = -1  # the step whose release offset was decided
         t = self.traj
@@ -143,7 +154,22 @@ class GripScheduledPolicy(TrackingPolicy):
         d = self._offset(step)
         info["eject_offset_alpha_rad"], info["eject_offset_beta_rad"] = d
         info["seal_lift_beta_rad"] = self._lift(step)
+        info["eject_residual_y_m"], info["eject_residual_z_m"] = self._residual(step, meas)
         return cmd, info
+
+    def _residual(self, n: int, meas: Measurement) -> tuple[float, float]:
+        """The landing residual of this cycle [m] at the first sample of (E) (NaN elsewhere,
+        and when no object is held or a frame of E−2…E is invalid)."""
+        ok = bool(meas.valid)
+        self._frames.append(
+            (float(meas.alpha_rad), float(meas.beta_rad)) if ok else (math.nan, math.nan)
+        )
+        held = self.gripped_at is not None and self.hold_at is None
+        if self.eject is None or n != self.release_start or not held or self.mass_belief <= 0:
+            return math.nan, math.nan
+        dt = float(self.traj.dt_s)
+        r = landing_residual(self.eject, self.mass_belief, self.offset, self._frames, dt)
+        return (math.nan, math.nan) if r is None else r
 
     def _offset(self, n: int) -> tuple[float, float]:
         """The release-pose offset (δα, δβ) [rad] at sample n: decided from the believed mass
@@ -154,7 +180,12 @@ class GripScheduledPolicy(TrackingPolicy):
             self._offset_step = n  # decided once: command() and its log both ask at this step
             held = self.gripped_at is not None and self.hold_at is None
             m = self.mass_belief if held else 0.0
-            self.offset = eject_offset(self.eject, m) if m > 0 else (0.0, 0.0)
+            est = self.estimate if self.use_estimate else None
+            sigma = est.sigma_kg if est is not None else 0.0
+            res = self.residual(m) if self.residual is not None and m > 0 else (0.0, 0.0)
+            self.offset = (
+                eject_offset(self.eject, m, sigma_kg=sigma, residual_m=res) if m > 0 else (0.0, 0.0)
+            )
         if n < c.start or n >= r.stop or self.hold_at is not None:
             return 0.0, 0.0
         if n < c.stop:
@@ -190,8 +221,8 @@ class GripScheduledPolicy(TrackingPolicy):
         if step >= self._carry.start and self.estimate is not None:
             # estimated over phase I, at the pose the calibration holds: held from the carry on
             # (elsewhere the pose-dependent model error would dominate the β regression)
-            m_kg = est.m if est.loaded else 0.0
-            self.estimate = MassEstimate(m_kg, math.sqrt(est.P), False, False)
+            m_kg, sd = est.posterior() if est.loaded else (0.0, math.sqrt(est.P))
+            self.estimate = MassEstimate(m_kg, sd, False, False)
         else:
             ok = bool(meas.valid) and math.isfinite(meas.alpha_rad) and math.isfinite(meas.beta_rad)
             theta = (float(meas.alpha_rad), float(meas.beta_rad)) if ok else None

@@ -166,7 +166,12 @@ def joint_learning(
         run_dir / "learnt_correction.json",
         {"trial": used, "rule": rule, **{a: corr[a] for a in AXES}},
     )
-    metrics = _joint_metrics(st, read_manifest(it_file), traj, initial is None, cert)
+    iterations = read_manifest(it_file)
+    if cy.mass_unknown(cfg) and ppc.object_mass_prior_kg is not None:
+        from softarm.tasks.eject_landing import write_landing_residual
+
+        write_landing_residual(run_dir, iterations, tuple(ppc.object_mass_prior_kg))
+    metrics = _joint_metrics(st, iterations, traj, initial is None, cert)
     metrics |= {"used_trial": used, "used_rule": rule}
     write_json(run_dir / "metrics.json", metrics)
     return metrics

@@ -13,6 +13,7 @@ from numpy.typing import NDArray
 from softarm.config import StackConfig
 from softarm.control.mass_estimator import MassEstimator, MassEstimatorConfig, RateLimiter
 from softarm.tasks.cycle import Cycle
+from softarm.tasks.eject_landing import LandingResidual
 from softarm.tasks.eject_schedule import EjectModel
 from softarm.tasks.grip_policy import GripScheduledPolicy
 from softarm.tasks.tracking import TrackingPolicy
@@ -26,10 +27,13 @@ def policy_factory(
     fb: Any,
     cycle: Cycle,
     calibration: Mapping[str, float] | None = None,
+    eject_residual: LandingResidual | None = None,
 ) -> Callable[[Mapping[str, Array]], TrackingPolicy] | None:
     """``make_policy`` for :class:`TrackingTrial`: the grip-scheduled policy with
     ``mass_schedule = "measured"``, None (the planned schedule) otherwise; ``calibration``
-    (``gain``, ``bias_nm``) calibrates its mass estimator."""
+    (``gain``, ``bias_nm``) calibrates its mass estimator; ``eject_residual`` (the measured
+    landing residual, :mod:`softarm.tasks.eject_landing`) enters the ejection schedule when the
+    mass is unknown."""
     ppc = cfg.pick_and_place
     if ppc.mass_schedule != "measured":
         return None
@@ -85,6 +89,7 @@ def policy_factory(
             seal_on_bar=ppc.seal_on_bar,
             seal_lift_rad=math.radians(ppc.seal_lift_deg),
             seal_lift_steps=round(ppc.seal_lift_s / t.dt_s),
+            eject_residual=eject_residual if unknown else None,
         )
 
     return make

@@ -1,0 +1,159 @@
+r"""The landing error the ejection's ballistic model misses, measured by the stack per object mass.
+
+:func:`softarm.tasks.eject_schedule.eject_offset` predicts the landing of a release from the
+planned pose with the tip at rest. With an object of unknown mass the learnt correction is the
+mass-averaged one, and a heavy object reaches the place pose late: at the start of the ejection
+it is still swinging through it (on the default twin α̇ ≈ 0.8 rad/s at 0.36 kg, ≈ 0 near
+0.2 kg), so it lands up to 30 mm from where the model says, and the nominal pose it keeps for a
+heavy object (its Δv = I/m is small) misses the box.
+
+The stack measures that error on every cycle, from its own measurements only: at the first
+sample of (E) the policy forms the landing of a release from the *measured* tip state —
+angles θ_E and rates from the second-order backward difference
+:math:`\dot\theta_E = (3\theta_E - 4\theta_{E-1} + \theta_{E-2})/(2\,dt)` of the 50 Hz
+frames — and subtracts the model's landing at the planned pose, both for the believed mass
+m̂ and the nominal impulse (:func:`landing_residual`). The residual r(m̂) = (r_y, r_z) [m] of
+the joint learning's last half (the iterations whose corrections the trials average) is kept
+in ``RUN/joint/eject_landing.json`` (:func:`write_landing_residual`) and smoothed over m̂ by a
+local-linear Gaussian-kernel regression (:class:`LandingResidual`): bandwidth
+h = (m_hi − m_lo)/8 of the prior range, the query clamped to the measured masses (no
+extrapolation). The trials' ejection schedule adds r(m̂) to every predicted landing, so a heavy
+object's release pose moves against its measured swing as a light object's moves against its
+larger Δv. Only with the mass unknown (the known-mass default is unchanged).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from softarm.tasks.eject_schedule import EjectModel, landing_offset, measured_landing_offset
+
+FILE = "eject_landing.json"
+MIN_SAMPLES = 3
+
+
+def landing_residual(
+    em: EjectModel,
+    mass_kg: float,
+    offset_rad: tuple[float, float],
+    frames: Iterable[tuple[float, float]],
+    dt_s: float,
+) -> tuple[float, float] | None:
+    r"""(r_y, r_z) [m]: the landing predicted from the measured tip state at the release minus
+    the one predicted at the planned pose (place pose + ``offset_rad``), both for ``mass_kg``
+    and the nominal impulse. ``frames``: the measured (α, β) [rad] of samples E−2, E−1, E;
+    None if any is not finite."""
+    th = np.asarray(list(frames), dtype=float)
+    if th.shape != (3, 2) or not np.all(np.isfinite(th)) or mass_kg <= 0:
+        return None
+    rate = (3.0 * th[2] - 4.0 * th[1] + th[0]) / (2.0 * dt_s)
+    meas = measured_landing_offset(
+        em, mass_kg, (th[2, 0], th[2, 1]), (rate[0], rate[1]), em.impulse_ns
+    )
+    plan = landing_offset(em, mass_kg, offset_rad[0], offset_rad[1], em.impulse_ns)
+    return meas[0] - plan[0], meas[1] - plan[1]
+
+
+@dataclass(frozen=True)
+class LandingResidual:
+    r"""r(m) from samples (m_k, r_k): local-linear regression with Gaussian weights
+    :math:`w_k = \exp(-\tfrac12 ((m_k - m)/h)^2)`, the slope ridge-regularised by
+    :math:`(h/4)^2 \sum w_k` (a cluster of samples at one mass gives their weighted mean), the
+    query clamped to [min m_k, max m_k]."""
+
+    masses_kg: tuple[float, ...]
+    residual_y_m: tuple[float, ...]
+    residual_z_m: tuple[float, ...]
+    bandwidth_kg: float
+
+    def __call__(self, mass_kg: float) -> tuple[float, float]:
+        """(r_y, r_z) [m] at ``mass_kg``."""
+        m = np.asarray(self.masses_kg, dtype=float)
+        q = min(max(mass_kg, float(m.min())), float(m.max()))
+        h = self.bandwidth_kg
+        w = np.exp(-0.5 * ((m - q) / h) ** 2)
+        mean_m = float(np.sum(w * m) / np.sum(w))
+        dm = m - mean_m
+        denom = float(np.sum(w * dm**2)) + (h / 4.0) ** 2 * float(np.sum(w))
+        out = []
+        for r in (np.asarray(self.residual_y_m), np.asarray(self.residual_z_m)):
+            mean_r = float(np.sum(w * r) / np.sum(w))
+            slope = float(np.sum(w * dm * (r - mean_r))) / denom
+            out.append(mean_r + slope * (q - mean_m))
+        return out[0], out[1]
+
+
+def fit_landing_residual(
+    samples: Iterable[tuple[float, float, float]], prior_kg: tuple[float, float]
+) -> LandingResidual | None:
+    """:class:`LandingResidual` of the samples (m̂ [kg], r_y [m], r_z [m]) with the bandwidth
+    (hi − lo)/8 of the prior range; None with fewer than :data:`MIN_SAMPLES` finite ones."""
+    rows = [s for s in samples if all(math.isfinite(v) for v in s) and s[0] > 0]
+    if len(rows) < MIN_SAMPLES:
+        return None
+    h = max((prior_kg[1] - prior_kg[0]) / 8.0, 1e-3)
+    m, ry, rz = (tuple(float(r[i]) for r in rows) for i in range(3))
+    return LandingResidual(m, ry, rz, h)
+
+
+def record_sample(rec: Mapping[str, Any]) -> tuple[float, float, float] | None:
+    """(m̂, r_y, r_z) of a trial record (its ``mass`` block), None if it has no residual."""
+    mass = rec.get("mass") or {}
+    r = mass.get("eject_residual_m")
+    m = mass.get("estimate_at_eject_kg")
+    if r is None or m is None:
+        return None
+    return float(m), float(r[0]), float(r[1])
+
+
+def write_landing_residual(
+    joint_dir: Path, records: list[Mapping[str, Any]], prior_kg: tuple[float, float]
+) -> LandingResidual | None:
+    """Fit the residual of the last half of the joint learning's ``records`` (those the stack
+    did not measure as failed: no ``measured.deviation``) and write ``joint_dir/`` :data:`FILE`
+    (nothing written when there are too few samples)."""
+    from softarm.results import write_json
+
+    records = [r for r in records if "mass" in r]
+    n = len(records)
+    half = [
+        r
+        for r in records[n // 2 :]
+        if (r.get("measured") or {}).get("deviation") is None and record_sample(r) is not None
+    ]
+    fit = fit_landing_residual([s for r in half if (s := record_sample(r))], prior_kg)
+    if fit is not None:
+        write_json(
+            joint_dir / FILE,
+            {
+                "rule": "local-linear kernel regression over the last half of the joint learning",
+                "iterations": [r.get("iteration") for r in half],
+                "masses_kg": list(fit.masses_kg),
+                "residual_y_m": list(fit.residual_y_m),
+                "residual_z_m": list(fit.residual_z_m),
+                "bandwidth_kg": fit.bandwidth_kg,
+            },
+        )
+    return fit
+
+
+def load_landing_residual(joint_dir: Path) -> LandingResidual | None:
+    """The residual stored in ``joint_dir`` (None if there is none)."""
+    import json
+
+    p = joint_dir / FILE
+    if not p.is_file():
+        return None
+    d = json.loads(p.read_text())
+    return LandingResidual(
+        tuple(d["masses_kg"]),
+        tuple(d["residual_y_m"]),
+        tuple(d["residual_z_m"]),
+        float(d["bandwidth_kg"]),
+    )
