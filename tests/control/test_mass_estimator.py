@@ -186,3 +186,19 @@ def test_calibration_refuses_non_finite_holds() -> None:
             calibration(z0, z1, phi, 0.2)
     gain, bias = calibration(0.1, 0.5, 2.0, 0.2)
     assert gain == pytest.approx(1.0) and bias == pytest.approx(0.1)
+
+
+def test_an_estimate_below_the_prior_is_pulled_to_its_end_not_reported() -> None:
+    # data of a 25 g load (half the prior's lower end, as measured for 50 g objects on a loaded
+    # cycle): the filter's own state goes there (within its 3σ), the reported estimate is the
+    # prior's lower end, on every sample after the hold-off; inside the range it is the
+    # filter's estimate
+    est, out = _run(0.025, 2.0, (10.0, 5.0))
+    assert est.m == pytest.approx(0.025, abs=3 * math.sqrt(est.P))
+    assert est.m < PRIOR[0]
+    assert all(PRIOR[0] <= o.mass_kg <= PRIOR[1] for o in out)
+    assert out[-1].mass_kg == PRIOR[0]
+    assert out[-1].sigma_kg == pytest.approx(math.sqrt(est.P))
+    est, out = _run(0.2, 2.0, (10.0, 5.0))
+    assert out[-1].mass_kg == pytest.approx(est.m, abs=1e-9)
+    assert out[-1].sigma_kg == pytest.approx(math.sqrt(est.P), rel=1e-6)

@@ -57,13 +57,14 @@ Grip events (detected by the stack from the cup pressure) reset it: the seal set
 the samples before the object hung on the cup); the release sets :math:`\hat m = 0`, P = 0 (no
 load, known).
 
-The object lies in the prior range (the user says so), so the estimate reported is the
-posterior of the filter's Gaussian N(m̂, P) under the uniform prior on [m_lo, m_hi]: the
-truncated normal's mean and σ (:func:`truncated_moments`). Inside the range, a few σ from its
-ends, that is m̂ and √P; an estimate the data drive outside it (a light object whose static load
-torque, 0.17 N·m at 0.05 kg, is within the model's per-trial error: estimates of 0.025 kg for a
-0.05 kg object were measured) is pulled back to the range's end instead of halving the
-believed mass. The filter's own state is not truncated (the prior is counted once).
+The object lies in the prior range (the user says so), so the estimate reported is the mode of
+the posterior of the filter's Gaussian N(m̂, P) under the uniform prior on [m_lo, m_hi]: m̂
+clipped to the range (the MAP; the truncated normal's mean would lift an object at the range's
+end by 0.8σ), with σ = √P. Inside the range that is m̂; an estimate the data drive outside it
+(a light object, whose static load torque, 0.17 N·m at 0.05 kg, is within the model's per-trial
+error: estimates of 0.025 kg for a 0.05 kg object were measured) is reported at the range's end
+instead of halving the believed mass. The filter's own state is not clipped (the prior is not
+counted again at every sample).
 
 The scheduled mass follows :math:`\hat m` through :class:`RateLimiter` (dm/dt ≤ the configured
 ``rate_limit_kg_s`` up, −dm/dt ≤ ``rate_down_kg_s`` down).
@@ -224,11 +225,12 @@ class MassEstimator:
         return (self.prior[1] - self.prior[0]) ** 2 / 12.0
 
     def posterior(self) -> tuple[float, float]:
-        """(mean, σ) [kg] of the filter's N(m̂, P) truncated to the prior range while loaded
-        (:func:`truncated_moments`); (m̂, √P) otherwise."""
+        """(mode, σ) [kg] of the posterior while loaded: m̂ clipped to the prior range, √P
+        (module docstring); (m̂, √P) otherwise."""
+        sd = math.sqrt(self.P)
         if not self.loaded:
-            return self.m, math.sqrt(self.P)
-        return truncated_moments(self.m, math.sqrt(self.P), self.prior[0], self.prior[1])
+            return self.m, sd
+        return min(max(self.m, self.prior[0]), self.prior[1]), sd
 
     def on_seal(self) -> None:
         """Grip measured: the object hangs on the cup; m̂ ← prior centre, P ← prior variance."""
@@ -320,40 +322,6 @@ class MassEstimator:
                 self.P = max((1.0 - k * phi[i]) * self.P, 0.0)
                 active[i] = True
         return MassEstimate(*self.posterior(), active[0], active[1])
-
-
-def truncated_moments(mu: float, sigma: float, lo: float, hi: float) -> tuple[float, float]:
-    r"""Mean and σ of N(μ, σ²) truncated to [lo, hi]: with a = (lo − μ)/σ, b = (hi − μ)/σ,
-    Z = Φ(b) − Φ(a),
-
-    .. math::
-
-        E = \mu + \sigma\,\frac{\phi(a) - \phi(b)}{Z}, \qquad
-        V = \sigma^2 \Big[1 + \frac{a\phi(a) - b\phi(b)}{Z}
-            - \Big(\frac{\phi(a) - \phi(b)}{Z}\Big)^2\Big].
-
-    Z from erfc on the side of the range μ lies beyond (no cancellation); where it underflows
-    (μ more than ≈ 37σ outside) the exponential-tail limit: σ²/d inside the nearer end, σ²/d
-    for σ (d the distance of μ from that end). σ = 0: μ clipped to the range.
-    """
-    if not (sigma > 0 and math.isfinite(sigma)) or hi <= lo:
-        return min(max(mu, lo), hi), 0.0
-    a, b = (lo - mu) / sigma, (hi - mu) / sigma
-    flip = a > 0  # the range lies above μ: mirror it so the tail integrals come from erfc
-    if flip:
-        a, b = -b, -a
-    # here a <= 0; Z = Φ(b) − Φ(a) = ½ (erfc(−b/√2) − erfc(−a/√2))
-    z = 0.5 * (math.erfc(-b / math.sqrt(2.0)) - math.erfc(-a / math.sqrt(2.0)))
-    if z < 1e-300:  # far tail (b ≪ 0): just inside the nearer end b, exponential limit
-        m_std, sd = b + 1.0 / b, sigma / abs(b)
-    else:
-        pa = math.exp(-0.5 * a * a) / math.sqrt(2.0 * math.pi)
-        pb = math.exp(-0.5 * b * b) / math.sqrt(2.0 * math.pi)
-        m_std = (pa - pb) / z
-        var = 1.0 + (a * pa - b * pb) / z - m_std * m_std
-        sd = sigma * math.sqrt(max(var, 0.0))
-    mean = mu + sigma * (-m_std if flip else m_std)
-    return min(max(mean, lo), hi), sd
 
 
 def calibration(z0: float, z1: float, phi: float, mass_kg: float) -> tuple[float, float]:

@@ -25,7 +25,7 @@ larger Δv. Only with the mass unknown (the known-mass default is unchanged).
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -113,7 +113,7 @@ def record_sample(rec: Mapping[str, Any]) -> tuple[float, float, float] | None:
 
 
 def write_landing_residual(
-    joint_dir: Path, records: list[Mapping[str, Any]], prior_kg: tuple[float, float]
+    joint_dir: Path, records: Sequence[Mapping[str, Any]], prior_kg: tuple[float, float]
 ) -> LandingResidual | None:
     """Fit the residual of the last half of the joint learning's ``records`` (those the stack
     did not measure as failed: no ``measured.deviation``) and write ``joint_dir/`` :data:`FILE`
