@@ -135,3 +135,46 @@ def test_landing_residual_type() -> None:
     fit = LandingResidual((0.1, 0.2, 0.3), (0.0, 0.0, -0.02), (0.0, 0.0, 0.0), 0.04)
     y, z = fit(0.3)
     assert isinstance(y, float) and y < -0.01 and z == pytest.approx(0.0)
+
+
+def test_policy_logs_the_residual_at_the_release_and_moves_the_pose_by_the_stored_one() -> None:
+    # a known 0.35 kg object held through the cycle, the tip measured at the place pose and
+    # swinging at 0.8 rad/s in α over E−2…E: the residual is logged at E only and is the
+    # swing's (previous test); with a stored residual the pose decided at the carry's start moves
+    from softarm.backends.base import Measurement
+    from softarm.config import PickAndPlace
+    from softarm.control.feedback import FeedbackConfig
+    from softarm.tasks import cycle as cy
+    from softarm.tasks.grip_policy import GripScheduledPolicy
+    from tests.test_pick_place_trials import _model
+
+    c = cy.build_cycle(PickAndPlace(), 0.35, (1.0, 1.2), dt_s=DT)
+    t = c.trajectory
+    e = t.phase("E").start
+    w = 0.8
+
+    def run(residual: LandingResidual | None) -> tuple[GripScheduledPolicy, list[dict]]:  # type: ignore[type-arg]
+        pol = GripScheduledPolicy(
+            _model(), FeedbackConfig(kappa_alpha=1.0, kappa_beta=1.0), t, None, c.vacuum, 3.0,
+            load_kg=0.35, release_start=e, grip_on_bar=-0.2, grip_off_bar=-0.1, ramp_steps=5,
+            eject=EM, eject_residual=residual,
+        )  # fmt: skip
+        infos = []
+        for k in range(e + 2):
+            a = PLACE[0] + (k - e) * w * DT if k >= e - 2 else PLACE[0]
+            m = Measurement(k * 20, k * DT, k, k * DT, a, 0.0, True, vacuum_bar=-0.6)
+            infos.append(pol.command(k, k * DT, m)[1])
+        return pol, infos
+
+    pol, infos = run(None)
+    ry = [i["eject_residual_y_m"] for i in infos]
+    assert all(math.isnan(v) for v in ry[:e] + ry[e + 1 :])
+    t_star = math.sqrt(2 * EM.box_drop_m / EM.gravity_m_s2)
+    assert ry[e] == pytest.approx(-EM.radius_m * math.cos(PLACE[0]) * w * t_star, rel=1e-6)
+    assert pol.offset == (0.0, 0.0)  # the model alone keeps the nominal pose at 0.35 kg
+    stored = LandingResidual(
+        (0.3, 0.35, 0.4), (ry[e],) * 3, (infos[e]["eject_residual_z_m"],) * 3, 0.04
+    )
+    pol2, _ = run(stored)
+    assert pol2.offset[0] < 0.0  # moved back along α against the swing
+    assert pol2.offset == eject_offset(EM, 0.35, residual_m=stored(0.35))
