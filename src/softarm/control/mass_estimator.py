@@ -57,6 +57,15 @@ Grip events (detected by the stack from the cup pressure) reset it: the seal set
 the samples before the object hung on the cup); the release sets :math:`\hat m = 0`, P = 0 (no
 load, known).
 
+The object lies in the prior range (the user says so), so the estimate reported is the mode of
+the posterior of the filter's Gaussian N(m̂, P) under the uniform prior on [m_lo, m_hi]: m̂
+clipped to the range (the MAP; the truncated normal's mean would lift an object at the range's
+end by 0.8σ), with σ = √P. Inside the range that is m̂; an estimate the data drive outside it
+(a light object, whose static load torque, 0.17 N·m at 0.05 kg, is within the model's per-trial
+error: estimates of 0.025 kg for a 0.05 kg object were measured) is reported at the range's end
+instead of halving the believed mass. The filter's own state is not clipped (the prior is not
+counted again at every sample).
+
 The scheduled mass follows :math:`\hat m` through :class:`RateLimiter` (dm/dt ≤ the configured
 ``rate_limit_kg_s`` up, −dm/dt ≤ ``rate_down_kg_s`` down).
 :func:`softarm.control.schedule_rate.certify_schedule` certifies the scheduled loop for every
@@ -215,6 +224,14 @@ class MassEstimator:
         """Variance of the uniform prior [kg²]: (hi − lo)²/12."""
         return (self.prior[1] - self.prior[0]) ** 2 / 12.0
 
+    def posterior(self) -> tuple[float, float]:
+        """(mode, σ) [kg] of the posterior while loaded: m̂ clipped to the prior range, √P
+        (module docstring); (m̂, √P) otherwise."""
+        sd = math.sqrt(self.P)
+        if not self.loaded:
+            return self.m, sd
+        return min(max(self.m, self.prior[0]), self.prior[1]), sd
+
     def on_seal(self) -> None:
         """Grip measured: the object hangs on the cup; m̂ ← prior centre, P ← prior variance."""
         self.m, self.P, self.loaded = self.prior_mean, self.prior_var, True
@@ -294,7 +311,7 @@ class MassEstimator:
         self.P = min(self.P + self.cfg.process_std_kg**2 * self.cfg.dt_s, self.prior_var)
         if self.holdoff > 0:
             self.holdoff -= 1
-            return MassEstimate(self.m, math.sqrt(self.P), False, False)
+            return MassEstimate(*self.posterior(), False, False)
         for i in range(2):
             self.info[i].append(float(phi[i] ** 2 / r[i]))
             excited = float(np.mean(self.info[i])) >= self.cfg.excitation_min
@@ -304,7 +321,7 @@ class MassEstimator:
                 self.m += k * (z[i] - phi[i] * self.m)
                 self.P = max((1.0 - k * phi[i]) * self.P, 0.0)
                 active[i] = True
-        return MassEstimate(self.m, math.sqrt(self.P), active[0], active[1])
+        return MassEstimate(*self.posterior(), active[0], active[1])
 
 
 def calibration(z0: float, z1: float, phi: float, mass_kg: float) -> tuple[float, float]:
