@@ -526,6 +526,18 @@ class PickAndPlace(_Frozen):
     seal_weight: float = Field(
         10.0, ge=1, le=1e4, description="W_e, W_Δu factor over approach + adhere (the seal)"
     )
+    release_ff: bool = Field(
+        False,
+        description="remove the load's gravity feedforward and schedule in step with the release "
+        "(control.release_ff; docs/feedback.md)",
+    )
+    release_delay_s: float = Field(
+        0.003,
+        ge=-0.02,
+        le=0.04,
+        description="release delay after the ejection command [s], the ejector's purge time "
+        "(the stack's belief; see release_delay_estimate)",
+    )
 
     @model_validator(mode="after")
     def _seal(self) -> Self:

@@ -15,6 +15,7 @@ def cycle_trial(
     backend: Any = None,
     settled: bool = False,
     mass_calibration: dict[str, float] | None = None,
+    release_timing: Any = None,
 ) -> Any:
     """A :class:`~softarm.tasks.pick_and_place.CycleTrial` on a backend of ``cell`` with the
     object on the tray: the grip-scheduled tracking policy, the cycle's vacuum commands, and the
@@ -24,7 +25,9 @@ def cycle_trial(
     ``pick_and_place.settle_s`` (the arm rests between cycles as on the real cell); with
     ``settled`` (the arm's state was restored from before an interruption) every trial settles
     ``pick_and_place.settle_s``. ``backend`` defaults to a new one of ``cell`` with the object.
-    ``mass_calibration`` is the mass estimator's (:mod:`softarm.pipeline.mass_calibration`).
+    ``mass_calibration`` is the mass estimator's (:mod:`softarm.pipeline.mass_calibration`);
+    ``release_timing`` the release feedforward's delay estimate
+    (:mod:`softarm.control.release_timing`, shared by the trials).
     """
     from softarm.tasks import learning as lt
     from softarm.tasks import pick_and_place as pp
@@ -52,7 +55,7 @@ def cycle_trial(
         reset=reset,
         observer=cell.observer(backend),
         vacuum=cycle.vacuum,
-        make_policy=pp.policy_factory(cfg, model, fb, cycle, mass_calibration),
+        make_policy=pp.policy_factory(cfg, model, fb, cycle, mass_calibration, release_timing),
     )
     ppc = cfg.pick_and_place
     return pp.CycleTrial(

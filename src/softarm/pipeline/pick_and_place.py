@@ -179,6 +179,8 @@ def _joint(
 ) -> None:
     """Stage ``joint``: resumes the driver; more ``n_iter`` than before continues learning."""
     from softarm.pipeline.cycle_trial import cycle_trial
+    from softarm.pipeline.release import release_timing, timing_record
+    from softarm.results import write_json
     from softarm.tasks import pick_and_place_run as pr
 
     jdir = st.dir / "joint"
@@ -192,7 +194,11 @@ def _joint(
     def go() -> None:
         from softarm.pipeline.mass_calibration import load_calibration
 
-        trial = cycle_trial(cfg, cell, model, cycle, mass_calibration=load_calibration(st.dir))
+        timing = release_timing(cfg)
+        trial = cycle_trial(
+            cfg, cell, model, cycle, mass_calibration=load_calibration(st.dir),
+            release_timing=timing,
+        )  # fmt: skip
         with progress("joint learning", n_iter + 1) as bar:
             try:
                 m = pr.joint_learning(
@@ -202,6 +208,8 @@ def _joint(
                 raise UserError(str(exc)) from None
             except RuntimeError as exc:
                 raise RunFailedError(str(exc)) from None
+        if timing is not None:  # the estimate the trials use (fixed)
+            write_json(jdir / "release_timing.json", timing_record(timing))
         pr.joint_figures(jdir, cycle, m)
 
     st.run("joint", go, mark=False)
@@ -242,10 +250,13 @@ def run_trials(
     arm = CellState(cell, backend, run_dir / kind / "cell_state.json")
     settled = arm.restore(len([r for r in read_manifest(manifest) if "trial" in r]))
     from softarm.pipeline.mass_calibration import load_calibration
+    from softarm.pipeline.release import release_timing
 
+    timing = release_timing(cfg, run_dir / "joint" / "release_timing.json")
     trial = cycle_trial(
-        cfg, cell, model, cycle, backend, settled, mass_calibration=load_calibration(run_dir)
-    )
+        cfg, cell, model, cycle, backend, settled, mass_calibration=load_calibration(run_dir),
+        release_timing=timing,
+    )  # fmt: skip
     with progress(kind, n) as bar:
 
         def done(k: int, total: int) -> None:

@@ -13,8 +13,10 @@ import numpy as np
 
 from softarm.backends.base import Command, Measurement, Vacuum
 from softarm.control.mass_estimator import MassEstimate, MassEstimator, RateLimiter
+from softarm.control.release_timing import ReleaseTiming
 from softarm.tasks.eject_schedule import EjectModel, eject_offset
 from softarm.tasks.grip import GripDetector
+from softarm.tasks.release_sync import ReleaseSchedule
 from softarm.tasks.seal import seal_lift_weight
 from softarm.tasks.tracking import TrackingPolicy
 
@@ -71,9 +73,18 @@ class GripScheduledPolicy(TrackingPolicy):
         seal_on_bar: float | None = None,
         seal_lift_rad: float = 0.0,
         seal_lift_steps: int = 1,
+        release: ReleaseTiming | None = None,
         **kwargs: Any,
     ) -> None:
         super().__init__(*args, **kwargs)
+        self.release = (
+            None
+            if release is None
+            else ReleaseSchedule(
+                self.model, self.traj, self.vacuum, release, self.controller.config.gravity_dir
+            )
+        )
+        self._held_at_eject = False
         self.eject = eject
         self.offset = (0.0, 0.0)
         self._offset_step = -1  # the step whose release offset was decided
@@ -143,6 +154,9 @@ class GripScheduledPolicy(TrackingPolicy):
         d = self._offset(step)
         info["eject_offset_alpha_rad"], info["eject_offset_beta_rad"] = d
         info["seal_lift_beta_rad"] = self._lift(step)
+        if self.release is not None and self.hold_at is None:
+            self.release.observe(step, meas, (info["sp_alpha_rad"], info["sp_beta_rad"]))
+            info["release_delay_s"] = self.release.timing.delay_s
         return cmd, info
 
     def _offset(self, n: int) -> tuple[float, float]:
@@ -165,6 +179,26 @@ class GripScheduledPolicy(TrackingPolicy):
             tau = 1.0 - (n - r.start + 1) / (r.stop - r.start)
         w = tau**3 * (10.0 - 15.0 * tau + 6.0 * tau**2)
         return w * self.offset[0], w * self.offset[1]
+
+    def _release_weight(self, n: int) -> float | None:
+        """Release weight at sample n (:class:`softarm.tasks.release_sync.ReleaseSchedule`);
+        None outside its window, without ``release`` or once the policy holds."""
+        if self.release is None or self.hold_at is not None:
+            return None
+        return self.release.weight(n, self.mass_belief)
+
+    def _feedforward_mass(self, step: int, mass_kg: float) -> float:
+        """Over the release window, the believed load times :math:`1 - w_n` (the feedforward
+        follows the designed release, not the measured grip, which is lost at the release as
+        planned); elsewhere the scheduled load."""
+        w = self._release_weight(min(step, self.traj.n_samples - 1))
+        if w is None:
+            return mass_kg
+        assert self.release is not None and self.release.eject_at is not None
+        if step <= self.release.eject_at:  # held as measured until the ejection command
+            gripped = self.sealed_at if self.use_estimate else self.gripped_at
+            self._held_at_eject = gripped is not None
+        return (self.mass_belief if self._held_at_eject else 0.0) * (1.0 - w)
 
     def _lift(self, n: int) -> float:
         """The seal lift on β at sample n [rad] (:func:`softarm.tasks.seal.seal_lift_weight`;
@@ -226,7 +260,10 @@ class GripScheduledPolicy(TrackingPolicy):
         db += self._lift(n)
         ref = (ref[0] + da, ref[1] + db, ref[2] + da, ref[3] + db, ref[4], ref[5])
         m = self.mass_belief
-        if k >= self.release_start:  # the planned release ramp m -> 0, scaled to the belief
+        w = self._release_weight(k)
+        if w is not None:  # the load leaves the schedule in step with the release
+            plan = m * (1.0 - min(max(w, 0.0), 1.0))
+        elif k >= self.release_start:  # the planned release ramp m -> 0, scaled to the belief
             plan = float(self.traj.mass_kg[k]) * (m / self.load_kg if self.load_kg > 0 else 0.0)
         else:
             plan = m

@@ -12,6 +12,7 @@ from numpy.typing import NDArray
 
 from softarm.config import StackConfig
 from softarm.control.mass_estimator import MassEstimator, MassEstimatorConfig, RateLimiter
+from softarm.control.release_timing import ReleaseTiming
 from softarm.tasks.cycle import Cycle
 from softarm.tasks.eject_schedule import EjectModel
 from softarm.tasks.grip_policy import GripScheduledPolicy
@@ -26,10 +27,13 @@ def policy_factory(
     fb: Any,
     cycle: Cycle,
     calibration: Mapping[str, float] | None = None,
+    release_timing: ReleaseTiming | None = None,
 ) -> Callable[[Mapping[str, Array]], TrackingPolicy] | None:
     """``make_policy`` for :class:`TrackingTrial`: the grip-scheduled policy with
     ``mass_schedule = "measured"``, None (the planned schedule) otherwise; ``calibration``
-    (``gain``, ``bias_nm``) calibrates its mass estimator."""
+    (``gain``, ``bias_nm``) calibrates its mass estimator. With ``pick_and_place.release_ff`` the
+    policies share ``release_timing`` (a new estimate from ``release_delay_s`` if None), which
+    the trials update (:mod:`softarm.control.release_timing`)."""
     ppc = cfg.pick_and_place
     if ppc.mass_schedule != "measured":
         return None
@@ -63,6 +67,10 @@ def policy_factory(
         place_beta_deg=ppc.place_beta_deg,
     )
 
+    timing = release_timing
+    if ppc.release_ff and timing is None:
+        timing = ReleaseTiming(ppc.release_delay_s)
+
     def make(correction: Mapping[str, Array]) -> TrackingPolicy:
         return GripScheduledPolicy(
             model,
@@ -85,6 +93,7 @@ def policy_factory(
             seal_on_bar=ppc.seal_on_bar,
             seal_lift_rad=math.radians(ppc.seal_lift_deg),
             seal_lift_steps=round(ppc.seal_lift_s / t.dt_s),
+            release=timing if ppc.release_ff else None,
         )
 
     return make

@@ -135,6 +135,11 @@ class TrackingPolicy:
             float(t.mass_kg[k]),
         )
 
+    def _feedforward_mass(self, step: int, mass_kg: float) -> float:
+        """Load [kg] the gravity feedforward compensates at ``step``: the scheduled one (a
+        subclass may time it differently, e.g. to the release)."""
+        return mass_kg
+
     def command(
         self, step: int, time_s: float, meas: Measurement
     ) -> tuple[Command, dict[str, float]]:
@@ -147,7 +152,8 @@ class TrackingPolicy:
             self.n_invalid += 1
         y = self.last_meas if self.last_meas is not None else (sp_a, sp_b)
         g_dir, bellows = self.controller.config.gravity_dir, self.controller.config.bellows
-        ff = feedforward_pair(self.model, sp_b, pbar, mass, alpha_sp_rad=sp_a, gravity_dir=g_dir)
+        m_ff = self._feedforward_mass(step, mass)
+        ff = feedforward_pair(self.model, sp_b, pbar, m_ff, alpha_sp_rad=sp_a, gravity_dir=g_dir)
         if not self.started:
             hold = static_hold_dp(self.model, sp_a, sp_b, pbar, mass, gravity_dir=g_dir)
             self.state = self.controller.initial_state(
@@ -178,6 +184,7 @@ class TrackingPolicy:
             "ref_beta_rad": ref_b,
             "pbar_bar": pbar,
             "mass_kg": mass,
+            "ff_mass_kg": m_ff,
             "dp_alpha_bar": dp[0],
             "dp_beta_bar": dp[1],
             "ff_alpha_bar": ff[0],
