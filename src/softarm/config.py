@@ -527,7 +527,7 @@ class PickAndPlace(_Frozen):
         10.0, ge=1, le=1e4, description="W_e, W_Δu factor over approach + adhere (the seal)"
     )
     release_ff: bool = Field(
-        False,
+        True,
         description="remove the load's gravity feedforward and schedule in step with the release "
         "(control.release_ff; docs/feedback.md)",
     )
@@ -535,8 +535,9 @@ class PickAndPlace(_Frozen):
         0.003,
         ge=-0.02,
         le=0.04,
-        description="release delay after the ejection command [s], the ejector's purge time "
-        "(the stack's belief; see release_delay_estimate)",
+        description="belief of the effective release delay after the ejection command [s], "
+        "relative to the identified pressure response; the joint learning refines it "
+        "(control.release_timing)",
     )
 
     @model_validator(mode="after")
