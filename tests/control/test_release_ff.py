@@ -23,9 +23,10 @@ def _peak_after_release(weights: ReleaseDesign | None, delay_s: float, late: int
 
 
 def _release_run(weights: ReleaseDesign | None, delay_s: float, late: int = 1) -> dict[int, float]:
-    """β [°] at the period ends over 6 periods of the stand-in β axis (RK4, no feedback) holding β = 0 with
-    LOAD that leaves ``delay_s`` after the command of step 0; the load's share of the command is
-    removed by ``weights`` or, without them, all at once at step ``late`` (as a measured grip)."""
+    """β [°] at the period ends over 6 periods of the stand-in β axis (RK4, no feedback)
+    holding β = 0 with LOAD that leaves ``delay_s`` after the command of step 0; the load's
+    share of the command is removed by ``weights`` or, without them, all at once at step
+    ``late`` (as a measured grip)."""
     p = MODEL.axis_params("beta", PBAR)
     g_link = MODEL.link_mass_kg / 2 * 9.81 * MODEL.radius_m
     g_load = g_link + LOAD * 9.81 * MODEL.radius_m
