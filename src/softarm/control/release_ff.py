@@ -146,12 +146,13 @@ def release_sensitivity(
     dt_s: float,
     ages_s: tuple[float, float, float],
     torque_nm: float,
-) -> float:
-    r"""d(Δ²e)/dδ_true [rad/s]: how the second difference of the measured error
-    :math:`\Delta^2 e = e_{k_E+1} - 2 e_{k_E} + e_{k_E-1}` (e = SP − y) changes with the true
-    release delay, ``design``'s weights held, for frames ``ages_s`` [s] old at the three samples
-    (their capture times are :math:`t_k` − age), and how it changes with the true release
-    delay, ``design``'s weights held (central difference of ±0.5 ms on the model of the module
+) -> tuple[float, float]:
+    r"""(Δ²ê [rad], s [rad/s]): the second difference of the measured error
+    :math:`\Delta^2 e = e_{k_E+1} - 2 e_{k_E} + e_{k_E-1}` (e = SP − y) the model predicts
+    for the release at ``design``'s δ, for frames ``ages_s`` [s] old at the three samples
+    (their capture times are :math:`t_k` − age), and its sensitivity
+    :math:`s = \partial\Delta^2 e/\partial\delta_{true}` to the true release delay with
+    ``design``'s weights held (central difference of ±0.5 ms on the model of the module
     docstring)."""
     plant = _ReleasePlant(model, axis, pbar_bar, mass_kg, dt_s, 2, 3, 100)
     w = plant.weights_signal(design)
