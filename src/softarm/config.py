@@ -599,6 +599,19 @@ class PickAndPlace(_Frozen):
         "(softarm.control.stiffness_path), each in [0, p̄_hi − p̄_lo]; (0, 0, 0) (default): p̄ "
         "stays at p̄_lo outside the pick",
     )
+    release_ff: bool = Field(
+        True,
+        description="remove the load's gravity feedforward and schedule in step with the release "
+        "(control.release_ff; docs/feedback.md)",
+    )
+    release_delay_s: float = Field(
+        0.003,
+        ge=-0.02,
+        le=0.04,
+        description="belief of the effective release delay after the ejection command [s], "
+        "relative to the identified pressure response; the joint learning refines it "
+        "(control.release_timing)",
+    )
 
     @model_validator(mode="after")
     def _seal(self) -> Self:

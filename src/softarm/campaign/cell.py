@@ -160,6 +160,9 @@ def trials_from(
     (``mass_calibration/calibration.json``, its measurement of the estimator's gain and bias)
     is copied too: without it the trials' mass estimates would be uncalibrated; and so is its
     measured landing residual (``joint/eject_landing.json``, :mod:`softarm.tasks.eject_landing`).
+    The source's release-delay estimate (``joint/release_timing.json``,
+    :mod:`softarm.pipeline.release`) is copied whenever it exists, so the trials use the learnt
+    delay, fixed, as the source's own trials did.
     """
     from softarm import pipeline
     from softarm.model.params import AXES
@@ -177,6 +180,9 @@ def trials_from(
     landing = source / "joint" / "eject_landing.json"
     if mass_unknown(cfg) and landing.is_file():  # the measured landing residual goes along
         write_json(run_dir / "joint" / landing.name, json.loads(landing.read_text()))
+    timing = source / "joint" / "release_timing.json"
+    if timing.is_file():
+        write_json(run_dir / "joint" / timing.name, json.loads(timing.read_text()))
     write_json(
         run_dir / "joint" / "learnt_correction.json",
         {"trial": None, **{a: [float(v) for v in corr[a]] for a in AXES}},

@@ -16,6 +16,7 @@ def cycle_trial(
     settled: bool = False,
     mass_calibration: dict[str, float] | None = None,
     eject_residual: Any = None,
+    release_timing: Any = None,
 ) -> Any:
     """A :class:`~softarm.tasks.pick_and_place.CycleTrial` on a backend of ``cell`` with the
     object on the tray: the grip-scheduled tracking policy, the cycle's vacuum commands, and the
@@ -27,6 +28,8 @@ def cycle_trial(
     ``pick_and_place.settle_s``. ``backend`` defaults to a new one of ``cell`` with the object.
     ``mass_calibration`` is the mass estimator's (:mod:`softarm.pipeline.mass_calibration`);
     ``eject_residual`` the measured landing residual (:mod:`softarm.tasks.eject_landing`).
+    ``release_timing`` the release feedforward's delay estimate
+    (:mod:`softarm.control.release_timing`, shared by the trials).
     """
     from softarm.tasks import learning as lt
     from softarm.tasks import pick_and_place as pp
@@ -54,7 +57,15 @@ def cycle_trial(
         reset=reset,
         observer=cell.observer(backend),
         vacuum=cycle.vacuum,
-        make_policy=pp.policy_factory(cfg, model, fb, cycle, mass_calibration, eject_residual),
+        make_policy=pp.policy_factory(
+            cfg,
+            model,
+            fb,
+            cycle,
+            mass_calibration,
+            eject_residual=eject_residual,
+            release_timing=release_timing,
+        ),
     )
     ppc = cfg.pick_and_place
     return pp.CycleTrial(

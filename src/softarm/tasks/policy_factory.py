@@ -12,6 +12,7 @@ from numpy.typing import NDArray
 
 from softarm.config import StackConfig
 from softarm.control.mass_estimator import MassEstimator, MassEstimatorConfig, RateLimiter
+from softarm.control.release_timing import ReleaseTiming
 from softarm.tasks.cycle import Cycle
 from softarm.tasks.eject_landing import LandingResidual
 from softarm.tasks.eject_schedule import EjectModel
@@ -29,12 +30,15 @@ def policy_factory(
     cycle: Cycle,
     calibration: Mapping[str, float] | None = None,
     eject_residual: LandingResidual | None = None,
+    release_timing: ReleaseTiming | None = None,
 ) -> Callable[[Mapping[str, Array]], TrackingPolicy] | None:
     """``make_policy`` for :class:`TrackingTrial`: the grip-scheduled policy with
     ``mass_schedule = "measured"``, None (the planned schedule) otherwise; ``calibration``
     (``gain``, ``bias_nm``) calibrates its mass estimator; ``eject_residual`` (the measured
     landing residual, :mod:`softarm.tasks.eject_landing`) enters the ejection schedule when the
-    mass is unknown."""
+    mass is unknown. With ``pick_and_place.release_ff`` the policies share ``release_timing`` (a
+    new estimate from ``release_delay_s`` if None), which the trials update
+    (:mod:`softarm.control.release_timing`)."""
     ppc = cfg.pick_and_place
     if ppc.mass_schedule != "measured":
         return None
@@ -68,6 +72,10 @@ def policy_factory(
         place_beta_deg=ppc.place_beta_deg,
     )
 
+    timing = release_timing
+    if ppc.release_ff and timing is None:
+        timing = ReleaseTiming(ppc.release_delay_s)
+
     def make(correction: Mapping[str, Array]) -> TrackingPolicy:
         return GripScheduledPolicy(
             model,
@@ -92,6 +100,7 @@ def policy_factory(
             seal_lift_steps=round(ppc.seal_lift_s / t.dt_s),
             elongation=elongation_loop(cfg, t),
             eject_residual=eject_residual if unknown else None,
+            release=timing if ppc.release_ff else None,
         )
 
     return make
