@@ -171,6 +171,28 @@ def test_a_directory_that_is_not_a_run_is_refused_even_with_force(tmp_path: Path
     assert sorted(os.listdir(d)) == ["thesis.tex"]
 
 
+def test_a_claim_killed_inside_its_marker_write_is_taken_again(tmp_path: Path) -> None:
+    """A process killed inside the marker's atomic write (a campaign worker killed mid-cell)
+    leaves the lock and the marker's temporary file, nothing else: the next open takes the
+    directory (the temporary removed), and a user's file beside it still refuses it."""
+    d = tmp_path / "cell"
+    d.mkdir()
+    (d / store.LOCK).write_text("")
+    stale = d / f".{store.MARKER}.tmp-12345-0123abcd"
+    stale.write_text('{"format": ')
+    with open_run(d, command=["t"]) as st:
+        st.write_json("metrics.json", {"ok": 1})
+    assert not stale.exists()
+    assert store.read_marker(d) is not None
+    e = tmp_path / "other"
+    e.mkdir()
+    (e / f".{store.MARKER}.tmp-12345-0123abcd").write_text("")
+    (e / "notes.txt").write_text("mine")
+    with pytest.raises(RunDirError, match="not a softarm run directory"):
+        open_run(e, command=["t"])
+    assert (e / "notes.txt").read_text() == "mine"
+
+
 def test_softarm_never_overwrites_a_file_it_did_not_write(tmp_path: Path) -> None:
     run = tmp_path / "run"
     make_run(run)

@@ -537,6 +537,7 @@ class RunStore:
         if ours:
             self._replace()
         self._ensure_dir(self.dir)
+        _remove_stale_tmp(self.dir / MARKER)  # a killed claim's half-written marker
         info: dict[str, Any] = {"format": FORMAT, "version": VERSION}
         info |= {"command": command if command is not None else sys.argv[1:], "created": _now()}
         if self.rel:
@@ -872,14 +873,22 @@ def _remove_stale_tmp(path: Path) -> None:
                 q.unlink()
 
 
+def _internal_tmp(name: str) -> bool:
+    """Whether ``name`` is a temporary file of an atomic write of one of the store's own files
+    (left when a process was killed inside that write, e.g. before its marker existed)."""
+    m = _TMP.match(name)
+    return m is not None and m.group("name") in INTERNAL
+
+
 def _entries(directory: Path) -> list[str]:
-    """Files and empty directories under ``directory`` except the store's own (relative)."""
+    """Files and empty directories under ``directory`` except the store's own (relative): its
+    internal files and their temporaries."""
     out = []
     for dirpath, dirnames, filenames in os.walk(directory):
         base = Path(dirpath)
         links = [d for d in dirnames if (base / d).is_symlink()]  # listed, never followed
         for name in [*filenames, *links]:
-            if name not in INTERNAL:
+            if name not in INTERNAL and not _internal_tmp(name):
                 out.append((base / name).relative_to(directory).as_posix())
         if not dirnames and not filenames and base != directory:
             out.append(base.relative_to(directory).as_posix() + "/")
