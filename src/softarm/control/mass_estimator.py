@@ -76,6 +76,7 @@ condition (docs/mass_estimation.md, "Schedule and its stability").
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections import deque
 from dataclasses import dataclass
@@ -118,6 +119,10 @@ class MassEstimatorConfig:
         Sample period [s] (the outer period).
     gain, bias_nm : float
         Calibration c, b (:func:`calibration`): φ is scaled by c, b [N·m] is taken off z_β.
+    pbar_levels_bar, gains, biases_nm : tuple of float
+        Calibration per p̄ level (increasing) [bar]; if given, (c, b) at the applied p̄ is
+        their linear interpolation c(p̄), b(p̄) (held at the end values
+        outside the levels) and ``gain``/``bias_nm`` are unused.
     """
 
     filter_hz: float = 4.0
@@ -130,6 +135,28 @@ class MassEstimatorConfig:
     dt_s: float = 0.02
     gain: float = 1.0
     bias_nm: float = 0.0
+    pbar_levels_bar: tuple[float, ...] = ()
+    gains: tuple[float, ...] = ()
+    biases_nm: tuple[float, ...] = ()
+
+    def __post_init__(self) -> None:
+        lv, n = self.pbar_levels_bar, len(self.pbar_levels_bar)
+        if not (len(self.gains) == n and len(self.biases_nm) == n):
+            raise ValueError(
+                f"pbar_levels_bar, gains and biases_nm need one value per level, got {n}, "
+                f"{len(self.gains)}, {len(self.biases_nm)}"
+            )
+        if any(b <= a for a, b in itertools.pairwise(lv)):
+            raise ValueError(f"pbar_levels_bar must increase strictly, got {lv!r}")
+
+    def calibration_at(self, pbar_bar: float) -> tuple[float, float]:
+        """(c, b) at the applied p̄ [bar]: interpolated between the levels, else (gain, bias)."""
+        if not self.pbar_levels_bar:
+            return self.gain, self.bias_nm
+        lv = self.pbar_levels_bar
+        return float(np.interp(pbar_bar, lv, self.gains)), float(
+            np.interp(pbar_bar, lv, self.biases_nm)
+        )
 
 
 class RegressorFilter:
@@ -276,12 +303,14 @@ class MassEstimator:
     ) -> tuple[Array, Array, Array]:
         """Filter one sample; (z, φ, r) per axis (α, β): z = m φ + noise of variance r."""
         mdl = self.model
-        u, d = self._signals(theta, p_bar, clip_pbar(mdl, pbar_bar))
+        pb = clip_pbar(mdl, pbar_bar)
+        u, d = self._signals(theta, p_bar, pb)
         f, fd, fdd = self.filter.step(u)
         R0, g, M = mdl.radius_m, mdl.gravity_m_s2, mdl.link_mass_kg
         c = self.cfg
+        gain, bias = c.calibration_at(pb)
         # the load hangs on the arm from the seal on: z = m s φ, filtered F z = m F[s φ]
-        phi = c.gain * np.array([R0**2 * fdd[_S_TH_A], R0**2 * fdd[_S_TH_B] + g * R0 * f[_S_COS_B]])
+        phi = gain * np.array([R0**2 * fdd[_S_TH_A], R0**2 * fdd[_S_TH_B] + g * R0 * f[_S_COS_B]])
         z = np.empty(2)
         r = np.empty(2)
         for i, (th, tp, tk) in enumerate(((_TH_A, _TP_A, _TK_A), (_TH_B, _TP_B, _TK_B))):
@@ -289,7 +318,7 @@ class MassEstimator:
             z[i] = f[tp] - damp - f[tk] - M / 4.0 * R0**2 * fdd[th]
             terms = f[tk] ** 2 + damp**2 + f[tp] ** 2
             r[i] = self.n_corr * (c.torque_noise_nm**2 + c.model_rel_error**2 * terms)
-        z[1] -= M / 2.0 * g * R0 * f[_COS_B] + c.bias_nm
+        z[1] -= M / 2.0 * g * R0 * f[_COS_B] + bias
         return z, phi, r
 
     def update(

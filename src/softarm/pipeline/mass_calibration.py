@@ -2,10 +2,14 @@
 calibration load ``arm.load_mass_kg`` (the load the paper's carry is identified and learnt with).
 
 Each hold is the pick pose raised by the seal lift (``pick_and_place.seal_lift_deg``, where the
-cycle forms the estimate) at p̄_lo under feedback for ``HOLD_S``; the mean of the estimator's
-β regression (z, φ) over its last ``AVERAGE_S`` gives (c, b) by
-:func:`softarm.control.mass_estimator.calibration`. Measurements only; stored as
-``RUN/mass_calibration/calibration.json``.
+cycle forms the estimate) under feedback for ``HOLD_S``; the mean of the estimator's β
+regression (z, φ) over its last ``AVERAGE_S`` gives (c, b) by
+:func:`softarm.control.mass_estimator.calibration`. The identified model's error, and so (c, b),
+depends on p̄ (on the default twin c = 0.82 / 0.80 / 0.77 at p̄ = 1.0 / 1.1 / 1.2 bar), so the
+pair of holds is run at each p̄ of :func:`pbar_levels`: the lowest and the highest p̄ the cycle
+plans while the estimator is active (from the vacuum command to the carry's start, where the
+estimate is held). The estimator interpolates (c, b) linearly in its applied p̄ between them.
+Measurements only; stored as ``RUN/mass_calibration/calibration.json``.
 """
 
 from __future__ import annotations
@@ -22,8 +26,27 @@ HOLD_S = 2.0
 AVERAGE_S = 1.0
 
 
-def _hold_regression(cfg: Any, cell: Cell, model: Any, load_kg: float) -> tuple[float, float]:
-    """Mean (z_β, φ_β) of the uncalibrated estimator over the end of a hold with ``load_kg``."""
+def pbar_levels(cycle: Any) -> tuple[float, ...]:
+    """The calibration's p̄ levels [bar]: min and max of the cycle's planned p̄ over the
+    estimator's active window (the first vacuum-on sample to the carry's start); one level if
+    they agree within 1 mbar. ``cycle`` is a :class:`softarm.tasks.cycle.Cycle`."""
+    from softarm.backends.base import Vacuum
+
+    t = cycle.trajectory
+    on = [i for i, v in enumerate(cycle.vacuum) if v == Vacuum.ON]
+    stop = t.phase("carry").start
+    if not on or on[0] >= stop:
+        raise RunFailedError("mass calibration: the cycle commands no vacuum before the carry")
+    pbar = np.asarray(t.pbar_bar[on[0] : stop], float)
+    lo, hi = float(pbar.min()), float(pbar.max())
+    return (lo,) if hi - lo < 1e-3 else (lo, hi)
+
+
+def _hold_regression(
+    cfg: Any, cell: Cell, model: Any, load_kg: float, pbar: float
+) -> tuple[float, float]:
+    """Mean (z_β, φ_β) of the uncalibrated estimator over the end of a hold with ``load_kg``
+    at p̄ = ``pbar`` [bar]."""
     from softarm.control import trajectories as tr
     from softarm.control.mass_estimator import MassEstimator, MassEstimatorConfig
     from softarm.runner import run
@@ -31,9 +54,8 @@ def _hold_regression(cfg: Any, cell: Cell, model: Any, load_kg: float) -> tuple[
     from softarm.tasks.tracking import TrackingPolicy, start_setpoints
 
     pp, dt = cfg.pick_and_place, cfg.timing.outer_dt_s
-    lo = cfg.arm.pbar_range_bar[0]
     beta = pp.pick_beta_deg + pp.seal_lift_deg  # where the estimate is formed: the lifted pick
-    traj = tr.hold(HOLD_S, pp.pick_alpha_deg, beta, lo, load_kg, name="h", dt_s=dt)
+    traj = tr.hold(HOLD_S, pp.pick_alpha_deg, beta, pbar, load_kg, name="h", dt_s=dt)
     backend = cell.backend(load_kg=load_kg)
     try:
         fb = te.feedback_config(cfg, model)
@@ -53,31 +75,45 @@ def _hold_regression(cfg: Any, cell: Cell, model: Any, load_kg: float) -> tuple[
             th = frame  # an invalid frame holds the last valid one, as the estimator does
         if th is None or not np.all(np.isfinite(p_bar)):
             continue
-        z, phi, _ = est.regressors(th, p_bar, lo)
+        z, phi, _ = est.regressors(th, p_bar, pbar)
         zs.append(z[1])
         ps.append(phi[1])
     n = round(AVERAGE_S / dt)
     return float(np.nanmean(zs[-n:])), float(np.nanmean(ps[-n:]))
 
 
-def calibrate(cfg: Any, cell: Cell, model: Any, out_dir: Path) -> dict[str, float]:
-    """Run both holds, write and return ``{"gain", "bias_nm", "load_kg"}``."""
+def calibrate(cfg: Any, cell: Cell, model: Any, out_dir: Path, cycle: Any) -> dict[str, Any]:
+    """Run both holds at each of :func:`pbar_levels` (``cycle``), write and return
+    ``{"gain", "bias_nm", "load_kg", "pbar_bar", "gains", "biases_nm"}``: the per-level
+    (c, b) lists, and ``gain``/``bias_nm`` those of the lowest level."""
     from softarm.control.mass_estimator import calibration
     from softarm.results import write_json
 
     m = cfg.arm.load_mass_kg
-    z0, phi = _hold_regression(cfg, cell, model, 0.0)
-    z1, _ = _hold_regression(cfg, cell, model, m)
-    try:
-        gain, bias = calibration(z0, z1, phi, m)
-    except ValueError as exc:  # e.g. no valid frame in a hold: no calibration, no silent NaN
-        raise RunFailedError(f"mass calibration: {exc}") from exc
-    res = {"gain": gain, "bias_nm": bias, "load_kg": m}
+    levels = pbar_levels(cycle)
+    gains, biases = [], []
+    for pb in levels:
+        z0, phi = _hold_regression(cfg, cell, model, 0.0, pb)
+        z1, _ = _hold_regression(cfg, cell, model, m, pb)
+        try:
+            gain, bias = calibration(z0, z1, phi, m)
+        except ValueError as exc:  # e.g. no valid frame in a hold: no calibration, no NaN
+            raise RunFailedError(f"mass calibration at p̄ {pb:.3f} bar: {exc}") from exc
+        gains.append(gain)
+        biases.append(bias)
+    res = {
+        "gain": gains[0],
+        "bias_nm": biases[0],
+        "load_kg": m,
+        "pbar_bar": list(levels),
+        "gains": gains,
+        "biases_nm": biases,
+    }
     write_json(out_dir / "calibration.json", res)
     return res
 
 
-def load_calibration(run_dir: Path) -> dict[str, float] | None:
+def load_calibration(run_dir: Path) -> dict[str, Any] | None:
     """The calibration stored in ``run_dir`` (None if there is none)."""
     import json
 

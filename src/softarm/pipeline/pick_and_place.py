@@ -104,7 +104,7 @@ def pick_and_place(
     if mass_unknown(cfg):  # a known object needs no estimate (it is only logged)
         st.run(
             "mass_calibration",
-            lambda: mc.calibrate(cfg, cell, model, run_dir / "mass_calibration"),
+            lambda: mc.calibrate(cfg, cell, model, run_dir / "mass_calibration", cycle),
         )
     sources = None
     if initial is None:

@@ -23,12 +23,23 @@ from softarm.tasks.tracking import TrackingPolicy
 Array = NDArray[np.float64]
 
 
+def _levels(calibration: Mapping[str, Any] | None) -> dict[str, Any]:
+    """The per-p̄ calibration (``pbar_bar``, ``gains``, ``biases_nm``) if stored, else none."""
+    if not calibration or "pbar_bar" not in calibration:
+        return {}
+    return {
+        "pbar_levels_bar": tuple(float(v) for v in calibration["pbar_bar"]),
+        "gains": tuple(float(v) for v in calibration["gains"]),
+        "biases_nm": tuple(float(v) for v in calibration["biases_nm"]),
+    }
+
+
 def policy_factory(
     cfg: StackConfig,
     model: Any,
     fb: Any,
     cycle: Cycle,
-    calibration: Mapping[str, float] | None = None,
+    calibration: Mapping[str, Any] | None = None,
     eject_residual: LandingResidual | None = None,
     release_timing: ReleaseTiming | None = None,
 ) -> Callable[[Mapping[str, Array]], TrackingPolicy] | None:
@@ -56,6 +67,7 @@ def policy_factory(
         dt_s=t.dt_s,
         gain=float(calibration["gain"]) if calibration else 1.0,
         bias_nm=float(calibration["bias_nm"]) if calibration else 0.0,
+        **_levels(calibration),
     )
     rate = me.rate_limit_kg_s
     eject = EjectModel(
