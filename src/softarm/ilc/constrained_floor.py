@@ -109,9 +109,9 @@ def _plant(model: LPVModel, pbar: float, mass: float, dt: float) -> list[tuple[A
     j = model.inertia(mass)
     out: list[tuple[Array, ...]] = []
     for a in AXES:
-        p = model.axis_params(a, pbar)
-        A = np.array([[0, 1, 0], [-p.k / j, -p.d / j, 1 / j], [0, 0, -1 / p.T]], dtype=float)
-        B = np.array([[0, 0], [0, 1 / j], [p.eta / p.T, 0]], dtype=float)
+        ss = model.to_state_space(a, pbar, mass)  # the model's physical realisation
+        A = np.asarray(ss.A, dtype=float)
+        B = np.column_stack([np.asarray(ss.B, dtype=float)[:, 0], [0.0, 1.0 / j, 0.0]])  # + τ_g
         cols = [foh(A, B[:, i], dt) for i in range(2)]  # min_time's first-order hold per input
         out.append((cols[0][0], *(np.column_stack([c[i] for c in cols]) for i in (1, 2))))
     return out
