@@ -460,6 +460,9 @@ class MassEstimation(_Frozen):
     rate_down_kg_s: float = Field(
         1.0, gt=0, le=100, description="max -dm/dt of the scheduled load going down [kg/s]"
     )
+    calibration_repeats: int = Field(
+        16, ge=1, le=100, description="pairs of calibration holds averaged per p̄ level"
+    )
 
 
 class Elongation(_Frozen):

@@ -89,10 +89,12 @@ from softarm.allocation import xi_inverse
 from softarm.control.feedback import LPVModelLike, clip_pbar
 
 Array = NDArray[np.float64]
-# filtered channels: θ_α, θ_β, η_α Δp_α, η_β Δp_β, k_α θ_α, k_β θ_β, cos β, and the load
-# indicator s (1 from the seal on) times cos β, θ_α − θ_α(seal) and θ_β − θ_β(seal)
+# filtered channels: θ_α, θ_β, η_α Δp_α, η_β Δp_β, k_α θ_α, k_β θ_β, cos β, the load
+# indicator s (1 from the seal on) times cos β, θ_α − θ_α(seal) and θ_β − θ_β(seal), and the
+# same three times the transition window w (1 on the hold-off samples, where s is uncertain)
 _TH_A, _TH_B, _TP_A, _TP_B, _TK_A, _TK_B, _COS_B, _S_COS_B, _S_TH_A, _S_TH_B = range(10)
-N_CHANNELS = 10
+_W_COS_B, _W_TH_A, _W_TH_B = range(10, 13)
+N_CHANNELS = 13
 
 
 @dataclass(frozen=True)
@@ -282,6 +284,7 @@ class MassEstimator:
         if self.loaded and self.seal_theta is None:
             self.seal_theta = theta
         s0 = self.seal_theta
+        w = 1.0 if (s0 is not None and self.holdoff > 0) else 0.0  # the transition window
         u = np.array(
             [
                 theta[0],
@@ -294,6 +297,9 @@ class MassEstimator:
                 0.0 if s0 is None else math.cos(theta[1]),
                 0.0 if s0 is None else theta[0] - s0[0],
                 0.0 if s0 is None else theta[1] - s0[1],
+                w * math.cos(theta[1]),
+                0.0 if s0 is None else w * (theta[0] - s0[0]),
+                0.0 if s0 is None else w * (theta[1] - s0[1]),
             ]
         )
         return u, (pa.d, pb.d)
@@ -311,6 +317,9 @@ class MassEstimator:
         gain, bias = c.calibration_at(pb)
         # the load hangs on the arm from the seal on: z = m s φ, filtered F z = m F[s φ]
         phi = gain * np.array([R0**2 * fdd[_S_TH_A], R0**2 * fdd[_S_TH_B] + g * R0 * f[_S_COS_B]])
+        # the window's part of it: s is somewhere in [0, 1] there (uniform: mean 1/2, var 1/12)
+        dphi = gain * np.array([R0**2 * fdd[_W_TH_A], R0**2 * fdd[_W_TH_B] + g * R0 * f[_W_COS_B]])
+        phi = phi - 0.5 * dphi
         z = np.empty(2)
         r = np.empty(2)
         for i, (th, tp, tk) in enumerate(((_TH_A, _TP_A, _TK_A), (_TH_B, _TP_B, _TK_B))):
@@ -318,6 +327,7 @@ class MassEstimator:
             z[i] = f[tp] - damp - f[tk] - M / 4.0 * R0**2 * fdd[th]
             terms = f[tk] ** 2 + damp**2 + f[tp] ** 2
             r[i] = self.n_corr * (c.torque_noise_nm**2 + c.model_rel_error**2 * terms)
+            r[i] += (self.prior[1] * dphi[i]) ** 2 / 12.0
         z[1] -= M / 2.0 * g * R0 * f[_COS_B] + bias
         return z, phi, r
 

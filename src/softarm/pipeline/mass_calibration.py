@@ -42,13 +42,12 @@ def pbar_levels(cycle: Any) -> tuple[float, ...]:
     return (lo,) if hi - lo < 1e-3 else (lo, hi)
 
 
-def _hold_regression(
-    cfg: Any, cell: Cell, model: Any, load_kg: float, pbar: float
-) -> tuple[float, float]:
-    """Mean (z_β, φ_β) of the uncalibrated estimator over the end of a hold with ``load_kg``
-    at p̄ = ``pbar`` [bar]."""
+def _hold_regressions(
+    cfg: Any, cell: Cell, model: Any, load_kg: float, pbar: float, repeats: int
+) -> list[tuple[float, float]]:
+    """Mean (z_β, φ_β) of the uncalibrated estimator over the end of each of ``repeats``
+    holds with ``load_kg`` at p̄ = ``pbar`` [bar], one backend, each hold its own trial (reset)."""
     from softarm.control import trajectories as tr
-    from softarm.control.mass_estimator import MassEstimator, MassEstimatorConfig
     from softarm.runner import run
     from softarm.tasks import track_experiment as te
     from softarm.tasks.tracking import TrackingPolicy, start_setpoints
@@ -57,18 +56,33 @@ def _hold_regression(
     beta = pp.pick_beta_deg + pp.seal_lift_deg  # where the estimate is formed: the lifted pick
     traj = tr.hold(HOLD_S, pp.pick_alpha_deg, beta, pbar, load_kg, name="h", dt_s=dt)
     backend = cell.backend(load_kg=load_kg)
+    out = []
     try:
         fb = te.feedback_config(cfg, model)
-        pol = TrackingPolicy(model, fb, traj, None, None, cfg.safety.max_pressure_bar)
         sp = start_setpoints(model, traj)
-        log = run(backend, pol, traj.n_samples, sp, cfg.learning.settle_s, None)
+        for _ in range(repeats):
+            pol = TrackingPolicy(model, fb, traj, None, None, cfg.safety.max_pressure_bar)
+            log = run(backend, pol, traj.n_samples, sp, cfg.learning.settle_s, None)
+            out.append(_mean_regression(model, log, traj.n_samples, pbar, dt))
     finally:
         backend.close()
-    est = MassEstimator(model, MassEstimatorConfig(dt_s=dt), (0.0, 1.0))
-    est.on_seal()  # the regressor of a load hanging on the arm all along (F[s φ] = F φ)
+    return out
+
+
+def _mean_regression(
+    model: Any, log: Any, n_samples: int, pbar: float, dt: float
+) -> tuple[float, float]:
+    """Mean (z_β, φ_β) of a fresh, uncalibrated estimator over the last ``AVERAGE_S`` of a
+    hold (sample period ``dt`` [s])."""
+    from softarm.control.mass_estimator import MassEstimator, MassEstimatorConfig
+
+    # the regressor of a load hanging on the arm all along (F[s φ] = F φ): no hold-off, so no
+    # transition window either
+    est = MassEstimator(model, MassEstimatorConfig(dt_s=dt, holdoff_s=0.0), (0.0, 1.0))
+    est.on_seal()
     zs, ps = [], []
     th: tuple[float, float] | None = None
-    for k in range(traj.n_samples):
+    for k in range(n_samples):
         frame = (float(log.measured["alpha_rad"][k]), float(log.measured["beta_rad"][k]))
         p_bar = np.asarray(log.measured["p_bar"][k], float)
         if all(np.isfinite(frame)):
@@ -83,24 +97,38 @@ def _hold_regression(
 
 
 def calibrate(cfg: Any, cell: Cell, model: Any, out_dir: Path, cycle: Any) -> dict[str, Any]:
-    """Run both holds at each of :func:`pbar_levels` (``cycle``), write and return
-    ``{"gain", "bias_nm", "load_kg", "pbar_bar", "gains", "biases_nm"}``: the per-level
-    (c, b) lists, and ``gain``/``bias_nm`` those of the lowest level."""
+    """Run ``calibration_repeats`` pairs of holds at each of :func:`pbar_levels` (``cycle``),
+    write and return ``{"gain", "bias_nm", "load_kg", "pbar_bar", "gains", "biases_nm",
+    "repeats", "gain_stderr", "bias_stderr_nm"}``: per level the mean (c, b) over the pairs
+    and its standard error (the pairs' spread / √n); ``gain``/``bias_nm`` those of the lowest
+    level.
+
+    Pair j is the j-th hold without and with the load (each hold a trial of its own, reset
+    from rest): on the arm each trial has its own actuation-gain drift and, on the twin, the
+    mounted load its per-trial spread (``twin.disturbances.load_mass_rel``), so one pair alone
+    can put every later estimate several per cent off; the mean of n pairs has 1/√n of it.
+    """
     from softarm.control.mass_estimator import calibration
     from softarm.results import write_json
 
     m = cfg.arm.load_mass_kg
+    n = cfg.pick_and_place.mass_estimation.calibration_repeats
     levels = pbar_levels(cycle)
-    gains, biases = [], []
+    gains, biases, g_se, b_se = [], [], [], []
     for pb in levels:
-        z0, phi = _hold_regression(cfg, cell, model, 0.0, pb)
-        z1, _ = _hold_regression(cfg, cell, model, m, pb)
+        r0 = _hold_regressions(cfg, cell, model, 0.0, pb, n)
+        r1 = _hold_regressions(cfg, cell, model, m, pb, n)
         try:
-            gain, bias = calibration(z0, z1, phi, m)
+            pairs = np.array(
+                [calibration(z0, z1, phi, m) for (z0, phi), (z1, _) in zip(r0, r1, strict=True)]
+            )
         except ValueError as exc:  # e.g. no valid frame in a hold: no calibration, no NaN
             raise RunFailedError(f"mass calibration at p̄ {pb:.3f} bar: {exc}") from exc
-        gains.append(gain)
-        biases.append(bias)
+        gains.append(float(pairs[:, 0].mean()))
+        biases.append(float(pairs[:, 1].mean()))
+        se = pairs.std(axis=0, ddof=1) / np.sqrt(n) if n > 1 else np.full(2, np.nan)
+        g_se.append(float(se[0]))
+        b_se.append(float(se[1]))
     res = {
         "gain": gains[0],
         "bias_nm": biases[0],
@@ -108,6 +136,9 @@ def calibrate(cfg: Any, cell: Cell, model: Any, out_dir: Path, cycle: Any) -> di
         "pbar_bar": list(levels),
         "gains": gains,
         "biases_nm": biases,
+        "repeats": n,
+        "gain_stderr": g_se,
+        "bias_stderr_nm": b_se,
     }
     write_json(out_dir / "calibration.json", res)
     return res
