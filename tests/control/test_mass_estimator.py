@@ -32,12 +32,14 @@ def _run(
     seed: int = 0,
     est: MassEstimator | None = None,
     attach_s: float | None = None,
+    seal_lead: int = 0,
 ) -> tuple[MassEstimator, list]:
     """Both axes of the stand-in plant (β with gravity) with load ``mass`` under the paper's
     controller (scheduled on ``mass``, gravity feedforward) tracking sines; the estimator sees
     the sampled angles (σ 0.1 mrad) and the lagged pressures ξ(p̄, τ/η) (σ 2 mbar). With
     ``attach_s`` the arm runs without load until then; the load attaches at that sample and the
-    estimator is told the seal there (as the grip detector does)."""
+    estimator is told the seal there (as the grip detector does), or ``seal_lead`` samples
+    earlier (the cup pressure passes ``seal_on_bar`` before the load lifts off the tray)."""
     rng = np.random.default_rng(seed)
     pa, pb = MODEL.axis_params("alpha", PBAR), MODEL.axis_params("beta", PBAR)
     m_now = mass if attach_s is None else 0.0
@@ -65,6 +67,7 @@ def _run(
             for p in plants:
                 p.J = MODEL.inertia(mass)
             plants[1].G = grav_of(mass)
+        if attach_s is not None and n == round(attach_s / dt) - seal_lead:
             est.on_seal()
         ref = tuple(
             math.radians(a) * math.sin(2 * math.pi * 1.3 * t + i) for i, a in enumerate(amp_deg)
@@ -202,3 +205,15 @@ def test_an_estimate_below_the_prior_is_pulled_to_its_end_not_reported() -> None
     est, out = _run(0.2, 2.0, (10.0, 5.0))
     assert out[-1].mass_kg == pytest.approx(est.m, abs=1e-9)
     assert out[-1].sigma_kg == pytest.approx(math.sqrt(est.P), rel=1e-6)
+
+
+def test_seal_measured_a_sample_before_the_load_hangs() -> None:
+    # On the twin the cup pressure passes seal_on_bar a sample before a heavy object lifts off
+    # the tray, so the load indicator s switches a sample early and F[s φ] counts a sample the
+    # load did not hang in: the estimate then came out low (here 10 % at 0.2 s and 1.8 % at
+    # 0.4 s after the seal for 0.35 kg, noise-free). The hold-off samples are the transition
+    # window (s uniform on [0, 1] there: 1/2 in the regressor, its variance in r), which
+    # leaves 4 % and 0.2 %.
+    for seconds, tol in ((1.2, 0.05), (1.4, 0.01)):
+        _, out = _run(0.35, seconds, (10.0, 5.0), noise=False, attach_s=1.0, seal_lead=1)
+        assert out[-1].mass_kg == pytest.approx(0.35, rel=tol)
