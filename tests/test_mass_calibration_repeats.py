@@ -26,11 +26,12 @@ SEED = 1685558656
 PRIOR = "pick_and_place.object_mass_prior_kg=[0.05,0.35]"
 
 
-def _gains(tmp: Path, repeats: int, disturbances: bool) -> dict:
+def _gains(tmp: Path, pairs_max: int, disturbances: bool, stderr: float = 0.01) -> dict:
     sim = load_config(
         overrides=[
             PRIOR,
-            f"pick_and_place.mass_estimation.calibration_repeats={repeats}",
+            f"pick_and_place.mass_estimation.calibration_pairs_max={pairs_max}",
+            f"pick_and_place.mass_estimation.calibration_stderr_rel={stderr}",
             f"twin.disturbances.enabled={str(disturbances).lower()}",
         ]
     )
@@ -44,14 +45,15 @@ def test_repeated_pairs_average_out_the_per_trial_load_and_gain(tmp_path: Path) 
     assert draw(sim.twin, SEED, 0).load_mass_factor > 1.06  # the case the test is about
     ref = _gains(tmp_path / "ref", 1, disturbances=False)
     one = _gains(tmp_path / "one", 1, disturbances=True)
-    many = _gains(tmp_path / "many", 16, disturbances=True)
-    assert many["repeats"] == 16 and len(many["gain_stderr"]) == len(many["gains"])
+    many = _gains(tmp_path / "many", 200, disturbances=True)  # until the stderr is 1 % of c
+    assert one["pairs"] == [1] * len(one["gains"])
+    assert all(8 <= n < 200 for n in many["pairs"])
     for c_ref, c1, cn, se in zip(
         ref["gains"], one["gains"], many["gains"], many["gain_stderr"], strict=True
     ):
         # one pair: the gain is off by about the first trial's load factor (estimates 5-7 % low)
         assert c1 / c_ref - 1 > 0.04
-        # 16 pairs: within 3 standard errors (measured from the pairs' own spread) of the
-        # undisturbed twin's gain, and that error is small against the 10 % tolerance
-        assert se < 0.02 * c_ref
+        # pairs until the standard error (from the pairs' own spread) is 1 % of the gain:
+        # within 3 of them of the undisturbed twin's gain
+        assert se <= 0.01 * cn
         assert cn == pytest.approx(c_ref, abs=3 * se)

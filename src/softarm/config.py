@@ -460,8 +460,14 @@ class MassEstimation(_Frozen):
     rate_down_kg_s: float = Field(
         1.0, gt=0, le=100, description="max -dm/dt of the scheduled load going down [kg/s]"
     )
-    calibration_repeats: int = Field(
-        16, ge=1, le=100, description="pairs of calibration holds averaged per p̄ level"
+    calibration_pairs_max: int = Field(
+        200, ge=1, le=1000, description="most pairs of calibration holds per p̄ level"
+    )
+    calibration_stderr_rel: float = Field(
+        0.005,
+        gt=0,
+        le=1,
+        description="pairs until the gain's standard error is this fraction of it",
     )
 
 

@@ -18,12 +18,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from softarm.pipeline.cell import Cell
 from softarm.pipeline.errors import RunFailedError
 
 HOLD_S = 2.0
 AVERAGE_S = 1.0
+MIN_PAIRS = 8  # fewest pairs whose spread gives a standard error
 
 
 def pbar_levels(cycle: Any) -> tuple[float, ...]:
@@ -42,31 +44,64 @@ def pbar_levels(cycle: Any) -> tuple[float, ...]:
     return (lo,) if hi - lo < 1e-3 else (lo, hi)
 
 
-def _hold_regressions(
-    cfg: Any, cell: Cell, model: Any, load_kg: float, pbar: float, repeats: int
-) -> list[tuple[float, float]]:
-    """Mean (z_β, φ_β) of the uncalibrated estimator over the end of each of ``repeats``
-    holds with ``load_kg`` at p̄ = ``pbar`` [bar], one backend, each hold its own trial (reset)."""
-    from softarm.control import trajectories as tr
-    from softarm.runner import run
-    from softarm.tasks import track_experiment as te
-    from softarm.tasks.tracking import TrackingPolicy, start_setpoints
+class _Holds:
+    """Static holds with ``load_kg`` at p̄ = ``pbar`` [bar] on one backend: each
+    :meth:`next` is a trial of its own (reset from rest) and returns the mean (z_β, φ_β) of the
+    uncalibrated estimator over the end of the hold."""
 
-    pp, dt = cfg.pick_and_place, cfg.timing.outer_dt_s
-    beta = pp.pick_beta_deg + pp.seal_lift_deg  # where the estimate is formed: the lifted pick
-    traj = tr.hold(HOLD_S, pp.pick_alpha_deg, beta, pbar, load_kg, name="h", dt_s=dt)
-    backend = cell.backend(load_kg=load_kg)
-    out = []
+    def __init__(self, cfg: Any, cell: Cell, model: Any, load_kg: float, pbar: float) -> None:
+        from softarm.control import trajectories as tr
+        from softarm.tasks import track_experiment as te
+        from softarm.tasks.tracking import start_setpoints
+
+        pp = cfg.pick_and_place
+        self.cfg, self.model, self.pbar, self.dt = cfg, model, pbar, cfg.timing.outer_dt_s
+        beta = pp.pick_beta_deg + pp.seal_lift_deg  # where the estimate is formed: lifted pick
+        self.traj = tr.hold(HOLD_S, pp.pick_alpha_deg, beta, pbar, load_kg, name="h", dt_s=self.dt)
+        self.fb = te.feedback_config(cfg, model)
+        self.sp = start_setpoints(model, self.traj)
+        self.backend = cell.backend(load_kg=load_kg)
+
+    def next(self) -> tuple[float, float]:
+        from softarm.runner import run
+        from softarm.tasks.tracking import TrackingPolicy
+
+        c, t = self.cfg, self.traj
+        pol = TrackingPolicy(self.model, self.fb, t, None, None, c.safety.max_pressure_bar)
+        log = run(self.backend, pol, t.n_samples, self.sp, c.learning.settle_s, None)
+        return _mean_regression(self.model, log, t.n_samples, self.pbar, self.dt)
+
+    def close(self) -> None:
+        self.backend.close()
+
+
+def _pairs(cfg: Any, cell: Cell, model: Any, pbar: float) -> NDArray[np.float64]:
+    """(c_j, b_j) of hold pairs j at p̄ = ``pbar`` until the standard error of the mean gain is
+    at most ``calibration_stderr_rel`` of it (at least ``MIN_PAIRS``, at most
+    ``calibration_pairs_max`` pairs)."""
+    from softarm.control.mass_estimator import calibration
+
+    me, m = cfg.pick_and_place.mass_estimation, cfg.arm.load_mass_kg
+    lo, hi = min(MIN_PAIRS, me.calibration_pairs_max), me.calibration_pairs_max
+    h0 = _Holds(cfg, cell, model, 0.0, pbar)
+    h1 = _Holds(cfg, cell, model, m, pbar)
+    pairs: list[tuple[float, float]] = []
     try:
-        fb = te.feedback_config(cfg, model)
-        sp = start_setpoints(model, traj)
-        for _ in range(repeats):
-            pol = TrackingPolicy(model, fb, traj, None, None, cfg.safety.max_pressure_bar)
-            log = run(backend, pol, traj.n_samples, sp, cfg.learning.settle_s, None)
-            out.append(_mean_regression(model, log, traj.n_samples, pbar, dt))
+        while len(pairs) < hi:
+            (z0, phi), (z1, _) = h0.next(), h1.next()
+            try:
+                pairs.append(calibration(z0, z1, phi, m))
+            except ValueError as exc:  # e.g. no valid frame in a hold: no calibration, no NaN
+                raise RunFailedError(f"mass calibration at p̄ {pbar:.3f} bar: {exc}") from exc
+            c = np.array(pairs)[:, 0]
+            if len(c) >= lo and c.std(ddof=1) / np.sqrt(len(c)) <= me.calibration_stderr_rel * abs(
+                c.mean()
+            ):
+                break
     finally:
-        backend.close()
-    return out
+        h0.close()
+        h1.close()
+    return np.array(pairs)
 
 
 def _mean_regression(
@@ -97,46 +132,39 @@ def _mean_regression(
 
 
 def calibrate(cfg: Any, cell: Cell, model: Any, out_dir: Path, cycle: Any) -> dict[str, Any]:
-    """Run ``calibration_repeats`` pairs of holds at each of :func:`pbar_levels` (``cycle``),
+    """Calibrate at each of :func:`pbar_levels` (``cycle``) from hold pairs (:func:`_pairs`),
     write and return ``{"gain", "bias_nm", "load_kg", "pbar_bar", "gains", "biases_nm",
-    "repeats", "gain_stderr", "bias_stderr_nm"}``: per level the mean (c, b) over the pairs
-    and its standard error (the pairs' spread / √n); ``gain``/``bias_nm`` those of the lowest
-    level.
+    "pairs", "gain_stderr", "bias_stderr_nm"}``: per level the mean (c, b) over its pairs, their
+    number and the standard errors (the pairs' spread / √n); ``gain``/``bias_nm`` those of the
+    lowest level.
 
-    Pair j is the j-th hold without and with the load (each hold a trial of its own, reset
-    from rest): on the arm each trial has its own actuation-gain drift and, on the twin, the
-    mounted load its per-trial spread (``twin.disturbances.load_mass_rel``), so one pair alone
-    can put every later estimate several per cent off; the mean of n pairs has 1/√n of it.
+    Pair j is the j-th hold without and the j-th with the load, each a trial of its own: on the
+    arm each trial has its own actuation-gain drift and, on the twin, the mounted load its
+    per-trial spread (``twin.disturbances.load_mass_rel``), so one pair alone can put every
+    later estimate several per cent off (7 % on a campaign cell); the mean of n pairs has 1/√n
+    of it, and the pairs' own spread says how many are needed.
     """
-    from softarm.control.mass_estimator import calibration
     from softarm.results import write_json
 
-    m = cfg.arm.load_mass_kg
-    n = cfg.pick_and_place.mass_estimation.calibration_repeats
     levels = pbar_levels(cycle)
-    gains, biases, g_se, b_se = [], [], [], []
+    gains, biases, g_se, b_se, n = [], [], [], [], []
     for pb in levels:
-        r0 = _hold_regressions(cfg, cell, model, 0.0, pb, n)
-        r1 = _hold_regressions(cfg, cell, model, m, pb, n)
-        try:
-            pairs = np.array(
-                [calibration(z0, z1, phi, m) for (z0, phi), (z1, _) in zip(r0, r1, strict=True)]
-            )
-        except ValueError as exc:  # e.g. no valid frame in a hold: no calibration, no NaN
-            raise RunFailedError(f"mass calibration at p̄ {pb:.3f} bar: {exc}") from exc
+        pairs = _pairs(cfg, cell, model, pb)
+        k = len(pairs)
+        se = pairs.std(axis=0, ddof=1) / np.sqrt(k) if k > 1 else np.full(2, np.nan)
         gains.append(float(pairs[:, 0].mean()))
         biases.append(float(pairs[:, 1].mean()))
-        se = pairs.std(axis=0, ddof=1) / np.sqrt(n) if n > 1 else np.full(2, np.nan)
         g_se.append(float(se[0]))
         b_se.append(float(se[1]))
+        n.append(k)
     res = {
         "gain": gains[0],
         "bias_nm": biases[0],
-        "load_kg": m,
+        "load_kg": cfg.arm.load_mass_kg,
         "pbar_bar": list(levels),
         "gains": gains,
         "biases_nm": biases,
-        "repeats": n,
+        "pairs": n,
         "gain_stderr": g_se,
         "bias_stderr_nm": b_se,
     }
