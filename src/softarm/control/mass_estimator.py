@@ -51,6 +51,14 @@ Persistence-of-excitation gate: axis i updates only while the mean information
 (the static load balance); on α only an acceleration does. Without excitation P grows by
 :math:`q^2 dt` per step, capped at the prior variance.
 
+Transition window: the seal is measured from the cup pressure (``seal_on_bar``), which passes
+it up to a sample before the load lifts off the tray, so on the ``holdoff_s`` samples from the
+seal the load indicator s is only known to lie in [0, 1]. There it enters the regressor as its
+mean 1/2 (channels w cos β, w (θ − θ_seal) with w the window), and its variance 1/12 as an
+error in the variables: :math:`r_i \mathrel{+}= m_{hi}^2 (F[w\varphi_i])^2/12`
+(:math:`m_{hi}` the prior's top), so the filtered equations that still remember the window
+count less.
+
 Grip events (detected by the stack from the cup pressure) reset it: the seal sets
 :math:`\hat m` to the prior's centre with the variance of a uniform prior,
 :math:`P = (m_{hi} - m_{lo})^2/12`, and no update for ``holdoff_s`` (the filter still remembers

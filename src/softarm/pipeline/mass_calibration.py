@@ -1,4 +1,4 @@
-"""Calibration of the mass estimator on the cell: two static holds, without and with the weighed
+"""Calibration of the mass estimator on the cell: static holds without and with the weighed
 calibration load ``arm.load_mass_kg`` (the load the paper's carry is identified and learnt with).
 
 Each hold is the pick pose raised by the seal lift (``pick_and_place.seal_lift_deg``, where the
@@ -6,10 +6,13 @@ cycle forms the estimate) under feedback for ``HOLD_S``; the mean of the estimat
 regression (z, φ) over its last ``AVERAGE_S`` gives (c, b) by
 :func:`softarm.control.mass_estimator.calibration`. The identified model's error, and so (c, b),
 depends on p̄ (on the default twin c = 0.82 / 0.80 / 0.77 at p̄ = 1.0 / 1.1 / 1.2 bar), so the
-pair of holds is run at each p̄ of :func:`pbar_levels`: the lowest and the highest p̄ the cycle
-plans while the estimator is active (from the vacuum command to the carry's start, where the
-estimate is held). The estimator interpolates (c, b) linearly in its applied p̄ between them.
-Measurements only; stored as ``RUN/mass_calibration/calibration.json``.
+holds are run at each p̄ of :func:`pbar_levels`: the lowest and the highest p̄ the cycle plans
+while the estimator is active (from the vacuum command to the carry's start, where the estimate
+is held). The estimator interpolates (c, b) linearly in its applied p̄ between them. Each hold
+is a trial of its own, with its own actuation-gain drift (and on the twin the mounted load's
+per-trial spread), so pairs of holds are repeated until the standard error of the mean gain is
+``pick_and_place.mass_estimation.calibration_stderr_rel`` of it. Measurements only; stored as
+``RUN/mass_calibration/calibration.json``.
 """
 
 from __future__ import annotations
