@@ -439,7 +439,10 @@ class MassEstimation(_Frozen):
         4.0, gt=0.1, le=10, description="corner f of the regressor filter λ²/(s+λ)², λ = 2πf"
     )
     holdoff_s: float = Field(
-        0.04, ge=0, le=2, description="after the seal: no update while the filter forgets [s]"
+        0.04,
+        ge=0,
+        le=2,
+        description="after the seal: no update, and the load indicator uncertain (1/2) [s]",
     )
     torque_noise_nm: float = Field(
         0.01, gt=0, le=1, description="σ of the filtered torque residual [N·m]"

@@ -114,7 +114,8 @@ class MassEstimatorConfig:
     filter_hz : float
         Corner f of F(s) = λ²/(s + λ)², λ = 2πf [Hz]; well below the 25 Hz Nyquist frequency.
     holdoff_s : float
-        No update for this long after the seal [s] (≈ 2.5/λ: the filter forgets the past).
+        No update for this long after the seal [s]; its samples are the transition window,
+        where the load indicator is taken as 1/2 with variance 1/12 (module docstring).
     torque_noise_nm : float
         σ_τ, floor of the filtered torque residual [N·m].
     model_rel_error : float

@@ -97,9 +97,9 @@ def _pairs(cfg: Any, cell: Cell, model: Any, pbar: float) -> NDArray[np.float64]
             except ValueError as exc:  # e.g. no valid frame in a hold: no calibration, no NaN
                 raise RunFailedError(f"mass calibration at p̄ {pbar:.3f} bar: {exc}") from exc
             c = np.array(pairs)[:, 0]
-            if len(c) >= lo and c.std(ddof=1) / np.sqrt(len(c)) <= me.calibration_stderr_rel * abs(
-                c.mean()
-            ):
+            if len(c) < max(lo, 2):  # a standard error needs two pairs
+                continue
+            if c.std(ddof=1) / np.sqrt(len(c)) <= me.calibration_stderr_rel * abs(c.mean()):
                 break
     finally:
         h0.close()
