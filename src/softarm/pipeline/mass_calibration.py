@@ -1,4 +1,4 @@
-"""Calibration of the mass estimator on the cell: two static holds, without and with the weighed
+"""Calibration of the mass estimator on the cell: static holds without and with the weighed
 calibration load ``arm.load_mass_kg`` (the load the paper's carry is identified and learnt with).
 
 Each hold is the pick pose raised by the seal lift (``pick_and_place.seal_lift_deg``, where the
@@ -6,10 +6,13 @@ cycle forms the estimate) under feedback for ``HOLD_S``; the mean of the estimat
 regression (z, φ) over its last ``AVERAGE_S`` gives (c, b) by
 :func:`softarm.control.mass_estimator.calibration`. The identified model's error, and so (c, b),
 depends on p̄ (on the default twin c = 0.82 / 0.80 / 0.77 at p̄ = 1.0 / 1.1 / 1.2 bar), so the
-pair of holds is run at each p̄ of :func:`pbar_levels`: the lowest and the highest p̄ the cycle
-plans while the estimator is active (from the vacuum command to the carry's start, where the
-estimate is held). The estimator interpolates (c, b) linearly in its applied p̄ between them.
-Measurements only; stored as ``RUN/mass_calibration/calibration.json``.
+holds are run at each p̄ of :func:`pbar_levels`: the lowest and the highest p̄ the cycle plans
+while the estimator is active (from the vacuum command to the carry's start, where the estimate
+is held). The estimator interpolates (c, b) linearly in its applied p̄ between them. Each hold
+is a trial of its own, with its own actuation-gain drift (and on the twin the mounted load's
+per-trial spread), so pairs of holds are repeated until the standard error of the mean gain is
+``pick_and_place.mass_estimation.calibration_stderr_rel`` of it. Measurements only; stored as
+``RUN/mass_calibration/calibration.json``.
 """
 
 from __future__ import annotations
@@ -18,12 +21,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from softarm.pipeline.cell import Cell
 from softarm.pipeline.errors import RunFailedError
 
 HOLD_S = 2.0
 AVERAGE_S = 1.0
+MIN_PAIRS = 8  # fewest pairs whose spread gives a standard error
 
 
 def pbar_levels(cycle: Any) -> tuple[float, ...]:
@@ -42,33 +47,80 @@ def pbar_levels(cycle: Any) -> tuple[float, ...]:
     return (lo,) if hi - lo < 1e-3 else (lo, hi)
 
 
-def _hold_regression(
-    cfg: Any, cell: Cell, model: Any, load_kg: float, pbar: float
-) -> tuple[float, float]:
-    """Mean (z_β, φ_β) of the uncalibrated estimator over the end of a hold with ``load_kg``
-    at p̄ = ``pbar`` [bar]."""
-    from softarm.control import trajectories as tr
-    from softarm.control.mass_estimator import MassEstimator, MassEstimatorConfig
-    from softarm.runner import run
-    from softarm.tasks import track_experiment as te
-    from softarm.tasks.tracking import TrackingPolicy, start_setpoints
+class _Holds:
+    """Static holds with ``load_kg`` at p̄ = ``pbar`` [bar] on one backend: each
+    :meth:`next` is a trial of its own (reset from rest) and returns the mean (z_β, φ_β) of the
+    uncalibrated estimator over the end of the hold."""
 
-    pp, dt = cfg.pick_and_place, cfg.timing.outer_dt_s
-    beta = pp.pick_beta_deg + pp.seal_lift_deg  # where the estimate is formed: the lifted pick
-    traj = tr.hold(HOLD_S, pp.pick_alpha_deg, beta, pbar, load_kg, name="h", dt_s=dt)
-    backend = cell.backend(load_kg=load_kg)
+    def __init__(self, cfg: Any, cell: Cell, model: Any, load_kg: float, pbar: float) -> None:
+        from softarm.control import trajectories as tr
+        from softarm.tasks import track_experiment as te
+        from softarm.tasks.tracking import start_setpoints
+
+        pp = cfg.pick_and_place
+        self.cfg, self.model, self.pbar, self.dt = cfg, model, pbar, cfg.timing.outer_dt_s
+        beta = pp.pick_beta_deg + pp.seal_lift_deg  # where the estimate is formed: lifted pick
+        self.traj = tr.hold(HOLD_S, pp.pick_alpha_deg, beta, pbar, load_kg, name="h", dt_s=self.dt)
+        self.fb = te.feedback_config(cfg, model)
+        self.sp = start_setpoints(model, self.traj)
+        self.backend = cell.backend(load_kg=load_kg)
+
+    def next(self) -> tuple[float, float]:
+        from softarm.runner import run
+        from softarm.tasks.tracking import TrackingPolicy
+
+        c, t = self.cfg, self.traj
+        pol = TrackingPolicy(self.model, self.fb, t, None, None, c.safety.max_pressure_bar)
+        log = run(self.backend, pol, t.n_samples, self.sp, c.learning.settle_s, None)
+        return _mean_regression(self.model, log, t.n_samples, self.pbar, self.dt)
+
+    def close(self) -> None:
+        self.backend.close()
+
+
+def _pairs(cfg: Any, cell: Cell, model: Any, pbar: float) -> NDArray[np.float64]:
+    """(c_j, b_j) of hold pairs j at p̄ = ``pbar`` until the standard error of the mean gain is
+    at most ``calibration_stderr_rel`` of it (at least ``MIN_PAIRS``, at most
+    ``calibration_pairs_max`` pairs)."""
+    from softarm.control.mass_estimator import calibration
+
+    me, m = cfg.pick_and_place.mass_estimation, cfg.arm.load_mass_kg
+    lo, hi = min(MIN_PAIRS, me.calibration_pairs_max), me.calibration_pairs_max
+    h0 = _Holds(cfg, cell, model, 0.0, pbar)
+    h1 = _Holds(cfg, cell, model, m, pbar)
+    pairs: list[tuple[float, float]] = []
     try:
-        fb = te.feedback_config(cfg, model)
-        pol = TrackingPolicy(model, fb, traj, None, None, cfg.safety.max_pressure_bar)
-        sp = start_setpoints(model, traj)
-        log = run(backend, pol, traj.n_samples, sp, cfg.learning.settle_s, None)
+        while len(pairs) < hi:
+            (z0, phi), (z1, _) = h0.next(), h1.next()
+            try:
+                pairs.append(calibration(z0, z1, phi, m))
+            except ValueError as exc:  # e.g. no valid frame in a hold: no calibration, no NaN
+                raise RunFailedError(f"mass calibration at p̄ {pbar:.3f} bar: {exc}") from exc
+            c = np.array(pairs)[:, 0]
+            if len(c) < max(lo, 2):  # a standard error needs two pairs
+                continue
+            if c.std(ddof=1) / np.sqrt(len(c)) <= me.calibration_stderr_rel * abs(c.mean()):
+                break
     finally:
-        backend.close()
-    est = MassEstimator(model, MassEstimatorConfig(dt_s=dt), (0.0, 1.0))
-    est.on_seal()  # the regressor of a load hanging on the arm all along (F[s φ] = F φ)
+        h0.close()
+        h1.close()
+    return np.array(pairs)
+
+
+def _mean_regression(
+    model: Any, log: Any, n_samples: int, pbar: float, dt: float
+) -> tuple[float, float]:
+    """Mean (z_β, φ_β) of a fresh, uncalibrated estimator over the last ``AVERAGE_S`` of a
+    hold (sample period ``dt`` [s])."""
+    from softarm.control.mass_estimator import MassEstimator, MassEstimatorConfig
+
+    # the regressor of a load hanging on the arm all along (F[s φ] = F φ): no hold-off, so no
+    # transition window either
+    est = MassEstimator(model, MassEstimatorConfig(dt_s=dt, holdoff_s=0.0), (0.0, 1.0))
+    est.on_seal()
     zs, ps = [], []
     th: tuple[float, float] | None = None
-    for k in range(traj.n_samples):
+    for k in range(n_samples):
         frame = (float(log.measured["alpha_rad"][k]), float(log.measured["beta_rad"][k]))
         p_bar = np.asarray(log.measured["p_bar"][k], float)
         if all(np.isfinite(frame)):
@@ -83,31 +135,41 @@ def _hold_regression(
 
 
 def calibrate(cfg: Any, cell: Cell, model: Any, out_dir: Path, cycle: Any) -> dict[str, Any]:
-    """Run both holds at each of :func:`pbar_levels` (``cycle``), write and return
-    ``{"gain", "bias_nm", "load_kg", "pbar_bar", "gains", "biases_nm"}``: the per-level
-    (c, b) lists, and ``gain``/``bias_nm`` those of the lowest level."""
-    from softarm.control.mass_estimator import calibration
+    """Calibrate at each of :func:`pbar_levels` (``cycle``) from hold pairs (:func:`_pairs`),
+    write and return ``{"gain", "bias_nm", "load_kg", "pbar_bar", "gains", "biases_nm",
+    "pairs", "gain_stderr", "bias_stderr_nm"}``: per level the mean (c, b) over its pairs, their
+    number and the standard errors (the pairs' spread / √n); ``gain``/``bias_nm`` those of the
+    lowest level.
+
+    Pair j is the j-th hold without and the j-th with the load, each a trial of its own: on the
+    arm each trial has its own actuation-gain drift and, on the twin, the mounted load its
+    per-trial spread (``twin.disturbances.load_mass_rel``), so one pair alone can put every
+    later estimate several per cent off (7 % on a campaign cell); the mean of n pairs has 1/√n
+    of it, and the pairs' own spread says how many are needed.
+    """
     from softarm.results import write_json
 
-    m = cfg.arm.load_mass_kg
     levels = pbar_levels(cycle)
-    gains, biases = [], []
+    gains, biases, g_se, b_se, n = [], [], [], [], []
     for pb in levels:
-        z0, phi = _hold_regression(cfg, cell, model, 0.0, pb)
-        z1, _ = _hold_regression(cfg, cell, model, m, pb)
-        try:
-            gain, bias = calibration(z0, z1, phi, m)
-        except ValueError as exc:  # e.g. no valid frame in a hold: no calibration, no NaN
-            raise RunFailedError(f"mass calibration at p̄ {pb:.3f} bar: {exc}") from exc
-        gains.append(gain)
-        biases.append(bias)
+        pairs = _pairs(cfg, cell, model, pb)
+        k = len(pairs)
+        se = pairs.std(axis=0, ddof=1) / np.sqrt(k) if k > 1 else np.full(2, np.nan)
+        gains.append(float(pairs[:, 0].mean()))
+        biases.append(float(pairs[:, 1].mean()))
+        g_se.append(float(se[0]))
+        b_se.append(float(se[1]))
+        n.append(k)
     res = {
         "gain": gains[0],
         "bias_nm": biases[0],
-        "load_kg": m,
+        "load_kg": cfg.arm.load_mass_kg,
         "pbar_bar": list(levels),
         "gains": gains,
         "biases_nm": biases,
+        "pairs": n,
+        "gain_stderr": g_se,
+        "bias_stderr_nm": b_se,
     }
     write_json(out_dir / "calibration.json", res)
     return res
