@@ -115,9 +115,15 @@ def trial_limits(rec: dict[str, Any], cfg: Any, ticks: int) -> dict[str, Any]:
 
 
 def learn(
-    run_dir: Path, name: str, overrides: list[str], model_path: Path, iters: int
+    run_dir: Path,
+    name: str,
+    overrides: list[str],
+    model_path: Path,
+    iters: int,
+    valve_rates: Any = None,
 ) -> dict[str, Any]:
-    """One learning of the return into ``run_dir/name`` (the identified ``model_path``)."""
+    """One learning of the return into ``run_dir/name`` (the identified ``model_path``;
+    ``valve_rates``: the identified rate limits of the constrained update, else the stated)."""
     from softarm import pipeline
     from softarm.sim.cell import TwinCell
     from softarm.simconfig import load_config
@@ -128,7 +134,7 @@ def learn(
     work = run_dir / name
     work.mkdir(parents=True, exist_ok=True)
     model = pipeline.load_model(model_path)
-    res = pipeline.learn_phase(cfg, cell, model, "return", work, iters)
+    res = pipeline.learn_phase(cfg, cell, model, "return", work, iters, valve_rates=valve_rates)
     pipeline.save_result(res, work)
     ticks = round(cfg.timing.inner_rate_hz / cfg.timing.outer_rate_hz)
     m = res.metrics
@@ -145,11 +151,13 @@ def learn(
         "dp_limit_bar": cfg.control.dp_limit_bar,
         "pressure_limit_violated": any(t["setpoints_above_max_pressure"] for t in per),
         "converged_mean_over_repeats_deg": m["converged_mean_over_repeats_deg"],
+        "valve_rates": m["certificate"].get("valve_rates"),
     }
 
 
-def floors(overrides: list[str], model_path: Path) -> dict[str, Any]:
-    """The LP floors of the return (free pressures and ξ) with the learning's limits."""
+def floors(overrides: list[str], model_path: Path, valve: Any = None) -> dict[str, Any]:
+    """The LP floors of the return (free pressures and ξ) with the learning's limits (the
+    identified ``valve`` rates when given, else the stated ones)."""
     from softarm import pipeline
     from softarm.allocation import BellowsGeometry
     from softarm.arm_spec import gravity_direction
@@ -186,13 +194,15 @@ def floors(overrides: list[str], model_path: Path) -> dict[str, Any]:
             None if cfg.control.dp_limit_bar is None else cfg.control.dp_limit_bar - margin,
         )  # fmt: skip
         f = tracking_floor(model, ref, float(traj.pbar_bar[0]), lim, substeps=sub,
-                           allocation=alloc, **kw)  # type: ignore[arg-type]  # fmt: skip
+                           allocation=alloc, valve=valve, **kw)  # type: ignore[arg-type]  # fmt: skip
         key = f"{alloc} margin={margin:g} substeps={sub}"
         out[key] = {
             "s": f.s,
             "max_error_deg": {a: math.degrees(v) for a, v in f.max_error_rad.items()},
             "schedule": [list(x) for x in f.schedule],
-            "rates_bar_s": [ls.valve_fill_rate_bar_s, ls.valve_rate_bar_s],
+            "rates_bar_s": [ls.valve_fill_rate_bar_s, ls.valve_rate_bar_s]
+            if valve is None
+            else "identified (valve_rates)",
         }
         print("floor", key, out[key], flush=True)
     return out
@@ -214,18 +224,32 @@ def main() -> None:
         help="pick-and-place run whose joint cycles' return phase to measure",
     )
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/ilc_return.json"))
+    ap.add_argument(
+        "--valve-rates",
+        choices=("stated", "identified"),
+        default="stated",
+        help="rate limits of the constrained update: the stated learning.valve_*_bar_s, or "
+        "measured first by the valve-step stage into RUN_DIR/valves",
+    )
+    ap.add_argument("--skip-unconstrained", action="store_true")
     args = ap.parse_args()
     entry: dict[str, Any] = {"iterations": args.iterations, "overrides": args.overrides}
+    entry["valve_rates_source"] = args.valve_rates
+    rates = identified_rates(args.run_dir, args.overrides, args.model) if (
+        args.valve_rates == "identified") else None  # fmt: skip
+    if rates is not None:
+        entry["valve_rates"] = rates.record()
     if args.only in ("learn", "both"):
-        for name, flag in (("learn_unconstrained", "false"), ("learn_constrained", "true")):
+        runs = [("learn_unconstrained", "false"), ("learn_constrained", "true")]
+        for name, flag in runs[1:] if args.skip_unconstrained else runs:
             ov = [*args.overrides, f"learning.constraints={flag}"]
-            entry[name] = learn(args.run_dir, name, ov, args.model, args.iterations)
+            entry[name] = learn(args.run_dir, name, ov, args.model, args.iterations, rates)
             e = entry[name]
             mx = e["max_error_deg"]
             print(name, "max α", [round(v, 2) for v in mx["alpha"]], flush=True)
             print(name, "max β", [round(v, 2) for v in mx["beta"]], flush=True)
     if args.only in ("floor", "both"):
-        entry["floor"] = floors(args.overrides, args.model)
+        entry["floor"] = floors(args.overrides, args.model, rates)
     for run in args.cycle_run:
         entry.setdefault("cycle_return", {})[run.name] = cycle_return(run)
         print(run, entry["cycle_return"][run.name], flush=True)
@@ -234,6 +258,20 @@ def main() -> None:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(old, indent=1) + "\n")
     print(f"wrote {args.out} [{args.label}]")
+
+
+def identified_rates(run_dir: Path, overrides: list[str], model_path: Path) -> Any:
+    """The valve-step stage (:mod:`softarm.pipeline.valves`) on the twin into ``run_dir/valves``."""
+    from softarm import pipeline
+    from softarm.pipeline.valves import identify_valves
+    from softarm.sim.cell import TwinCell
+    from softarm.simconfig import load_config
+
+    sim = load_config(None, overrides)
+    res = identify_valves(sim.stack(), TwinCell(sim, seed=0), pipeline.load_model(model_path))
+    pipeline.save_result(res, run_dir / "valves")
+    print("valve rates", res.metrics["min_rate_bar_s"], flush=True)
+    return res.value
 
 
 def cycle_return(run: Path) -> dict[str, Any]:

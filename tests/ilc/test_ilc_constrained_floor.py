@@ -128,3 +128,24 @@ def test_bad_input_names_the_field(kw: dict[str, object], field: str) -> None:
     args: dict[str, object] = {"weights_rad": TARGET, "sample_dt_s": DT, **kw}
     with pytest.raises(ValueError, match=field):
         tracking_floor(MODEL, ref, 1.0, STATED, **args)  # type: ignore[arg-type]
+
+
+def test_identified_rate_lines_enter_the_floor_exactly() -> None:
+    """Constant lines equal the two constants; a venting line that rises with the level gives
+    an LP whose pressures respect r(p_k)·dt at every step (and a different floor)."""
+    from softarm.model.valve_rates import RateLine, ValveRates
+
+    ref, _ = _return()
+    kw = {"weights_rad": TARGET, "sample_dt_s": DT, "substeps": 1, "weighted_from": 1,
+          "allocation": "delta"}  # fmt: skip
+    base = tracking_floor(MODEL, ref, 1.0, STATED, **kw)  # type: ignore[arg-type]
+    same = tracking_floor(MODEL, ref, 1.0, STATED, valve=ValveRates.stated(8.0, 4.0), **kw)  # type: ignore[arg-type]
+    assert same.s == pytest.approx(base.s, rel=1e-6, abs=1e-7)
+    vent = RateLine(4.0, 2.0, 1.0, (1.0, 2.5), "identified", 50)  # 4 bar/s at p̄, faster above
+    fill = RateLine(8.0)
+    vr = ValveRates((fill, fill, fill), (vent, vent, vent))
+    f = tracking_floor(MODEL, ref, 1.0, STATED, valve=vr, **kw)  # type: ignore[arg-type]
+    p = f.pressures_bar
+    fall = -np.diff(p, axis=0) / DT
+    assert np.all(fall <= vent(p[:-1]) * (1 + 1e-6) + 1e-6)
+    assert f.s < base.s - 1e-3  # faster venting above p̄ helps, and is used

@@ -72,6 +72,7 @@ from softarm.arm_spec import gravity_torque_factors
 from softarm.control.min_time import ValveLimits, foh
 from softarm.model.lpv import LPVModel
 from softarm.model.params import AXES
+from softarm.model.valve_rates import ValveRates
 
 Array = NDArray[np.float64]
 ALLOCATIONS = ("free", "delta")
@@ -134,6 +135,7 @@ def tracking_floor(
     rest_from: int | None = None,
     rest_until: int = 0,
     monotone: bool = False,
+    valve: ValveRates | None = None,
 ) -> Floor:
     """The least weighted max error of tracking ``reference_rad`` under ``limits`` (module doc).
 
@@ -164,6 +166,11 @@ def tracking_floor(
         The arm stays at rest at the first pose up to this sample (a move that starts on time).
     monotone : bool
         α moves monotonically from its first to its last pose (no counter-movement).
+    valve : ValveRates, optional
+        Identified rate limits per bellows, lines in the level (:mod:`softarm.model.valve_rates`)
+        instead of ``limits``' two constants: :math:`p_{X,k+1} - p_{X,k} \\le r_{f,X}(p_{X,k})\\,
+        dt` and :math:`p_{X,k} - p_{X,k+1} \\le r_{v,X}(p_{X,k})\\, dt`, still linear in p
+        (each line's lower clip, far outside the measured levels, is not modelled).
 
     Raises
     ------
@@ -214,7 +221,7 @@ def tracking_floor(
         raise ValueError(f"rest_until must be in [0, {n}], got {rest_until!r}")
     hold = (rest_until * substeps, x0, monotone)
     if allocation == "free":
-        f = _solve(plant, geo.levers, x0, p0, tg, ref, w, limits, pbar_bar, dt, substeps,
+        f = _solve(plant, geo.levers, x0, p0, tg, ref, w, (limits, valve), pbar_bar, dt, substeps,
                    weighted_from, None, rest, hold)  # fmt: skip
         if f is None:
             raise ValueError("the limits admit no input (infeasible start or end pose)")
@@ -228,7 +235,7 @@ def tracking_floor(
         if any(k2 <= k1 for k1, k2 in itertools.pairwise(ks)):
             continue
         sched = tuple((low, k * substeps) for (low, _), k in zip(seq, (0, *ks), strict=True))
-        f = _solve(plant, geo.levers, x0, p0, tg, ref, w, limits, pbar_bar, dt, substeps,
+        f = _solve(plant, geo.levers, x0, p0, tg, ref, w, (limits, valve), pbar_bar, dt, substeps,
                    weighted_from, sched, rest, hold)  # fmt: skip
         if f is not None and (best is None or f.s < best.s):
             best = f
@@ -264,7 +271,7 @@ def _solve(
     tg: Array,
     ref: dict[str, Array],
     w: list[float],
-    lim: ValveLimits,
+    limv: tuple[ValveLimits, ValveRates | None],
     pbar: float,
     dt: float,
     sub: int,
@@ -274,6 +281,7 @@ def _solve(
     hold: tuple[int, list[Array], bool] = (0, [], False),
 ) -> Floor | None:
     """One LP: variables p_0..p_M (3 each), x_1..x_M (3 per axis), s; None if infeasible."""
+    lim = limv[0]
     m = tg.shape[1] - 1
     npv, nxa = 3 * (m + 1), 3 * m
     ns = npv + 2 * nxa  # index of s
@@ -325,7 +333,7 @@ def _solve(
             low = schedule[int(np.searchsorted(starts, k, side="right")) - 1][0]
             bounds[3 * k + low] = (pbar, pbar)
     a_eq = sp.csr_matrix((eq_v, (eq_r, eq_c)), shape=(r, ns + 1))
-    ub = _inequalities(levers, m, npv, nxa, ns, ref, w, lim, dt, sub, k0)
+    ub = _inequalities(levers, m, npv, nxa, ns, ref, w, limv, dt, sub, k0)
     if hold[2]:  # α monotone: sign·(θ_k − θ_{k+1}) ≤ 0 (θ_0 known)
         sgn = float(np.sign(ref["alpha"][-1] - ref["alpha"][0]))
         cols = npv + 3 * np.arange(m)
@@ -364,18 +372,30 @@ def _inequalities(
     ns: int,
     ref: dict[str, Array],
     w: list[float],
-    lim: ValveLimits,
+    limv: tuple[ValveLimits, ValveRates | None],
     dt: float,
     sub: int,
     k0: int,
 ) -> tuple[sp.csr_matrix, Array]:
     """Rate, Δp and error rows (A_ub z ≤ b_ub)."""
-    rate = sp.diags([-np.ones(3 * m), np.ones(3 * m)], [0, 3], shape=(3 * m, npv))
+    lim, valve = limv
+    pad = sp.csr_matrix((3 * m, ns + 1 - npv))
     dp = sp.kron(sp.eye(m + 1), sp.csr_matrix(levers))
-    blocks = [sp.hstack([rate, sp.csr_matrix((3 * m, ns + 1 - npv))])]
-    rhs = [np.full(3 * m, lim.fill_rate_bar_s * dt)]
-    blocks.append(-blocks[0])
-    rhs.append(np.full(3 * m, lim.vent_rate_bar_s * dt))
+    blocks, rhs = [], []
+    for d, sign in (("fill", 1.0), ("vent", -1.0)):
+        # sign·(p_{k+1} − p_k) ≤ (r0 + r1 (p_k − p_ref)) dt  →  rows in (p_k, p_{k+1})
+        if valve is None:
+            r0 = np.full(3, lim.fill_rate_bar_s if d == "fill" else lim.vent_rate_bar_s)
+            r1, ref_p = np.zeros(3), np.zeros(3)
+        else:
+            lines = valve.lines(d)
+            r0 = np.array([ln.r0_bar_s for ln in lines])
+            r1 = np.array([ln.r1_per_s for ln in lines])
+            ref_p = np.array([ln.p_ref_bar for ln in lines])
+        cur = np.tile(-sign - r1 * dt, m)
+        rate = sp.diags([cur, np.full(3 * m, sign)], [0, 3], shape=(3 * m, npv))
+        blocks.append(sp.hstack([rate, pad]))
+        rhs.append(np.tile((r0 - r1 * ref_p) * dt, m))
     if lim.dp_limit_bar is not None:  # the user's cap; without it the bellows bounds limit Δp
         dpb = sp.hstack([dp, sp.csr_matrix((2 * (m + 1), ns + 1 - npv))])
         blocks += [dpb, -dpb]

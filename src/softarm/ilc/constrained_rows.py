@@ -23,6 +23,8 @@ import numpy as np
 import numpy.typing as npt
 from scipy import sparse
 
+from softarm.model.valve_rates import ValveRates
+
 FloatArray = npt.NDArray[np.float64]
 
 
@@ -73,6 +75,12 @@ class ActuationLimits:
         Sample time [s].
     fill_rate_max_bar_s : float or None
         Limit on a bellows pressure *rising* (filling) [bar/s]; None: ``rate_max_bar_s``.
+    valve : ValveRates or None
+        Identified rate limits per bellows as functions of its pressure level
+        (:mod:`softarm.model.valve_rates`); when given they replace the two constants. Each
+        bellows' limit over the interval [k, k+1] is evaluated at the mean of its levels
+        :math:`\bar p + f_X(\Delta p)` at k and k+1 of the actuation the rows are built from
+        (trial j's; :meth:`bellows_rate_bounds`).
     """
 
     pbar_bar: FloatArray
@@ -82,6 +90,7 @@ class ActuationLimits:
     margin_bar: float = 0.0
     dt_s: float = 0.02
     fill_rate_max_bar_s: float | None = None
+    valve: ValveRates | None = None
 
     def __post_init__(self) -> None:
         pb = np.asarray(self.pbar_bar, dtype=float).reshape(-1)
@@ -90,6 +99,9 @@ class ActuationLimits:
             raise ValueError("p_max_bar - margin_bar must exceed p̄ at every sample")
         fill = self.fill_rate_max_bar_s
         rates = [r for r in (self.rate_max_bar_s, fill) if r is not None]
+        if self.valve is not None:
+            top = float(pb.max()) if self.p_max_bar is None else self.p_max_bar
+            rates = [self.valve.min_rate(d, float(pb.min()), top) for d in ("fill", "vent")]
         if rates and np.any(min(rates) * self.dt_s <= np.abs(np.diff(pb))):
             raise ValueError("the valve rate limit is below the p̄ rate of the trajectory itself")
         for name in ("dp_limit_bar", "rate_max_bar_s", "fill_rate_max_bar_s"):
@@ -123,6 +135,25 @@ class ActuationLimits:
         dpb = np.diff(self.pbar_bar)
         return fill * self.dt_s - dpb, self.rate_max_bar_s * self.dt_s + dpb
 
+    def bellows_rate_bounds(
+        self, dp: Mapping[str, FloatArray]
+    ) -> tuple[FloatArray, FloatArray] | None:
+        r"""Per-bellows bounds [bar], shape (3, N-1), on :math:`f_{X,k+1} - f_{X,k}` and its
+        negative: :meth:`rate_bounds` for every bellows, or with ``valve`` the identified limits
+        at the levels of the actuation ``dp`` [bar] (class docstring)."""
+        if self.valve is None:
+            rb = self.rate_bounds()
+            if rb is None:
+                return None
+            return (np.broadcast_to(rb[0], (3, rb[0].size)),
+                    np.broadcast_to(rb[1], (3, rb[1].size)))  # fmt: skip
+        level = self.pbar_bar[None, :] + bellows_above_pbar(dp[PAIR_AXES[0]], dp[PAIR_AXES[1]])
+        mid = 0.5 * (level[:, 1:] + level[:, :-1])
+        dpb = np.diff(self.pbar_bar)[None, :]
+        fill = self.valve.rates("fill", mid) * self.dt_s - dpb
+        vent = self.valve.rates("vent", mid) * self.dt_s + dpb
+        return fill, vent
+
     def violation(self, dp: Mapping[str, FloatArray]) -> dict[str, float]:
         """Largest excess [bar] of each limit by an actuation ``dp`` (≤ 0: satisfied)."""
         out: dict[str, float] = {}
@@ -131,15 +162,13 @@ class ActuationLimits:
             out["dp_limit"] = max(float(np.max(np.abs(v))) - lim for v in dp.values())
         if all(a in dp for a in PAIR_AXES):
             d = PAIRWISE @ np.vstack([dp[a] for a in PAIR_AXES])  # (3, N)
-            lvl, rate = self.level_bound(), self.rate_bounds()
+            lvl, rate = self.level_bound(), self.bellows_rate_bounds(dp)
             if lvl is not None:
                 out["pressure"] = float(np.max(np.abs(d) - lvl[None, :]))
             if rate is not None:
                 f = bellows_above_pbar(dp[PAIR_AXES[0]], dp[PAIR_AXES[1]])  # (3, N)
                 rise = np.diff(f, axis=1)
-                out["rate"] = float(
-                    max(np.max(rise - rate[0][None, :]), np.max(-rise - rate[1][None, :]))
-                )
+                out["rate"] = float(max(np.max(rise - rate[0]), np.max(-rise - rate[1])))
         return out
 
 
@@ -245,7 +274,7 @@ def _limit_rows(
             d0 = s[0] * dp["alpha"] + s[1] * dp["beta"]
             lo.append(-lvl - d0)
             hi.append(lvl - d0)
-    rate = limits.rate_bounds()
+    rate = limits.bellows_rate_bounds(dp)
     if rate is not None:
         r_rows, r_hi = _rate_rows(dp, ddp, rate)
         rows += r_rows
@@ -259,7 +288,8 @@ def _rate_rows(
     ddp: Mapping[str, sparse.csr_matrix],
     rate: tuple[FloatArray, FloatArray],
 ) -> tuple[list[sparse.csr_matrix], list[FloatArray]]:
-    """One-sided rows of the per-bellows fill and vent limits (module docstring)."""
+    """One-sided rows of the per-bellows fill and vent limits (module docstring); ``rate``:
+    the bounds of :meth:`ActuationLimits.bellows_rate_bounds`, shape (3, N-1) each."""
     a, b = PAIR_AXES
     n = dp[a].size
     cur = sparse.eye(n - 1, n, 0, format="csr")
@@ -267,7 +297,7 @@ def _rate_rows(
     v = np.vstack([dp[a], dp[b]])  # (2, N)
     rows: list[sparse.csr_matrix] = []
     hi: list[FloatArray] = []
-    for pieces in PIECES:  # one bellows
+    for x, pieces in enumerate(PIECES):  # one bellows
         act = pieces[np.argmax(pieces @ v, axis=0)]  # (N, 2): active piece of trial j
         lin = {ax: sparse.diags(act[:, i]) @ ddp[ax] for i, ax in enumerate(PIECES_AXES)}
         f0 = np.einsum("kc,ck->k", act, v)  # l_π·Δp^j per sample
@@ -276,8 +306,8 @@ def _rate_rows(
             l_i = piece @ v
             # rise: l_i Δp_{k+1} - l_π(k) Δp_k <= fill bound
             rows.append(nxt @ g_i - cur @ (lin[a] + lin[b]))
-            hi.append(rate[0] - (l_i[1:] - f0[:-1]))
+            hi.append(rate[0][x] - (l_i[1:] - f0[:-1]))
             # fall: l_i Δp_k - l_π(k+1) Δp_{k+1} <= vent bound
             rows.append(cur @ g_i - nxt @ (lin[a] + lin[b]))
-            hi.append(rate[1] - (l_i[:-1] - f0[1:]))
+            hi.append(rate[1][x] - (l_i[:-1] - f0[1:]))
     return rows, hi

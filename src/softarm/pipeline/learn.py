@@ -38,8 +38,13 @@ def learn_phase(
     resume: bool = False,
     override_certificate: bool = False,
     progress: Progress | None = None,
+    valve_rates: Any = None,
 ) -> StepResult:
     """Learn ``task`` (``carry``, ``return`` or ``pick``) for ``iterations`` updates.
+
+    ``valve_rates`` (:class:`softarm.model.valve_rates.ValveRates`, measured by
+    :mod:`softarm.pipeline.valves`) are the rate limits of the constrained update; without them
+    it uses the stated ``learning.valve_rate_bar_s`` / ``valve_fill_rate_bar_s``.
 
     Returns the learning metrics (error per iteration, floor, certificate) with the figures
     ``iterations`` and ``convergence``; ``value`` is the final correction [rad per axis].
@@ -62,8 +67,9 @@ def learn_phase(
     fb = te.feedback_config(cfg, model)
     traj, load = lt.task_trajectory(task, model, cfg)
     problem = certified_problem(
-        model, fb, traj, ls, workdir, override_certificate, cfg.safety.max_pressure_bar
-    )
+        model, fb, traj, ls, workdir, override_certificate, cfg.safety.max_pressure_bar,
+        valve=valve_rates,
+    )  # fmt: skip
     cert = problem.summary
     backend, trial = _tracking_trial(cfg, cell, model, fb, traj, load, workdir)
     dcfg = DriverConfig(
@@ -141,15 +147,23 @@ def certified_problem(
     workdir: Path,
     override: bool,
     p_max_bar: float | None = None,
+    *,
+    valve: Any = None,
 ) -> Any:
     """The learning problem of ``traj`` with its certificate saved in
     ``workdir/certificate.json``; a failed certificate refuses learning unless ``override``.
-    ``p_max_bar`` [bar] is the bellows limit of the constrained update (``learning.constraints``).
+    ``p_max_bar`` [bar] is the bellows limit and ``valve`` the rate limits of the constrained
+    update (``learning.constraints``).
     """
     from softarm.results import write_json
     from softarm.tasks import learning as lt
 
-    problem = lt.ilc_problem(model, fb, traj, settings, p_max_bar=p_max_bar)
+    problem = lt.ilc_problem(model, fb, traj, settings, p_max_bar=p_max_bar, valve=valve)
+    if problem.constrained is not None:
+        lim = problem.constrained.limits
+        problem.summary["valve_rates"] = (
+            lim.valve.record() if lim.valve is not None else {"source": "stated"}
+        )
     cert = problem.summary
     plants = {a: c.summary() for a, c in problem.certificates.items()}
     write_json(workdir / "certificate.json", {**cert, "plants": plants})

@@ -80,6 +80,7 @@ from softarm.ilc.constrained import (
 )
 from softarm.ilc.dropout import KickModel
 from softarm.model.params import AXES, AxisParams
+from softarm.model.valve_rates import ValveRates
 from softarm.runner import RunLog, run
 from softarm.supervisor import Supervisor, SupervisorConfig
 from softarm.tasks.cycle import cycle_timing, object_mass_kg
@@ -635,6 +636,8 @@ def ilc_problem(
     w_du: Array | float | None = None,
     p_max_bar: float | None = None,
     robust: bool = True,
+    *,
+    valve: ValveRates | None = None,
 ) -> ILCProblem:
     r"""The norm-optimal learning problem of ``traj`` per axis, certified over the plant set.
 
@@ -645,7 +648,8 @@ def ilc_problem(
     the constrained update (:func:`constrained_update`) and its certificate. When the
     certificate converges but is not monotone (ρ < 1 ≤ σ_max on a plant),
     :func:`robust_problem` raises :math:`W_{\Delta u}` until it is monotone (``robust=False``
-    skips that); a law that does not converge is left for the caller to refuse.
+    skips that); a law that does not converge is left for the caller to refuse. ``valve``:
+    identified rate limits of the constrained update (:func:`actuation_limits`).
     """
     n = traj.n_samples
     delay = loop_delay_samples(model, fb)
@@ -673,8 +677,8 @@ def ilc_problem(
     # by the caller as before (the user changes the weights or overrides)
     robustify = summary["converges"] and not summary["monotone"]
     if robust and robustify and settings.robust_du_max_factor > 1:
-        return robust_problem(model, fb, traj, settings, w_e, w_du, p_max_bar, summary)
-    constrained = constrained_update(model, fb, traj, settings, p_max_bar)
+        return robust_problem(model, fb, traj, settings, w_e, w_du, p_max_bar, summary, valve=valve)
+    constrained = constrained_update(model, fb, traj, settings, p_max_bar, valve=valve)
     if constrained is not None:
         summary["constrained"] = constrained_certificate(model, fb, traj, settings, w_e, w_du)
     return ILCProblem(axes, certs, summary, constrained)
@@ -698,9 +702,18 @@ def loop_model(model: LPVModelLike, fb: FeedbackConfig, axis: str) -> LoopModel:
 
 
 def actuation_limits(
-    traj: tr.Trajectory, fb: FeedbackConfig, settings: Learning, p_max_bar: float
+    traj: tr.Trajectory,
+    fb: FeedbackConfig,
+    settings: Learning,
+    p_max_bar: float,
+    valve: ValveRates | None = None,
 ) -> ActuationLimits:
-    """Limits of the constrained update along ``traj`` (``learning.constraint_*`` settings)."""
+    """Limits of the constrained update along ``traj`` (``learning.constraint_*`` settings).
+
+    ``valve``: the identified rate limits per bellows and level (:mod:`softarm.model.valve_rates`,
+    measured by :mod:`softarm.pipeline.valves`); without it the stated constants
+    ``learning.valve_rate_bar_s`` / ``valve_fill_rate_bar_s`` are the limits.
+    """
     rate = settings.valve_rate_bar_s if settings.valve_rate_bar_s > 0 else None
     return ActuationLimits(
         np.asarray(traj.pbar_bar, dtype=float),
@@ -710,6 +723,7 @@ def actuation_limits(
         settings.constraint_margin_bar,
         traj.dt_s,
         settings.valve_fill_rate_bar_s if rate is not None else None,
+        valve,
     )
 
 
@@ -719,13 +733,15 @@ def constrained_update(
     traj: tr.Trajectory,
     settings: Learning,
     p_max_bar: float | None,
+    *,
+    valve: ValveRates | None = None,
 ) -> ConstrainedNormOptimalILC | None:
     """The constrained update of ``traj`` when ``learning.constraints`` is on (else None)."""
     if not settings.constraints or p_max_bar is None:
         return None
     loops: dict[str, LoopModel] = {a: loop_model(model, fb, a) for a in AXES}
     return ConstrainedNormOptimalILC(
-        loops, actuation_limits(traj, fb, settings, p_max_bar), settings.qp_solver
+        loops, actuation_limits(traj, fb, settings, p_max_bar, valve), settings.qp_solver
     )
 
 
@@ -764,6 +780,8 @@ def robust_problem(
     w_du: Array | float | None,
     p_max_bar: float | None,
     first: dict[str, Any],
+    *,
+    valve: ValveRates | None = None,
 ) -> ILCProblem:
     r"""The problem with :math:`W_{\Delta u}` raised by 2, 4, … up to
     ``learning.robust_du_max_factor`` until the certificate is monotone (σ_max < 1 on every
@@ -779,7 +797,9 @@ def robust_problem(
     base = settings.w_du if w_du is None else w_du
     f, last = 2.0, None
     while f <= settings.robust_du_max_factor:
-        p = ilc_problem(model, fb, traj, settings, w_e, np.asarray(base) * f, p_max_bar, False)
+        p = ilc_problem(
+            model, fb, traj, settings, w_e, np.asarray(base) * f, p_max_bar, False, valve=valve
+        )
         last = (f, p)
         if p.summary["monotone"]:
             break
@@ -788,7 +808,7 @@ def robust_problem(
     f, p = last
     use = bool(p.summary["monotone"])
     if not use:
-        p = ilc_problem(model, fb, traj, settings, w_e, w_du, p_max_bar, False)
+        p = ilc_problem(model, fb, traj, settings, w_e, w_du, p_max_bar, False, valve=valve)
     p.summary["robust_weights"] = {
         "w_du_factor": f if use else 1.0,
         "monotone": p.summary["monotone"],
