@@ -24,6 +24,14 @@ ItersOpt = Annotated[
 ModelOpt = Annotated[
     Path | None, typer.Option("--model", help="Identified model (JSON); default: identify first.")
 ]
+ValveOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--valve-rates",
+        help="valve_rates.json (or a run's valves/ directory) for learning.constraints; "
+        "default: measured on the arm first (RUN/valves).",
+    ),
+]
 OverrideOpt = Annotated[
     bool, typer.Option("--override-certificate", help="Learn even if not certified.")
 ]
@@ -36,6 +44,7 @@ def learn(
     iterations: ItersOpt = None,
     model: ModelOpt = None,
     override_certificate: OverrideOpt = False,
+    valve_rates: ValveOpt = None,
 ) -> None:
     """Norm-optimal serial ILC (carry with load, return, pick = axial approach)."""
     from softarm import pipeline
@@ -45,11 +54,15 @@ def learn(
     sim, run_dir = run.setup()
     cfg, cell = sim.stack(), run.cell(sim)
     lpv = run.model_for(given, cfg, cell, run_dir)
+    from softarm.pipeline.valves import rates_for
+
+    rates = rates_for(cfg, cell, lpv, run_dir, valve_rates)
     n = (cfg.learning.iterations if iterations is None else iterations) + 1
     with bar("learning", n) as b:
         res = pipeline.learn_phase(
-            cfg, cell, lpv, task, run_dir, iterations, run.resume, override_certificate, b
-        )
+            cfg, cell, lpv, task, run_dir, iterations, run.resume, override_certificate, b,
+            valve_rates=rates,
+        )  # fmt: skip
     pipeline.save_result(res, run_dir)
     finish_run(run_dir)
     typer.echo(f"learn: wrote {run_dir}")

@@ -418,6 +418,14 @@ class Learning(_Frozen):
     constraint_margin_bar: float = Field(
         0.05, ge=0, le=1, description="back-off from the pressure and Δp limits [bar]"
     )
+    constraint_relinearise: int = Field(
+        0,
+        ge=0,
+        le=20,
+        description="passes rebuilding the valve-rate rows about the predicted actuation's "
+        "pieces of ξ (the lowest bellows' hand-over of the next trial) until they stop "
+        "changing; 0: trial j's pieces (softarm.ilc.constrained)",
+    )
     robust_du_max_factor: float = Field(
         64.0, ge=1, le=1e4, description="raise W_Δu up to this until the certificate is monotone"
     )

@@ -64,6 +64,19 @@ The constraints at every sample k are therefore *linear* in the correction:
 
 The pressure and rate limits couple α and β, so the QP is solved for both axes at once.
 
+Hand-over of the lowest bellows (``relinearise``)
+-------------------------------------------------
+The piece :math:`\pi` that bounds the other sample may be *any* piece (each one bounds
+:math:`f_X` from below), so the rows stay sufficient whichever is chosen; they are exact where
+:math:`\pi` is the piece active in the solution itself. Trial j's pieces are wrong exactly where
+the next trial moves the hand-over of the lowest bellows (the 60° return: B vents to p̄ while C
+waits at p̄, then C fills). With ``relinearise = R`` the update is solved again with the pieces
+of its own predicted actuation :math:`\Delta p^j + G\Delta^{(r)}`, up to R times, until no
+piece changes (a sequential convex programme). Each pass keeps the previous solution feasible
+(at :math:`\Delta^{(r)}` the new rows *are* the exact rate limits, which it satisfies), so the
+cost never increases from pass to pass, and the last rows model the hand-over where the
+update puts it. Levels and bounds stay those of trial j's actuation.
+
 The QP
 ------
 No :math:`N \times N` matrix is formed: with the model states :math:`x_{a,k+1} = A_a x_{a,k} +
@@ -140,6 +153,7 @@ from softarm.ilc.constrained_rows import (
     ActuationLimits,
     ConstrainedSolveError,
     ConstraintRows,
+    active_pieces,
     bellows_above_pbar,
     constraint_rows,
 )
@@ -271,6 +285,10 @@ class ConstrainedNormOptimalILC:
         docstring).
     tol : float
         Solver tolerance (relative gap / residual); 1e-8 default.
+    relinearise : int
+        Passes that rebuild the rate rows about the *predicted* actuation's pieces of ξ (the
+        lowest bellows' hand-over as the next trial will have it) after the first solve, until
+        the pieces no longer change (module docstring, "Hand-over"); 0: trial j's pieces only.
     """
 
     def __init__(
@@ -279,6 +297,7 @@ class ConstrainedNormOptimalILC:
         limits: ActuationLimits,
         solver: str = "workset",
         tol: float = 1e-8,
+        relinearise: int = 0,
     ) -> None:
         if solver not in SOLVERS:
             raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
@@ -288,6 +307,9 @@ class ConstrainedNormOptimalILC:
         self.limits = limits
         self.solver = solver
         self.tol = float(tol)
+        if not (isinstance(relinearise, int) and 0 <= relinearise <= 20):
+            raise ValueError(f"relinearise must be an integer in [0, 20], got {relinearise!r}")
+        self.relinearise = relinearise
         self._h_u = {a: m.actuation_markov(limits.n) for a, m in self.loops.items()}
         self._closed: dict[str, tuple[tuple[bytes, ...], StructuredNormOptimalILC]] = {}
 
@@ -344,9 +366,33 @@ class ConstrainedNormOptimalILC:
             if in_bound and all(v <= 1e-9 for v in viol.values()):
                 corr = {a: np.asarray(candidate[a], float).copy() for a in self.loops}
                 return ConstrainedStep(corr, False, "unconstrained", time.perf_counter() - t0, viol)
+        at: Mapping[str, FloatArray] = dp
+        passes: list[int] = []
+        for _ in range(self.relinearise + 1):
+            step = self._solve_once(u, e, dp, weights, bound, t0, at)
+            pred = self.predict(dp, {a: step.corrections[a] - u[a] for a in self.loops})
+            changed = int(np.sum(active_pieces(pred) != active_pieces(at)))
+            passes.append(changed)
+            if changed == 0:
+                break
+            at = pred
+        step.info["relinearise_changed_pieces"] = passes
+        return step
+
+    def _solve_once(
+        self,
+        u: Mapping[str, FloatArray],
+        e: Mapping[str, FloatArray],
+        dp: Mapping[str, FloatArray],
+        weights: Mapping[str, ILCWeights],
+        bound: float | None,
+        t0: float,
+        at: Mapping[str, FloatArray],
+    ) -> ConstrainedStep:
+        """One solve over the rows with the bounding pieces of ``at`` [bar]."""
         if self.solver == "workset":
-            return self._update_workset(u, e, dp, weights, bound, t0)
-        qp = _assemble(self.loops, self.limits, u, e, dp, weights, bound)
+            return self._update_workset(u, e, dp, weights, bound, t0, at)
+        qp = _assemble(self.loops, self.limits, u, e, dp, weights, bound, at)
         t_asm = time.perf_counter() - t0
         z, status, info = _SOLVE[self.solver](qp, self.tol)
         corr = {a: np.asarray(u[a], float) + z[qp.delta_index[a]] for a in self.loops}
@@ -377,12 +423,13 @@ class ConstrainedNormOptimalILC:
         weights: Mapping[str, ILCWeights],
         bound: float | None,
         t0: float,
+        at: Mapping[str, FloatArray] | None = None,
     ) -> ConstrainedStep:
         """The working-set dual method of :mod:`softarm.ilc.workset` (same rows as the QP)."""
         closed = {a: self.closed_form(a, weights[a]) for a in self.loops}
         ua = {a: np.asarray(u[a], dtype=float) for a in self.loops}
         delta0 = {a: closed[a].update(ua[a], np.asarray(e[a], float)) - ua[a] for a in self.loops}
-        rows = constraint_rows(self.limits, dp, tuple(self.loops), ua, bound)
+        rows = constraint_rows(self.limits, dp, tuple(self.loops), ua, bound, at)
         t_asm = time.perf_counter() - t0
         delta, info = solve_workset(rows, self._h_u, closed, delta0, self.tol)
         corr = {a: ua[a] + delta[a] for a in self.loops}
@@ -478,6 +525,7 @@ def _assemble(
     dp: Mapping[str, FloatArray],
     weights: Mapping[str, ILCWeights],
     bound: float | None,
+    at: Mapping[str, FloatArray] | None = None,
 ) -> _QP:
     """The banded QP of the module docstring (all axes, one stage after the other)."""
     n = limits.n
@@ -506,7 +554,7 @@ def _assemble(
         # touches only δp (a few entries) instead of the states: much less fill in the KKT.
         eq.append(sel_p[a] - sparse.kron(shift, m.C_u) @ sel_x[a] - m.D_u * sel_d[a])
         ddp[a] = sel_p[a]
-    rows = constraint_rows(limits, dp, tuple(loops), u, bound)
+    rows = constraint_rows(limits, dp, tuple(loops), u, bound, at)
     S_p = sparse.vstack([ddp[a] for a in loops], format="csr")
     S_d = sparse.vstack([sel_d[a] for a in loops], format="csr")
     G = (rows.R_p @ S_p + rows.R_d @ S_d).tocsc()

@@ -49,6 +49,12 @@ PIECES = np.array(
 )
 
 
+def active_pieces(dp: Mapping[str, FloatArray]) -> npt.NDArray[np.intp]:
+    """Index of the active piece of ξ per bellows and sample (0: at p̄), shape (3, N)."""
+    v = np.vstack([np.asarray(dp[a], float) for a in PAIR_AXES])
+    return np.asarray(np.argmax(PIECES @ v, axis=1), dtype=np.intp)
+
+
 def bellows_above_pbar(dp_alpha: npt.ArrayLike, dp_beta: npt.ArrayLike) -> FloatArray:
     r""":math:`f_X = p_X - \bar p` [bar] of the three bellows, shape (3, N) (equals ξ)."""
     v = np.vstack([np.asarray(dp_alpha, float), np.asarray(dp_beta, float)])
@@ -217,11 +223,16 @@ def constraint_rows(
     axes: Sequence[str],
     u: Mapping[str, FloatArray] | None = None,
     bound: float | None = None,
+    pieces_at: Mapping[str, FloatArray] | None = None,
 ) -> ConstraintRows:
     r"""The Δp, pressure, rate and clamp rows of trial j's actuation ``dp`` [bar].
 
     ``u`` [rad] and ``bound`` [rad] give the clamp :math:`|u_a + \Delta_a| \le` bound. Empty rows
     (e.g. the piece 0 after the piece 0) are dropped when 0 lies within their bounds.
+    ``pieces_at`` [bar]: the actuation whose active pieces of ξ bound the rate rows' other
+    sample (default ``dp``, trial j's); any choice gives sufficient rows, the predicted next
+    actuation gives rows that are exact there (:func:`active_pieces`, the hand-over of the
+    lowest bellows as the next trial will have it).
     """
     axes = tuple(axes)
     n = limits.n
@@ -230,7 +241,7 @@ def constraint_rows(
         a: sparse.csr_matrix((np.ones(n), (np.arange(n), i * n + np.arange(n))), shape=(n, width))
         for i, a in enumerate(axes)
     }
-    rows, lo, hi = _limit_rows(limits, dp, sel)
+    rows, lo, hi = _limit_rows(limits, dp, sel, dp if pieces_at is None else pieces_at)
     m_p = sum(r.shape[0] for r in rows)
     drows = []
     if bound is not None:
@@ -254,6 +265,7 @@ def _limit_rows(
     limits: ActuationLimits,
     dp: Mapping[str, FloatArray],
     ddp: Mapping[str, sparse.csr_matrix],
+    pieces_at: Mapping[str, FloatArray],
 ) -> tuple[list[sparse.csr_matrix], list[FloatArray], list[FloatArray]]:
     """Two-sided rows (matrix, lower, upper) of the Δp, pressure and rate limits."""
     rows: list[sparse.csr_matrix] = []
@@ -276,7 +288,7 @@ def _limit_rows(
             hi.append(lvl - d0)
     rate = limits.bellows_rate_bounds(dp)
     if rate is not None:
-        r_rows, r_hi = _rate_rows(dp, ddp, rate)
+        r_rows, r_hi = _rate_rows(dp, ddp, rate, active_pieces(pieces_at))
         rows += r_rows
         hi += r_hi
         lo += [np.full(h.size, -np.inf) for h in r_hi]
@@ -287,9 +299,11 @@ def _rate_rows(
     dp: Mapping[str, FloatArray],
     ddp: Mapping[str, sparse.csr_matrix],
     rate: tuple[FloatArray, FloatArray],
+    active: npt.NDArray[np.intp],
 ) -> tuple[list[sparse.csr_matrix], list[FloatArray]]:
     """One-sided rows of the per-bellows fill and vent limits (module docstring); ``rate``:
-    the bounds of :meth:`ActuationLimits.bellows_rate_bounds`, shape (3, N-1) each."""
+    the bounds of :meth:`ActuationLimits.bellows_rate_bounds`, shape (3, N-1) each;
+    ``active``: the piece of each bellows that bounds the other sample, shape (3, N)."""
     a, b = PAIR_AXES
     n = dp[a].size
     cur = sparse.eye(n - 1, n, 0, format="csr")
@@ -298,7 +312,7 @@ def _rate_rows(
     rows: list[sparse.csr_matrix] = []
     hi: list[FloatArray] = []
     for x, pieces in enumerate(PIECES):  # one bellows
-        act = pieces[np.argmax(pieces @ v, axis=0)]  # (N, 2): active piece of trial j
+        act = pieces[active[x]]  # (N, 2): the bounding piece (trial j's, or the prediction's)
         lin = {ax: sparse.diags(act[:, i]) @ ddp[ax] for i, ax in enumerate(PIECES_AXES)}
         f0 = np.einsum("kc,ck->k", act, v)  # l_π·Δp^j per sample
         for piece in pieces:

@@ -182,9 +182,9 @@ class ValveRates:
         """Read a ``valve_rates.json``; ValueError naming the field on a malformed file."""
         try:
             rec = json.loads(Path(path).read_text(encoding="utf-8"))
-            if rec.get("format") != "softarm.valve_rates/1":
-                raise ValueError("format: expected 'softarm.valve_rates/1'")
+            if not isinstance(rec, dict) or rec.get("format") != "softarm.valve_rates/1":
+                raise ValueError("field 'format' must be 'softarm.valve_rates/1'")
             lines = {d: tuple(RateLine.from_record(rec[d][b]) for b in BELLOWS) for d in DIRECTIONS}
-        except (OSError, KeyError, TypeError, json.JSONDecodeError) as exc:
-            raise ValueError(f"{path}: not a valve-rates file ({exc!r})") from None
+        except (OSError, KeyError, TypeError, ValueError) as exc:  # JSONDecodeError included
+            raise ValueError(f"{path}: not a valve-rates file ({exc})") from None
         return cls(lines["fill"], lines["vent"], dict(rec.get("metadata", {})))  # type: ignore[arg-type]

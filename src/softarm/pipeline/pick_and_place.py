@@ -106,10 +106,16 @@ def pick_and_place(
             "mass_calibration",
             lambda: mc.calibrate(cfg, cell, model, run_dir / "mass_calibration", cycle),
         )
+    from softarm.pipeline.valves import rates_for
+
+    if cfg.learning.constraints:  # the only user of the valves' measured rate limits
+        st.run("valves", lambda: rates_for(cfg, cell, model, run_dir))
+    valves = rates_for(cfg, cell, model, run_dir)  # measured just now or before; None if unused
     sources = None
     if initial is None:
-        sources = _learn_phases(cfg, cell, model, st, override_certificate, seed, progress)
-    _joint(cfg, cell, model, cycle, st, sources, initial, n_iter, override_certificate, progress)
+        sources = _learn_phases(cfg, cell, model, st, override_certificate, seed, progress, valves)
+    _joint(cfg, cell, model, cycle, st, sources, initial, n_iter, override_certificate, progress,
+           valves)  # fmt: skip
     run_trials(cfg, cell, model, cycle, run_dir, "iteration0", pp_cfg.iteration0_trials, progress)
     run_trials(cfg, cell, model, cycle, run_dir, "trials", n_trials, progress)
     from softarm.tasks import pick_and_place_run as pr
@@ -131,8 +137,10 @@ def _learn_phases(
     override: bool,
     seed: int,
     progress: ProgressFactory,
+    valves: Any = None,
 ) -> dict[str, Any]:
-    """Stages ``track`` and ``learn_*``; the phases learnt alone as warm-start sources."""
+    """Stages ``track`` and ``learn_*``; the phases learnt alone as warm-start sources
+    (``valves``: the identified rate limits of the constrained update, if any)."""
     from softarm.pipeline.learn import learn_phase
     from softarm.pipeline.track import track
 
@@ -152,6 +160,7 @@ def _learn_phases(
                     resume=again,
                     override_certificate=override,
                     progress=bar,
+                    valve_rates=valves,
                 )
             save_result(res, work)
 
@@ -191,6 +200,7 @@ def _joint(
     n_iter: int,
     override: bool,
     progress: ProgressFactory,
+    valves: Any = None,
 ) -> None:
     """Stage ``joint``: resumes the driver; more ``n_iter`` than before continues learning."""
     from softarm.pipeline.cycle_trial import cycle_trial
@@ -217,8 +227,9 @@ def _joint(
         with progress("joint learning", n_iter + 1) as bar:
             try:
                 m = pr.joint_learning(
-                    jdir, cfg, model, trial, sources, n_iter, override, bar, initial=initial
-                )
+                    jdir, cfg, model, trial, sources, n_iter, override, bar, initial=initial,
+                    valve_rates=valves,
+                )  # fmt: skip
             except pr.CertificateRefused as exc:
                 raise UserError(str(exc)) from None
             except RuntimeError as exc:

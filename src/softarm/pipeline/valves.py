@@ -129,6 +129,27 @@ def identify_valves(cfg: Any, cell: Cell, model: Any) -> StepResult:
     return res
 
 
+def rates_for(
+    cfg: Any, cell: Cell, model: Any, run_dir: Path, given: Path | None = None
+) -> ValveRates | None:
+    """The rate limits a learning step uses: None without ``learning.constraints`` (nothing
+    uses them); else ``given`` (a file or a run's ``valves/``), else the ones measured before in
+    ``run_dir/valves``, else measured now on ``cell`` into it (the stage of this module)."""
+    if not cfg.learning.constraints:
+        return None
+    if given is not None:
+        return load_valve_rates(given)
+    out = run_dir / "valves"
+    if (out / FILE).is_file():
+        return load_valve_rates(out)
+    from softarm.pipeline.cell import save_result
+
+    res = identify_valves(cfg, cell, model)
+    save_result(res, out)
+    rates: ValveRates = res.value
+    return rates
+
+
 def load_valve_rates(path: Path) -> ValveRates:
     """``valve_rates.json`` (a run's ``valves/`` directory or the file itself)."""
     from softarm.pipeline.errors import UserError

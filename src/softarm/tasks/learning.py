@@ -741,7 +741,10 @@ def constrained_update(
         return None
     loops: dict[str, LoopModel] = {a: loop_model(model, fb, a) for a in AXES}
     return ConstrainedNormOptimalILC(
-        loops, actuation_limits(traj, fb, settings, p_max_bar, valve), settings.qp_solver
+        loops,
+        actuation_limits(traj, fb, settings, p_max_bar, valve),
+        settings.qp_solver,
+        relinearise=settings.constraint_relinearise,
     )
 
 

@@ -87,7 +87,7 @@ def joint_error_weight(cycle: cy.Cycle, w_e: float, seal_factor: float) -> np.nd
     return w
 
 
-def _joint_problem(cfg: Any, model: Any, fb: Any, cycle: cy.Cycle) -> Any:
+def _joint_problem(cfg: Any, model: Any, fb: Any, cycle: cy.Cycle, valve: Any = None) -> Any:
     """The joint ILC problem with the largest seal factor ``pick_and_place.seal_weight``,
     halved down to 1, whose certificate converges (the first, not converging, when none does).
 
@@ -102,7 +102,7 @@ def _joint_problem(cfg: Any, model: Any, fb: Any, cycle: cy.Cycle) -> Any:
         w_du = ls.w_du * w_e / ls.w_e if ls.w_e > 0 else None
         problem = lt.ilc_problem(
             model, fb, cycle.trajectory, ls, w_e=w_e, w_du=w_du,
-            p_max_bar=cfg.safety.max_pressure_bar,
+            p_max_bar=cfg.safety.max_pressure_bar, valve=valve,
         )  # fmt: skip
         problem.summary["seal_weight"] = factor
         first = first or problem
@@ -121,8 +121,10 @@ def joint_learning(
     override_certificate: bool,
     progress: Progress | None = None,
     initial: Mapping[str, np.ndarray] | None = None,
+    valve_rates: Any = None,
 ) -> dict[str, Any]:
     """Warm start + joint learning in ``run_dir`` (``RUN/joint``); returns its metrics.
+    ``valve_rates``: the identified rate limits of the constrained update (else the stated).
 
     The learning starts from ``initial`` [rad per axis, on the pre-rolled cycle] when given
     (a correction learnt on another cycle, resampled), else from the warm start of ``sources``.
@@ -132,7 +134,7 @@ def joint_learning(
     fb = trial.tracking.fb
     warm = _initial_correction(cycle, sources, initial, ppc.seam_blend_samples)
     write_json(run_dir / "warm_start_correction.json", {a: warm[a] for a in AXES})
-    problem = _joint_problem(cfg, model, fb, cycle)
+    problem = _joint_problem(cfg, model, fb, cycle, valve_rates)
     axes, certs, cert = problem.axes, problem.certificates, problem.summary
     write_json(run_dir / "certificate.json", cert)
     if not cert["converges"] and not override_certificate:
