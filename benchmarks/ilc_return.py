@@ -174,6 +174,8 @@ def floors(overrides: list[str], model_path: Path, valve: Any = None) -> dict[st
         for a in ("alpha", "beta")
     }
     ls, out = cfg.learning, {}
+    pb = np.append(traj.pbar_bar, traj.pbar_bar[-1])
+    path = pb if np.ptp(pb) > 0 else None  # a planned p̄(t) (stiffness path) bounds the bellows
     kw = {
         "weights_rad": [math.radians(1.5), math.radians(1.0)],  # the acceptance's targets
         "sample_dt_s": traj.dt_s,
@@ -194,7 +196,8 @@ def floors(overrides: list[str], model_path: Path, valve: Any = None) -> dict[st
             None if cfg.control.dp_limit_bar is None else cfg.control.dp_limit_bar - margin,
         )  # fmt: skip
         f = tracking_floor(model, ref, float(traj.pbar_bar[0]), lim, substeps=sub,
-                           allocation=alloc, valve=valve, **kw)  # type: ignore[arg-type]  # fmt: skip
+                           allocation=alloc, valve=valve, pbar_path_bar=path,
+                           **kw)  # type: ignore[arg-type]  # fmt: skip
         key = f"{alloc} margin={margin:g} substeps={sub}"
         out[key] = {
             "s": f.s,

@@ -149,3 +149,27 @@ def test_identified_rate_lines_enter_the_floor_exactly() -> None:
     fall = -np.diff(p, axis=0) / DT
     assert np.all(fall <= vent(p[:-1]) * (1 + 1e-6) + 1e-6)
     assert f.s < base.s - 1e-3  # faster venting above p̄ helps, and is used
+
+
+def test_a_stiffness_path_bounds_the_bellows_and_a_hat_through_the_crossing_helps() -> None:
+    """p̄(t) as the bellows' lower bound: a constant path is the constant p̄; raising p̄ by 0.2
+    bar through the crossing (the lowest bellows need not vent to 1.0 bar) lowers the ξ floor
+    at the stated rates, and the pressures respect the path."""
+    from softarm.control.stiffness_path import return_alone
+
+    ref, t = _return()
+    kw = {"weights_rad": TARGET, "sample_dt_s": DT, "substeps": 1, "weighted_from": 1,
+          "allocation": "delta"}  # fmt: skip
+    base = tracking_floor(MODEL, ref, 1.0, STATED, **kw)  # type: ignore[arg-type]
+    flat = tracking_floor(MODEL, ref, 1.0, STATED, pbar_path_bar=np.full(len(ref["alpha"]), 1.0),
+                          **kw)  # type: ignore[arg-type]  # fmt: skip
+    assert flat.s == pytest.approx(base.s, rel=1e-6, abs=1e-7)
+    hat = np.asarray(return_alone(t, 0.2, (1.0, 1.2)).pbar_bar)
+    path = np.append(hat, hat[-1])
+    f = tracking_floor(MODEL, ref, 1.0, STATED, pbar_path_bar=path, **kw)  # type: ignore[arg-type]
+    assert f.s < base.s - 0.1
+    p = f.pressures_bar
+    assert np.all(p.min(axis=1) >= path - 1e-7)  # every bellows at or above p̄(t)
+    assert np.allclose(p.min(axis=1), path, atol=1e-6)  # ξ: the lowest one on it
+    with pytest.raises(ValueError, match="pbar_path_bar"):
+        tracking_floor(MODEL, ref, 1.0, STATED, pbar_path_bar=path[:-1], **kw)  # type: ignore[arg-type]

@@ -161,3 +161,29 @@ def max_coefficients(traj: Trajectory, pbar_range_bar: tuple[float, float]) -> A
         on = phi[j] > 1e-12
         out[j] = float(np.min(head[on] / phi[j][on])) if np.any(on) else 0.0
     return np.maximum(out, 0.0)
+
+
+def return_alone(
+    traj: Trajectory, return_bar: float, pbar_range_bar: tuple[float, float]
+) -> Trajectory:
+    """The return learnt alone (``softarm learn --task return``) with the path's return
+    coefficient: the offset rises by min-jerk from 0 at the start of phase ``return`` to
+    ``return_bar`` [bar] at its middle and falls back to 0 at its end (in the cycle the same
+    knot is reached from the ejection's; alone, the return starts from p̄ as planned)."""
+    if return_bar == 0.0:
+        return traj
+    path = StiffnessPath(return_bar=return_bar)
+    ka, kb, kc = (_knot_index(traj, "return", w) for w in ("start", "mid", "stop"))
+    if ka is None or kb is None or kc is None or not ka < kb < kc:
+        raise TrajectoryError("the trajectory has no return phase of at least 3 samples")
+    off = np.zeros(traj.n_samples)
+    off[ka : kb + 1] = return_bar * min_jerk(kb - ka)
+    off[kb : kc + 1] = return_bar * (1.0 - min_jerk(kc - kb))
+    pbar = np.asarray(traj.pbar_bar, dtype=float) + off
+    lo, hi = pbar_range_bar
+    if np.any(pbar > hi + 1e-12) or np.any(pbar < lo - 1e-12):
+        raise TrajectoryError(
+            f"stiffness_path.return_bar = {path.return_bar:g} takes p̄ outside the identified "
+            f"range [{lo:g}, {hi:g}] bar"
+        )
+    return dataclasses.replace(traj, pbar_bar=pbar)

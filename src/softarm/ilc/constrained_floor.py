@@ -136,6 +136,7 @@ def tracking_floor(
     rest_until: int = 0,
     monotone: bool = False,
     valve: ValveRates | None = None,
+    pbar_path_bar: Array | None = None,
 ) -> Floor:
     """The least weighted max error of tracking ``reference_rad`` under ``limits`` (module doc).
 
@@ -171,6 +172,10 @@ def tracking_floor(
         instead of ``limits``' two constants: :math:`p_{X,k+1} - p_{X,k} \\le r_{f,X}(p_{X,k})\\,
         dt` and :math:`p_{X,k} - p_{X,k+1} \\le r_{v,X}(p_{X,k})\\, dt`, still linear in p
         (each line's lower clip, far outside the measured levels, is not modelled).
+    pbar_path_bar : ndarray, optional
+        A planned stiffness path p̄(t_k) at the reference samples [bar]: the bellows' lower
+        bound (and ξ's lowest bellows) follows it, linearly interpolated on the fine grid; the
+        plant stays the model at ``pbar_bar`` (its p̄-dependence along the path is neglected).
 
     Raises
     ------
@@ -220,8 +225,14 @@ def tracking_floor(
     if not 0 <= rest_until <= n:
         raise ValueError(f"rest_until must be in [0, {n}], got {rest_until!r}")
     hold = (rest_until * substeps, x0, monotone)
+    lower: float | Array = pbar_bar
+    if pbar_path_bar is not None:
+        path = np.asarray(pbar_path_bar, dtype=float)
+        if path.shape != (n + 1,) or not np.all(np.isfinite(path)):
+            raise ValueError(f"pbar_path_bar must have {n + 1} finite samples, got {path.shape}")
+        lower = np.interp(t_s, np.arange(n + 1), path)
     if allocation == "free":
-        f = _solve(plant, geo.levers, x0, p0, tg, ref, w, (limits, valve), pbar_bar, dt, substeps,
+        f = _solve(plant, geo.levers, x0, p0, tg, ref, w, (limits, valve), lower, dt, substeps,
                    weighted_from, None, rest, hold)  # fmt: skip
         if f is None:
             raise ValueError("the limits admit no input (infeasible start or end pose)")
@@ -235,7 +246,7 @@ def tracking_floor(
         if any(k2 <= k1 for k1, k2 in itertools.pairwise(ks)):
             continue
         sched = tuple((low, k * substeps) for (low, _), k in zip(seq, (0, *ks), strict=True))
-        f = _solve(plant, geo.levers, x0, p0, tg, ref, w, (limits, valve), pbar_bar, dt, substeps,
+        f = _solve(plant, geo.levers, x0, p0, tg, ref, w, (limits, valve), lower, dt, substeps,
                    weighted_from, sched, rest, hold)  # fmt: skip
         if f is not None and (best is None or f.s < best.s):
             best = f
@@ -272,7 +283,7 @@ def _solve(
     ref: dict[str, Array],
     w: list[float],
     limv: tuple[ValveLimits, ValveRates | None],
-    pbar: float,
+    pbar: float | Array,
     dt: float,
     sub: int,
     k0: int,
@@ -325,13 +336,16 @@ def _solve(
                     put(r, npv + ai * nxa + 3 * (k - 1) + i, 1.0)
                     beq.append(float(x_end[i]))
                     r += 1
-    bounds: list[tuple[float | None, float | None]] = [(pbar, lim.max_pressure_bar)] * npv
+    lo_k = np.broadcast_to(np.asarray(pbar, dtype=float), (m + 1,))  # p̄ per fine step
+    bounds: list[tuple[float | None, float | None]] = [
+        (float(lo_k[k]), lim.max_pressure_bar) for k in range(m + 1) for _ in range(3)
+    ]
     bounds += [(None, None)] * (2 * nxa) + [(0.0, None)]
     if schedule is not None:  # the lowest bellows sits at p̄ (ξ)
         starts = [k for _, k in schedule]
         for k in range(1, m + 1):
             low = schedule[int(np.searchsorted(starts, k, side="right")) - 1][0]
-            bounds[3 * k + low] = (pbar, pbar)
+            bounds[3 * k + low] = (float(lo_k[k]), float(lo_k[k]))
     a_eq = sp.csr_matrix((eq_v, (eq_r, eq_c)), shape=(r, ns + 1))
     ub = _inequalities(levers, m, npv, nxa, ns, ref, w, limv, dt, sub, k0)
     if hold[2]:  # α monotone: sign·(θ_k − θ_{k+1}) ≤ 0 (θ_0 known)

@@ -54,7 +54,7 @@ from softarm.control.feedback import (
     scheduled_gains,
 )
 from softarm.control.prefilter import prefilter_offset
-from softarm.control.stiffness_path import StiffnessPath, apply_path
+from softarm.control.stiffness_path import StiffnessPath, apply_path, return_alone
 from softarm.control.tuning import transport_delay_s
 from softarm.ilc import (
     AxisProblem,
@@ -155,6 +155,7 @@ def task_trajectory(
         traj = tr.return_move(
             **back, duration_s=tm.return_s, hold_after_s=hold_after, pbar_bar=lo, dt_s=dt
         )
+        traj = return_alone(traj, float(pp.stiffness_path_bar[2]), (lo, hi))
     elif task == "pick":
         m = 0.0
         p = tr.pick(
