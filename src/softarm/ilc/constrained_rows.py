@@ -23,6 +23,8 @@ import numpy as np
 import numpy.typing as npt
 from scipy import sparse
 
+from softarm.model.valve_rates import ValveRates
+
 FloatArray = npt.NDArray[np.float64]
 
 
@@ -45,6 +47,12 @@ PIECES = np.array(
         [[0.0, 0.0], PAIRWISE[2], -PAIRWISE[1]],  # C: 0, CA, CB
     ]
 )
+
+
+def active_pieces(dp: Mapping[str, FloatArray]) -> npt.NDArray[np.intp]:
+    """Index of the active piece of ξ per bellows and sample (0: at p̄), shape (3, N)."""
+    v = np.vstack([np.asarray(dp[a], float) for a in PAIR_AXES])
+    return np.asarray(np.argmax(PIECES @ v, axis=1), dtype=np.intp)
 
 
 def bellows_above_pbar(dp_alpha: npt.ArrayLike, dp_beta: npt.ArrayLike) -> FloatArray:
@@ -73,6 +81,12 @@ class ActuationLimits:
         Sample time [s].
     fill_rate_max_bar_s : float or None
         Limit on a bellows pressure *rising* (filling) [bar/s]; None: ``rate_max_bar_s``.
+    valve : ValveRates or None
+        Identified rate limits per bellows as functions of its pressure level
+        (:mod:`softarm.model.valve_rates`); when given they replace the two constants. Each
+        bellows' limit over the interval [k, k+1] is evaluated at the mean of its levels
+        :math:`\bar p + f_X(\Delta p)` at k and k+1 of the actuation the rows are built from
+        (trial j's; :meth:`bellows_rate_bounds`).
     """
 
     pbar_bar: FloatArray
@@ -82,6 +96,7 @@ class ActuationLimits:
     margin_bar: float = 0.0
     dt_s: float = 0.02
     fill_rate_max_bar_s: float | None = None
+    valve: ValveRates | None = None
 
     def __post_init__(self) -> None:
         pb = np.asarray(self.pbar_bar, dtype=float).reshape(-1)
@@ -90,6 +105,9 @@ class ActuationLimits:
             raise ValueError("p_max_bar - margin_bar must exceed p̄ at every sample")
         fill = self.fill_rate_max_bar_s
         rates = [r for r in (self.rate_max_bar_s, fill) if r is not None]
+        if self.valve is not None:
+            top = float(pb.max()) if self.p_max_bar is None else self.p_max_bar
+            rates = [self.valve.min_rate(d, float(pb.min()), top) for d in ("fill", "vent")]
         if rates and np.any(min(rates) * self.dt_s <= np.abs(np.diff(pb))):
             raise ValueError("the valve rate limit is below the p̄ rate of the trajectory itself")
         for name in ("dp_limit_bar", "rate_max_bar_s", "fill_rate_max_bar_s"):
@@ -123,6 +141,25 @@ class ActuationLimits:
         dpb = np.diff(self.pbar_bar)
         return fill * self.dt_s - dpb, self.rate_max_bar_s * self.dt_s + dpb
 
+    def bellows_rate_bounds(
+        self, dp: Mapping[str, FloatArray]
+    ) -> tuple[FloatArray, FloatArray] | None:
+        r"""Per-bellows bounds [bar], shape (3, N-1), on :math:`f_{X,k+1} - f_{X,k}` and its
+        negative: :meth:`rate_bounds` for every bellows, or with ``valve`` the identified limits
+        at the levels of the actuation ``dp`` [bar] (class docstring)."""
+        if self.valve is None:
+            rb = self.rate_bounds()
+            if rb is None:
+                return None
+            return (np.broadcast_to(rb[0], (3, rb[0].size)),
+                    np.broadcast_to(rb[1], (3, rb[1].size)))  # fmt: skip
+        level = self.pbar_bar[None, :] + bellows_above_pbar(dp[PAIR_AXES[0]], dp[PAIR_AXES[1]])
+        mid = 0.5 * (level[:, 1:] + level[:, :-1])
+        dpb = np.diff(self.pbar_bar)[None, :]
+        fill = self.valve.rates("fill", mid) * self.dt_s - dpb
+        vent = self.valve.rates("vent", mid) * self.dt_s + dpb
+        return fill, vent
+
     def violation(self, dp: Mapping[str, FloatArray]) -> dict[str, float]:
         """Largest excess [bar] of each limit by an actuation ``dp`` (≤ 0: satisfied)."""
         out: dict[str, float] = {}
@@ -131,15 +168,13 @@ class ActuationLimits:
             out["dp_limit"] = max(float(np.max(np.abs(v))) - lim for v in dp.values())
         if all(a in dp for a in PAIR_AXES):
             d = PAIRWISE @ np.vstack([dp[a] for a in PAIR_AXES])  # (3, N)
-            lvl, rate = self.level_bound(), self.rate_bounds()
+            lvl, rate = self.level_bound(), self.bellows_rate_bounds(dp)
             if lvl is not None:
                 out["pressure"] = float(np.max(np.abs(d) - lvl[None, :]))
             if rate is not None:
                 f = bellows_above_pbar(dp[PAIR_AXES[0]], dp[PAIR_AXES[1]])  # (3, N)
                 rise = np.diff(f, axis=1)
-                out["rate"] = float(
-                    max(np.max(rise - rate[0][None, :]), np.max(-rise - rate[1][None, :]))
-                )
+                out["rate"] = float(max(np.max(rise - rate[0]), np.max(-rise - rate[1])))
         return out
 
 
@@ -188,11 +223,16 @@ def constraint_rows(
     axes: Sequence[str],
     u: Mapping[str, FloatArray] | None = None,
     bound: float | None = None,
+    pieces_at: Mapping[str, FloatArray] | None = None,
 ) -> ConstraintRows:
     r"""The Δp, pressure, rate and clamp rows of trial j's actuation ``dp`` [bar].
 
     ``u`` [rad] and ``bound`` [rad] give the clamp :math:`|u_a + \Delta_a| \le` bound. Empty rows
     (e.g. the piece 0 after the piece 0) are dropped when 0 lies within their bounds.
+    ``pieces_at`` [bar]: the actuation whose active pieces of ξ bound the rate rows' other
+    sample (default ``dp``, trial j's); any choice gives sufficient rows, the predicted next
+    actuation gives rows that are exact there (:func:`active_pieces`, the hand-over of the
+    lowest bellows as the next trial will have it).
     """
     axes = tuple(axes)
     n = limits.n
@@ -201,7 +241,7 @@ def constraint_rows(
         a: sparse.csr_matrix((np.ones(n), (np.arange(n), i * n + np.arange(n))), shape=(n, width))
         for i, a in enumerate(axes)
     }
-    rows, lo, hi = _limit_rows(limits, dp, sel)
+    rows, lo, hi = _limit_rows(limits, dp, sel, dp if pieces_at is None else pieces_at)
     m_p = sum(r.shape[0] for r in rows)
     drows = []
     if bound is not None:
@@ -225,6 +265,7 @@ def _limit_rows(
     limits: ActuationLimits,
     dp: Mapping[str, FloatArray],
     ddp: Mapping[str, sparse.csr_matrix],
+    pieces_at: Mapping[str, FloatArray],
 ) -> tuple[list[sparse.csr_matrix], list[FloatArray], list[FloatArray]]:
     """Two-sided rows (matrix, lower, upper) of the Δp, pressure and rate limits."""
     rows: list[sparse.csr_matrix] = []
@@ -245,9 +286,9 @@ def _limit_rows(
             d0 = s[0] * dp["alpha"] + s[1] * dp["beta"]
             lo.append(-lvl - d0)
             hi.append(lvl - d0)
-    rate = limits.rate_bounds()
+    rate = limits.bellows_rate_bounds(dp)
     if rate is not None:
-        r_rows, r_hi = _rate_rows(dp, ddp, rate)
+        r_rows, r_hi = _rate_rows(dp, ddp, rate, active_pieces(pieces_at))
         rows += r_rows
         hi += r_hi
         lo += [np.full(h.size, -np.inf) for h in r_hi]
@@ -258,8 +299,11 @@ def _rate_rows(
     dp: Mapping[str, FloatArray],
     ddp: Mapping[str, sparse.csr_matrix],
     rate: tuple[FloatArray, FloatArray],
+    active: npt.NDArray[np.intp],
 ) -> tuple[list[sparse.csr_matrix], list[FloatArray]]:
-    """One-sided rows of the per-bellows fill and vent limits (module docstring)."""
+    """One-sided rows of the per-bellows fill and vent limits (module docstring); ``rate``:
+    the bounds of :meth:`ActuationLimits.bellows_rate_bounds`, shape (3, N-1) each;
+    ``active``: the piece of each bellows that bounds the other sample, shape (3, N)."""
     a, b = PAIR_AXES
     n = dp[a].size
     cur = sparse.eye(n - 1, n, 0, format="csr")
@@ -267,8 +311,8 @@ def _rate_rows(
     v = np.vstack([dp[a], dp[b]])  # (2, N)
     rows: list[sparse.csr_matrix] = []
     hi: list[FloatArray] = []
-    for pieces in PIECES:  # one bellows
-        act = pieces[np.argmax(pieces @ v, axis=0)]  # (N, 2): active piece of trial j
+    for x, pieces in enumerate(PIECES):  # one bellows
+        act = pieces[active[x]]  # (N, 2): the bounding piece (trial j's, or the prediction's)
         lin = {ax: sparse.diags(act[:, i]) @ ddp[ax] for i, ax in enumerate(PIECES_AXES)}
         f0 = np.einsum("kc,ck->k", act, v)  # l_π·Δp^j per sample
         for piece in pieces:
@@ -276,8 +320,8 @@ def _rate_rows(
             l_i = piece @ v
             # rise: l_i Δp_{k+1} - l_π(k) Δp_k <= fill bound
             rows.append(nxt @ g_i - cur @ (lin[a] + lin[b]))
-            hi.append(rate[0] - (l_i[1:] - f0[:-1]))
+            hi.append(rate[0][x] - (l_i[1:] - f0[:-1]))
             # fall: l_i Δp_k - l_π(k+1) Δp_{k+1} <= vent bound
             rows.append(cur @ g_i - nxt @ (lin[a] + lin[b]))
-            hi.append(rate[1] - (l_i[:-1] - f0[1:]))
+            hi.append(rate[1][x] - (l_i[:-1] - f0[1:]))
     return rows, hi
