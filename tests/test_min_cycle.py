@@ -43,9 +43,12 @@ def test_parts_of_the_default_cycle(default_bound) -> None:  # type: ignore[no-u
 
 
 def test_time_scale_changes_only_the_task_parts(default_bound) -> None:  # type: ignore[no-untyped-def]
-    cfg = load_stack_config(None, ["pick_and_place.time_scale=0.5"])
-    b = cycle_bound(cfg, MODEL, dt_s=2e-3)
+    uniform = ["pick_and_place.time_scale=0.5", "pick_and_place.pick_min_scale=0.5"]
+    b = cycle_bound(load_stack_config(None, uniform), MODEL, dt_s=2e-3)
     assert b.seal_s == pytest.approx(0.06)  # 0.12 s × 0.5
+    # by default the pick keeps what the period allows: the dwell × pick_scale (0.75 here)
+    kept = cycle_bound(load_stack_config(None, uniform[:1]), MODEL, dt_s=2e-3)
+    assert kept.seal_s == pytest.approx(0.08)  # round(0.12 × 0.75 / 0.02) samples
     assert b.eject_s == pytest.approx(0.06)  # the pulse is never scaled
     assert b.valve_bounded_s == pytest.approx(default_bound.valve_bounded_s)
 

@@ -101,6 +101,63 @@ def test_time_scale_and_bad_timing() -> None:
     )  # 0.52 s + 0.1 s
 
 
+_MOVES = ("pick_hold_s", "carry_s", "place_dwell_s", "eject_s", "release_hold_s", "return_s")
+
+
+def test_a_shorter_cycle_keeps_the_pick_from_the_final_hold() -> None:
+    """time_scale 0.8 (2.22 s): the pick's ramps and seal dwell keep their configured durations
+    (pick_min_scale 1), every other phase is scaled as before, the period is unchanged and the
+    final hold gives up exactly what the pick keeps."""
+    kept = cy.cycle_timing(PickAndPlace(time_scale=0.8), DT)
+    uniform = cy.cycle_timing(PickAndPlace(time_scale=0.8, pick_min_scale=0.8), DT)
+    assert kept.pick_ramp_s == pytest.approx(0.4) and kept.pick_dwell_s == pytest.approx(0.12)
+    assert uniform.pick_ramp_s == pytest.approx(0.32) and uniform.pick_dwell_s == pytest.approx(0.1)
+    for name in _MOVES:
+        assert getattr(kept, name) == pytest.approx(getattr(uniform, name))
+    assert kept.cycle_s == pytest.approx(uniform.cycle_s)
+    extra = 2 * (kept.pick_ramp_s - uniform.pick_ramp_s) + kept.pick_dwell_s - uniform.pick_dwell_s
+    assert uniform.return_hold_s - kept.return_hold_s == pytest.approx(extra)
+    assert cy.pick_scale(PickAndPlace(time_scale=0.8), DT) == pytest.approx(1.0)
+
+
+def test_the_pick_scale_is_the_largest_that_fits() -> None:
+    """1.6 s: the whole pick does not fit; the scale is the largest on its 0.001 grid whose
+    phases fit the period, so 0.001 more would not fit and the final hold is what is left."""
+    pp = PickAndPlace(time_scale=1.6 / 2.78)
+    sp = cy.pick_scale(pp, DT)
+    assert pp.time_scale < sp < 1.0
+    tm = cy.cycle_timing(pp, DT)
+    assert tm.return_hold_s >= 0.0
+    assert tm.cycle_s == pytest.approx(round(1.6 / DT) * DT)
+    period = round(pp.cycle_s * pp.time_scale / DT)
+    assert cy._used(cy._counts(pp, DT, sp)) <= period
+    assert cy._used(cy._counts(pp, DT, sp + 0.001)) > period  # the next scale does not fit
+    assert (
+        tm.pick_ramp_s
+        > cy.cycle_timing(
+            PickAndPlace(time_scale=pp.time_scale, pick_min_scale=0.21), DT
+        ).pick_ramp_s
+    )
+
+
+def test_pick_scale_is_time_scale_when_not_shortened() -> None:
+    """pick_min_scale at or below time_scale, and any slower cycle (time_scale ≥ 1): the pick is
+    scaled as every other phase (the default 2.78 s cycle is unchanged)."""
+    for s, smin in ((0.7, 0.5), (0.7, 0.7), (1.0, 1.0), (1.3, 1.0)):
+        assert cy.pick_scale(PickAndPlace(time_scale=s, pick_min_scale=smin), DT) == s
+    assert cy.cycle_timing(PickAndPlace(), DT).return_hold_s == pytest.approx(0.52)
+    ramp = cy.cycle_timing(PickAndPlace(time_scale=1.3), DT).pick_ramp_s
+    assert ramp == pytest.approx(0.52)
+
+
+def test_pick_min_scale_out_of_range_names_the_key() -> None:
+    from softarm.config import ConfigError
+
+    for bad in ("0.1", "1.5"):
+        with pytest.raises(ConfigError, match="pick_min_scale"):
+            load_config(None, [f"pick_and_place.pick_min_scale={bad}"])
+
+
 def test_raised_cosine_blend_is_smooth() -> None:
     n, seam, width = 40, 20, 6
     left, right = np.zeros(n), np.ones(n)

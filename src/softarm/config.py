@@ -484,11 +484,13 @@ class PickAndPlace(_Frozen):
     """``softarm pick-and-place``: the cycle of paper Sec. VI-B, its learning and the trials.
 
     Durations [s] are multiples of the outer period (after ``time_scale``, which multiplies every
-    motion and dwell duration, not the ejection pulse). The cycle is (I) pick: ``pick_hold_s``,
-    p̄ ramp up ``pick_ramp_s`` (vacuum on, the assumed load ramps 0 → m with it), ``pick_dwell_s``,
-    p̄ ramp down ``pick_ramp_s``; (II) carry ``carry_s`` with the β lift; ``place_dwell_s``;
-    (E) ejection ``eject_s`` (load m → 0); ``release_hold_s``; (III) return ``return_s``; a hold
-    up to ``cycle_s``. The defaults give the paper's 2.78 s.
+    motion and dwell duration, not the ejection pulse; the pick's ramps and dwell by at least
+    ``pick_min_scale`` where the period allows, :func:`softarm.tasks.cycle.cycle_timing`). The
+    cycle is (I) pick: ``pick_hold_s``, p̄ ramp up ``pick_ramp_s`` (vacuum on, the assumed load
+    ramps 0 → m with it), ``pick_dwell_s``, p̄ ramp down ``pick_ramp_s``; (II) carry ``carry_s``
+    with the β lift; ``place_dwell_s``; (E) ejection ``eject_s`` (load m → 0);
+    ``release_hold_s``; (III) return ``return_s``; a hold up to ``cycle_s``. The defaults give
+    the paper's 2.78 s.
     """
 
     pick_alpha_deg: float = Field(-30.0, ge=-60, le=60, description="pick location α")
@@ -541,6 +543,14 @@ class PickAndPlace(_Frozen):
     return_s: float = Field(0.3, gt=0, le=5, description="phase III transition; paper 0.3 s")
     cycle_s: float = Field(2.78, gt=0, le=60, description="cycle period; paper 2.78 s")
     time_scale: float = Field(1.0, gt=0.2, le=3, description="scales every duration but (E)")
+    pick_min_scale: float = Field(
+        1.0,
+        gt=0.2,
+        le=1,
+        description="the pick's p̄ ramps and seal dwell are scaled by at least this (never "
+        "above 1, never below time_scale): a shorter cycle gives them the final hold's slack "
+        "first (slower contact, longer seal); time_scale: the pick scaled as every phase",
+    )
     seam_blend_samples: int = Field(5, ge=0, le=50, description="raised-cosine seam width")
     joint_iterations: int = Field(33, ge=0, le=500, description="joint learning; paper 33")
     converged_rel: float = Field(

@@ -28,7 +28,10 @@ slope at every phase boundary. The planned load is what the controller assumes w
 measured grip instead (:class:`softarm.tasks.pick_and_place.GripScheduledPolicy`) and the plan
 only provides the release ramp. The default period is 139 samples = 2.78 s (paper); the carry
 starts at 1.02 s and the ejection at 1.76 s (paper Fig. 11 marks 0.00, 1.02, 1.57, 1.89 s).
-``time_scale`` multiplies every duration except the ejection pulse (rounded to samples).
+``time_scale`` multiplies every duration except the ejection pulse (rounded to samples); the
+pick's p̄ ramps and seal dwell are scaled by at least ``pick_min_scale`` (default 1: not
+compressed) as far as the period allows, the final hold giving up its slack
+(:func:`pick_scale`).
 
 Warm start
 ----------
@@ -125,9 +128,51 @@ def _samples(value_s: float, dt_s: float, minimum: int) -> int:
     return max(minimum, round(value_s / dt_s))
 
 
+def _counts(pp: PickAndPlace, dt_s: float, pick_scale: float) -> dict[str, int]:
+    """Samples of every phase but the final hold: × ``time_scale`` (the ramps and the dwell
+    × ``pick_scale``, the ejection pulse unscaled)."""
+    s = pp.time_scale
+    return {
+        "pick_hold_s": _samples(pp.pick_hold_s * s, dt_s, 0),
+        "pick_ramp_s": _samples(pp.pick_ramp_s * pick_scale, dt_s, 1),
+        "pick_dwell_s": _samples(pp.pick_dwell_s * pick_scale, dt_s, 0),
+        "carry_s": _samples(pp.carry_s * s, dt_s, 1),
+        "place_dwell_s": _samples(pp.place_dwell_s * s, dt_s, 0),
+        "eject_s": _samples(pp.eject_s, dt_s, 1),
+        "release_hold_s": _samples(pp.release_hold_s * s, dt_s, 0),
+        "return_s": _samples(pp.return_s * s, dt_s, 1),
+    }
+
+
+def _used(n: Mapping[str, int]) -> int:
+    return sum(n.values()) + n["pick_ramp_s"]  # the ramp runs twice (up and down)
+
+
+def pick_scale(pp: PickAndPlace, dt_s: float) -> float:
+    r"""Scale of the pick's ramps and seal dwell: the largest
+    :math:`s_p \in [s, \max(s, s_{min})]` (s = ``time_scale``, :math:`s_{min}` =
+    ``pick_min_scale``, on a grid of 0.001) whose phases still fit the period
+    ``cycle_s × s``; s itself when none does (the fit is then checked by :func:`cycle_timing`).
+
+    A shorter cycle compresses every phase by s; the final hold (which does nothing) then pays
+    for keeping the pick slower: the p̄ ramp's speed at the contact (the cup meets the face half
+    way up the min-jerk ramp, at its peak rate :math:`\tfrac{15}{8}\,\Delta R / T_{ramp}`)
+    and the seal dwell are what the pick's accuracy at the contact and the seal depend on.
+    """
+    s = pp.time_scale
+    top = max(s, pp.pick_min_scale)
+    total = round(pp.cycle_s * s / dt_s)
+    for k in range(round((top - s) * 1000), 0, -1):
+        sp = s + k / 1000
+        if _used(_counts(pp, dt_s, sp)) <= total:
+            return sp
+    return s
+
+
 def cycle_timing(pp: PickAndPlace, dt_s: float) -> CycleTiming:
-    """Phase durations: config × ``time_scale`` (not the ejection), rounded to whole samples of
-    ``dt_s`` (the outer period, ``timing.outer_dt_s``).
+    """Phase durations: config × ``time_scale`` (not the ejection; the pick's ramps and dwell ×
+    :func:`pick_scale`), rounded to whole samples of ``dt_s`` (the outer period,
+    ``timing.outer_dt_s``).
 
     The final hold fills the period ``cycle_s × time_scale``; it must not be negative.
 
@@ -136,19 +181,9 @@ def cycle_timing(pp: PickAndPlace, dt_s: float) -> CycleTiming:
     TrajectoryError
         If the phases do not fit in the period.
     """
-    s = pp.time_scale
-    n = {
-        "pick_hold_s": _samples(pp.pick_hold_s * s, dt_s, 0),
-        "pick_ramp_s": _samples(pp.pick_ramp_s * s, dt_s, 1),
-        "pick_dwell_s": _samples(pp.pick_dwell_s * s, dt_s, 0),
-        "carry_s": _samples(pp.carry_s * s, dt_s, 1),
-        "place_dwell_s": _samples(pp.place_dwell_s * s, dt_s, 0),
-        "eject_s": _samples(pp.eject_s, dt_s, 1),
-        "release_hold_s": _samples(pp.release_hold_s * s, dt_s, 0),
-        "return_s": _samples(pp.return_s * s, dt_s, 1),
-    }
-    used = sum(n.values()) + n["pick_ramp_s"]
-    total = round(pp.cycle_s * s / dt_s)
+    n = _counts(pp, dt_s, pick_scale(pp, dt_s))
+    used = _used(n)
+    total = round(pp.cycle_s * pp.time_scale / dt_s)
     if total < used:
         raise tr.TrajectoryError(
             f"pick_and_place: the phases need {used * dt_s:.2f} s but cycle_s × time_scale = "
