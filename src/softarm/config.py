@@ -577,6 +577,17 @@ class PickAndPlace(_Frozen):
         description="unknown mass: β lift from the measured seal, eased out over the carry [deg]",
     )
     seal_lift_s: float = Field(0.04, gt=0, le=1, description="rise time of the seal lift [s]")
+    seal_search_mm: float = Field(
+        3.0,
+        ge=0,
+        le=20,
+        description="lateral radius of the seal search [mm]: no seal measured by the top of the "
+        "approach, the set point circles the pick pose while the cup presses "
+        "(softarm.tasks.seal_search); 0: none",
+    )
+    seal_search_s: float = Field(
+        0.2, ge=0.08, le=2, description="one revolution of the seal search [s]"
+    )
     seal_on_bar: float = Field(
         -0.12,
         ge=-1,

@@ -45,9 +45,10 @@ ScoreFn = Callable[[], Score | None]  # None: nobody can judge (hardware)
 def eject_offsets(log: RunLog, axis: str, n: int) -> Array:
     """The offsets the policy added to the set point of ``axis`` [rad], rows 0..n−1: the
     release pose (``eject_offset_<axis>_rad``) plus the seal lift (``seal_lift_<axis>_rad``,
-    :mod:`softarm.tasks.seal`); zeros for what it logged none of."""
+    :mod:`softarm.tasks.seal`) and the seal search (``seal_search_<axis>_rad``,
+    :mod:`softarm.tasks.seal_search`); zeros for what it logged none of."""
     out = np.zeros(n)
-    for key in (f"eject_offset_{axis}_rad", f"seal_lift_{axis}_rad"):
+    for key in (f"eject_offset_{axis}_rad", f"seal_lift_{axis}_rad", f"seal_search_{axis}_rad"):
         v = log.info.get(key)
         if v is not None:
             out = out + np.asarray(v[:n], dtype=float)

@@ -21,6 +21,7 @@ from softarm.tasks.eject_schedule import EjectModel, eject_offset
 from softarm.tasks.grip import GripDetector
 from softarm.tasks.release_sync import ReleaseSchedule
 from softarm.tasks.seal import seal_lift_weight
+from softarm.tasks.seal_search import SealSearch
 from softarm.tasks.tracking import TrackingPolicy
 
 
@@ -63,6 +64,10 @@ class GripScheduledPolicy(TrackingPolicy):
     pick's approach, dwell and retract; none once the policy holds). Logged: ``radius_m``
     (measured), ``elong_ref_m``, ``elong_dpbar_bar``.
 
+    Seal search (optional ``seal_search``, :mod:`softarm.tasks.seal_search`): no seal measured
+    by the top of the approach ramp, the set point circles the pick pose while the cup presses;
+    logged ``seal_search_alpha_rad``/``_beta_rad`` (offsets of the set point, as the lift).
+
     Ejection (optional ``eject``): the release-pose offset is decided at the start of the carry
     from the believed mass, its σ and the measured landing residual at that mass
     (``eject_residual``, :mod:`softarm.tasks.eject_landing`; None: none). At the first sample of
@@ -90,9 +95,11 @@ class GripScheduledPolicy(TrackingPolicy):
         elongation: ElongationLoop | None = None,
         eject_residual: LandingResidual | None = None,
         release: ReleaseTiming | None = None,
+        seal_search: SealSearch | None = None,
         **kwargs: Any,
     ) -> None:
         super().__init__(*args, **kwargs)
+        self.search = seal_search
         self.release = (
             None
             if release is None
@@ -152,6 +159,8 @@ class GripScheduledPolicy(TrackingPolicy):
         elif self.sealed_at is None:
             self.sealed_at = step
         self._estimate(step, meas, was, self.sealed_at is not None)
+        if self.search is not None:
+            self.search.observe(step, self.sealed_at is not None)
         if self.gripped_at is None:
             self.grip = 0.0
         else:
@@ -182,6 +191,7 @@ class GripScheduledPolicy(TrackingPolicy):
         d = self._offset(step)
         info["eject_offset_alpha_rad"], info["eject_offset_beta_rad"] = d
         info["seal_lift_beta_rad"] = self._lift(step)
+        info["seal_search_alpha_rad"], info["seal_search_beta_rad"] = self._search(step)
         info["eject_residual_y_m"], info["eject_residual_z_m"] = self._residual(step, meas)
         if self.release is not None and self.hold_at is None:
             self.release.observe(step, meas, (info["sp_alpha_rad"], info["sp_beta_rad"]))
@@ -256,6 +266,13 @@ class GripScheduledPolicy(TrackingPolicy):
         c = self._carry
         return self.lift[0] * seal_lift_weight(n, self.sealed_at, self.lift[1], (c.start, c.stop))
 
+    def _search(self, n: int) -> tuple[float, float]:
+        """The seal search's set-point offset at sample n [rad] (:mod:`softarm.tasks.seal_search`;
+        none without a search or once the policy holds)."""
+        if self.search is None or self.hold_at is not None:
+            return 0.0, 0.0
+        return self.search.offset(n)
+
     def _estimate(self, step: int, meas: Measurement, was: bool, now: bool) -> None:
         """Feed the estimator (grip events reset it) and update the believed mass."""
         est = self.estimator
@@ -307,7 +324,8 @@ class GripScheduledPolicy(TrackingPolicy):
         ref = super()._reference(n, prefilter and self.hold_at is None)  # a hold holds the pose
         k = min(n, self.traj.n_samples - 1)
         da, db = self._offset(n)
-        db += self._lift(n)
+        sa, sb = self._search(n)
+        da, db = da + sa, db + sb + self._lift(n)
         ref = (ref[0] + da, ref[1] + db, ref[2] + da, ref[3] + db, ref[4], ref[5])
         m = self.mass_belief
         w = self._release_weight(k)

@@ -23,7 +23,9 @@ the sum of a lower bound of each phase,
 **fixed by the task** (durations of the plan as it runs: after ``time_scale``, rounded to outer
 samples, :func:`softarm.tasks.cycle.cycle_timing`; the stack has no model of the vacuum):
 
-* t_seal: the adhere dwell ``pick_dwell_s`` (the cup seals and the grip is measured);
+* t_seal: the adhere dwell ``pick_dwell_s`` × the pick scale (the cup seals and the grip is
+  measured; a shortened cycle keeps it unscaled where the period allows,
+  :func:`softarm.tasks.cycle.pick_scale`);
 * t_eject: the ejection pulse ``eject_s`` (never time-scaled).
 
 The holds (``pick_hold_s``, ``place_dwell_s``, ``release_hold_s``, the return hold) count as

@@ -18,6 +18,7 @@ from softarm.tasks.eject_landing import LandingResidual
 from softarm.tasks.eject_schedule import EjectModel
 from softarm.tasks.grip_policy import GripScheduledPolicy
 from softarm.tasks.pick_elongation import elongation_loop
+from softarm.tasks.seal_search import SealSearch
 from softarm.tasks.tracking import TrackingPolicy
 
 Array = NDArray[np.float64]
@@ -49,7 +50,8 @@ def policy_factory(
     landing residual, :mod:`softarm.tasks.eject_landing`) enters the ejection schedule when the
     mass is unknown. With ``pick_and_place.release_ff`` the policies share ``release_timing`` (a
     new estimate from ``release_delay_s`` if None), which the trials update
-    (:mod:`softarm.control.release_timing`)."""
+    (:mod:`softarm.control.release_timing`). Each policy has its own seal search
+    (``pick_and_place.seal_search_mm``, :mod:`softarm.tasks.seal_search`)."""
     ppc = cfg.pick_and_place
     if ppc.mass_schedule != "measured":
         return None
@@ -88,6 +90,17 @@ def policy_factory(
     if ppc.release_ff and timing is None:
         timing = ReleaseTiming(ppc.release_delay_s)
 
+    def search() -> SealSearch | None:
+        if ppc.seal_search_mm <= 0:
+            return None
+        return SealSearch(
+            ppc.seal_search_mm * 1e-3,
+            cfg.arm.radius_m,
+            math.radians(ppc.pick_beta_deg),
+            max(4, round(ppc.seal_search_s / t.dt_s)),
+            (t.phase("approach").stop, t.phase("retract").stop),
+        )
+
     def make(correction: Mapping[str, Array]) -> TrackingPolicy:
         return GripScheduledPolicy(
             model,
@@ -113,6 +126,7 @@ def policy_factory(
             elongation=elongation_loop(cfg, t),
             eject_residual=eject_residual if unknown else None,
             release=timing if ppc.release_ff else None,
+            seal_search=search(),
         )
 
     return make
