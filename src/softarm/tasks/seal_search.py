@@ -18,10 +18,10 @@ from the start sample :math:`n_0` on, R the arm's radius, :math:`\beta_0` the pi
 (min-jerk :math:`s(\tau) = 10\tau^3 - 15\tau^4 + 6\tau^5`, :math:`N_e = \lceil N_{rev}/4\rceil`).
 At the first sample a seal is measured, the offset is frozen and eased out to zero over
 :math:`N_e` samples (the object is held at the pose it sealed at, then brought back to the
-plan); without a seal the envelope falls as :math:`1 - s((n + 1 - n_{stop} + N_e)/N_e)`, zero on
-the window's last sample :math:`n_{stop} - 1`. A trial that seals at the first touch never searches. The offsets are set-point
-offsets, logged (``seal_search_<axis>_rad``), and the errors and the learning are taken against
-the set point with them (:func:`softarm.tasks.cycle_record.eject_offsets`).
+plan); without a seal the envelope falls as :math:`1 - s((n + 1 - n_{stop} + N_e)/N_e)`, zero
+on the window's last sample :math:`n_{stop} - 1`. A trial that seals at the first touch never
+searches. The offsets are set-point offsets, logged (``seal_search_<axis>_rad``), and the errors
+and the learning are taken against the set point with them (:func:`softarm.tasks.cycle_record.eject_offsets`).
 """
 
 from __future__ import annotations
