@@ -21,7 +21,8 @@ At the first sample a seal is measured, the offset is frozen and eased out to ze
 plan); without a seal the envelope falls as :math:`1 - s((n + 1 - n_{stop} + N_e)/N_e)`, zero
 on the window's last sample :math:`n_{stop} - 1`. A trial that seals at the first touch never
 searches. The offsets are set-point offsets, logged (``seal_search_<axis>_rad``), and the errors
-and the learning are taken against the set point with them (:func:`softarm.tasks.cycle_record.eject_offsets`).
+and the learning are taken against the set point with them
+(:func:`softarm.tasks.cycle_record.eject_offsets`).
 """
 
 from __future__ import annotations
