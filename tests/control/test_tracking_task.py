@@ -130,28 +130,6 @@ def test_integrator_frozen_on_invalid_frame() -> None:
     assert np.all(np.isfinite(cmd.p_sp_bar)) and pol.n_invalid == 1
 
 
-def test_an_invalid_frame_mid_move_holds_the_error_not_the_angle() -> None:
-    """Mid-carry the set point moves ~6° per sample: a missing frame is the reference minus the
-    last valid error (the controller's error unchanged), not the stale angle (an error step of
-    one sample's motion, which the P and D terms kick at)."""
-    fb = tuned_config(MODEL, 5.0)
-    traj = tr.carry(load_kg=0.0, pbar_bar=1.0, dt_s=DT)
-    mid = traj.phase("carry").start + (traj.phase("carry").stop - traj.phase("carry").start) // 2
-    pol = TrackingPolicy(MODEL, fb, traj)
-    lag = math.radians(0.5)  # the arm 0.5° behind its set point
-    for n in range(mid):
-        ref = float(traj.alpha_rad[n])
-        pol.command(n, n * DT, Measurement(n, n * DT, n, n * DT, ref - lag, 0.0, True))
-    last = pol.state.alpha.e_prev
-    assert last == pytest.approx(lag, abs=1e-9)
-    bad = Measurement(mid, mid * DT, mid - 1, mid * DT, math.nan, math.nan, False)
-    _, info = pol.command(mid, mid * DT, bad)
-    assert pol.state.alpha.e_prev == pytest.approx(last, abs=1e-12)  # the error held
-    step = abs(float(traj.alpha_rad[mid] - traj.alpha_rad[mid - 1]))
-    assert step > math.radians(3.0)  # what holding the angle would have added to the error
-    assert info["frame_used"] == 0.0 and pol.n_invalid == 1
-
-
 def test_correction_is_added_to_the_reference_not_the_feedforward() -> None:
     fb = tuned_config(MODEL, 5.0)
     traj = tr.hold(0.2, 0.0, 0.0, 1.0, dt_s=DT)

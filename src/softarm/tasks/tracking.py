@@ -10,11 +10,8 @@ At outer step n (t_n = n·dt) the policy
    correction :math:`\\delta r_n` [rad] per axis to form the reference
    :math:`r_n = (F SP)_n + \\delta r_n`;
 3. uses the newest *valid* measured angle; an invalid frame (``valid=False`` or NaN) is replaced
-   by the reference minus the last valid error, :math:`y_n = r_n - (r_j - y_j)` for the last
-   valid sample j (the tracking error held, not the angle: mid-carry the arm moves about 6° per
-   sample, so a held angle is an error step the controller kicks at, and back at the next
-   frame; at rest the two are the same), and the integrators are held at their previous value
-   for that step (counted in :attr:`TrackingPolicy.n_invalid`);
+   by the last valid one and the integrators are held at their previous value for that step
+   (counted in :attr:`TrackingPolicy.n_invalid`);
 4. runs :class:`~softarm.control.feedback.FeedbackController` scheduled on
    :math:`(\\bar p_n, m_n)` with the gravity feedforward
    :math:`\\Delta p_{i,ff}(\\alpha_{SP,n}, \\beta_{SP,n}, \\bar p_n, m_n)` for the gravity
@@ -125,7 +122,6 @@ class TrackingPolicy:
         self.state = self.controller.initial_state()
         self.started = False
         self.last_meas: tuple[float, float] | None = None
-        self.last_err: tuple[float, float] | None = None  # r − y at the last valid frame [rad]
         self.last_sp = start_setpoints(model, trajectory, feedback)
         self.n_invalid = 0
         self.n_nonfinite = 0
@@ -159,13 +155,9 @@ class TrackingPolicy:
         valid = bool(meas.valid) and math.isfinite(meas.alpha_rad) and math.isfinite(meas.beta_rad)
         if valid:
             self.last_meas = (float(meas.alpha_rad), float(meas.beta_rad))
-            self.last_err = (ref_a - self.last_meas[0], ref_b - self.last_meas[1])
         else:
             self.n_invalid += 1
-        if valid or self.last_err is None:
-            y = self.last_meas if self.last_meas is not None else (sp_a, sp_b)
-        else:  # the error held over the missing frame
-            y = (ref_a - self.last_err[0], ref_b - self.last_err[1])
+        y = self.last_meas if self.last_meas is not None else (sp_a, sp_b)
         g_dir, bellows = self.controller.config.gravity_dir, self.controller.config.bellows
         m_ff = self._feedforward_mass(step, mass)
         ff = feedforward_pair(self.model, sp_b, pbar, m_ff, alpha_sp_rad=sp_a, gravity_dir=g_dir)
