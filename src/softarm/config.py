@@ -527,6 +527,13 @@ class PickAndPlace(_Frozen):
     eject_max_dalpha_deg: float = Field(
         4.0, ge=0, le=20, description="largest α shift of the release pose [deg]"
     )
+    eject_swing_min_s: float | None = Field(
+        0.1,
+        gt=0,
+        le=1,
+        description="shortest downward β swing through the release, for an object too light "
+        "for any static release pose (tasks.eject_swing) [s]; null: static poses only",
+    )
     pick_hold_s: float = Field(0.1, ge=0, le=5, description="hold before the approach")
     pick_ramp_s: float = Field(0.4, gt=0, le=5, description="p̄ ramp up (and down) time")
     pick_dwell_s: float = Field(0.12, ge=0, le=5, description="dwell at the top of the ramp")

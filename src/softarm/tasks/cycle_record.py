@@ -162,6 +162,9 @@ def mass_record(log: RunLog, cycle: Cycle) -> dict[str, Any]:
             float(np.degrees(info["eject_offset_alpha_rad"][e])),
             float(np.degrees(info["eject_offset_beta_rad"][e])),
         ],
+        "eject_release_rate_deg_s": float(
+            np.degrees(np.asarray(info.get("eject_release_rate_rad_s", np.zeros(e + 1)))[e])
+        ),
     }
 
 

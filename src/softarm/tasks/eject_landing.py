@@ -32,7 +32,8 @@ from typing import Any
 
 import numpy as np
 
-from softarm.tasks.eject_schedule import EjectModel, landing_offset, measured_landing_offset
+from softarm.tasks.eject_schedule import EjectModel, measured_landing_offset
+from softarm.tasks.eject_swing import ReleasePlan
 
 FILE = "eject_landing.json"
 MIN_SAMPLES = 3
@@ -41,23 +42,39 @@ MIN_SAMPLES = 3
 def landing_residual(
     em: EjectModel,
     mass_kg: float,
-    offset_rad: tuple[float, float],
+    plan: tuple[float, float] | ReleasePlan,
     frames: Iterable[tuple[float, float]],
     dt_s: float,
+    frame_s: float = 0.0,
 ) -> tuple[float, float] | None:
     r"""(r_y, r_z) [m]: the landing predicted from the measured tip state at the release minus
-    the one predicted at the planned pose (place pose + ``offset_rad``), both for ``mass_kg``
-    and the nominal impulse. ``frames``: the measured (α, β) [rad] of samples E−2, E−1, E;
-    None if any is not finite."""
+    the one predicted from the frames a tip tracking the plan exactly would give (the plan's
+    angles at the same frame times, the same difference formula), both for ``mass_kg`` and the
+    nominal impulse. ``plan``: the release plan (:class:`~softarm.tasks.eject_swing.ReleasePlan`)
+    or the static offset (δα, δβ) [rad] from the place pose; ``frame_s``: the time of frame E
+    relative to the ejection command [s] (minus its age; a static plan does not depend on it).
+    ``frames``: the measured (α, β) [rad] of samples E−2, E−1, E; None if any is not finite."""
     th = np.asarray(list(frames), dtype=float)
     if th.shape != (3, 2) or not np.all(np.isfinite(th)) or mass_kg <= 0:
         return None
+    if not isinstance(plan, ReleasePlan):
+        plan = ReleasePlan(plan[0], plan[1])
+    a0, b0 = math.radians(em.place_alpha_deg), math.radians(em.place_beta_deg)
+    # the frames a tip tracking the plan exactly would give (the same difference formula)
+    planned = [(a0 + plan.dalpha_rad, b0 + plan.beta(frame_s - k * dt_s)[0]) for k in (2, 1, 0)]
+    meas, pred = (_frames_landing(em, mass_kg, f, dt_s) for f in (th, np.asarray(planned)))
+    return meas[0] - pred[0], meas[1] - pred[1]
+
+
+def _frames_landing(
+    em: EjectModel, mass_kg: float, th: np.ndarray, dt_s: float
+) -> tuple[float, float]:
+    """Landing offset [m] of a release at frame 2 of ``th`` (3 × (α, β) [rad]) moving at its
+    second-order backward difference, nominal impulse."""
     rate = (3.0 * th[2] - 4.0 * th[1] + th[0]) / (2.0 * dt_s)
-    meas = measured_landing_offset(
+    return measured_landing_offset(
         em, mass_kg, (th[2, 0], th[2, 1]), (rate[0], rate[1]), em.impulse_ns
     )
-    plan = landing_offset(em, mass_kg, offset_rad[0], offset_rad[1], em.impulse_ns)
-    return meas[0] - plan[0], meas[1] - plan[1]
 
 
 @dataclass(frozen=True)

@@ -47,6 +47,7 @@ class EjectModel:
     place_beta_deg: float
     object_half_m: float = 0.02
     target_m: float = 0.02
+    swing_min_s: float | None = None
 
 
 def _unit(a: float, b: float) -> Array:
@@ -98,6 +99,21 @@ def measured_landing_offset(
     return _flight(em, em.radius_m * unit, vel)
 
 
+def beta_bound_rad(em: EjectModel) -> float:
+    r""":math:`\delta\beta_{max}` [rad]: :math:`R_0 \sin\delta\beta_{max} = h - h_{obj} -
+    clearance` (module docstring), 0 if the box is too shallow."""
+    sin_max = (em.box_drop_m - em.object_half_m - em.clearance_m) / em.radius_m
+    return math.asin(min(max(sin_max, 0.0), 1.0))
+
+
+def spread_impulses(em: EjectModel, mass_kg: float, sigma_kg: float = 0.0) -> list[float]:
+    r"""The impulses [N·s] the schedule's worst case spans, :math:`I (1 + s\,\sigma_{rel})`,
+    s ∈ {−1.5, 0, 1.5}, :math:`\sigma_{rel} = \sqrt{\sigma_I^2 + (\sigma_m/m)^2}`
+    (positive ones only)."""
+    rel = math.hypot(em.impulse_rel_spread, sigma_kg / max(mass_kg, 1e-3))
+    return [i for s in (-1.5, 0.0, 1.5) if (i := em.impulse_ns * (1.0 + s * rel)) > 0]
+
+
 def eject_offset(
     em: EjectModel,
     mass_kg: float,
@@ -116,15 +132,13 @@ def eject_offset(
     ballistic model of a tip at rest misses, measured by the stack at this mass
     (:mod:`softarm.tasks.eject_landing`)."""
     target_m = em.target_m
-    sin_max = (em.box_drop_m - em.object_half_m - em.clearance_m) / em.radius_m
-    db_max = math.asin(min(max(sin_max, 0.0), 1.0))
+    db_max = beta_bound_rad(em)
     da_max = math.radians(em.max_dalpha_deg)
-    rel = math.hypot(em.impulse_rel_spread, sigma_kg / max(mass_kg, 1e-3))
-    impulses = [em.impulse_ns * (1.0 + s * rel) for s in (-1.5, 0.0, 1.5)]
+    impulses = spread_impulses(em, mass_kg, sigma_kg)
     ry, rz = residual_m
 
     def worst(da: float, db: float) -> float:
-        lands = [landing_offset(em, mass_kg, da, db, i) for i in impulses if i > 0]
+        lands = [landing_offset(em, mass_kg, da, db, i) for i in impulses]
         return max(max(abs(y + ry), abs(z + rz)) for y, z in lands)
 
     best = (worst(0.0, 0.0), 0.0, 0.0)

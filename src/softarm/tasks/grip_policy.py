@@ -17,7 +17,8 @@ from softarm.control.elongation import ElongationLoop
 from softarm.control.mass_estimator import MassEstimate, MassEstimator, RateLimiter
 from softarm.control.release_timing import ReleaseTiming
 from softarm.tasks.eject_landing import LandingResidual, landing_residual
-from softarm.tasks.eject_schedule import EjectModel, eject_offset
+from softarm.tasks.eject_schedule import EjectModel
+from softarm.tasks.eject_swing import ReleasePlan, release_plan
 from softarm.tasks.grip import GripDetector
 from softarm.tasks.release_sync import ReleaseSchedule
 from softarm.tasks.seal import seal_lift_weight
@@ -63,9 +64,11 @@ class GripScheduledPolicy(TrackingPolicy):
     pick's approach, dwell and retract; none once the policy holds). Logged: ``radius_m``
     (measured), ``elong_ref_m``, ``elong_dpbar_bar``.
 
-    Ejection (optional ``eject``): the release-pose offset is decided at the start of the carry
-    from the believed mass, its σ and the measured landing residual at that mass
-    (``eject_residual``, :mod:`softarm.tasks.eject_landing`; None: none). At the first sample of
+    Ejection (optional ``eject``): the release plan (pose offset, and for an object too light
+    for a static pose a β swing through the release, :mod:`softarm.tasks.eject_swing`) is
+    decided at the start of the carry from the believed mass, its σ and the measured landing
+    residual at that mass (``eject_residual``, :mod:`softarm.tasks.eject_landing`; None: none);
+    logged: ``eject_release_rate_rad_s`` (the planned β̇ at the release). At the first sample of
     (E) the policy logs the residual of this cycle, ``eject_residual_y_m``/``_z_m`` (NaN on the
     other samples), from the measured frames of samples E−2…E.
     """
@@ -105,6 +108,7 @@ class GripScheduledPolicy(TrackingPolicy):
         self.residual = eject_residual
         self._frames: deque[tuple[float, float]] = deque(maxlen=3)
         self.offset = (0.0, 0.0)
+        self.plan = ReleasePlan(0.0, 0.0)
         self._offset_step = -1  # the step whose release offset was decided
         t = self.traj
         self._carry, self._ret = t.phase("carry"), t.phase("return")
@@ -181,6 +185,7 @@ class GripScheduledPolicy(TrackingPolicy):
         info["mass_sched_kg"] = self.mass_belief
         d = self._offset(step)
         info["eject_offset_alpha_rad"], info["eject_offset_beta_rad"] = d
+        info["eject_release_rate_rad_s"] = self.plan.at_release()[2]
         info["seal_lift_beta_rad"] = self._lift(step)
         info["eject_residual_y_m"], info["eject_residual_z_m"] = self._residual(step, meas)
         if self.release is not None and self.hold_at is None:
@@ -199,24 +204,20 @@ class GripScheduledPolicy(TrackingPolicy):
         if self.eject is None or n != self.release_start or not held or self.mass_belief <= 0:
             return math.nan, math.nan
         dt = float(self.traj.dt_s)
-        r = landing_residual(self.eject, self.mass_belief, self.offset, self._frames, dt)
+        frame_s = float(meas.capture_time_s - meas.time_s)  # frame E before the command
+        r = landing_residual(self.eject, self.mass_belief, self.plan, self._frames, dt, frame_s)
         return (math.nan, math.nan) if r is None else r
 
     def _offset(self, n: int) -> tuple[float, float]:
         """The release-pose offset (δα, δβ) [rad] at sample n: decided from the believed mass
-        at the start of the carry (:func:`softarm.tasks.eject_schedule.eject_offset`), eased in
-        over the carry (min-jerk), held to the return, eased out over the return."""
+        at the start of the carry (:func:`softarm.tasks.eject_swing.release_plan`), the held
+        part eased in over the carry (min-jerk), the β swing through the release (if any) from
+        the place dwell on, all of it eased out over the return."""
         c, r = self._carry, self._ret
         if self.eject is not None and n == c.start and self._offset_step != n:
             self._offset_step = n  # decided once: command() and its log both ask at this step
-            held = self.gripped_at is not None and self.hold_at is None
-            m = self.mass_belief if held else 0.0
-            est = self.estimate if self.use_estimate else None
-            sigma = est.sigma_kg if est is not None else 0.0
-            res = self.residual(m) if self.residual is not None and m > 0 else (0.0, 0.0)
-            self.offset = (
-                eject_offset(self.eject, m, sigma_kg=sigma, residual_m=res) if m > 0 else (0.0, 0.0)
-            )
+            self.plan = self._plan()
+            self.offset = (self.plan.dalpha_rad, self.plan.dbeta_rad)
         if n < c.start or n >= r.stop or self.hold_at is not None:
             return 0.0, 0.0
         if n < c.stop:
@@ -226,7 +227,29 @@ class GripScheduledPolicy(TrackingPolicy):
         else:
             tau = 1.0 - (n - r.start + 1) / (r.stop - r.start)
         w = tau**3 * (10.0 - 15.0 * tau + 6.0 * tau**2)
-        return w * self.offset[0], w * self.offset[1]
+        b = (
+            self.plan.beta((n - self.release_start) * float(self.traj.dt_s))[0]
+            if n >= c.stop
+            else self.offset[1]
+        )
+        return w * self.offset[0], w * b
+
+    def _plan(self) -> ReleasePlan:
+        """The release plan for the believed mass, its σ and the measured residual at it."""
+        assert self.eject is not None
+        held = self.gripped_at is not None and self.hold_at is None
+        m = self.mass_belief if held else 0.0
+        if m <= 0:
+            return ReleasePlan(0.0, 0.0)
+        est = self.estimate if self.use_estimate else None
+        sigma = est.sigma_kg if est is not None else 0.0
+        res = self.residual(m) if self.residual is not None else (0.0, 0.0)
+        dt, e = float(self.traj.dt_s), self.release_start
+        window = ((e - self._carry.stop) * dt, (self._ret.start - e) * dt)
+        delay = self.release.timing.delay_s if self.release is not None else 0.0
+        return release_plan(
+            self.eject, m, sigma_kg=sigma, residual_m=res, window_s=window, release_s=delay
+        )
 
     def _release_weight(self, n: int) -> float | None:
         """Release weight at sample n (:class:`softarm.tasks.release_sync.ReleaseSchedule`);

@@ -82,6 +82,7 @@ def policy_factory(
         gravity_m_s2=model.gravity_m_s2,
         place_alpha_deg=ppc.place_alpha_deg,
         place_beta_deg=ppc.place_beta_deg,
+        swing_min_s=ppc.eject_swing_min_s,
     )
 
     timing = release_timing
