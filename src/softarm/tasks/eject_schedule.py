@@ -18,7 +18,9 @@ s ∈ {−1.5, 0, 1.5} (the ejector's spread): the smallest tilt that keeps it w
 allowance), else the best one. δβ_max keeps the object's bottom
 ``clearance_m`` above the box's rim:
 :math:`R_0 \sin\delta\beta_{max} = h - h_{obj} - clearance`, with :math:`h_{obj}` the object's
-extent below the cup (``object_half_m``, from ``pick_and_place.object_half_size_m``).
+extent below the cup (``object_half_m``, from ``pick_and_place.object_half_size_m``). Where
+that bound saturates (a light object), :mod:`softarm.tasks.eject_swing` adds a downward swing
+through the release.
 """
 
 from __future__ import annotations
