@@ -148,3 +148,58 @@ def test_residual_of_a_tip_tracking_the_swing_is_zero() -> None:
     lag = [(a, p.beta(frame_s - k * dt - 0.01)[0]) for k in (2, 1, 0)]
     ry, rz = landing_residual(EM, 0.05, p, lag, dt, frame_s)  # type: ignore[misc]
     assert ry < -1e-4 and rz > 1e-4
+
+
+def test_swing_share_weighs_the_samples_measured_on_swings() -> None:
+    from softarm.tasks.eject_landing import LandingResidual, fit_landing_residual
+
+    static = fit_landing_residual(
+        [(0.05, 0.0, 0.0), (0.06, 0.0, 0.0), (0.3, 0.0, 0.0)], (0.05, 0.35)
+    )
+    assert static is not None and static.swing_share(0.05) == 0.0
+    mixed = LandingResidual((0.05, 0.055, 0.3), (0.0,) * 3, (0.0,) * 3, 0.0375, (-0.7, -0.5, 0.0))
+    assert mixed.swing_share(0.05) > 0.99 and mixed.swing_share(0.3) < 0.01
+    assert LandingResidual((0.05,), (0.0,), (0.0,), 0.04).swing_share(0.05) == 0.0  # old file
+
+
+def test_policy_swings_a_light_object_unless_the_learning_measured_static_releases() -> None:
+    from softarm.backends.base import Measurement
+    from softarm.config import PickAndPlace
+    from softarm.control.feedback import FeedbackConfig
+    from softarm.tasks import cycle as cy
+    from softarm.tasks.eject_landing import LandingResidual
+    from softarm.tasks.grip_policy import GripScheduledPolicy
+    from tests.test_pick_place_trials import _model
+
+    dt = 0.02
+    c = cy.build_cycle(PickAndPlace(), 0.05, (1.0, 1.2), dt_s=dt)
+    t = c.trajectory
+    e = t.phase("E").start
+
+    def run(residual: LandingResidual | None) -> tuple[GripScheduledPolicy, list[float]]:
+        pol = GripScheduledPolicy(
+            _model(), FeedbackConfig(kappa_alpha=1.0, kappa_beta=1.0), t, None, c.vacuum, 3.0,
+            load_kg=0.05, release_start=e, grip_on_bar=-0.2, grip_off_bar=-0.1, ramp_steps=5,
+            eject=EM, eject_residual=residual,
+        )  # fmt: skip
+        betas = []
+        for k in range(t.phase("return").start):
+            m = Measurement(
+                k * 20, k * dt, k, k * dt, math.radians(30.0), 0.0, True, vacuum_bar=-0.6
+            )
+            betas.append(pol.command(k, k * dt, m)[1]["eject_offset_beta_rad"])
+        return pol, betas
+
+    pol, betas = run(None)  # learning: no residual yet, the swing is planned
+    assert pol.plan.swing_s > 0 and pol.plan.at_release()[2] < 0
+    dwell = t.phase("place_dwell").start
+    for k in range(dwell, len(betas)):  # the β offset follows the plan from the place dwell on
+        assert betas[k] == pytest.approx(pol.plan.beta((k - e) * dt)[0], abs=1e-12)
+    assert min(betas) >= -beta_bound_rad(EM) - 1e-12
+    zeros = (0.0,) * 3
+    learnt_static = LandingResidual((0.04, 0.05, 0.06), zeros, zeros, 0.0375, zeros)
+    pol2, _ = run(learnt_static)  # trials from a state learnt on static releases: static
+    assert pol2.plan.swing_s == 0.0
+    assert (pol2.plan.dalpha_rad, pol2.plan.dbeta_rad) == eject_offset(EM, 0.05)
+    learnt_swing = LandingResidual((0.04, 0.05, 0.06), zeros, zeros, 0.0375, (-0.7,) * 3)
+    assert run(learnt_swing)[0].plan == pol.plan

@@ -19,7 +19,10 @@ local-linear Gaussian-kernel regression (:class:`LandingResidual`): bandwidth
 h = (m_hi − m_lo)/8 of the prior range, the query clamped to the measured masses (no
 extrapolation). The trials' ejection schedule adds r(m̂) to every predicted landing, so a heavy
 object's release pose moves against its measured swing as a light object's moves against its
-larger Δv. Only with the mass unknown (the known-mass default is unchanged).
+larger Δv. Only with the mass unknown (the known-mass default is unchanged). Each sample keeps
+the release rate its plan had (:mod:`softarm.tasks.eject_swing`): the trials swing through the
+release only where at least half of the kernel weight at m̂ was measured on swings, i.e. where
+the learnt correction has learnt to track one (:meth:`LandingResidual.swing_share`).
 """
 
 from __future__ import annotations
@@ -88,6 +91,19 @@ class LandingResidual:
     residual_y_m: tuple[float, ...]
     residual_z_m: tuple[float, ...]
     bandwidth_kg: float
+    release_rates_rad_s: tuple[float, ...] = ()
+
+    def swing_share(self, mass_kg: float) -> float:
+        r"""The kernel-weighted share of the samples near ``mass_kg`` measured on a release
+        with a swing (planned β̇ ≠ 0), :math:`\sum_k w_k [\dot\beta_k \ne 0] / \sum_k w_k`
+        with the weights of :meth:`__call__` at the unclamped query (0 without rates)."""
+        if len(self.release_rates_rad_s) != len(self.masses_kg) or not self.masses_kg:
+            return 0.0
+        m = np.asarray(self.masses_kg, dtype=float)
+        w = np.exp(-0.5 * ((m - mass_kg) / self.bandwidth_kg) ** 2)
+        swung = np.asarray(self.release_rates_rad_s, dtype=float) != 0.0
+        total = float(np.sum(w))
+        return float(np.sum(w[swung])) / total if total > 0 else 0.0
 
     def __call__(self, mass_kg: float) -> tuple[float, float]:
         """(r_y, r_z) [m] at ``mass_kg``."""
@@ -107,26 +123,30 @@ class LandingResidual:
 
 
 def fit_landing_residual(
-    samples: Iterable[tuple[float, float, float]], prior_kg: tuple[float, float]
+    samples: Iterable[tuple[float, ...]], prior_kg: tuple[float, float]
 ) -> LandingResidual | None:
-    """:class:`LandingResidual` of the samples (m̂ [kg], r_y [m], r_z [m]) with the bandwidth
-    (hi − lo)/8 of the prior range; None with fewer than :data:`MIN_SAMPLES` finite ones."""
+    """:class:`LandingResidual` of the samples (m̂ [kg], r_y [m], r_z [m][, planned release
+    rate β̇ [rad/s], 0 if absent]) with the bandwidth (hi − lo)/8 of the prior range; None with
+    fewer than :data:`MIN_SAMPLES` finite ones."""
     rows = [s for s in samples if all(math.isfinite(v) for v in s) and s[0] > 0]
     if len(rows) < MIN_SAMPLES:
         return None
     h = max((prior_kg[1] - prior_kg[0]) / 8.0, 1e-3)
     m, ry, rz = (tuple(float(r[i]) for r in rows) for i in range(3))
-    return LandingResidual(m, ry, rz, h)
+    rates = tuple(float(r[3]) if len(r) > 3 else 0.0 for r in rows)
+    return LandingResidual(m, ry, rz, h, rates)
 
 
-def record_sample(rec: Mapping[str, Any]) -> tuple[float, float, float] | None:
-    """(m̂, r_y, r_z) of a trial record (its ``mass`` block), None if it has no residual."""
+def record_sample(rec: Mapping[str, Any]) -> tuple[float, float, float, float] | None:
+    """(m̂, r_y, r_z, planned release rate [rad/s]) of a trial record (its ``mass`` block),
+    None if it has no residual."""
     mass = rec.get("mass") or {}
     r = mass.get("eject_residual_m")
     m = mass.get("estimate_at_eject_kg")
     if r is None or m is None:
         return None
-    return float(m), float(r[0]), float(r[1])
+    rate = math.radians(float(mass.get("eject_release_rate_deg_s") or 0.0))
+    return float(m), float(r[0]), float(r[1]), rate
 
 
 def write_landing_residual(
@@ -155,6 +175,7 @@ def write_landing_residual(
                 "residual_y_m": list(fit.residual_y_m),
                 "residual_z_m": list(fit.residual_z_m),
                 "bandwidth_kg": fit.bandwidth_kg,
+                "release_rate_rad_s": list(fit.release_rates_rad_s),
             },
         )
     return fit
@@ -173,4 +194,5 @@ def load_landing_residual(joint_dir: Path) -> LandingResidual | None:
         tuple(d["residual_y_m"]),
         tuple(d["residual_z_m"]),
         float(d["bandwidth_kg"]),
+        tuple(d.get("release_rate_rad_s", ())),  # a file from before the swing: static releases
     )

@@ -95,12 +95,13 @@ def release_plan(
     residual_m: tuple[float, float] = (0.0, 0.0),
     window_s: tuple[float, float] = (0.0, 0.0),
     release_s: float = 0.0,
+    swing: bool = True,
 ) -> ReleasePlan:
     """The release plan for an object believed to weigh ``mass_kg`` (module docstring).
 
     ``window_s``: (place dwell, ejection + release hold) [s], the time before and after the
     command the swing may use; ``release_s``: the release delay [s]. ``em.swing_min_s``: the
-    shortest swing (None: no swing, the static schedule alone)."""
+    shortest swing (None, or ``swing`` False: no swing, the static schedule alone)."""
     min_swing_s = em.swing_min_s
     da, db = eject_offset(em, mass_kg, sigma_kg=sigma_kg, residual_m=residual_m)
     impulses = spread_impulses(em, mass_kg, sigma_kg)
@@ -112,7 +113,7 @@ def release_plan(
 
     static = ReleasePlan(da, db, release_s=release_s)
     best = (worst(static), static)
-    if best[0] <= em.target_m or min_swing_s is None:
+    if best[0] <= em.target_m or min_swing_s is None or not swing:
         return static
     b_max = beta_bound_rad(em)
     da_max = math.radians(em.max_dalpha_deg)

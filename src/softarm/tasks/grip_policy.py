@@ -250,8 +250,10 @@ class GripScheduledPolicy(TrackingPolicy):
         dt, e = float(self.traj.dt_s), self.release_start
         window = ((e - self._carry.stop) * dt, (self._ret.start - e) * dt)
         delay = self.release.timing.delay_s if self.release is not None else 0.0
+        # trials from a learnt state swing only where the learning measured swings at m̂
+        swing = self.residual is None or self.residual.swing_share(m) >= 0.5
         return release_plan(
-            self.eject, m, sigma_kg=sigma, residual_m=res, window_s=window, release_s=delay
+            self.eject, m, sigma, res, window_s=window, release_s=delay, swing=swing
         )
 
     def _release_weight(self, n: int) -> float | None:
