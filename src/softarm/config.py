@@ -528,11 +528,12 @@ class PickAndPlace(_Frozen):
         4.0, ge=0, le=20, description="largest α shift of the release pose [deg]"
     )
     eject_swing_min_s: float | None = Field(
-        0.1,
+        None,
         gt=0,
         le=1,
         description="shortest downward β swing through the release, for an object too light "
-        "for any static release pose (tasks.eject_swing) [s]; null: static poses only",
+        "for any static release pose (tasks.eject_swing) [s], e.g. 0.1; null (default): static "
+        "poses only (the swing is experimental: docs/mass_estimation.md)",
     )
     pick_hold_s: float = Field(0.1, ge=0, le=5, description="hold before the approach")
     pick_ramp_s: float = Field(0.4, gt=0, le=5, description="p̄ ramp up (and down) time")
