@@ -604,6 +604,13 @@ class PickAndPlace(_Frozen):
         description="remove the load's gravity feedforward and schedule in step with the release "
         "(control.release_ff; docs/feedback.md)",
     )
+    release_load: Literal["believed", "measured"] = Field(
+        "measured",
+        description="load the release feedforward removes with a known object: 'believed' "
+        "(pick_and_place.object_mass_kg) or 'measured' (the believed one plus the deviation "
+        "the arm is measured to hold before the release, the offset learnt over the joint "
+        "learning; control.release_load); an object of unknown mass always removes its estimate",
+    )
     release_delay_s: float = Field(
         0.003,
         ge=-0.02,

@@ -30,6 +30,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from softarm.control.release_load import LoadReference
+
 
 @dataclass
 class ReleaseTiming:
@@ -50,6 +52,9 @@ class ReleaseTiming:
     history : list of dict
         One entry per update: the measured Δ²e [rad], the sensitivity [rad/s], δ before and
         after [s].
+    load : LoadReference or None
+        The learnt offset of the measured load before the release from the believed one
+        (:mod:`softarm.control.release_load`); None: the believed load is removed.
     """
 
     delay_s: float
@@ -59,6 +64,7 @@ class ReleaseTiming:
     lo_s: float = -0.02
     hi_s: float = 0.04
     history: list[dict[str, float]] = field(default_factory=list)
+    load: LoadReference | None = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.delay_s) and self.lo_s <= self.delay_s <= self.hi_s):

@@ -13,6 +13,7 @@ from typing import Any
 
 from softarm.control.release_timing import ReleaseTiming
 from softarm.store import read_json_object
+from softarm.tasks.release_sync import load_reference
 
 
 def release_timing(cfg: Any, saved: Path | None = None) -> ReleaseTiming | None:
@@ -23,11 +24,21 @@ def release_timing(cfg: Any, saved: Path | None = None) -> ReleaseTiming | None:
         return None
     doc = read_json_object(saved) if saved is not None else None
     if doc is not None and isinstance(doc.get("delay_s"), (int, float)):
-        return ReleaseTiming(float(doc["delay_s"]), frozen=True)
-    return ReleaseTiming(pp.release_delay_s)
+        ref = doc.get("load_offset_kg")
+        load = load_reference(cfg, float(ref) if isinstance(ref, (int, float)) else None)
+        if load is not None and not load.frozen:  # learnt without it: the believed load
+            load = None
+        return ReleaseTiming(float(doc["delay_s"]), frozen=True, load=load)
+    return ReleaseTiming(pp.release_delay_s, load=load_reference(cfg))
 
 
 def timing_record(timing: ReleaseTiming) -> dict[str, Any]:
-    """``joint/release_timing.json``: the estimate [s], the belief it started from, the updates."""
+    """``joint/release_timing.json``: the estimate [s], the belief it started from, the updates;
+    with the measured load (:mod:`softarm.control.release_load`) its learnt offset [kg] and the
+    offsets it was learnt from."""
     first = timing.history[0]["delay_before_s"] if timing.history else timing.delay_s
-    return {"delay_s": timing.delay_s, "belief_s": first, "updates": timing.history}
+    doc: dict[str, Any] = {"delay_s": timing.delay_s, "belief_s": first, "updates": timing.history}
+    if timing.load is not None:
+        doc["load_offset_kg"] = timing.load.reference()
+        doc["load_offsets_kg"] = list(timing.load.offsets_kg)
+    return doc

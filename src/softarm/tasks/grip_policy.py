@@ -184,8 +184,10 @@ class GripScheduledPolicy(TrackingPolicy):
         info["seal_lift_beta_rad"] = self._lift(step)
         info["eject_residual_y_m"], info["eject_residual_z_m"] = self._residual(step, meas)
         if self.release is not None and self.hold_at is None:
+            self.release.hold_sample(step, meas, (info["dp_alpha_bar"], info["dp_beta_bar"]))
             self.release.observe(step, meas, (info["sp_alpha_rad"], info["sp_beta_rad"]))
             info["release_delay_s"] = self.release.timing.delay_s
+            info["release_load_dev_kg"] = self.release.load_dev_kg
         return cmd, info
 
     def _residual(self, n: int, meas: Measurement) -> tuple[float, float]:
@@ -236,9 +238,10 @@ class GripScheduledPolicy(TrackingPolicy):
         return self.release.weight(n, self.mass_belief)
 
     def _feedforward_mass(self, step: int, mass_kg: float) -> float:
-        """Over the release window, the believed load times :math:`1 - w_n` (the feedforward
-        follows the designed release, not the measured grip, which is lost at the release as
-        planned); elsewhere the scheduled load."""
+        """Over the release window, the believed load times :math:`1 - w_n` less
+        :math:`w_n Δm` (the measured deviation, 0 without it; the feedforward follows the
+        designed release, not the measured grip, which is lost at the release as planned);
+        elsewhere the scheduled load."""
         w = self._release_weight(min(step, self.traj.n_samples - 1))
         if w is None:
             return mass_kg
@@ -246,7 +249,11 @@ class GripScheduledPolicy(TrackingPolicy):
         if step <= self.release.eject_at:  # held as measured until the ejection command
             gripped = self.sealed_at if self.use_estimate else self.gripped_at
             self._held_at_eject = gripped is not None
-        return (self.mass_belief if self._held_at_eject else 0.0) * (1.0 - w)
+        if not self._held_at_eject:
+            return 0.0
+        assert self.release is not None
+        # the measured deviation Δm leaves with the believed load (softarm.control.release_load)
+        return self.mass_belief * (1.0 - w) - self.release.load_dev_kg * w
 
     def _lift(self, n: int) -> float:
         """The seal lift on β at sample n [rad] (:func:`softarm.tasks.seal.seal_lift_weight`;

@@ -18,6 +18,7 @@ from softarm.tasks.eject_landing import LandingResidual
 from softarm.tasks.eject_schedule import EjectModel
 from softarm.tasks.grip_policy import GripScheduledPolicy
 from softarm.tasks.pick_elongation import elongation_loop
+from softarm.tasks.release_sync import load_reference
 from softarm.tasks.tracking import TrackingPolicy
 
 Array = NDArray[np.float64]
@@ -86,7 +87,7 @@ def policy_factory(
 
     timing = release_timing
     if ppc.release_ff and timing is None:
-        timing = ReleaseTiming(ppc.release_delay_s)
+        timing = ReleaseTiming(ppc.release_delay_s, load=load_reference(cfg))
 
     def make(correction: Mapping[str, Array]) -> TrackingPolicy:
         return GripScheduledPolicy(
