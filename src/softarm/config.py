@@ -316,7 +316,7 @@ class Control(_Frozen):
         "docs/feedback.md)",
     )
     crossover_rule: str = Field(
-        "grid_margins",
+        "phase_margin",
         pattern="^(phase_margin|grid_margins)$",
         description="how ω_c is chosen when crossover_rad_s is None: phase_margin (the ideal "
         "loop's phase margin, capped by crossover_max_rad_s) or grid_margins (the largest ω_c "
@@ -324,11 +324,7 @@ class Control(_Frozen):
         "the whole (p̄, m) grid; softarm.control.margins)",
     )
     grid_phase_margin_deg: float = Field(
-        55.0,
-        gt=0,
-        lt=90,
-        description="grid_margins: least phase margin over the grid [°] (55: 14.3 rad/s on the "
-        "default twin; 45 gives 18 rad/s, which loses trials on the gain-30 arm; docs/feedback.md)",
+        45.0, gt=0, lt=90, description="grid_margins: least phase margin over the grid [°]"
     )
     grid_gain_margin_db: float = Field(
         6.0, ge=0, le=40, description="grid_margins: least gain margin over the grid [dB]"
@@ -400,7 +396,7 @@ class Learning(_Frozen):
     uncertainty_sigmas: float = Field(2.0, ge=0, le=10, description="parameter ±kσ corners")
     mass_max_kg: float = Field(0.3, ge=0, le=5, description="certified load range [0, m]")
     certificate_latency: str = Field(
-        "fractional",
+        "whole_sample",
         pattern="^(whole_sample|fractional)$",
         description="measurement latency in the certified plant set: whole_sample (0 and 1 "
         "more sample) or fractional (control.measurement_delay_s × {0, 1, 2}, discretised "

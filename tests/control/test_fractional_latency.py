@@ -65,9 +65,8 @@ def test_fraction_interpolates_between_whole_samples() -> None:
 
 def test_certificate_delay_sets() -> None:
     fb = FeedbackConfig(measurement_delay_s=0.005)
-    whole = Learning(certificate_latency="whole_sample")
-    frac = Learning()  # the default: the latency as stated, discretised exactly
-    assert frac.certificate_latency == "fractional"
+    whole = Learning()
+    frac = Learning(certificate_latency="fractional")
     assert certificate_delays(MODEL, fb, whole) == [(0, 0.0), (1, 0.0)]
     got = certificate_delays(MODEL, fb, frac)
     assert [d for d, _ in got] == [0, 0, 0]
