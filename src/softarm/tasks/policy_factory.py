@@ -18,6 +18,7 @@ from softarm.tasks.eject_landing import LandingResidual
 from softarm.tasks.eject_schedule import EjectModel
 from softarm.tasks.grip_policy import GripScheduledPolicy
 from softarm.tasks.pick_elongation import elongation_loop
+from softarm.tasks.release_sync import load_reference
 from softarm.tasks.seal_search import SealSearch
 from softarm.tasks.tracking import TrackingPolicy
 
@@ -89,7 +90,7 @@ def policy_factory(
 
     timing = release_timing
     if ppc.release_ff and timing is None:
-        timing = ReleaseTiming(ppc.release_delay_s)
+        timing = ReleaseTiming(ppc.release_delay_s, load=load_reference(cfg))
 
     def search() -> SealSearch | None:
         if ppc.seal_search_mm <= 0:
