@@ -186,7 +186,8 @@ def joint_learning(
         _save_log(run_dir / "final_cycle.h5", trial, {"iteration": last, "kind": "final"})
     st = driver.state
     used, corr, rule = st.best_trial, driver.best_correction, "best"
-    if cy.mass_unknown(cfg) and (good := mean_good_correction(run_dir / "learning", warm)):
+    mean = keeps_mean(ppc.joint_keep, cy.mass_unknown(cfg))
+    if mean and (good := mean_good_correction(run_dir / "learning", warm)):
         (used, corr), rule = good, "mean of the last half"
     write_json(
         run_dir / "learnt_correction.json",
@@ -233,6 +234,19 @@ def last_good_correction(
     that was valid and not measured as failed (None: there is none), for the axes of ``warm``."""
     runs = _trial_corrections(learn_dir, warm)[1]
     return runs[-1] if runs else None
+
+
+def keeps_mean(rule: str, mass_unknown: bool) -> bool:
+    """Whether the trials use the mean of the last half's corrections
+    (:func:`mean_good_correction`) rather than the driver's best: ``pick_and_place.joint_keep``
+    'mean_last_half', or 'auto' with an object of unknown mass.
+
+    The best (lowest error norm) judges tracking only; on the mocap100hz-10ms arm at seed 0 it
+    kept the one iteration that landed out of the box (2/30 trials; with the mean, 30/30), while
+    on the default arm the mean costs (E) accuracy (worst α 0.73° against 0.60°), so 'auto'
+    keeps the best for a known object.
+    """
+    return rule == "mean_last_half" or (rule == "auto" and mass_unknown)
 
 
 def mean_good_correction(
