@@ -103,6 +103,12 @@ class Trajectory:
         raise KeyError(name)
 
 
+def min_jerk_at(tau: float) -> float:
+    """s(τ) = 10τ³ − 15τ⁴ + 6τ⁵ at one τ, clipped to [0, 1] first (s = 0 before, 1 after)."""
+    t = min(max(tau, 0.0), 1.0)
+    return t**3 * (10.0 - 15.0 * t + 6.0 * t**2)
+
+
 def min_jerk(n_steps: int) -> Array:
     """s(τ_k) = 10τ³ − 15τ⁴ + 6τ⁵ at τ_k = k/n, k = 0 … n (s(0) = 0, s(1) = 1 exactly)."""
     tau = np.arange(n_steps + 1) / n_steps

@@ -36,6 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from softarm.control.trajectories import min_jerk_at
 from softarm.tasks.eject_schedule import (
     EjectModel,
     beta_bound_rad,
@@ -68,7 +69,7 @@ class ReleasePlan:
         if self.swing_s <= 0.0 or self.swing_rad == 0.0:
             return self.dbeta_rad, 0.0
         tau = min(max(self.swing_tau + (t_s - self.release_s) / self.swing_s, 0.0), 1.0)
-        s = tau**3 * (10.0 - 15.0 * tau + 6.0 * tau**2)
+        s = min_jerk_at(tau)
         ds = 30.0 * tau**2 * (1.0 - tau) ** 2 / self.swing_s
         return self.dbeta_rad + self.swing_rad * s, self.swing_rad * ds
 

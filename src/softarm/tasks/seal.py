@@ -12,10 +12,7 @@ settle; the set point with the lift is what the errors and the learning are take
 
 from __future__ import annotations
 
-
-def _min_jerk(tau: float) -> float:
-    t = min(max(tau, 0.0), 1.0)
-    return t**3 * (10.0 - 15.0 * t + 6.0 * t**2)
+from softarm.control.trajectories import min_jerk_at
 
 
 def seal_lift_weight(n: int, sealed_at: int | None, n_rise: int, carry: tuple[int, int]) -> float:
@@ -25,7 +22,7 @@ def seal_lift_weight(n: int, sealed_at: int | None, n_rise: int, carry: tuple[in
         return 0.0
     start, stop = carry
     if n < start:
-        return _min_jerk((n - sealed_at + 1) / max(n_rise, 1))
+        return min_jerk_at((n - sealed_at + 1) / max(n_rise, 1))
     if n < stop:
-        return 1.0 - _min_jerk((n - start + 1) / (stop - start))
+        return 1.0 - min_jerk_at((n - start + 1) / (stop - start))
     return 0.0

@@ -29,10 +29,7 @@ from __future__ import annotations
 
 import math
 
-
-def _min_jerk(tau: float) -> float:
-    t = min(max(tau, 0.0), 1.0)
-    return t**3 * (10.0 - 15.0 * t + 6.0 * t**2)
+from softarm.control.trajectories import min_jerk_at
 
 
 class SealSearch:
@@ -85,8 +82,8 @@ class SealSearch:
     def _circle(self, n: int) -> tuple[float, float]:
         assert self.began is not None
         k = n - self.began
-        rise = _min_jerk((k + 1) / self.ease)
-        a = rise * (1.0 - _min_jerk((n + 1 - self.stop + self.ease) / self.ease))
+        rise = min_jerk_at((k + 1) / self.ease)
+        a = rise * (1.0 - min_jerk_at((n + 1 - self.stop + self.ease) / self.ease))
         phi = 2.0 * math.pi * k / self.rev
         return self.amp[0] * a * math.cos(phi), self.amp[1] * a * math.sin(phi)
 
@@ -95,7 +92,7 @@ class SealSearch:
         if self.began is None or n < self.began or n >= self.stop:
             return 0.0, 0.0
         if self.frozen_at is not None and n > self.frozen_at:
-            w = 1.0 - _min_jerk((n - self.frozen_at) / self.ease)
+            w = 1.0 - min_jerk_at((n - self.frozen_at) / self.ease)
             return w * self.frozen[0], w * self.frozen[1]
         return self._circle(n)
 
