@@ -361,6 +361,38 @@ class Control(_Frozen):
         "or inverse (low-order inverse of the nominal closed loop from the identified model, "
         "outside the loop; softarm.control.prefilter, docs/feedback.md)",
     )
+    eject_boost: str = Field(
+        "none",
+        pattern="^(none|grid_margins)$",
+        description="loop gain around the ejection (place dwell, (E), release hold): none (the "
+        "cycle's crossover throughout) or grid_margins (raised to the largest crossover whose "
+        "realised sampled loop keeps eject_phase_margin_deg and eject_gain_margin_db over the "
+        "whole (p̄, m) grid; softarm.control.eject_boost, docs/feedback.md)",
+    )
+    eject_boost_path: str = Field(
+        "deviation",
+        pattern="^(loop|deviation)$",
+        description="eject_boost: what the raised gain acts on: loop (the controller's κ, which "
+        "also changes how the loop follows its reference) or deviation (only the deviation of "
+        "the measured angle from the nominal loop's prediction, so the learning's model of the "
+        "loop holds; softarm.control.eject_boost_imc)",
+    )
+    eject_phase_margin_deg: float = Field(
+        45.0, gt=0, lt=90, description="eject_boost: least phase margin over the grid [°]"
+    )
+    eject_gain_margin_db: float = Field(
+        6.0, ge=0, le=40, description="eject_boost: least gain margin over the grid [dB]"
+    )
+    eject_crossover_max_rad_s: float = Field(
+        30.0, gt=0.5, le=150, description="eject_boost: upper end of the crossover search [rad/s]"
+    )
+    eject_boost_ramp_s: float = Field(
+        0.06,
+        gt=0,
+        le=1,
+        description="eject_boost: duration of each min-jerk gain ramp [s] (up at the end of the "
+        "carry, down at the end of the release hold)",
+    )
 
 
 class Tracking(_Frozen):

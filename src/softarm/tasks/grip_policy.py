@@ -78,6 +78,10 @@ class GripScheduledPolicy(TrackingPolicy):
     around the command would be read as a late release. At the first sample of
     (E) the policy logs the residual of this cycle, ``eject_residual_y_m``/``_z_m`` (NaN on the
     other samples), from the measured frames of samples E−2…E.
+
+    Ejection boost (optional ``boost``, :mod:`softarm.tasks.eject_boost`): the raised gain of
+    the window around the ejection, on the loop or on the deviation from the nominal prediction
+    (logged ``kappa_factor``).
     """
 
     def __init__(
@@ -101,9 +105,13 @@ class GripScheduledPolicy(TrackingPolicy):
         eject_residual: LandingResidual | None = None,
         release: ReleaseTiming | None = None,
         seal_search: SealSearch | None = None,
+        boost: Any = None,
         **kwargs: Any,
     ) -> None:
         super().__init__(*args, **kwargs)
+        self.boost = boost
+        if boost is not None:
+            self.controller = boost.install(self.controller)
         self.search = seal_search
         self.release = (
             None
@@ -179,7 +187,11 @@ class GripScheduledPolicy(TrackingPolicy):
         if el is not None:
             sealed = self.sealed_at is not None
             self.dpbar = 0.0 if self.hold_at is not None else el.update(step, meas.radius_m, sealed)
+        if self.boost is not None:  # the ejection boost at this sample
+            self.boost.at_step(self.controller, step)
         cmd, info = super().command(step, time_s, meas)
+        if self.boost is not None:
+            info["kappa_factor"] = self.boost.window.factor(step)
         if el is not None:
             info["radius_m"] = float(meas.radius_m)
             info["elong_ref_m"] = el.ref_m

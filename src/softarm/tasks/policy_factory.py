@@ -14,6 +14,7 @@ from softarm.config import StackConfig
 from softarm.control.mass_estimator import MassEstimator, MassEstimatorConfig, RateLimiter
 from softarm.control.release_timing import ReleaseTiming
 from softarm.tasks.cycle import Cycle
+from softarm.tasks.eject_boost import make_boost
 from softarm.tasks.eject_landing import LandingResidual
 from softarm.tasks.eject_schedule import EjectModel
 from softarm.tasks.grip_policy import GripScheduledPolicy
@@ -52,7 +53,9 @@ def policy_factory(
     mass is unknown. With ``pick_and_place.release_ff`` the policies share ``release_timing`` (a
     new estimate from ``release_delay_s`` if None), which the trials update
     (:mod:`softarm.control.release_timing`). Each policy has its own seal search
-    (``pick_and_place.seal_search_mm``, :mod:`softarm.tasks.seal_search`)."""
+    (``pick_and_place.seal_search_mm``, :mod:`softarm.tasks.seal_search`). With
+    ``control.eject_boost`` the policies raise the loop gain around the ejection
+    (:mod:`softarm.tasks.eject_boost`)."""
     ppc = cfg.pick_and_place
     if ppc.mass_schedule != "measured":
         return None
@@ -92,6 +95,8 @@ def policy_factory(
     if ppc.release_ff and timing is None:
         timing = ReleaseTiming(ppc.release_delay_s, load=load_reference(cfg))
 
+    boost = make_boost(cfg, model, fb, t)  # control.eject_boost (None: the cycle's gain)
+
     def search() -> SealSearch | None:
         if ppc.seal_search_mm <= 0:
             return None
@@ -129,6 +134,7 @@ def policy_factory(
             eject_residual=eject_residual if unknown else None,
             release=timing if ppc.release_ff else None,
             seal_search=search(),
+            boost=boost,
         )
 
     return make

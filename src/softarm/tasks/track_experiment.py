@@ -62,16 +62,9 @@ def crossover_rad_s(cfg: StackConfig, model: LPVModelLike) -> float:
             return hit[1]
         from softarm.control.margins import crossover_for_grid_margins
 
-        base = FeedbackConfig(
-            tau_f_s=c.tau_f_s,
-            dp_limit_bar=c.dp_limit_bar,
-            dt_s=dt,
-            p_max_bar=cfg.safety.max_pressure_bar,
-            pressure_margin_bar=c.pressure_margin_bar,
-        )
         w = crossover_for_grid_margins(
             model,
-            base,
+            margin_base_config(cfg),
             phase_margin_deg=c.grid_phase_margin_deg,
             gain_margin_db=c.grid_gain_margin_db,
             masses_kg=mass_grid_kg(cfg),
@@ -90,6 +83,19 @@ def crossover_rad_s(cfg: StackConfig, model: LPVModelLike) -> float:
         measurement_delay_s=c.measurement_delay_s,
     )
     return min(w, c.crossover_max_rad_s)
+
+
+def margin_base_config(cfg: StackConfig) -> FeedbackConfig:
+    """The controller settings a crossover rule searches over (its κ are replaced): roll-off,
+    output limit and period from ``cfg``."""
+    c = cfg.control
+    return FeedbackConfig(
+        tau_f_s=c.tau_f_s,
+        dp_limit_bar=c.dp_limit_bar,
+        dt_s=1.0 / cfg.timing.outer_rate_hz,
+        p_max_bar=cfg.safety.max_pressure_bar,
+        pressure_margin_bar=c.pressure_margin_bar,
+    )
 
 
 def feedback_config(cfg: StackConfig, model: LPVModelLike) -> FeedbackConfig:
