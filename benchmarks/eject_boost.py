@@ -12,10 +12,10 @@ spectral radius over 5 p̄ × the loads of :func:`softarm.tasks.track_experiment
 both axes, with the loop delay rounded up to whole samples and without it; the mass-schedule
 tolerance at mid p̄; and ρ / σ_max of the joint pick-and-place law (the problem ``softarm
 pick-and-place`` builds, without the robust-weight rule) over its plant set, once on the
-time-invariant loop and once on the loop with the boost window
-(:func:`softarm.tasks.eject_boost_cert.boost_certificate`). With ``--out`` an existing file,
-the result is added under ``--label`` (one file for several arms). Everything from the identified
-model; nothing runs on the twin.
+time-invariant loop and on the loop with the boost window on either path, ``loop`` (κ raised)
+and ``deviation`` (:func:`softarm.tasks.eject_boost_cert.boost_certificate`). With ``--out``
+an existing file, the result is added under ``--label`` (one file for several arms).
+Everything from the identified model; nothing runs on the twin.
 """
 
 from __future__ import annotations
@@ -84,7 +84,10 @@ def main() -> None:
     qls = {a: lt.make_solver(nominal[a], weights, "dense").learning_matrices() for a in nominal}
     out["joint_certificate"] = {
         "without_boost": certificate_figures(boost_certificate(model, fb, None, n, qls, ls)),
-        "with_boost": certificate_figures(boost_certificate(model, fb, window, n, qls, ls)),
+        "with_boost_loop": certificate_figures(boost_certificate(model, fb, window, n, qls, ls)),
+        "with_boost_deviation": certificate_figures(
+            boost_certificate(model, fb, window, n, qls, ls, path="deviation")
+        ),
     }
     out["seconds"] = time.perf_counter() - t0
     doc = json.loads(args.out.read_text()) if args.out.exists() else {}

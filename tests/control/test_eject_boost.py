@@ -11,12 +11,12 @@ from _control_standin import StandInModel
 
 from softarm.control.closed_loop import plant_with_delay, realised_closed_loop
 from softarm.control.eject_boost import BoostWindow, boost_crossover, boost_loops
-from softarm.control.eject_boost_imc import DeviationBoost
+from softarm.control.eject_boost_imc import DeviationBoost, deviation_loops
 from softarm.control.feedback import FeedbackConfig, FeedbackController
 from softarm.control.margins import grid_margins
 from softarm.control.tuning import kappa_from_crossover
 from softarm.ilc.lifted import DiscreteSISO, lifted_matrix
-from softarm.ilc.ltv import ltv_lifted
+from softarm.ilc.ltv import ltv_lifted, ltv_response
 from softarm.model.params import AXES
 
 MODEL = StandInModel()
@@ -87,10 +87,15 @@ def test_boost_never_below_the_cycle_crossover() -> None:
 
 
 def _simulate(
-    controller: object, n: int, r: np.ndarray, du: np.ndarray, window: BoostWindow | None
+    controller: object,
+    n: int,
+    r: np.ndarray,
+    du: np.ndarray,
+    window: BoostWindow | None,
+    delay: int = 0,
 ) -> np.ndarray:
-    """Linear ZOH plant of the stand-in at (P_NOM, 0 kg), 0 delay, one axis (alpha)."""
-    Ap, Bp, Cp = plant_with_delay(MODEL, "alpha", P_NOM, 0.0, 0.02, 0)
+    """Linear ZOH plant of the stand-in at (P_NOM, 0 kg), ``delay`` samples, axis alpha."""
+    Ap, Bp, Cp = plant_with_delay(MODEL, "alpha", P_NOM, 0.0, 0.02, delay)
     x = np.zeros(Ap.shape[0])
     state = controller.initial_state()  # type: ignore[attr-defined]
     y = np.empty(n)
@@ -148,3 +153,26 @@ def test_ltv_lifting_of_the_window_without_boost_is_the_toeplitz_one() -> None:
     boosted = ltv_lifted(boost_loops(MODEL, fb, replace(win, ratio=1.8), "beta", P_NOM, 0.2, n, 1))
     assert np.max(np.abs(boosted[:17, :17] - lti[:17, :17])) < 1e-12  # before the ramp
     assert np.max(np.abs(boosted[25:40, 25:40] - lti[25:40, 25:40])) > 1e-3
+
+
+def test_deviation_loops_are_the_controller_run_on_a_linear_plant() -> None:
+    n, win = 100, BoostWindow(start=30, stop=70, ratio=1.8, ramp=3)
+    fb = _fb(10.0)
+    nominal = {a: realised_closed_loop(MODEL, fb, a, P_NOM, 0.0, 0) for a in AXES}
+    k = np.arange(n)
+    r = np.radians(4.0) * np.sin(2 * np.pi * k / 50.0)
+    for delay in (0, 1):  # the prediction exact, and one sample of latency it does not know
+        sim = _simulate(
+            DeviationBoost(FeedbackController(MODEL, fb), win, nominal),
+            n,
+            r,
+            np.zeros(n),
+            win,
+            delay,
+        )
+        loops = deviation_loops(MODEL, fb, win, nominal["alpha"], "alpha", P_NOM, 0.0, n, delay)
+        lin = ltv_response(loops, r)  # y_1 .. y_N
+        assert np.max(np.abs(lin[:-1] - sim[1:])) < 1e-10
+    lifted = ltv_lifted(deviation_loops(MODEL, fb, win, nominal["alpha"], "alpha", P_NOM, 0.0, n))
+    lti = lifted_matrix(DiscreteSISO(*(getattr(nominal["alpha"], x) for x in "ABC"), 0.0, 0.02), n)
+    assert np.max(np.abs(lifted - lti)) < 1e-10  # on the nominal plant: the nominal map

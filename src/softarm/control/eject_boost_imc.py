@@ -41,19 +41,23 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from softarm.control.closed_loop import DiscreteClosedLoop
+from softarm.control.closed_loop import DiscreteClosedLoop, plant_with_delay
 from softarm.control.eject_boost import BoostWindow
 from softarm.control.feedback import (
     AxisState,
+    FeedbackConfig,
     FeedbackController,
     FeedbackInfo,
     FeedbackState,
+    LPVModelLike,
     Pair,
+    PIDGains,
     clip_pbar,
+    controller_matrices,
     filter_coefficients,
     scheduled_gains,
 )
-from softarm.model.params import AXES
+from softarm.model.params import AXES, Axis
 
 Array = NDArray[np.float64]
 
@@ -170,3 +174,75 @@ class DeviationBoost:
         self.last_extra_bar = (extra[0], extra[1])
         self.last_deviation_rad = (y_hat[0] - meas_rad[0], y_hat[1] - meas_rad[1])
         return out_state, dp, info
+
+
+def deviation_loops(
+    model: LPVModelLike,
+    fb: FeedbackConfig,
+    window: BoostWindow,
+    nominal: DiscreteClosedLoop,
+    axis: Axis,
+    pbar_bar: float,
+    mass_kg: float,
+    n: int,
+    delay_samples: int = 0,
+    fraction_s: float = 0.0,
+) -> list[DiscreteClosedLoop]:
+    r"""The linear loop of :class:`DeviationBoost` at every sample 0 … n − 1 (for
+    :func:`softarm.ilc.ltv.ltv_lifted`): the plant at (``pbar_bar``, ``mass_kg``) with
+    ``delay_samples`` + ``fraction_s`` of measurement delay, the controller (C_c) and the extra
+    path (at κ (f_k − 1), C_k') scheduled there, and the ``nominal`` loop's prediction (A_m, B_m,
+    C_m). State :math:`s = (x, c, c', z_m)`, input r:
+
+    .. math::
+
+        u &= C_c c + D_c (r - C_p x) + C'_k c' + D'_k (C_m z_m - C_p x) \\
+        x^+ &= A_p x + B_p u, \quad c^+ = A_c c + B_c (r - C_p x), \\
+        c'^+ &= A'_k c' + B'_k (C_m z_m - C_p x), \quad z_m^+ = A_m z_m + B_m r.
+    """
+    Ap, Bp, Cp = plant_with_delay(
+        model, axis, pbar_bar, mass_kg, fb.dt_s, delay_samples, fraction_s
+    )
+    p = clip_pbar(model, pbar_bar)
+    gains = scheduled_gains(model, fb, axis, p, mass_kg)
+    Ac, Bc, Cc, Dc = controller_matrices(gains, fb)
+    Am, Bm, Cm = nominal.A, nominal.B, nominal.C
+    npl, nc, nm = Ap.shape[0], Ac.shape[0], Am.shape[0]
+    size = npl + 2 * nc + nm
+    ix, ic, ie, im = 0, npl, npl + nc, npl + 2 * nc
+    cache: dict[float, DiscreteClosedLoop] = {}
+    out = []
+    for k in range(n):
+        g = window.factor(k) - 1.0
+        loop = cache.get(g)
+        if loop is None:
+            scaled = PIDGains(g * gains.kp, g * gains.ki, g * gains.kd)
+            Ae, Be, Ce, De = controller_matrices(scaled, fb)
+            # u = U s + V r
+            U = np.zeros((1, size))
+            U[:, ix:ic] = -(Dc + De) @ Cp
+            U[:, ic:ie] = Cc
+            U[:, ie:im] = Ce
+            U[:, im:] = De @ Cm
+            V = Dc
+            A = np.zeros((size, size))
+            B = np.zeros((size, 1))
+            A[ix:ic] = Bp @ U
+            A[ix:ic, ix:ic] += Ap
+            B[ix:ic] = Bp @ V
+            A[ic:ie, ix:ic] = -Bc @ Cp
+            A[ic:ie, ic:ie] = Ac
+            B[ic:ie] = Bc
+            A[ie:im, ix:ic] = -Be @ Cp
+            A[ie:im, ie:im] = Ae
+            A[ie:im, im:] = Be @ Cm
+            A[im:, im:] = Am
+            B[im:] = Bm
+            C = np.zeros((1, size))
+            C[:, ix:ic] = Cp
+            loop = DiscreteClosedLoop(
+                A, B, C, np.zeros((1, 1)), fb.dt_s, axis, p, mass_kg, delay_samples
+            )
+            cache[g] = loop
+        out.append(loop)
+    return out

@@ -19,7 +19,9 @@ from typing import Any
 
 import numpy as np
 
+from softarm.control.closed_loop import realised_closed_loop
 from softarm.control.eject_boost import BoostWindow, boost_loops
+from softarm.control.eject_boost_imc import deviation_loops
 from softarm.control.feedback import FeedbackConfig, LPVModelLike
 from softarm.ilc.certificate import Certificate
 from softarm.ilc.ltv import ltv_certificate, ltv_lifted
@@ -33,11 +35,17 @@ def boost_certificate(
     n: int,
     learning_matrices: dict[str, tuple[np.ndarray, np.ndarray]],
     settings: Any,
+    path: str = "loop",
 ) -> dict[str, Certificate]:
     """Per axis the certificate of the law ``learning_matrices[axis] = (Q, L)`` against the
     boosted LTV loop over the plant set (module docstring); ``window`` None: the loop without
-    the boost (the time-invariant plants of the learning's own certificate, lifted the LTV way)."""
+    the boost (the time-invariant plants of the learning's own certificate, lifted the LTV way).
+    ``path``: ``loop`` (κ raised, :func:`softarm.control.eject_boost.boost_loops`) or
+    ``deviation`` (:func:`softarm.control.eject_boost_imc.deviation_loops` with the learning's
+    nominal loop as the prediction)."""
     from softarm.tasks import learning as lt
+
+    p_nom, d_nom = lt.nominal_pbar_bar(model), lt.loop_delay_samples(model, fb)
 
     win = window if window is not None else BoostWindow(0, n, 1.0, 1)
     lo, hi = model.pbar_range_bar
@@ -50,7 +58,13 @@ def boost_certificate(
         for p in np.linspace(lo, hi, 5):
             for m in masses:
                 for d, frac in delays:
-                    loops = boost_loops(model, fb, win, axis, float(p), m, n, d, fraction_s=frac)
+                    if path == "deviation" and window is not None:
+                        pred = realised_closed_loop(model, fb, axis, p_nom, 0.0, d_nom)
+                        loops = deviation_loops(model, fb, win, pred, axis, float(p), m, n, d, frac)
+                    else:
+                        loops = boost_loops(
+                            model, fb, win, axis, float(p), m, n, d, fraction_s=frac
+                        )
                     lab = f"p={p:.3f}bar m={m:.2f}kg delay={d}+{1e3 * frac:g}ms"
                     plants[lab] = ltv_lifted(loops)
         Q, L = learning_matrices[axis]
