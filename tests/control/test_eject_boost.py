@@ -176,3 +176,39 @@ def test_deviation_loops_are_the_controller_run_on_a_linear_plant() -> None:
     lifted = ltv_lifted(deviation_loops(MODEL, fb, win, nominal["alpha"], "alpha", P_NOM, 0.0, n))
     lti = lifted_matrix(DiscreteSISO(*(getattr(nominal["alpha"], x) for x in "ABC"), 0.0, 0.02), n)
     assert np.max(np.abs(lifted - lti)) < 1e-10  # on the nominal plant: the nominal map
+
+
+def test_configured_boost_scales_the_policys_gain_only_in_its_window() -> None:
+    from softarm.config import load_stack_config
+    from softarm.control.trajectories import Phase, Trajectory
+    from softarm.tasks.eject_boost import LoopBoost, make_boost
+    from softarm.tasks.tracking import TrackingPolicy
+
+    n = 60
+    phases = (Phase("carry", 1, 20), Phase("place_dwell", 20, 27), Phase("release", 30, 37))
+    z = np.zeros(n)
+    traj = Trajectory(0.02, z, z, np.full(n, P_NOM), z, phases)
+    assert make_boost(load_stack_config(None, []), MODEL, _fb(10.0), traj) is None  # default
+    cfg = load_stack_config(None, ["control.eject_boost=grid_margins"])
+    fb = _fb(10.0)
+    for path, kind in (("loop", LoopBoost), ("deviation", DeviationBoost)):
+        c = load_stack_config(
+            None, ["control.eject_boost=grid_margins", f"control.eject_boost_path={path}"]
+        )
+        boost = make_boost(c, MODEL, fb, traj)
+        assert boost is not None and boost.window.start == 20 and boost.window.stop == 37
+        assert boost.window.ratio > 1.0
+        policy = TrackingPolicy(MODEL, fb, traj)
+        ctrl = boost.install(policy.controller)
+        assert isinstance(boost if kind is LoopBoost else ctrl, kind)
+    boost = make_boost(cfg, MODEL, fb, traj)
+    assert boost is not None
+    # the loop path's κ per sample: the base outside, the boost inside
+    loop = LoopBoost(fb, boost.window)
+    policy = TrackingPolicy(MODEL, fb, traj)
+    kappas = []
+    for k in (5, 24, 45):
+        loop.at_step(policy.controller, k)
+        kappas.append(policy.controller.config.kappa_alpha)
+    assert kappas[0] == pytest.approx(fb.kappa_alpha) == kappas[2]
+    assert kappas[1] == pytest.approx(fb.kappa_alpha * boost.window.ratio)
