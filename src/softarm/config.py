@@ -639,12 +639,14 @@ class PickAndPlace(_Frozen):
         description="joint learning: an error norm above this × the best counts as worse "
         "(two in a row: back to the best, W_Δu × 4); null (default): only against the last",
     )
-    joint_keep: Literal["auto", "best", "mean_last_half"] = Field(
+    joint_keep: Literal["auto", "best", "best_landing", "mean_last_half"] = Field(
         "auto",
         description="correction the trials use after joint learning: 'best' (the driver's "
-        "lowest error norm), 'mean_last_half' (the mean of the valid corrections of the last "
-        "half, tasks.pick_and_place_run.mean_good_correction), 'auto' (the mean with an object "
-        "of unknown mass, the best otherwise)",
+        "lowest error norm), 'best_landing' (the lowest error norm among the iterations whose "
+        "measured landing is within eject_landing_target_m, tasks.keep_landing), "
+        "'mean_last_half' (the mean of the valid corrections of the last half, "
+        "tasks.pick_and_place_run.mean_good_correction), 'auto' (the mean with an object of "
+        "unknown mass, best_landing otherwise)",
     )
     seal_weight: float = Field(
         10.0, ge=1, le=1e4, description="W_e, W_Δu factor over approach + adhere (the seal)"

@@ -23,6 +23,14 @@ re-identified, seed 1): a missed pick at iteration 31, whose norm covers phase I
 chosen as the best and gave 2 of 30 trials; excluding it, the norm chooses iteration 13
 (28 of 30). ``pick_and_place.joint_best_growth_limit`` also reverts a drift away from the best.
 
+The trials repeat where the kept correction lands the object, so with ``joint_keep`` 'auto'
+(a known object) or 'best_landing' the pipeline keeps the lowest norm among the judged
+iterations whose *measured* landing (the planned landing + the landing residual the stack
+measured at the release) is within ``pick_and_place.eject_landing_target_m``
+(:mod:`softarm.tasks.keep_landing`, :func:`_landing_choice`; fallbacks there); 'best' keeps the
+driver's best. ``learnt_correction.json`` records the rule, the target and every iteration's
+landing (keyed by driver trial = iteration + 1).
+
 With an object of unknown mass (``pick_and_place.object_mass_prior_kg``) every iteration
 carries its own object, so one trial judges the object as much as the correction: the
 correction used is the mean of those the valid, not-failed trials of the last half ran
@@ -49,8 +57,10 @@ from softarm.ilc.storage import read_json
 from softarm.model.params import AXES
 from softarm.results import append_manifest, load_signals, read_manifest, save_signals, write_json
 from softarm.tasks import cycle as cy
+from softarm.tasks import keep_landing as kl
 from softarm.tasks import learning as lt
 from softarm.tasks import pick_and_place as pp
+from softarm.tasks.policy_factory import eject_model
 
 Progress = Callable[[int, int], None]
 JOINT_INDEX = 0
@@ -185,21 +195,31 @@ def joint_learning(
         last = driver.state.trial - 1
         _save_log(run_dir / "final_cycle.h5", trial, {"iteration": last, "kind": "final"})
     st = driver.state
+    iterations = read_manifest(it_file)
     used, corr, rule = st.best_trial, driver.best_correction, "best"
-    mean = keeps_mean(ppc.joint_keep, cy.mass_unknown(cfg))
-    if mean and (good := mean_good_correction(run_dir / "learning", warm)):
-        (used, corr), rule = good, "mean of the last half"
+    unknown = cy.mass_unknown(cfg)
+    landings = kl.landing_table(eject_model(cfg, model), iterations, unknown)
+    if keeps_mean(ppc.joint_keep, unknown):
+        if good := mean_good_correction(run_dir / "learning", warm):
+            (used, corr), rule = good, "mean of the last half"
+    elif ppc.joint_keep != "best":
+        used, corr, rule = _landing_choice(run_dir / "learning", st, driver, warm, landings, cfg)
     write_json(
         run_dir / "learnt_correction.json",
-        {"trial": used, "rule": rule, **{a: corr[a] for a in AXES}},
+        {
+            "trial": used,
+            "rule": rule,
+            "landing_target_m": ppc.eject_landing_target_m,
+            "landings": _landing_json(landings),
+            **{a: corr[a] for a in AXES},
+        },
     )
-    iterations = read_manifest(it_file)
     if cy.mass_unknown(cfg) and ppc.object_mass_prior_kg is not None:
         from softarm.tasks.eject_landing import write_landing_residual
 
         write_landing_residual(run_dir, iterations, tuple(ppc.object_mass_prior_kg))
     metrics = _joint_metrics(st, iterations, traj, initial is None, cert)
-    metrics |= {"used_trial": used, "used_rule": rule}
+    metrics |= {"used_trial": used, "used_rule": rule, "landings": _landing_json(landings)}
     write_json(run_dir / "metrics.json", metrics)
     return metrics
 
@@ -236,6 +256,31 @@ def last_good_correction(
     return runs[-1] if runs else None
 
 
+def _landing_json(landings: Mapping[int, kl.Landing | None]) -> dict[str, Any]:
+    """Per driver trial (iteration + 1): the measured landing [m] (None: not measured)."""
+    return {str(k): None if w is None else w.__dict__ for k, w in landings.items()}
+
+
+def _landing_choice(
+    learn_dir: Path,
+    st: Any,
+    driver: LearningDriver,
+    warm: Mapping[str, np.ndarray],
+    landings: Mapping[int, kl.Landing | None],
+    cfg: Any,
+) -> tuple[int | None, dict[str, np.ndarray], str]:
+    """(trial, correction [rad], rule) of :func:`softarm.tasks.keep_landing.choose` over the
+    driver's judged trials; the driver's own best correction when it chooses that trial."""
+    scores = {r["trial"]: r["score"] for r in st.history if r.get("score") is not None}
+    k, rule = kl.choose(scores, landings, cfg.pick_and_place.eject_landing_target_m, st.best_trial)
+    if k is None or k == st.best_trial:
+        return st.best_trial, driver.best_correction, rule
+    runs = dict(_trial_corrections(learn_dir, warm)[1])
+    if k not in runs:  # not a trial that ran a kept correction: the driver's best
+        return st.best_trial, driver.best_correction, "best"
+    return k, runs[k], rule
+
+
 def keeps_mean(rule: str, mass_unknown: bool) -> bool:
     """Whether the trials use the mean of the last half's corrections
     (:func:`mean_good_correction`) rather than the driver's best: ``pick_and_place.joint_keep``
@@ -244,7 +289,8 @@ def keeps_mean(rule: str, mass_unknown: bool) -> bool:
     The best (lowest error norm) judges tracking only; on the mocap100hz-10ms arm at seed 0 it
     kept the one iteration that landed out of the box (2/30 trials; with the mean, 30/30), while
     on the default arm the mean costs (E) accuracy (worst α 0.73° against 0.60°), so 'auto'
-    keeps the best for a known object.
+    keeps, for a known object, the lowest norm among the iterations whose measured landing is
+    within the target (:mod:`softarm.tasks.keep_landing`).
     """
     return rule == "mean_last_half" or (rule == "auto" and mass_unknown)
 

@@ -36,6 +36,25 @@ def _levels(calibration: Mapping[str, Any] | None) -> dict[str, Any]:
     }
 
 
+def eject_model(cfg: StackConfig, model: Any) -> EjectModel:
+    """The stack's ejection beliefs (``pick_and_place``) with the identified model's R0 and g."""
+    ppc = cfg.pick_and_place
+    return EjectModel(
+        target_m=ppc.eject_landing_target_m,
+        impulse_ns=ppc.eject_impulse_ns,
+        impulse_rel_spread=ppc.eject_impulse_spread_rel,
+        box_drop_m=ppc.box_drop_m,
+        clearance_m=ppc.box_clearance_m,
+        object_half_m=ppc.object_half_size_m,
+        max_dalpha_deg=ppc.eject_max_dalpha_deg,
+        radius_m=model.radius_m,
+        gravity_m_s2=model.gravity_m_s2,
+        place_alpha_deg=ppc.place_alpha_deg,
+        place_beta_deg=ppc.place_beta_deg,
+        swing_min_s=ppc.eject_swing_min_s,
+    )
+
+
 def policy_factory(
     cfg: StackConfig,
     model: Any,
@@ -73,20 +92,7 @@ def policy_factory(
         **_levels(calibration),
     )
     rate = me.rate_limit_kg_s
-    eject = EjectModel(
-        target_m=ppc.eject_landing_target_m,
-        impulse_ns=ppc.eject_impulse_ns,
-        impulse_rel_spread=ppc.eject_impulse_spread_rel,
-        box_drop_m=ppc.box_drop_m,
-        clearance_m=ppc.box_clearance_m,
-        object_half_m=ppc.object_half_size_m,
-        max_dalpha_deg=ppc.eject_max_dalpha_deg,
-        radius_m=model.radius_m,
-        gravity_m_s2=model.gravity_m_s2,
-        place_alpha_deg=ppc.place_alpha_deg,
-        place_beta_deg=ppc.place_beta_deg,
-        swing_min_s=ppc.eject_swing_min_s,
-    )
+    eject = eject_model(cfg, model)
 
     timing = release_timing
     if ppc.release_ff and timing is None:

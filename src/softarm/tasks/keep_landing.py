@@ -1,0 +1,104 @@
+r"""Which joint-learning iteration's correction the trials keep: the lowest tracking norm among
+the iterations whose *measured* landing is within the stack's landing target.
+
+The driver's best (:mod:`softarm.ilc.driver`) judges tracking only, the error norm over the
+whole cycle. The trials repeat the kept correction, so they also repeat where it lands the
+object: on an arm with a 100 Hz, 10 ms motion capture (seed 0) the lowest norm (0.153 against a
+median of 0.200) was the one iteration whose object missed the box, and 28 of the 30 trials with
+its correction missed it too. The stack measured that landing itself, so the rule judges every
+iteration also by it, from measurements and beliefs only (never the twin's score).
+
+Measured landing of iteration j (the stack's own figures, record ``mass`` of
+:func:`softarm.tasks.cycle_record.mass_record`): the schedule's planned landing, the ballistic
+model of :mod:`softarm.tasks.eject_schedule` for the release the plan held at (E) (offset
+(δα, δβ) and planned rate β̇ of the record, the scheduled mass m), plus the landing residual
+:math:`r_j` the policy measured from the tip state at the release
+(:mod:`softarm.tasks.eject_landing`):
+
+.. math::  \ell_j(I) = \ell_{plan}(m, \delta\alpha, \delta\beta, \dot\beta, I) + r_j,
+           \qquad w_j = \max_{I \in \mathcal I} \max(|\ell_{j,y}(I)|, |\ell_{j,z}(I)|)
+
+over the ejector's impulses :math:`\mathcal I = \{I(1 + s\,\sigma_{rel})\}`, s ∈ {−1.5, 0, 1.5}
+(:func:`~softarm.tasks.eject_schedule.spread_impulses`; σ of the mass estimate only where the
+schedule used it, an object of unknown mass) — the same worst landing the schedule chose the
+release pose by, now with the measured state. The threshold is the schedule's own,
+``pick_and_place.eject_landing_target_m`` (20 mm): iteration j *lands* when
+:math:`w_j \le` target. Nothing is tuned to a run.
+
+Rule (:func:`choose`): among the iterations the driver judged (valid, not measured as failed),
+the lowest score (error norm) of those that land; if none lands, the smallest :math:`w_j`
+(where the object goes decides a trial; tracking alone does not); if no iteration has a
+measured landing (no ejection schedule), the driver's best.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from softarm.tasks.eject_schedule import EjectModel, measured_landing_offset, spread_impulses
+
+RULE_LANDS = "lowest norm landing within target"
+RULE_CLOSEST = "closest landing (none within target)"
+RULE_BEST = "best"
+
+
+@dataclass(frozen=True)
+class Landing:
+    """Measured landing of one iteration: at the nominal impulse (y, z) [m] and the worst
+    :math:`w` [m] over the ejector's spread (module docstring)."""
+
+    y_m: float
+    z_m: float
+    worst_m: float
+
+
+def measured_landing(
+    em: EjectModel, record: Mapping[str, Any], use_sigma: bool = False
+) -> Landing | None:
+    """The landing of a trial record from its ``mass`` block (planned release + measured
+    residual, module docstring); None when the residual was not measured. ``use_sigma``: widen
+    the impulse spread by the estimate's σ, as the schedule does for an unknown mass."""
+    mass = record.get("mass") or {}
+    r, m = mass.get("eject_residual_m"), mass.get("scheduled_at_eject_kg")
+    if r is None or m is None or not m > 0:
+        return None
+    da, db = (math.radians(float(v)) for v in mass.get("eject_offset_deg") or (0.0, 0.0))
+    rate = math.radians(float(mass.get("eject_release_rate_deg_s") or 0.0))
+    th = (math.radians(em.place_alpha_deg) + da, math.radians(em.place_beta_deg) + db)
+    sigma = float(mass.get("sigma_at_eject_kg") or 0.0) if use_sigma else 0.0
+
+    def land(impulse: float) -> tuple[float, float]:
+        y, z = measured_landing_offset(em, float(m), th, (0.0, rate), impulse)
+        return y + float(r[0]), z + float(r[1])
+
+    worst = max(max(abs(y), abs(z)) for y, z in map(land, spread_impulses(em, m, sigma)))
+    y0, z0 = land(em.impulse_ns)
+    return Landing(y0, z0, worst)
+
+
+def choose(
+    scores: Mapping[int, float],
+    landings: Mapping[int, Landing | None],
+    target_m: float,
+    best: int | None,
+) -> tuple[int | None, str]:
+    """(trial, rule) kept: ``scores`` [trial -> driver score] of the judged trials,
+    ``landings`` [trial -> measured landing], ``best`` the driver's best (module docstring)."""
+    measured = {k: w for k in scores if (w := landings.get(k)) is not None}
+    lands = [k for k, w in measured.items() if w.worst_m <= target_m]
+    if lands:
+        return min(lands, key=lambda k: (scores[k], k)), RULE_LANDS
+    if measured:
+        return min(measured, key=lambda k: (measured[k].worst_m, k)), RULE_CLOSEST
+    return best, RULE_BEST
+
+
+def landing_table(
+    em: EjectModel, records: Sequence[Mapping[str, Any]], use_sigma: bool = False
+) -> dict[int, Landing | None]:
+    """Driver trial number (iteration + 1) -> measured landing, for the joint learning's
+    ``iterations.jsonl`` records (only their ``iteration`` and ``mass`` blocks are read)."""
+    return {int(r["iteration"]) + 1: measured_landing(em, r, use_sigma) for r in records}
