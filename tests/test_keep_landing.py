@@ -201,3 +201,26 @@ def test_the_kept_correction_is_the_one_that_trial_ran(tmp_path: Path) -> None:
     landings = {k: near for k in range(1, 6)}
     k, corr, _ = _landing_choice(tmp_path, d.state, d, warm, landings, StackConfig())
     assert k == best and np.array_equal(corr["a"], d.best_correction["a"])
+
+
+def test_a_plan_that_cannot_reach_the_target_is_judged_against_its_own_worst() -> None:
+    """A 0.05 kg object without the swing: no static pose reaches the 20 mm target, so the plan's
+    own worst landing is the threshold: the plan's landing passes it, 20 mm further out fails."""
+    import math
+
+    from softarm.tasks.eject_schedule import eject_offset
+
+    em = _em()
+    m = 0.05
+    da, db = eject_offset(em, m)
+    rec = _records([(0.1, 0.0, 0.0)])[0]
+    rec["mass"] |= {
+        "scheduled_at_eject_kg": m,
+        "eject_offset_deg": [math.degrees(da), math.degrees(db)],
+    }
+    w = kl.measured_landing(em, rec)
+    assert w is not None and w.planned_worst_m > em.target_m  # the plan misses the target
+    assert w.worst_m == pytest.approx(w.planned_worst_m, rel=1e-12) and w.lands(em.target_m)
+    rec["mass"]["eject_residual_m"] = [0.0, 0.02]
+    w3 = kl.measured_landing(em, rec)
+    assert w3 is not None and not w3.lands(em.target_m)

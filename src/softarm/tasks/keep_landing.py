@@ -23,7 +23,9 @@ over the ejector's impulses :math:`\mathcal I = \{I(1 + s\,\sigma_{rel})\}`, s â
 schedule used it, an object of unknown mass) â€” the same worst landing the schedule chose the
 release pose by, now with the measured state. The threshold is the schedule's own,
 ``pick_and_place.eject_landing_target_m`` (20 mm): iteration j *lands* when
-:math:`w_j \le` target. Nothing is tuned to a run.
+:math:`w_j \le \max(\text{target}, w^{plan}_j)`, with :math:`w^{plan}_j` the same worst at
+:math:`r_j = 0` (the plan's own promise, above the target only where no release pose reaches it,
+e.g. a light object without the swing). Nothing is tuned to a run.
 
 Rule (:func:`choose`): among the iterations the driver judged (valid, not measured as failed),
 the lowest score (error norm) of those that land; if none lands, the smallest :math:`w_j`
@@ -47,12 +49,18 @@ RULE_BEST = "best"
 
 @dataclass(frozen=True)
 class Landing:
-    """Measured landing of one iteration: at the nominal impulse (y, z) [m] and the worst
-    :math:`w` [m] over the ejector's spread (module docstring)."""
+    """Measured landing of one iteration: at the nominal impulse (y, z) [m], the worst
+    :math:`w` [m] over the ejector's spread and the plan's own worst :math:`w^{plan}` [m] (the
+    same without the residual; module docstring)."""
 
     y_m: float
     z_m: float
     worst_m: float
+    planned_worst_m: float = 0.0
+
+    def lands(self, target_m: float) -> bool:
+        r""":math:`w \le \max(\text{target}, w^{plan})`."""
+        return self.worst_m <= max(target_m, self.planned_worst_m)
 
 
 def measured_landing(
@@ -70,13 +78,17 @@ def measured_landing(
     th = (math.radians(em.place_alpha_deg) + da, math.radians(em.place_beta_deg) + db)
     sigma = float(mass.get("sigma_at_eject_kg") or 0.0) if use_sigma else 0.0
 
-    def land(impulse: float) -> tuple[float, float]:
+    def land(impulse: float, res: tuple[float, float]) -> tuple[float, float]:
         y, z = measured_landing_offset(em, float(m), th, (0.0, rate), impulse)
-        return y + float(r[0]), z + float(r[1])
+        return y + res[0], z + res[1]
 
-    worst = max(max(abs(y), abs(z)) for y, z in map(land, spread_impulses(em, m, sigma)))
-    y0, z0 = land(em.impulse_ns)
-    return Landing(y0, z0, worst)
+    def worst(res: tuple[float, float]) -> float:
+        return max(max(abs(y), abs(z)) for y, z in (land(i, res) for i in impulses))
+
+    impulses = spread_impulses(em, m, sigma)
+    measured = (float(r[0]), float(r[1]))
+    y0, z0 = land(em.impulse_ns, measured)
+    return Landing(y0, z0, worst(measured), worst((0.0, 0.0)))
 
 
 def choose(
@@ -88,7 +100,7 @@ def choose(
     """(trial, rule) kept: ``scores`` [trial -> driver score] of the judged trials,
     ``landings`` [trial -> measured landing], ``best`` the driver's best (module docstring)."""
     measured = {k: w for k in scores if (w := landings.get(k)) is not None}
-    lands = [k for k, w in measured.items() if w.worst_m <= target_m]
+    lands = [k for k, w in measured.items() if w.lands(target_m)]
     if lands:
         return min(lands, key=lambda k: (scores[k], k)), RULE_LANDS
     if measured:
