@@ -37,7 +37,10 @@ Rules
   ``du_scale_factor`` (solvers refactored, at most ``max_du_scale``). Judging against the best
   with a tight factor freezes the learning near the non-repetitive floor (measured on the joint
   learning: 11 reverts in 33 iterations, 34 of 50 trials), so it is off by default (the joint
-  learning's ``pick_and_place.joint_best_growth_limit``).
+  learning's ``pick_and_place.joint_best_growth_limit``). The pick-and-place pipeline chooses
+  the correction its trials keep from the driver's judged trials afterwards, also by where each
+  iteration's object was measured to land (:mod:`softarm.tasks.keep_landing`); the driver's
+  best stays the one its reverts return to.
 * Trial index: the driver calls ``trial_fn(correction, index)`` with
   ``index = index_offset + trial`` (the backend's reset uses it for its disturbances).
 * Constraints: with a ``constrained`` update (:mod:`softarm.ilc.constrained`) and a trial that
