@@ -9,9 +9,14 @@ At outer step n (t_n = n·dt) the policy
    ``feedback.prefilter`` is on; :mod:`softarm.control.prefilter`) and the serial ILC
    correction :math:`\\delta r_n` [rad] per axis to form the reference
    :math:`r_n = (F SP)_n + \\delta r_n`;
-3. uses the newest *valid* measured angle; an invalid frame (``valid=False`` or NaN) is replaced
-   by the last valid one and the integrators are held at their previous value for that step
-   (counted in :attr:`TrackingPolicy.n_invalid`);
+3. uses the newest *valid* measured angle; an invalid frame (``valid=False`` or NaN, or
+   rejected by the supervisor) is replaced by the angle the identified model predicts from the
+   last valid one and the inputs applied since (:mod:`softarm.control.predictor`; for at most
+   the supervisor's hold time, ``max_coast_s``; the last valid angle where no prediction is
+   possible, and then the integrators are held at their previous value for that step; a
+   predicted angle stands in for the measurement, integrators included); invalid frames are
+   counted in :attr:`TrackingPolicy.n_invalid`, the angle fed is logged as
+   ``fed_{alpha,beta}_rad``;
 4. runs :class:`~softarm.control.feedback.FeedbackController` scheduled on
    :math:`(\\bar p_n, m_n)` with the gravity feedforward
    :math:`\\Delta p_{i,ff}(\\alpha_{SP,n}, \\beta_{SP,n}, \\bar p_n, m_n)` for the gravity
@@ -39,6 +44,7 @@ from softarm.allocation import xi
 from softarm.backends.base import Backend, Command, Measurement, Vacuum
 from softarm.control.feedback import FeedbackConfig, FeedbackController, LPVModelLike
 from softarm.control.feedforward import feedforward_pair, static_hold_dp
+from softarm.control.predictor import FramePredictor
 from softarm.control.prefilter import prefilter_offsets
 from softarm.control.trajectories import Trajectory, TrajectoryError
 from softarm.model.params import AXES
@@ -98,6 +104,9 @@ class TrackingPolicy:
         Gripper command per sample (default: OFF throughout).
     p_max_bar : float
         Upper clip of every setpoint [bar] (the safety limit).
+    max_coast_s : float, optional
+        Longest run of invalid frames bridged by the model's prediction [s] (default the
+        supervisor's ``hold_time_s``, after which it stops the arm); 0 feeds the stale angle.
     """
 
     def __init__(
@@ -108,6 +117,7 @@ class TrackingPolicy:
         correction: Mapping[str, Array] | None = None,
         vacuum: Sequence[Vacuum] | None = None,
         p_max_bar: float = 3.0,
+        max_coast_s: float | None = None,
     ) -> None:
         n = trajectory.n_samples
         if vacuum is not None and len(vacuum) != n:
@@ -125,6 +135,12 @@ class TrackingPolicy:
         self.last_sp = start_setpoints(model, trajectory, feedback)
         self.n_invalid = 0
         self.n_nonfinite = 0
+        coast_s = SupervisorConfig().hold_time_s if max_coast_s is None else max_coast_s
+        if not (math.isfinite(coast_s) and coast_s >= 0):
+            raise ValueError(f"max_coast_s must be a finite number >= 0 s, got {coast_s!r}")
+        self.predictor = FramePredictor(
+            model, feedback, math.floor(coast_s / trajectory.dt_s + 1e-9)
+        )
 
     def _reference(
         self, n: int, prefilter: bool = True
@@ -157,7 +173,14 @@ class TrackingPolicy:
             self.last_meas = (float(meas.alpha_rad), float(meas.beta_rad))
         else:
             self.n_invalid += 1
-        y = self.last_meas if self.last_meas is not None else (sp_a, sp_b)
+        fed = self.predictor.angle(self.last_meas if valid else None, pbar, mass)
+        y = (
+            fed
+            if fed is not None
+            else self.last_meas
+            if self.last_meas is not None
+            else (sp_a, sp_b)
+        )
         g_dir, bellows = self.controller.config.gravity_dir, self.controller.config.bellows
         m_ff = self._feedforward_mass(step, mass)
         ff = feedforward_pair(self.model, sp_b, pbar, m_ff, alpha_sp_rad=sp_a, gravity_dir=g_dir)
@@ -170,13 +193,14 @@ class TrackingPolicy:
             self.started = True
         old = self.state
         new, dp, info = self.controller.step(old, (ref_a, ref_b), y, pbar, mass, ff)
-        if not valid:  # no new information: hold the integrators
+        if fed is None:  # no new information (a stale angle): hold the integrators
             new = replace(
                 new,
                 alpha=replace(new.alpha, integ_bar=old.alpha.integ_bar),
                 beta=replace(new.beta, integ_bar=old.beta.integ_bar),
             )
         self.state = new
+        self.predictor.record((dp[0] - ff[0], dp[1] - ff[1]))
         sp = np.array(xi(pbar, dp[0], dp[1], bellows), dtype=float).reshape(3)
         sp = np.clip(sp, 0.0, self.p_max_bar)
         if not np.all(np.isfinite(sp)):
@@ -199,6 +223,8 @@ class TrackingPolicy:
             "integ_alpha_bar": new.alpha.integ_bar,
             "integ_beta_bar": new.beta.integ_bar,
             "frame_used": float(valid),
+            "fed_alpha_rad": y[0],
+            "fed_beta_rad": y[1],
             "saturated_alpha": float(info.saturated[0]),
             "saturated_beta": float(info.saturated[1]),
         }
