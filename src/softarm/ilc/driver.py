@@ -112,6 +112,10 @@ class TrialOutcome:
     failed : bool
         The trial failed by the stack's own measure (e.g. a missed pick, whose mask leaves only
         phase I): it still drives the update, but it is never the best and counts as worse.
+    fed : mapping axis -> ndarray, optional
+        The angle fed to the controller on each lifted output sample [rad] (the model's
+        prediction on a lost frame, :mod:`softarm.control.predictor`), for the lost-frame
+        guard (:mod:`softarm.ilc.dropout`); None: the stale hold is assumed.
     """
 
     outputs: Mapping[str, npt.ArrayLike]
@@ -121,6 +125,7 @@ class TrialOutcome:
     actuation: Mapping[str, npt.ArrayLike] | None = None
     score: float | None = None
     failed: bool = False
+    fed: Mapping[str, npt.ArrayLike] | None = None
 
 
 @dataclass(frozen=True)
@@ -428,7 +433,8 @@ class LearningDriver:
             keep = dropout_guard(ok, self._cfg.dropout_guard_samples)
             theta = 0.0
             if self._kick is not None:
-                kept, theta = self._kick.guard(k, ok, np.where(ok, y, 0.0), e)
+                fed = None if out.fed is None or k not in out.fed else out.fed[k]
+                kept, theta = self._kick.guard(k, ok, np.where(ok, y, 0.0), e, fed)
                 keep &= kept
             errors[k] = np.where(keep, e, 0.0)
             e_deg = np.degrees(e[ok])

@@ -3,12 +3,14 @@ r"""Lost-frame guard: no learning signal where a lost frame's predicted kick mat
 A lost motion-capture frame is a masked run of the lifted output window
 :math:`\hat y = [y_1, \dots, y_N]` that starts after its first sample (a masked *start* is the
 pre-roll of a task, not a lost frame). While a frame is lost the tracking policy feeds the
-controller the last valid angle (:mod:`softarm.tasks.tracking`), so the loop acts on a
-measurement error
+controller an angle :math:`f_i` (:mod:`softarm.tasks.tracking`): the identified model's
+prediction from the last valid one (:mod:`softarm.control.predictor`), or the last valid angle
+:math:`y_{a-1}` itself where it cannot predict (the default here when the fed angles are not
+given), so the loop acts on a measurement error
 
 .. math::
 
-    w_i = y_{a-1} - \tilde y_i, \qquad
+    w_i = f_i - \tilde y_i, \qquad
     \tilde y_i = y_{a-1} + \frac{i - (a - 1)}{b + 1 - (a - 1)}\,(y_{b+1} - y_{a-1}),
     \qquad a \le i \le b,
 
@@ -67,15 +69,19 @@ MAD_TO_STD = 1.4826  # σ of a normal sample = 1.4826 × its median absolute dev
 REL_TOL = 0.01  # a kick that matters is masked until it is below 1 % of its peak
 
 
-def lost_frame_inputs(y: npt.ArrayLike, ok: npt.ArrayLike) -> list[FloatArray]:
+def lost_frame_inputs(
+    y: npt.ArrayLike, ok: npt.ArrayLike, fed: npt.ArrayLike | None = None
+) -> list[FloatArray]:
     r"""Reference-equivalent input :math:`\delta` [rad] of each lost frame (masked run) in ``y``.
 
-    ``y`` is the lifted output window [rad] and ``ok`` its mask (True: a valid sample); see the
-    module docstring for :math:`\delta_{i+1} = -w_i`. Runs at the start (no valid sample before)
-    or at the end (none after: their reaction lies beyond the horizon) inject nothing and are
-    not listed.
+    ``y`` is the lifted output window [rad] and ``ok`` its mask (True: a valid sample); ``fed``
+    the angle the controller was fed on each sample [rad] (only the masked ones are read; None:
+    the last valid angle, the stale hold); see the module docstring for
+    :math:`\delta_{i+1} = -w_i`. Runs at the start (no valid sample before) or at the end (none
+    after: their reaction lies beyond the horizon) inject nothing and are not listed.
     """
     y = np.asarray(y, dtype=float)
+    f = None if fed is None else np.asarray(fed, dtype=float)
     bad = ~np.asarray(ok, dtype=bool)
     n = y.size
     edges = np.diff(np.r_[0, bad.astype(np.int8), 0])
@@ -87,6 +93,8 @@ def lost_frame_inputs(y: npt.ArrayLike, ok: npt.ArrayLike) -> list[FloatArray]:
         before, after = y[a - 1], y[b + 1]
         idx = np.arange(a, b + 1)
         w = -(idx - (a - 1)) / (b + 2 - a) * (after - before)  # held minus interpolated
+        if f is not None:
+            w = w + np.nan_to_num(f[idx] - before)  # fed (a prediction) minus interpolated
         delta = np.zeros(n)
         inside = idx + 1 < n
         delta[idx[inside] + 1] = -w[inside]
@@ -94,9 +102,11 @@ def lost_frame_inputs(y: npt.ArrayLike, ok: npt.ArrayLike) -> list[FloatArray]:
     return out
 
 
-def lost_frame_input(y: npt.ArrayLike, ok: npt.ArrayLike) -> FloatArray:
+def lost_frame_input(
+    y: npt.ArrayLike, ok: npt.ArrayLike, fed: npt.ArrayLike | None = None
+) -> FloatArray:
     r""":math:`\delta` [rad] of all lost frames in ``y`` (the sum of :func:`lost_frame_inputs`)."""
-    deltas = lost_frame_inputs(y, ok)
+    deltas = lost_frame_inputs(y, ok, fed)
     return np.sum(deltas, axis=0) if deltas else np.zeros(np.asarray(y).size)
 
 
@@ -117,11 +127,15 @@ def kick_envelope(delta: npt.ArrayLike, h: npt.ArrayLike, extra_delay: int = 0) 
 
 
 def predicted_kick(
-    y: npt.ArrayLike, ok: npt.ArrayLike, h: npt.ArrayLike, extra_delay: int = 0
+    y: npt.ArrayLike,
+    ok: npt.ArrayLike,
+    h: npt.ArrayLike,
+    extra_delay: int = 0,
+    fed: npt.ArrayLike | None = None,
 ) -> FloatArray:
     r"""Envelope :math:`\kappa` [rad] of the loop's predicted reaction to all lost frames in
     ``y`` (:func:`lost_frame_input`, :func:`kick_envelope`)."""
-    return kick_envelope(lost_frame_input(y, ok), h, extra_delay)
+    return kick_envelope(lost_frame_input(y, ok, fed), h, extra_delay)
 
 
 def error_level(e: npt.ArrayLike, ok: npt.ArrayLike) -> float:
@@ -137,6 +151,7 @@ def kick_guard(
     e: npt.ArrayLike,
     h: npt.ArrayLike,
     extra_delay: int = 0,
+    fed: npt.ArrayLike | None = None,
 ) -> tuple[BoolArray, float]:
     r"""``ok`` with the span of every lost frame whose predicted kick matters also False.
 
@@ -150,6 +165,8 @@ def kick_guard(
         Markov parameters of the nominal closed loop (N values).
     extra_delay : int
         Samples by which the true loop delay may exceed the nominal one.
+    fed : array, optional
+        The angle fed to the controller on each sample [rad] (None: the stale hold).
 
     Returns
     -------
@@ -163,7 +180,7 @@ def kick_guard(
     """
     good = np.asarray(ok, dtype=bool)
     keep = good.copy()
-    deltas = lost_frame_inputs(y, good)
+    deltas = lost_frame_inputs(y, good, fed)
     if not deltas:
         return keep, 0.0
     theta = error_level(e, good)
@@ -192,7 +209,12 @@ class KickModel:
     extra_delay: int = 0
 
     def guard(
-        self, axis: str, ok: npt.ArrayLike, y: npt.ArrayLike, e: npt.ArrayLike
+        self,
+        axis: str,
+        ok: npt.ArrayLike,
+        y: npt.ArrayLike,
+        e: npt.ArrayLike,
+        fed: npt.ArrayLike | None = None,
     ) -> tuple[BoolArray, float]:
         """:func:`kick_guard` of ``axis``."""
-        return kick_guard(ok, y, e, self.markov[axis], self.extra_delay)
+        return kick_guard(ok, y, e, self.markov[axis], self.extra_delay, fed)

@@ -142,13 +142,16 @@ class CycleTrial:
         # the learning sees the output relative to the mass-scheduled release pose: the serial
         # correction learns the tracking of the plan, not the per-object offset
         n = self.cycle.trajectory.n_samples
-        outputs = {
-            a: np.asarray(y, float) - output_window(eject_offsets(log, a, n + 1), n)
-            for a, y in out.outputs.items()
-        }
+        offsets = {a: output_window(eject_offsets(log, a, n + 1), n) for a in out.outputs}
+        outputs = {a: np.asarray(y, float) - offsets[a] for a, y in out.outputs.items()}
+        fed = (
+            None
+            if out.fed is None
+            else {a: np.asarray(f, float) - offsets[a] for a, f in out.fed.items() if a in offsets}
+        )
         rec["cycle_score_deg"] = cycle_score(rec)  # recorded only (see the class docstring)
         failed = valid and deviation is not None  # a missed pick: learnt from, never the best
-        outcome = TrialOutcome(outputs, valid, mask, info, out.actuation, failed=failed)
+        outcome = TrialOutcome(outputs, valid, mask, info, out.actuation, failed=failed, fed=fed)
         return outcome, rec
 
     def run(
@@ -161,7 +164,7 @@ class CycleTrial:
         rec.update(scored)
         info = {**out.info, "success": scored["success"], "cause": scored["cause"]}
         judged = TrialOutcome(
-            out.outputs, out.valid, out.mask, info, out.actuation, out.score, out.failed
+            out.outputs, out.valid, out.mask, info, out.actuation, out.score, out.failed, out.fed
         )
         return judged, rec
 
