@@ -569,7 +569,7 @@ class TrackingTrial:
                 )
             )
         actuation: dict[str, Array] = {a: input_window(log.info[f"dp_{a}_bar"], n) for a in AXES}
-        fed = {a: output_window(log.info[f"fed_{a}_rad"], n) for a in AXES}
+        fed: dict[str, Array] = {a: output_window(log.info[f"fed_{a}_rad"], n) for a in AXES}
         return TrialOutcome(outputs, valid, mask, info, actuation, fed=fed)
 
 
