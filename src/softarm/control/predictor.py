@@ -37,7 +37,7 @@ The input is the controller's linear share :math:`u_k = \Delta p_k - \Delta p_{f
 (its output minus the gravity feedforward, which cancels gravity at the set point, so that the
 linear model holds). A prediction needs a full history (n + 1 steps after the start) and coasts
 for at most ``max_coast`` consecutive invalid frames (the supervisor's hold time,
-``supervisor.hold_time_s`` / dt: a longer gap stops the arm anyway); otherwise the predictor
+``SupervisorConfig.hold_time_s`` / dt: a longer gap stops the arm anyway); otherwise the predictor
 returns None and the caller holds the last valid angle. Noise: with white measurement noise σ
 the prediction's noise is :math:`\sigma \|\bar a\|_2` (about 3–4 σ for the identified twin),
 far below the stale angle's error during a move.
