@@ -480,6 +480,11 @@ class MassEstimation(_Frozen):
         le=1,
         description="pairs until the gain's standard error is this fraction of it",
     )
+    gain_tare: bool = Field(
+        True,
+        description="per-trial tare of the actuation gain from the α balance at the pick "
+        "(needs a mass calibration with the α balance; docs/mass_estimation.md)",
+    )
 
 
 class Elongation(_Frozen):

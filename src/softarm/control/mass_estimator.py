@@ -102,7 +102,8 @@ Array = NDArray[np.float64]
 # same three times the transition window w (1 on the hold-off samples, where s is uncertain)
 _TH_A, _TH_B, _TP_A, _TP_B, _TK_A, _TK_B, _COS_B, _S_COS_B, _S_TH_A, _S_TH_B = range(10)
 _W_COS_B, _W_TH_A, _W_TH_B = range(10, 13)
-N_CHANNELS = 13
+_S, _W = 13, 14  # the load indicator s and the window w themselves (the tare's load coupling)
+N_CHANNELS = 15
 
 
 @dataclass(frozen=True)
@@ -134,6 +135,10 @@ class MassEstimatorConfig:
         Calibration per p̄ level (increasing) [bar]; if given, (c, b) at the applied p̄ is
         their linear interpolation c(p̄), b(p̄) (held at the end values
         outside the levels) and ``gain``/``bias_nm`` are unused.
+    alpha_biases_nm, alpha_slopes_nm_kg : tuple of float
+        The α balance without load b_α(p̄) [N·m] and its change with the load s_α(p̄)
+        [N·m/kg] per level (from the calibration holds); if given (one each per level), the
+        per-trial gain tare is on (module docstring, "Gain tare").
     """
 
     filter_hz: float = 4.0
@@ -149,9 +154,17 @@ class MassEstimatorConfig:
     pbar_levels_bar: tuple[float, ...] = ()
     gains: tuple[float, ...] = ()
     biases_nm: tuple[float, ...] = ()
+    alpha_biases_nm: tuple[float, ...] = ()
+    alpha_slopes_nm_kg: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         lv, n = self.pbar_levels_bar, len(self.pbar_levels_bar)
+        na, ns = len(self.alpha_biases_nm), len(self.alpha_slopes_nm_kg)
+        if (na or ns) and not (na == ns == max(n, 1)):
+            raise ValueError(
+                f"alpha_biases_nm and alpha_slopes_nm_kg need one value per p̄ level "
+                f"({max(n, 1)}), got {na} and {ns}"
+            )
         if not (len(self.gains) == n and len(self.biases_nm) == n):
             raise ValueError(
                 f"pbar_levels_bar, gains and biases_nm need one value per level, got {n}, "
@@ -167,6 +180,18 @@ class MassEstimatorConfig:
         lv = self.pbar_levels_bar
         return float(np.interp(pbar_bar, lv, self.gains)), float(
             np.interp(pbar_bar, lv, self.biases_nm)
+        )
+
+    def alpha_balance_at(self, pbar_bar: float) -> tuple[float, float] | None:
+        """(b_α [N·m], s_α [N·m/kg]) at the applied p̄ (interpolated like
+        :meth:`calibration_at`); None: no tare."""
+        if not self.alpha_biases_nm:
+            return None
+        if not self.pbar_levels_bar:
+            return float(self.alpha_biases_nm[0]), float(self.alpha_slopes_nm_kg[0])
+        lv = self.pbar_levels_bar
+        return float(np.interp(pbar_bar, lv, self.alpha_biases_nm)), float(
+            np.interp(pbar_bar, lv, self.alpha_slopes_nm_kg)
         )
 
 
@@ -251,6 +276,18 @@ class MassEstimator:
         self.info: tuple[deque[float], deque[float]] = (deque(maxlen=n_win), deque(maxlen=n_win))
         self.last_theta: tuple[float, float] | None = None
         self.seal_theta: tuple[float, float] | None = None  # the angles at the seal [rad]
+        # Σ (z_α − b_α), Σ (s_α F[s] + φ_α), Σ F[η_α Δp_α] over the samples since the seal
+        self.tare_sums = [0.0, 0.0, 0.0]
+        self.last_tp = (0.0, 0.0)  # F[η Δp] of the last sample, per axis [N·m]
+        self.last_load = 0.0  # F[s] of the last sample (the filtered load indicator)
+        self.last_alpha: tuple[float, float] | None = None  # (b_α, s_α) of the last sample
+
+    @property
+    def gain_tare(self) -> float:
+        """The trial's relative gain error 1 − ê measured so far at the current m̂ (0 without
+        data or tare): (Σ (z_α − b_α) − m̂ Σ (s_α F[s] + φ_α)) / Σ F[η_α Δp_α]."""
+        num, load, den = self.tare_sums
+        return (num - self.m * load) / den if den != 0.0 else 0.0
 
     @property
     def prior_mean(self) -> float:
@@ -275,6 +312,7 @@ class MassEstimator:
         self.m, self.P, self.loaded = self.prior_mean, self.prior_var, True
         self.seal_theta = None  # taken at the first sample with the load
         self.holdoff = round(self.cfg.holdoff_s / self.cfg.dt_s)
+        self.tare_sums = [0.0, 0.0, 0.0]
         for q in self.info:
             q.clear()
 
@@ -309,6 +347,8 @@ class MassEstimator:
                 w * math.cos(theta[1]),
                 0.0 if s0 is None else w * (theta[0] - s0[0]),
                 0.0 if s0 is None else w * (theta[1] - s0[1]),
+                0.0 if s0 is None else 1.0,
+                w,
             ]
         )
         return u, (pa.d, pb.d)
@@ -338,7 +378,22 @@ class MassEstimator:
             r[i] = self.n_corr * (c.torque_noise_nm**2 + c.model_rel_error**2 * terms)
             r[i] += (self.prior[1] * dphi[i]) ** 2 / 12.0
         z[1] -= M / 2.0 * g * R0 * f[_COS_B] + bias
+        self.last_tp = (float(f[_TP_A]), float(f[_TP_B]))
+        self.last_load = float(f[_S] - 0.5 * f[_W])  # F[s], s = 1/2 on the window
+        self.last_alpha = c.alpha_balance_at(pb)
         return z, phi, r
+
+    def _tare(self, z: Array, phi: Array) -> None:
+        r"""Per-trial gain tare of ``z`` (in place): add this sample's α balance to the sums
+        of :attr:`gain_tare` and take :math:`(1 - \hat e) F[\eta_\beta\Delta p_\beta]` off
+        :math:`z_\beta` (module docstring, "Gain tare")."""
+        if self.last_alpha is None:
+            return
+        b_a, s_a = self.last_alpha
+        self.tare_sums[0] += float(z[0]) - b_a
+        self.tare_sums[1] += s_a * self.last_load + float(phi[0])
+        self.tare_sums[2] += self.last_tp[0]
+        z[1] -= self.gain_tare * self.last_tp[1]
 
     def update(
         self, theta: tuple[float, float] | None, p_bar: Array, pbar_bar: float
@@ -360,6 +415,8 @@ class MassEstimator:
         if self.holdoff > 0:
             self.holdoff -= 1
             return MassEstimate(*self.posterior(), False, False)
+        if valid:
+            self._tare(z, phi)
         for i in range(2):
             self.info[i].append(float(phi[i] ** 2 / r[i]))
             excited = float(np.mean(self.info[i])) >= self.cfg.excitation_min

@@ -49,8 +49,8 @@ def pbar_levels(cycle: Any) -> tuple[float, ...]:
 
 class _Holds:
     """Static holds with ``load_kg`` at p̄ = ``pbar`` [bar] on one backend: each
-    :meth:`next` is a trial of its own (reset from rest) and returns the mean (z_β, φ_β) of the
-    uncalibrated estimator over the end of the hold."""
+    :meth:`next` is a trial of its own (reset from rest) and returns the mean (z_β, φ_β, z_α) of
+    the uncalibrated estimator over the end of the hold."""
 
     def __init__(self, cfg: Any, cell: Cell, model: Any, load_kg: float, pbar: float) -> None:
         from softarm.control import trajectories as tr
@@ -65,7 +65,7 @@ class _Holds:
         self.sp = start_setpoints(model, self.traj)
         self.backend = cell.backend(load_kg=load_kg)
 
-    def next(self) -> tuple[float, float]:
+    def next(self) -> tuple[float, float, float]:
         from softarm.runner import run
         from softarm.tasks.tracking import TrackingPolicy
 
@@ -79,21 +79,21 @@ class _Holds:
 
 
 def _pairs(cfg: Any, cell: Cell, model: Any, pbar: float) -> NDArray[np.float64]:
-    """(c_j, b_j) of hold pairs j at p̄ = ``pbar`` until the standard error of the mean gain is
-    at most ``calibration_stderr_rel`` of it (at least ``MIN_PAIRS``, at most
-    ``calibration_pairs_max`` pairs)."""
+    """(c_j, b_j, z_α of hold 0, z_α of hold 1) of hold pairs j at p̄ = ``pbar`` until the
+    standard error of the mean gain is at most ``calibration_stderr_rel`` of it (at least
+    ``MIN_PAIRS``, at most ``calibration_pairs_max`` pairs)."""
     from softarm.control.mass_estimator import calibration
 
     me, m = cfg.pick_and_place.mass_estimation, cfg.arm.load_mass_kg
     lo, hi = min(MIN_PAIRS, me.calibration_pairs_max), me.calibration_pairs_max
     h0 = _Holds(cfg, cell, model, 0.0, pbar)
     h1 = _Holds(cfg, cell, model, m, pbar)
-    pairs: list[tuple[float, float]] = []
+    pairs: list[tuple[float, float, float, float]] = []
     try:
         while len(pairs) < hi:
-            (z0, phi), (z1, _) = h0.next(), h1.next()
+            (z0, phi, za0), (z1, _, za1) = h0.next(), h1.next()
             try:
-                pairs.append(calibration(z0, z1, phi, m))
+                pairs.append((*calibration(z0, z1, phi, m), za0, za1))
             except ValueError as exc:  # e.g. no valid frame in a hold: no calibration, no NaN
                 raise RunFailedError(f"mass calibration at p̄ {pbar:.3f} bar: {exc}") from exc
             c = np.array(pairs)[:, 0]
@@ -109,16 +109,16 @@ def _pairs(cfg: Any, cell: Cell, model: Any, pbar: float) -> NDArray[np.float64]
 
 def _mean_regression(
     model: Any, log: Any, n_samples: int, pbar: float, dt: float
-) -> tuple[float, float]:
-    """Mean (z_β, φ_β) of a fresh, uncalibrated estimator over the last ``AVERAGE_S`` of a
-    hold (sample period ``dt`` [s])."""
+) -> tuple[float, float, float]:
+    """Mean (z_β, φ_β, z_α) of a fresh, uncalibrated estimator over the last ``AVERAGE_S`` of
+    a hold (sample period ``dt`` [s])."""
     from softarm.control.mass_estimator import MassEstimator, MassEstimatorConfig
 
     # the regressor of a load hanging on the arm all along (F[s φ] = F φ): no hold-off, so no
     # transition window either
     est = MassEstimator(model, MassEstimatorConfig(dt_s=dt, holdoff_s=0.0), (0.0, 1.0))
     est.on_seal()
-    zs, ps = [], []
+    zs, ps, za = [], [], []
     th: tuple[float, float] | None = None
     for k in range(n_samples):
         frame = (float(log.measured["alpha_rad"][k]), float(log.measured["beta_rad"][k]))
@@ -130,16 +130,20 @@ def _mean_regression(
         z, phi, _ = est.regressors(th, p_bar, pbar)
         zs.append(z[1])
         ps.append(phi[1])
+        za.append(z[0])
     n = round(AVERAGE_S / dt)
-    return float(np.nanmean(zs[-n:])), float(np.nanmean(ps[-n:]))
+    return float(np.nanmean(zs[-n:])), float(np.nanmean(ps[-n:])), float(np.nanmean(za[-n:]))
 
 
 def calibrate(cfg: Any, cell: Cell, model: Any, out_dir: Path, cycle: Any) -> dict[str, Any]:
     """Calibrate at each of :func:`pbar_levels` (``cycle``) from hold pairs (:func:`_pairs`),
     write and return ``{"gain", "bias_nm", "load_kg", "pbar_bar", "gains", "biases_nm",
-    "pairs", "gain_stderr", "bias_stderr_nm"}``: per level the mean (c, b) over its pairs, their
-    number and the standard errors (the pairs' spread / √n); ``gain``/``bias_nm`` those of the
-    lowest level.
+    "pairs", "gain_stderr", "bias_stderr_nm", "alpha_biases_nm"}``: per level the mean (c, b)
+    over its pairs, their number and the standard errors (the pairs' spread / √n), and the α
+    balance: b_α, the mean z_α of the holds without load, and s_α, its change per kg of load
+    (the mean difference of the pairs' z_α over the calibration load), the reference of the
+    per-trial gain tare (:mod:`softarm.control.mass_estimator`); ``gain``/``bias_nm`` those of
+    the lowest level.
 
     Pair j is the j-th hold without and the j-th with the load, each a trial of its own: on the
     arm each trial has its own actuation-gain drift and, on the twin, the mounted load its
@@ -150,11 +154,13 @@ def calibrate(cfg: Any, cell: Cell, model: Any, out_dir: Path, cycle: Any) -> di
     from softarm.results import write_json
 
     levels = pbar_levels(cycle)
-    gains, biases, g_se, b_se, n = [], [], [], [], []
+    gains, biases, g_se, b_se, n, b_alpha, s_alpha = [], [], [], [], [], [], []
     for pb in levels:
         pairs = _pairs(cfg, cell, model, pb)
         k = len(pairs)
-        se = pairs.std(axis=0, ddof=1) / np.sqrt(k) if k > 1 else np.full(2, np.nan)
+        se = pairs[:, :2].std(axis=0, ddof=1) / np.sqrt(k) if k > 1 else np.full(2, np.nan)
+        b_alpha.append(float(pairs[:, 2].mean()))
+        s_alpha.append(float((pairs[:, 3] - pairs[:, 2]).mean() / cfg.arm.load_mass_kg))
         gains.append(float(pairs[:, 0].mean()))
         biases.append(float(pairs[:, 1].mean()))
         g_se.append(float(se[0]))
@@ -170,6 +176,8 @@ def calibrate(cfg: Any, cell: Cell, model: Any, out_dir: Path, cycle: Any) -> di
         "pairs": n,
         "gain_stderr": g_se,
         "bias_stderr_nm": b_se,
+        "alpha_biases_nm": b_alpha,
+        "alpha_slopes_nm_kg": s_alpha,
     }
     write_json(out_dir / "calibration.json", res)
     return res

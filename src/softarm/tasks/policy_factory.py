@@ -25,15 +25,21 @@ from softarm.tasks.tracking import TrackingPolicy
 Array = NDArray[np.float64]
 
 
-def _levels(calibration: Mapping[str, Any] | None) -> dict[str, Any]:
-    """The per-p̄ calibration (``pbar_bar``, ``gains``, ``biases_nm``) if stored, else none."""
+def _levels(calibration: Mapping[str, Any] | None, tare: bool = False) -> dict[str, Any]:
+    """The per-p̄ calibration (``pbar_bar``, ``gains``, ``biases_nm``) if stored, else none;
+    with ``tare`` also its α balance (``alpha_biases_nm``, ``alpha_slopes_nm_kg``: the
+    estimator's per-trial gain tare) if stored."""
     if not calibration or "pbar_bar" not in calibration:
         return {}
-    return {
+    out = {
         "pbar_levels_bar": tuple(float(v) for v in calibration["pbar_bar"]),
         "gains": tuple(float(v) for v in calibration["gains"]),
         "biases_nm": tuple(float(v) for v in calibration["biases_nm"]),
     }
+    if tare and "alpha_biases_nm" in calibration:
+        out["alpha_biases_nm"] = tuple(float(v) for v in calibration["alpha_biases_nm"])
+        out["alpha_slopes_nm_kg"] = tuple(float(v) for v in calibration["alpha_slopes_nm_kg"])
+    return out
 
 
 def policy_factory(
@@ -70,7 +76,7 @@ def policy_factory(
         dt_s=t.dt_s,
         gain=float(calibration["gain"]) if calibration else 1.0,
         bias_nm=float(calibration["bias_nm"]) if calibration else 0.0,
-        **_levels(calibration),
+        **_levels(calibration, me.gain_tare),
     )
     rate = me.rate_limit_kg_s
     eject = EjectModel(
