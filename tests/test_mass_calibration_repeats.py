@@ -57,3 +57,11 @@ def test_repeated_pairs_average_out_the_per_trial_load_and_gain(tmp_path: Path) 
         # within 3 of them of the undisturbed twin's gain
         assert se <= 0.01 * cn
         assert cn == pytest.approx(c_ref, abs=3 * se)
+
+    # the α balance of the gain tare: b_α the holds' mean without load, s_α its change with
+    # the load; the per-trial drift and load spread average out as the gain's do (3 standard
+    # errors from the pairs' own spread of the undisturbed twin's)
+    for key, se_key in (("alpha_biases_nm", "alpha_bias_stderr_nm"),
+                        ("alpha_slopes_nm_kg", "alpha_slope_stderr_nm_kg")):  # fmt: skip
+        for v_ref, vn, se in zip(ref[key], many[key], many[se_key], strict=True):
+            assert vn == pytest.approx(v_ref, abs=3 * se)

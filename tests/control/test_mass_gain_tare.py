@@ -123,3 +123,16 @@ def test_tare_needs_one_alpha_balance_per_level() -> None:
             alpha_biases_nm=(-1.9,),
             alpha_slopes_nm_kg=(0.7,),
         )
+
+
+def test_policy_gets_the_tare_only_from_a_calibration_with_the_alpha_balance() -> None:
+    from softarm.tasks.policy_factory import _levels
+
+    old = {"pbar_bar": [1.0, 1.2], "gains": [0.8, 0.78], "biases_nm": [0.03, 0.01]}
+    new = {**old, "alpha_biases_nm": [-1.99, -1.98], "alpha_slopes_nm_kg": [0.68, 0.64]}
+    assert "alpha_biases_nm" not in _levels(old, True)  # a calibration stored before: no tare
+    assert "alpha_biases_nm" not in _levels(new, False)  # mass_estimation.gain_tare off
+    lv = _levels(new, True)
+    assert lv["alpha_biases_nm"] == (-1.99, -1.98)
+    assert lv["alpha_slopes_nm_kg"] == (0.68, 0.64)
+    assert MassEstimatorConfig(**lv).alpha_balance_at(1.1) == pytest.approx((-1.985, 0.66))

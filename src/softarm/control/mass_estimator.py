@@ -59,6 +59,28 @@ error in the variables: :math:`r_i \mathrel{+}= m_{hi}^2 (F[w\varphi_i])^2/12`
 (:math:`m_{hi}` the prior's top), so the filtered equations that still remember the window
 count less.
 
+Gain tare
+---------
+The actuation gain drifts from trial to trial (on the twin 2 %, one factor e for the three
+bellows: the torque is e η Δp). A trial's z then carries :math:`(1 - e)\,\eta\Delta p` on each
+axis, on β the link's weight as well as the load's, so the error of m̂ is
+:math:`(1 - e)\,\eta_\beta\Delta p_\beta / (c\,g R_0\cos\beta)`: about 3 (1 − e) m at
+0.125 kg. The α axis holds the pick pose (α = −30°) against a static torque of ≈ 7 N·m and
+carries no gravity, so its balance measures the trial's gain: with b_α(p̄) and s_α(p̄), the α
+balance without load and its change per kg of load (calibration holds, their mean gain),
+
+.. math::
+
+    1 - \hat e = \frac{\sum (z_\alpha - b_\alpha) - \hat m \sum (s_\alpha F[s] +
+    \varphi_\alpha)}{\sum F[\eta_\alpha\Delta p_\alpha]}
+
+over the updates since the seal (at the current m̂; F[s] the filtered load indicator, 1/2 on the
+transition window), and z_β loses :math:`(1 - \hat e)\,F[\eta_\beta\Delta p_\beta]` before each
+update. On a static balance with η Δp_meas = τ/e it is exact up to the transition window
+(``tests/control/test_mass_gain_tare.py``).
+On only when the calibration carries the α balance (``alpha_biases_nm``,
+``alpha_slopes_nm_kg``) and ``pick_and_place.mass_estimation.gain_tare``; docs/mass_estimation.md.
+
 Grip events (detected by the stack from the cup pressure) reset it: the seal sets
 :math:`\hat m` to the prior's centre with the variance of a uniform prior,
 :math:`P = (m_{hi} - m_{lo})^2/12`, and no update for ``holdoff_s`` (the filter still remembers

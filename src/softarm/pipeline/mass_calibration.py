@@ -138,7 +138,8 @@ def _mean_regression(
 def calibrate(cfg: Any, cell: Cell, model: Any, out_dir: Path, cycle: Any) -> dict[str, Any]:
     """Calibrate at each of :func:`pbar_levels` (``cycle``) from hold pairs (:func:`_pairs`),
     write and return ``{"gain", "bias_nm", "load_kg", "pbar_bar", "gains", "biases_nm",
-    "pairs", "gain_stderr", "bias_stderr_nm", "alpha_biases_nm"}``: per level the mean (c, b)
+    "pairs", "gain_stderr", "bias_stderr_nm", "alpha_biases_nm", "alpha_slopes_nm_kg",
+    "alpha_bias_stderr_nm", "alpha_slope_stderr_nm_kg"}``: per level the mean (c, b)
     over its pairs, their number and the standard errors (the pairs' spread / √n), and the α
     balance: b_α, the mean z_α of the holds without load, and s_α, its change per kg of load
     (the mean difference of the pairs' z_α over the calibration load), the reference of the
@@ -154,13 +155,17 @@ def calibrate(cfg: Any, cell: Cell, model: Any, out_dir: Path, cycle: Any) -> di
     from softarm.results import write_json
 
     levels = pbar_levels(cycle)
-    gains, biases, g_se, b_se, n, b_alpha, s_alpha = [], [], [], [], [], [], []
+    gains, biases, g_se, b_se, n = [], [], [], [], []
+    b_alpha, s_alpha, ba_se, sa_se = [], [], [], []
     for pb in levels:
         pairs = _pairs(cfg, cell, model, pb)
         k = len(pairs)
         se = pairs[:, :2].std(axis=0, ddof=1) / np.sqrt(k) if k > 1 else np.full(2, np.nan)
+        ds = (pairs[:, 3] - pairs[:, 2]) / cfg.arm.load_mass_kg
         b_alpha.append(float(pairs[:, 2].mean()))
-        s_alpha.append(float((pairs[:, 3] - pairs[:, 2]).mean() / cfg.arm.load_mass_kg))
+        s_alpha.append(float(ds.mean()))
+        ba_se.append(float(pairs[:, 2].std(ddof=1) / np.sqrt(k)) if k > 1 else float("nan"))
+        sa_se.append(float(ds.std(ddof=1) / np.sqrt(k)) if k > 1 else float("nan"))
         gains.append(float(pairs[:, 0].mean()))
         biases.append(float(pairs[:, 1].mean()))
         g_se.append(float(se[0]))
@@ -178,6 +183,8 @@ def calibrate(cfg: Any, cell: Cell, model: Any, out_dir: Path, cycle: Any) -> di
         "bias_stderr_nm": b_se,
         "alpha_biases_nm": b_alpha,
         "alpha_slopes_nm_kg": s_alpha,
+        "alpha_bias_stderr_nm": ba_se,
+        "alpha_slope_stderr_nm_kg": sa_se,
     }
     write_json(out_dir / "calibration.json", res)
     return res
