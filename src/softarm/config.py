@@ -540,6 +540,14 @@ class PickAndPlace(_Frozen):
     box_clearance_m: float = Field(
         0.01, ge=0, le=0.5, description="object above the box rim when tilted down [m]"
     )
+    box_halfwidth_m: float | None = Field(
+        0.05,
+        gt=0,
+        le=1,
+        description="half-width of the box's square opening [m]: a light object's release pose "
+        "may tilt below the rim bound while the object lies inside the opening "
+        "(tasks.eject_schedule); null: unknown, the rim bound everywhere",
+    )
     object_half_size_m: float = Field(
         0.02, gt=0, le=0.5, description="object's extent below the cup (half a 40 mm cube) [m]"
     )

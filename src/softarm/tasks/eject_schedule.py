@@ -18,9 +18,20 @@ s ∈ {−1.5, 0, 1.5} (the ejector's spread): the smallest tilt that keeps it w
 allowance), else the best one. δβ_max keeps the object's bottom
 ``clearance_m`` above the box's rim:
 :math:`R_0 \sin\delta\beta_{max} = h - h_{obj} - clearance`, with :math:`h_{obj}` the object's
-extent below the cup (``object_half_m``, from ``pick_and_place.object_half_size_m``). Where
-that bound saturates (a light object), :mod:`softarm.tasks.eject_swing` adds a downward swing
-through the release.
+extent below the cup (``object_half_m``, from ``pick_and_place.object_half_size_m``).
+
+Where that bound saturates (a light object), the release goes lower *over the opening*: the rim
+only matters where the object can meet it, and with the box's half-width w
+(``box_halfwidth_m``, ``pick_and_place.box_halfwidth_m``; None: unknown, no such pose) a pose
+whose object lies inside the opening with ``clearance_m`` to every wall,
+:math:`\max(|p_y - c_y|, |p_z - c_z|) + h_{obj} + clearance \le w` (p the tip, c the opening's
+centre), may tilt on down to :math:`\delta\beta_{in}`, the object's bottom on the opening's
+plane, :math:`R_0 \sin\delta\beta_{in} = h - h_{obj}` (the object does not enter the box: the
+flight the model computes starts above the opening). The grid continues from δβ_max to
+δβ_in (same rule: the smallest tilt within the target, else the best). The carry keeps the rim
+bound; the part below it is a descent over the place dwell, when the object is already over the
+opening (:class:`softarm.tasks.eject_swing.ReleasePlan`). Where even that is not enough,
+:mod:`softarm.tasks.eject_swing` can add a downward swing through the release (opt-in).
 """
 
 from __future__ import annotations
@@ -50,6 +61,7 @@ class EjectModel:
     object_half_m: float = 0.02
     target_m: float = 0.02
     swing_min_s: float | None = None
+    box_halfwidth_m: float | None = None
 
 
 def _unit(a: float, b: float) -> Array:
@@ -108,6 +120,28 @@ def beta_bound_rad(em: EjectModel) -> float:
     return math.asin(min(max(sin_max, 0.0), 1.0))
 
 
+def inner_bound_rad(em: EjectModel) -> float:
+    r""":math:`\delta\beta_{in}` [rad]: :math:`R_0 \sin\delta\beta_{in} = h - h_{obj}`, the
+    object's bottom on the opening's plane (module docstring); :func:`beta_bound_rad` when the
+    box's half-width is unknown."""
+    if em.box_halfwidth_m is None:
+        return beta_bound_rad(em)
+    sin_in = (em.box_drop_m - em.object_half_m) / em.radius_m
+    return max(math.asin(min(max(sin_in, 0.0), 1.0)), beta_bound_rad(em))
+
+
+def over_opening(em: EjectModel, dalpha_rad: float, dbeta_rad: float) -> bool:
+    r"""Whether the object at the place pose + (δα, δβ) lies inside the box's opening with
+    ``clearance_m`` to its walls: :math:`\max(|p_y - c_y|, |p_z - c_z|) + h_{obj} + clearance
+    \le w` [m] (False when the half-width w is unknown)."""
+    if em.box_halfwidth_m is None:
+        return False
+    a0, b0 = math.radians(em.place_alpha_deg), math.radians(em.place_beta_deg)
+    off = em.radius_m * (_unit(a0 + dalpha_rad, b0 + dbeta_rad) - _unit(a0, b0))
+    reach = max(abs(float(off[1])), abs(float(off[2]))) + em.object_half_m + em.clearance_m
+    return reach <= em.box_halfwidth_m
+
+
 def spread_impulses(em: EjectModel, mass_kg: float, sigma_kg: float = 0.0) -> list[float]:
     r"""The impulses [N·s] the schedule's worst case spans, :math:`I (1 + s\,\sigma_{rel})`,
     s ∈ {−1.5, 0, 1.5}, :math:`\sigma_{rel} = \sqrt{\sigma_I^2 + (\sigma_m/m)^2}`
@@ -122,11 +156,13 @@ def eject_offset(
     n_grid: int = 17,
     sigma_kg: float = 0.0,
     residual_m: tuple[float, float] = (0.0, 0.0),
+    inner: bool = True,
 ) -> tuple[float, float]:
     r"""(δα, δβ) [rad] of the release pose for an object believed to weigh ``mass_kg``: the
     smallest tilt whose worst predicted landing offset is within ``em.target_m`` [m], (0, 0)
     (the paper's pose) if the nominal pose already is, else the best on the grid (module
-    docstring).
+    docstring). The rim's grid (δβ down to δβ_max) first; only if none of it is within the
+    target and ``inner``, the poses over the opening down to δβ_in (:func:`over_opening`).
 
     ``sigma_kg`` (the estimate's σ) widens the impulse spread: Δv = I/m, so a relative mass
     error acts as an impulse error, :math:`\sigma_{rel} = \sqrt{\sigma_I^2 + (\sigma_m/m)^2}`.
@@ -147,11 +183,17 @@ def eject_offset(
     if best[0] <= target_m:
         return 0.0, 0.0
     # the smallest tilt that brings the worst landing within target_m, else the best one
-    for db in np.linspace(0.0, -db_max, n_grid):
-        for da in sorted(np.linspace(-da_max, da_max, n_grid), key=abs):
-            w = worst(float(da), float(db))
+    alphas = sorted(np.linspace(-da_max, da_max, n_grid), key=abs)
+    rim = [(float(db), False) for db in np.linspace(0.0, -db_max, n_grid)]
+    db_in = inner_bound_rad(em)
+    deep = [(float(db), True) for db in np.linspace(-db_max, -db_in, n_grid)[1:]]
+    for db, check in rim + (deep if inner and db_in > db_max else []):
+        for da in alphas:
+            if check and not over_opening(em, float(da), db):
+                continue
+            w = worst(float(da), db)
             if w <= target_m:
-                return float(da), float(db)
+                return float(da), db
             if w < best[0]:
-                best = (w, float(da), float(db))
+                best = (w, float(da), db)
     return best[1], best[2]

@@ -55,7 +55,11 @@ class ReleasePlan:
     r"""The release: the held offset (δα, δβ_s) [rad] and the β swing through the release.
 
     ``swing_rad`` (A ≤ 0), ``swing_s`` (T [s], 0: no swing), ``swing_tau`` (:math:`\tau_r`),
-    ``release_s``: the planned release after the ejection command [s] (the release delay)."""
+    ``release_s``: the planned release after the ejection command [s] (the release delay).
+    ``descent_rad`` (D ≤ 0) over ``descent_s`` (T_d [s]): the part of a static pose below the
+    rim bound (:func:`softarm.tasks.eject_schedule.over_opening`), a min-jerk
+    :math:`D\,s(1 + t/T_d)` over the place dwell, from its start (t = −T_d) to the command
+    (t = 0), held after it."""
 
     dalpha_rad: float
     dbeta_rad: float
@@ -63,9 +67,20 @@ class ReleasePlan:
     swing_s: float = 0.0
     swing_tau: float = 0.5
     release_s: float = 0.0
+    descent_rad: float = 0.0
+    descent_s: float = 0.0
+
+    @property
+    def moves(self) -> bool:
+        """Whether the β set point moves after the carry (a swing or a descent)."""
+        return (self.swing_s > 0.0 and self.swing_rad != 0.0) or self.descent_rad != 0.0
 
     def beta(self, t_s: float) -> tuple[float, float]:
         """(δβ [rad], δβ̇ [rad/s]) at ``t_s`` [s] after the ejection command (module docstring)."""
+        if self.descent_rad != 0.0 and self.descent_s > 0.0:
+            tau = min(max(1.0 + t_s / self.descent_s, 0.0), 1.0)
+            ds = 30.0 * tau**2 * (1.0 - tau) ** 2 / self.descent_s
+            return self.dbeta_rad + self.descent_rad * min_jerk_at(tau), self.descent_rad * ds
         if self.swing_s <= 0.0 or self.swing_rad == 0.0:
             return self.dbeta_rad, 0.0
         tau = min(max(self.swing_tau + (t_s - self.release_s) / self.swing_s, 0.0), 1.0)
@@ -104,19 +119,24 @@ def release_plan(
     command the swing may use; ``release_s``: the release delay [s]. ``em.swing_min_s``: the
     shortest swing (None, or ``swing`` False: no swing, the static schedule alone)."""
     min_swing_s = em.swing_min_s
-    da, db = eject_offset(em, mass_kg, sigma_kg=sigma_kg, residual_m=residual_m)
+    dwell = window_s[0]
+    da, db = eject_offset(em, mass_kg, sigma_kg=sigma_kg, residual_m=residual_m, inner=dwell > 0)
     impulses = spread_impulses(em, mass_kg, sigma_kg)
     ry, rz = residual_m
+    b_max = beta_bound_rad(em)
+    held = max(db, -b_max)  # the carry keeps the rim bound; below it: the descent in the dwell
 
     def worst(p: ReleasePlan) -> float:
         lands = [plan_landing(em, mass_kg, p, i) for i in impulses]
         return max(max(abs(y + ry), abs(z + rz)) for y, z in lands)
 
-    static = ReleasePlan(da, db, release_s=release_s)
+    if db < held:
+        static = ReleasePlan(da, held, release_s=release_s, descent_rad=db - held, descent_s=dwell)
+    else:
+        static = ReleasePlan(da, db, release_s=release_s)
     best = (worst(static), static)
     if best[0] <= em.target_m or min_swing_s is None or not swing:
         return static
-    b_max = beta_bound_rad(em)
     da_max = math.radians(em.max_dalpha_deg)
     before, after = window_s[0] + release_s, window_s[1] - release_s
     cands = []

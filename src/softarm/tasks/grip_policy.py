@@ -74,8 +74,9 @@ class GripScheduledPolicy(TrackingPolicy):
     decided at the start of the carry from the believed mass, its σ and the measured landing
     residual at that mass (``eject_residual``, :mod:`softarm.tasks.eject_landing`; None: none);
     logged: ``eject_release_rate_rad_s`` (the planned β̇ at the release). A cycle with a swing
-    does not update the release-delay estimate: the swing's own second difference of the error
-    around the command would be read as a late release. At the first sample of
+    or a descent over the place dwell (a light object's pose below the rim bound, over the
+    opening) does not update the release-delay estimate: the motion's own second difference of
+    the error around the command would be read as a late release. At the first sample of
     (E) the policy logs the residual of this cycle, ``eject_residual_y_m``/``_z_m`` (NaN on the
     other samples), from the measured frames of samples E−2…E.
     """
@@ -202,7 +203,7 @@ class GripScheduledPolicy(TrackingPolicy):
         info["eject_residual_y_m"], info["eject_residual_z_m"] = self._residual(step, meas)
         if self.release is not None and self.hold_at is None:
             self.release.hold_sample(step, meas, (info["dp_alpha_bar"], info["dp_beta_bar"]))
-            if self.plan.swing_s == 0.0:  # a swing's own Δ²e would mask the release's
+            if not self.plan.moves:  # a swing's (a descent's) own Δ²e would mask the release's
                 self.release.observe(step, meas, (info["sp_alpha_rad"], info["sp_beta_rad"]))
             info["release_delay_s"] = self.release.timing.delay_s
             info["release_load_dev_kg"] = self.release.load_dev_kg

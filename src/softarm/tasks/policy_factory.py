@@ -86,6 +86,7 @@ def policy_factory(
         place_alpha_deg=ppc.place_alpha_deg,
         place_beta_deg=ppc.place_beta_deg,
         swing_min_s=ppc.eject_swing_min_s,
+        box_halfwidth_m=ppc.box_halfwidth_m,
     )
 
     timing = release_timing
