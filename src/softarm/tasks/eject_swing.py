@@ -8,6 +8,11 @@ pose, and the worst landing over the ejector's spread stays above the target. Th
 what the ballistic model *predicts* at the saturated pose; on the twin it lands within 1–2 mm of
 the model's landing for the drawn impulse.
 
+With the box's half-width known the schedule first goes lower over the opening (the object's
+bottom down to the opening's plane, :func:`softarm.tasks.eject_schedule.over_opening`): a
+static pose whose part below the rim bound is a descent over the place dwell
+(:attr:`ReleasePlan.descent_rad`). The swing, opt-in, is for what even that leaves.
+
 The remaining lever is the tip's own velocity at the release: moving down at
 :math:`R_0\dot\beta` it shortens the fall to the opening's plane, and with it the horizontal
 travel :math:`\Delta v_h t^*`. The swing is a min-jerk of the β offset
