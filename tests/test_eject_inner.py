@@ -5,10 +5,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
+from typer.testing import CliRunner
 
+from softarm.cli import app
+from softarm.config import PickAndPlace
 from softarm.tasks.eject_schedule import (
     EjectModel,
     beta_bound_rad,
@@ -104,3 +108,20 @@ def test_descent_is_a_min_jerk_over_the_dwell_held_after_the_command() -> None:
     assert p.beta(-t_d)[1] == 0.0 and p.beta(0.0)[1] == 0.0  # at rest at both ends
     assert p.at_release() == (0.017, pytest.approx(held + d), 0.0)
     assert not ReleasePlan(0.0, held).moves
+
+
+def test_box_halfwidth_bad_value_is_a_clear_error_and_null_is_the_rim_bound(tmp_path: Path) -> None:
+    res = CliRunner().invoke(
+        app,
+        [
+            "pick-and-place",
+            "--out",
+            str(tmp_path / "a"),
+            "--set",
+            "pick_and_place.box_halfwidth_m=-0.1",
+        ],
+    )
+    assert res.exit_code == 2 and "box_halfwidth_m" in res.output
+    assert not (tmp_path / "a").exists() or not any((tmp_path / "a").iterdir())
+    assert PickAndPlace().box_halfwidth_m == 0.05
+    assert PickAndPlace(box_halfwidth_m=None).box_halfwidth_m is None
