@@ -28,7 +28,9 @@ whose object lies inside the opening with ``clearance_m`` to every wall,
 centre), may tilt on down to :math:`\delta\beta_{in}`, the object's bottom on the opening's
 plane, :math:`R_0 \sin\delta\beta_{in} = h - h_{obj}` (the object does not enter the box: the
 flight the model computes starts above the opening). The grid continues from δβ_max to
-δβ_in (same rule: the smallest tilt within the target, else the best). The carry keeps the rim
+δβ_in and takes the best pose there (the smallest worst landing: below the rim bound the depth
+costs only the descent, and the margin it leaves is what keeps a light object whose mass is
+overestimated, hence planned for a shorter flight, in the box). The carry keeps the rim
 bound; the part below it is a descent over the place dwell, when the object is already over the
 opening (:class:`softarm.tasks.eject_swing.ReleasePlan`). Where even that is not enough,
 :mod:`softarm.tasks.eject_swing` can add a downward swing through the release (opt-in).
@@ -162,7 +164,8 @@ def eject_offset(
     smallest tilt whose worst predicted landing offset is within ``em.target_m`` [m], (0, 0)
     (the paper's pose) if the nominal pose already is, else the best on the grid (module
     docstring). The rim's grid (δβ down to δβ_max) first; only if none of it is within the
-    target and ``inner``, the poses over the opening down to δβ_in (:func:`over_opening`).
+    target and ``inner``, the best of it and of the poses over the opening down to δβ_in
+    (:func:`over_opening`).
 
     ``sigma_kg`` (the estimate's σ) widens the impulse spread: Δv = I/m, so a relative mass
     error acts as an impulse error, :math:`\sigma_{rel} = \sqrt{\sigma_I^2 + (\sigma_m/m)^2}`.
@@ -184,16 +187,22 @@ def eject_offset(
         return 0.0, 0.0
     # the smallest tilt that brings the worst landing within target_m, else the best one
     alphas = sorted(np.linspace(-da_max, da_max, n_grid), key=abs)
-    rim = [(float(db), False) for db in np.linspace(0.0, -db_max, n_grid)]
-    db_in = inner_bound_rad(em)
-    deep = [(float(db), True) for db in np.linspace(-db_max, -db_in, n_grid)[1:]]
-    for db, check in rim + (deep if inner and db_in > db_max else []):
+    for db in np.linspace(0.0, -db_max, n_grid):
         for da in alphas:
-            if check and not over_opening(em, float(da), db):
-                continue
-            w = worst(float(da), db)
+            w = worst(float(da), float(db))
             if w <= target_m:
-                return float(da), db
+                return float(da), float(db)
             if w < best[0]:
-                best = (w, float(da), db)
+                best = (w, float(da), float(db))
+    db_in = inner_bound_rad(em)
+    if not inner or db_in <= db_max:
+        return best[1], best[2]
+    # below the rim bound, over the opening: the best pose (the depth costs only the dwell's
+    # descent, and it is what keeps an overestimated light object in the box)
+    for db in np.linspace(-db_max, -db_in, n_grid)[1:]:
+        for da in alphas:
+            if over_opening(em, float(da), float(db)):
+                w = worst(float(da), float(db))
+                if w < best[0]:
+                    best = (w, float(da), float(db))
     return best[1], best[2]
