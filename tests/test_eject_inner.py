@@ -78,15 +78,32 @@ def test_light_object_goes_below_the_rim_over_the_opening_and_lands_within_targe
     assert plan.dbeta_rad == pytest.approx(-beta_bound_rad(BOX))  # the carry keeps the rim bound
     assert plan.dbeta_rad + plan.descent_rad == pytest.approx(db)
     assert plan.descent_s == WINDOW[0] and plan.swing_s == 0.0 and plan.moves
-    rel = spread_impulses(BOX, m, SIGMA)
-    factors = tuple(i / BOX.impulse_ns for i in rel)
-    assert _worst(BOX, m, plan, factors) <= BOX.target_m  # what the schedule asks
+    factors = tuple(i / BOX.impulse_ns for i in spread_impulses(BOX, m, SIGMA))
+    w_box = _worst(BOX, m, plan, factors)
+    assert w_box <= BOX.target_m  # what the schedule asks
     rim_plan = release_plan(RIM, m, SIGMA, window_s=WINDOW, release_s=DELAY)
     assert _worst(RIM, m, rim_plan, factors) > RIM.target_m  # what the rim bound could not do
-    # the ejector's +2σ draw (the campaign's misses: 1.51, 1.56): 27.7 mm → 21.2 mm predicted
-    two_sigma = (1.5,)
-    assert _worst(RIM, m, rim_plan, two_sigma) > 0.027
-    assert _worst(BOX, m, plan, two_sigma) < 0.022
+    # below the rim the best pose: none over the opening on a finer grid is better by > 0.5 mm
+    for dbd in np.linspace(math.degrees(beta_bound_rad(BOX)), math.degrees(-db), 9):
+        for dad in np.linspace(-4.0, 4.0, 33):
+            cand = ReleasePlan(math.radians(dad), -math.radians(dbd))
+            if over_opening(BOX, cand.dalpha_rad, cand.dbeta_rad):
+                assert _worst(BOX, m, cand, factors) > w_box - 5e-4
+    # the ejector's +2σ draw (the campaign's misses: 1.51, 1.56): 27.7 mm → under 20.5 mm
+    assert _worst(RIM, m, rim_plan, (1.5,)) > 0.027
+    assert _worst(BOX, m, plan, (1.5,)) < 0.0205
+
+
+def test_an_overestimated_light_object_still_lands_with_margin() -> None:
+    """The campaign's trial 17: a 0.0475 kg object estimated 0.0616 kg (+30 %, σ 5 g). Planned
+    for the estimate, the pose over the opening lands the true object 21 mm out at the
+    ejector's +2σ draw; the shallowest pose within the target at the estimate (−8.58°, the
+    first version of this schedule) 27.6 mm (it landed 30.0 mm on the twin, 0.8 mm inside)."""
+    plan = release_plan(BOX, 0.0616, SIGMA, window_s=WINDOW, release_s=DELAY)
+    assert plan.at_release()[1] == pytest.approx(-inner_bound_rad(BOX))
+    shallow = ReleasePlan(math.radians(1.5), math.radians(-8.58))
+    assert _worst(BOX, 0.0475, plan, (1.0, 1.5)) < 0.0215
+    assert _worst(BOX, 0.0475, shallow, (1.0, 1.5)) > 0.027
 
 
 def test_no_place_dwell_no_descent() -> None:
