@@ -37,7 +37,10 @@ Rules
   ``du_scale_factor`` (solvers refactored, at most ``max_du_scale``). Judging against the best
   with a tight factor freezes the learning near the non-repetitive floor (measured on the joint
   learning: 11 reverts in 33 iterations, 34 of 50 trials), so it is off by default (the joint
-  learning's ``pick_and_place.joint_best_growth_limit``).
+  learning's ``pick_and_place.joint_best_growth_limit``). The pick-and-place pipeline chooses
+  the correction its trials keep from the driver's judged trials afterwards, also by where each
+  iteration's object was measured to land (:mod:`softarm.tasks.keep_landing`); the driver's
+  best stays the one its reverts return to.
 * Trial index: the driver calls ``trial_fn(correction, index)`` with
   ``index = index_offset + trial`` (the backend's reset uses it for its disturbances).
 * Constraints: with a ``constrained`` update (:mod:`softarm.ilc.constrained`) and a trial that
@@ -112,6 +115,10 @@ class TrialOutcome:
     failed : bool
         The trial failed by the stack's own measure (e.g. a missed pick, whose mask leaves only
         phase I): it still drives the update, but it is never the best and counts as worse.
+    fed : mapping axis -> ndarray, optional
+        The angle fed to the controller on each lifted output sample [rad] (the model's
+        prediction on a lost frame, :mod:`softarm.control.predictor`), for the lost-frame
+        guard (:mod:`softarm.ilc.dropout`); None: the stale hold is assumed.
     """
 
     outputs: Mapping[str, npt.ArrayLike]
@@ -121,6 +128,7 @@ class TrialOutcome:
     actuation: Mapping[str, npt.ArrayLike] | None = None
     score: float | None = None
     failed: bool = False
+    fed: Mapping[str, npt.ArrayLike] | None = None
 
 
 @dataclass(frozen=True)
@@ -428,7 +436,8 @@ class LearningDriver:
             keep = dropout_guard(ok, self._cfg.dropout_guard_samples)
             theta = 0.0
             if self._kick is not None:
-                kept, theta = self._kick.guard(k, ok, np.where(ok, y, 0.0), e)
+                fed = None if out.fed is None or k not in out.fed else out.fed[k]
+                kept, theta = self._kick.guard(k, ok, np.where(ok, y, 0.0), e, fed)
                 keep &= kept
             errors[k] = np.where(keep, e, 0.0)
             e_deg = np.degrees(e[ok])

@@ -25,15 +25,41 @@ from softarm.tasks.tracking import TrackingPolicy
 Array = NDArray[np.float64]
 
 
-def _levels(calibration: Mapping[str, Any] | None) -> dict[str, Any]:
-    """The per-p̄ calibration (``pbar_bar``, ``gains``, ``biases_nm``) if stored, else none."""
+def _levels(calibration: Mapping[str, Any] | None, tare: bool = False) -> dict[str, Any]:
+    """The per-p̄ calibration (``pbar_bar``, ``gains``, ``biases_nm``) if stored, else none;
+    with ``tare`` also its α balance (``alpha_biases_nm``, ``alpha_slopes_nm_kg``: the
+    estimator's per-trial gain tare) if stored."""
     if not calibration or "pbar_bar" not in calibration:
         return {}
-    return {
+    out = {
         "pbar_levels_bar": tuple(float(v) for v in calibration["pbar_bar"]),
         "gains": tuple(float(v) for v in calibration["gains"]),
         "biases_nm": tuple(float(v) for v in calibration["biases_nm"]),
     }
+    if tare and "alpha_biases_nm" in calibration:
+        out["alpha_biases_nm"] = tuple(float(v) for v in calibration["alpha_biases_nm"])
+        out["alpha_slopes_nm_kg"] = tuple(float(v) for v in calibration["alpha_slopes_nm_kg"])
+    return out
+
+
+def eject_model(cfg: StackConfig, model: Any) -> EjectModel:
+    """The stack's ejection beliefs (``pick_and_place``) with the identified model's R0 and g."""
+    ppc = cfg.pick_and_place
+    return EjectModel(
+        target_m=ppc.eject_landing_target_m,
+        impulse_ns=ppc.eject_impulse_ns,
+        impulse_rel_spread=ppc.eject_impulse_spread_rel,
+        box_drop_m=ppc.box_drop_m,
+        clearance_m=ppc.box_clearance_m,
+        object_half_m=ppc.object_half_size_m,
+        max_dalpha_deg=ppc.eject_max_dalpha_deg,
+        radius_m=model.radius_m,
+        gravity_m_s2=model.gravity_m_s2,
+        place_alpha_deg=ppc.place_alpha_deg,
+        place_beta_deg=ppc.place_beta_deg,
+        swing_min_s=ppc.eject_swing_min_s,
+        box_halfwidth_m=ppc.box_halfwidth_m,
+    )
 
 
 def policy_factory(
@@ -70,24 +96,10 @@ def policy_factory(
         dt_s=t.dt_s,
         gain=float(calibration["gain"]) if calibration else 1.0,
         bias_nm=float(calibration["bias_nm"]) if calibration else 0.0,
-        **_levels(calibration),
+        **_levels(calibration, me.gain_tare),
     )
     rate = me.rate_limit_kg_s
-    eject = EjectModel(
-        target_m=ppc.eject_landing_target_m,
-        impulse_ns=ppc.eject_impulse_ns,
-        impulse_rel_spread=ppc.eject_impulse_spread_rel,
-        box_drop_m=ppc.box_drop_m,
-        clearance_m=ppc.box_clearance_m,
-        object_half_m=ppc.object_half_size_m,
-        max_dalpha_deg=ppc.eject_max_dalpha_deg,
-        radius_m=model.radius_m,
-        gravity_m_s2=model.gravity_m_s2,
-        place_alpha_deg=ppc.place_alpha_deg,
-        place_beta_deg=ppc.place_beta_deg,
-        swing_min_s=ppc.eject_swing_min_s,
-        box_halfwidth_m=ppc.box_halfwidth_m,
-    )
+    eject = eject_model(cfg, model)
 
     timing = release_timing
     if ppc.release_ff and timing is None:
