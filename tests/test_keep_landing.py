@@ -204,13 +204,15 @@ def test_the_kept_correction_is_the_one_that_trial_ran(tmp_path: Path) -> None:
 
 
 def test_a_plan_that_cannot_reach_the_target_is_judged_against_its_own_worst() -> None:
-    """A 0.05 kg object without the swing: no static pose reaches the 20 mm target, so the plan's
-    own worst landing is the threshold: the plan's landing passes it, 20 mm further out fails."""
+    """A 0.05 kg object without the swing and with the box's width unknown (the rim bound
+    everywhere): no static pose reaches the 20 mm target, so the plan's own worst landing is the
+    threshold: the plan's landing passes it, 20 mm further out fails."""
+    import dataclasses
     import math
 
     from softarm.tasks.eject_schedule import eject_offset
 
-    em = _em()
+    em = dataclasses.replace(_em(), box_halfwidth_m=None)
     m = 0.05
     da, db = eject_offset(em, m)
     rec = _records([(0.1, 0.0, 0.0)])[0]
