@@ -809,6 +809,12 @@ class StackSections(_Frozen):
             )
         _check_identification_levels(self.experiments.identification, (lo, hi))
         _check_output_room(self)
+        if self.control.eject_boost != "none" and self.pick_and_place.mass_schedule != "measured":
+            raise ValueError(
+                f"control.eject_boost={self.control.eject_boost!r} needs "
+                "pick_and_place.mass_schedule='measured' (the boost acts in the grip-scheduled "
+                f"policy), got {self.pick_and_place.mass_schedule!r}"
+            )
         return self
 
 

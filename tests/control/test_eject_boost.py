@@ -212,3 +212,76 @@ def test_configured_boost_scales_the_policys_gain_only_in_its_window() -> None:
         kappas.append(policy.controller.config.kappa_alpha)
     assert kappas[0] == pytest.approx(fb.kappa_alpha) == kappas[2]
     assert kappas[1] == pytest.approx(fb.kappa_alpha * boost.window.ratio)
+
+
+def test_joint_certificate_includes_the_boosted_loop_and_gates_on_it() -> None:
+    """The pipeline's joint certificate: unchanged without the boost; with it, the law's
+    certificate against the boosted LTV loop is recorded and ``converges`` is the conjunction
+    (the refusal gate must not pass a law certified only for the loop without the boost)."""
+    from softarm.config import load_stack_config
+    from softarm.control.trajectories import Phase, Trajectory
+    from softarm.ilc.driver import AxisProblem
+    from softarm.ilc.norm_optimal import NormOptimalILC
+    from softarm.tasks import learning as lt
+    from softarm.tasks.eject_boost_cert import boost_certificate, with_boost_certificate
+
+    n = 60
+    phases = (Phase("carry", 1, 20), Phase("place_dwell", 20, 27), Phase("release", 30, 37))
+    z = np.zeros(n)
+    traj = Trajectory(0.02, z, z, np.full(n, P_NOM), z, phases)
+    fb = _fb(10.0)
+    base = load_stack_config(None, [])
+    weights = lt.make_weights(n, fb.dt_s, base.learning)
+    nominal = lt.nominal_systems(MODEL, fb)
+    axes = {
+        a: AxisProblem(np.zeros(n), NormOptimalILC.from_system(nominal[a], weights)) for a in AXES
+    }
+    cert = {"converges": True, "spectral_radius": 0.5}
+    assert with_boost_certificate(base, MODEL, fb, traj, axes, cert) is cert
+    for path in ("loop", "deviation"):
+        cfg = load_stack_config(
+            None, ["control.eject_boost=grid_margins", f"control.eject_boost_path={path}"]
+        )
+        out = with_boost_certificate(cfg, MODEL, fb, traj, axes, cert)
+        figs = out["eject_boost"]["certificate"]
+        assert out["eject_boost"]["ratio"] > 1.0
+        from softarm.tasks.eject_boost import boost_window
+
+        qls = {a: axes[a].solver.learning_matrices() for a in AXES}  # type: ignore[attr-defined]
+        direct = boost_certificate(
+            MODEL, fb, boost_window(cfg, MODEL, traj), n, qls, cfg.learning, path
+        )
+        assert figs["converges"] == all(c.converges for c in direct.values())
+        assert out["converges"] == figs["converges"]
+        assert (
+            with_boost_certificate(cfg, MODEL, fb, traj, axes, {**cert, "converges": False})[
+                "converges"
+            ]
+            is False
+        )
+
+
+def test_boost_with_the_planned_mass_schedule_is_a_config_error() -> None:
+    from softarm.config import ConfigError, load_stack_config
+
+    with pytest.raises((ConfigError, ValueError), match="mass_schedule"):
+        load_stack_config(
+            None, ["control.eject_boost=grid_margins", "pick_and_place.mass_schedule=planned"]
+        )
+
+
+def test_ramp_longer_than_the_release_hold_is_a_config_error() -> None:
+    """Caught by the CLI's guard as a bad setting (exit 2), not reported as a bug."""
+    from softarm.config import ConfigError, load_stack_config
+    from softarm.control.trajectories import Phase, Trajectory
+    from softarm.tasks.eject_boost import boost_window
+
+    n = 60
+    phases = (Phase("carry", 1, 20), Phase("place_dwell", 20, 27), Phase("release", 30, 37))
+    z = np.zeros(n)
+    traj = Trajectory(0.02, z, z, np.full(n, P_NOM), z, phases)
+    cfg = load_stack_config(
+        None, ["control.eject_boost=grid_margins", "control.eject_boost_ramp_s=0.3"]
+    )
+    with pytest.raises(ConfigError, match="eject_boost_ramp_s"):
+        boost_window(cfg, MODEL, traj)

@@ -136,3 +136,39 @@ def test_policy_gets_the_tare_only_from_a_calibration_with_the_alpha_balance() -
     assert lv["alpha_biases_nm"] == (-1.99, -1.98)
     assert lv["alpha_slopes_nm_kg"] == (0.68, 0.64)
     assert MassEstimatorConfig(**lv).alpha_balance_at(1.1) == pytest.approx((-1.985, 0.66))
+
+
+def test_tare_is_withheld_where_the_alpha_balance_cannot_measure_the_gain() -> None:
+    """A pick pose where the α balance is near zero (k α + B_α ≈ 0) makes the tare's
+    denominator vanish: there its standard error exceeds the calibration's target, the tare is
+    not applied and the estimate stays that of the untared estimator (which, at 2 % gain drift,
+    errs by ≈ 3 (1 − e) m, module docstring); at the default pick it is applied from the first
+    update, so the guard changes nothing there."""
+    global POSE
+    saved = POSE
+    rng = np.random.default_rng(3)
+    pa = MODEL.axis_params("alpha", PBAR)
+    try:
+        for alpha, applied in ((math.radians(-30.0), True), (-B_ALPHA / pa.k, False)):
+            POSE = (alpha, saved[1])
+            cfg = _calibrated()
+            est = MassEstimator(MODEL, cfg, PRIOR)
+            for _ in range(25):
+                est.update(POSE, _pressures(0.0, 1.02) + rng.normal(0, 0.002, 3), PBAR)
+            est.on_seal()
+            stderrs = []
+            for _ in range(50):
+                est.update(POSE, _pressures(0.125, 1.02) + rng.normal(0, 0.002, 3), PBAR)
+                stderrs.append(est.tare_stderr())
+            post = [s for s in stderrs if math.isfinite(s)]
+            if applied:
+                assert max(post) <= cfg.tare_stderr_max
+                assert est.gain_tare != 0.0
+                assert est.m == pytest.approx(0.125, abs=0.005)
+            else:
+                assert min(post) > cfg.tare_stderr_max
+                assert est.gain_tare == 0.0
+                # bounded: the untared error, 3 (1 − e) m ≈ 7.5 g, not a blown-up tare
+                assert abs(est.m - 0.125) < 0.015
+    finally:
+        POSE = saved

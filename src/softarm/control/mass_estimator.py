@@ -78,6 +78,14 @@ over the updates since the seal (at the current m̂; F[s] the filtered load indi
 transition window), and z_β loses :math:`(1 - \hat e)\,F[\eta_\beta\Delta p_\beta]` before each
 update. On a static balance with η Δp_meas = τ/e it is exact up to the transition window
 (``tests/control/test_mass_gain_tare.py``).
+The tare is only as good as its denominator: with N updates of noise σ_τ
+(``torque_noise_nm``, correlated over ``n_corr`` samples by the filter) its standard error is
+:math:`\sigma_e = \sqrt{N n_{corr}}\,\sigma_\tau / |\sum F[\eta_\alpha\Delta p_\alpha]|`.
+A pick pose whose α balance is near zero (α where k α + B_α ≈ 0) makes it blow up, so the tare
+is applied only while σ_e ≤ ``tare_stderr_max`` (the calibration's own target, its gain's
+relative standard error ``calibration_stderr_rel``: a tare known less well than the gain it
+corrects is not used); otherwise 1 − ê = 0. At the default pick (≈ 7 N·m) σ_e is ≈ 0.2 % after
+one update.
 On only when the calibration carries the α balance (``alpha_biases_nm``,
 ``alpha_slopes_nm_kg``) and ``pick_and_place.mass_estimation.gain_tare``; docs/mass_estimation.md.
 
@@ -161,6 +169,9 @@ class MassEstimatorConfig:
         The α balance without load b_α(p̄) [N·m] and its change with the load s_α(p̄)
         [N·m/kg] per level (from the calibration holds); if given (one each per level), the
         per-trial gain tare is on (module docstring, "Gain tare").
+    tare_stderr_max : float
+        Largest standard error of the gain tare that is applied (module docstring, "Gain
+        tare"); ``pick_and_place.mass_estimation.calibration_stderr_rel``.
     """
 
     filter_hz: float = 4.0
@@ -178,6 +189,7 @@ class MassEstimatorConfig:
     biases_nm: tuple[float, ...] = ()
     alpha_biases_nm: tuple[float, ...] = ()
     alpha_slopes_nm_kg: tuple[float, ...] = ()
+    tare_stderr_max: float = 0.005
 
     def __post_init__(self) -> None:
         lv, n = self.pbar_levels_bar, len(self.pbar_levels_bar)
@@ -300,6 +312,7 @@ class MassEstimator:
         self.seal_theta: tuple[float, float] | None = None  # the angles at the seal [rad]
         # Σ (z_α − b_α), Σ (s_α F[s] + φ_α), Σ F[η_α Δp_α] over the samples since the seal
         self.tare_sums = [0.0, 0.0, 0.0]
+        self.tare_n = 0  # updates in tare_sums
         self.last_tp = (0.0, 0.0)  # F[η Δp] of the last sample, per axis [N·m]
         self.last_load = 0.0  # F[s] of the last sample (the filtered load indicator)
         self.last_alpha: tuple[float, float] | None = None  # (b_α, s_α) of the last sample
@@ -309,7 +322,17 @@ class MassEstimator:
         """The trial's relative gain error 1 − ê measured so far at the current m̂ (0 without
         data or tare): (Σ (z_α − b_α) − m̂ Σ (s_α F[s] + φ_α)) / Σ F[η_α Δp_α]."""
         num, load, den = self.tare_sums
-        return (num - self.m * load) / den if den != 0.0 else 0.0
+        if self.tare_n == 0 or self.tare_stderr() > self.cfg.tare_stderr_max:
+            return 0.0
+        return (num - self.m * load) / den
+
+    def tare_stderr(self) -> float:
+        """Standard error σ_e = √(N n_corr) σ_τ / |Σ F[η_α Δp_α]| of :attr:`gain_tare` over the
+        N updates since the seal (inf without data)."""
+        den = abs(self.tare_sums[2])
+        if self.tare_n == 0 or den == 0.0:
+            return math.inf
+        return math.sqrt(self.tare_n * self.n_corr) * self.cfg.torque_noise_nm / den
 
     @property
     def prior_mean(self) -> float:
@@ -335,6 +358,7 @@ class MassEstimator:
         self.seal_theta = None  # taken at the first sample with the load
         self.holdoff = round(self.cfg.holdoff_s / self.cfg.dt_s)
         self.tare_sums = [0.0, 0.0, 0.0]
+        self.tare_n = 0
         for q in self.info:
             q.clear()
 
@@ -415,6 +439,7 @@ class MassEstimator:
         self.tare_sums[0] += float(z[0]) - b_a
         self.tare_sums[1] += s_a * self.last_load + float(phi[0])
         self.tare_sums[2] += self.last_tp[0]
+        self.tare_n += 1
         z[1] -= self.gain_tare * self.last_tp[1]
 
     def update(

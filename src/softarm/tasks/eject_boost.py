@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from softarm.config import StackConfig
+from softarm.config import ConfigError, StackConfig
 from softarm.control.closed_loop import DiscreteClosedLoop, nominal_pbar_bar, realised_closed_loop
 from softarm.control.eject_boost import BoostedConfigs, BoostWindow, boost_crossover
 from softarm.control.eject_boost_imc import DeviationBoost
@@ -63,8 +63,9 @@ def boost_window(cfg: StackConfig, model: LPVModelLike, traj: Trajectory) -> Boo
 
     Raises
     ------
-    ValueError
-        The cycle's release hold is shorter than ``control.eject_boost_ramp_s``.
+    ConfigError
+        The cycle's release hold is shorter than ``control.eject_boost_ramp_s`` (the CLI
+        reports it as a bad setting, exit 2).
     """
     if cfg.control.eject_boost == "none":
         return None
@@ -75,7 +76,7 @@ def boost_window(cfg: StackConfig, model: LPVModelLike, traj: Trajectory) -> Boo
     start, stop = traj.phase("place_dwell").start, traj.phase("release").stop
     release = traj.phase("release")
     if release.stop - release.start < ramp:
-        raise ValueError(
+        raise ConfigError(
             f"control.eject_boost_ramp_s = {cfg.control.eject_boost_ramp_s:g} s is longer than "
             f"the cycle's release hold ({(release.stop - release.start) * traj.dt_s:g} s); "
             "shorten it or lengthen pick_and_place's release hold"

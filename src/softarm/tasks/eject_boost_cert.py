@@ -81,3 +81,36 @@ def certificate_figures(certs: dict[str, Certificate]) -> dict[str, Any]:
         "converges": all(c.converges for c in certs.values()),
         "monotone": all(c.monotone for c in certs.values()),
     }
+
+
+def with_boost_certificate(
+    cfg: Any, model: Any, fb: Any, traj: Any, axes: Any, cert: dict[str, Any]
+) -> dict[str, Any]:
+    """The joint learning's certificate summary ``cert`` with, when ``control.eject_boost``
+    raises the loop gain in a window, the joint law's certificate against that time-varying
+    loop (:func:`boost_certificate`, on the path configured) under ``"eject_boost"``; the
+    learning then
+    converges only if both do (the pipeline's refusal gate sees the combined ``converges``).
+    ``axes``: the joint problem's :class:`softarm.ilc.AxisProblem` per axis."""
+    if cfg.control.eject_boost == "none":
+        return cert
+    from softarm.ilc.norm_optimal import NormOptimalILC
+    from softarm.tasks import learning as lt
+    from softarm.tasks.eject_boost import boost_summary, boost_window
+
+    window = boost_window(cfg, model, traj)
+    if window is None:
+        return {**cert, "eject_boost": {"window": None, **boost_summary(cfg, model, fb)}}
+    nominal = lt.nominal_systems(model, fb)  # the law (Q, L) of each axis's weights, dense
+    qls = {
+        a: NormOptimalILC.from_system(nominal[a], ax.solver.weights).learning_matrices()
+        for a, ax in axes.items()
+    }
+    figs = certificate_figures(
+        boost_certificate(
+            model, fb, window, traj.n_samples, qls, cfg.learning, cfg.control.eject_boost_path
+        )
+    )
+    boost = {**boost_summary(cfg, model, fb), "certificate": figs}
+    converges = bool(cert["converges"] and figs["converges"])
+    return {**cert, "converges": converges, "eject_boost": boost}

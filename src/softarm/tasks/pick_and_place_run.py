@@ -60,6 +60,7 @@ from softarm.tasks import cycle as cy
 from softarm.tasks import keep_landing as kl
 from softarm.tasks import learning as lt
 from softarm.tasks import pick_and_place as pp
+from softarm.tasks.eject_boost_cert import with_boost_certificate
 from softarm.tasks.policy_factory import eject_model
 
 Progress = Callable[[int, int], None]
@@ -146,6 +147,7 @@ def joint_learning(
     write_json(run_dir / "warm_start_correction.json", {a: warm[a] for a in AXES})
     problem = _joint_problem(cfg, model, fb, cycle, valve_rates)
     axes, certs, cert = problem.axes, problem.certificates, problem.summary
+    cert = with_boost_certificate(cfg, model, fb, traj, problem.axes, cert)
     write_json(run_dir / "certificate.json", cert)
     if not cert["converges"] and not override_certificate:
         raise CertificateRefused(

@@ -100,6 +100,7 @@ def policy_factory(
         gain=float(calibration["gain"]) if calibration else 1.0,
         bias_nm=float(calibration["bias_nm"]) if calibration else 0.0,
         **_levels(calibration, me.gain_tare),
+        tare_stderr_max=me.calibration_stderr_rel,
     )
     rate = me.rate_limit_kg_s
     eject = eject_model(cfg, model)
