@@ -594,6 +594,11 @@ class PickAndPlace(_Frozen):
     eject_max_dalpha_deg: float = Field(
         4.0, ge=0, le=20, description="largest α shift of the release pose [deg]"
     )
+    eject_residual_from_trials: bool = Field(
+        True,
+        description="an unknown object: each trial's measured landing residual refines the "
+        "learnt r(m̂) for the trials after it (tasks.eject_landing.UpdatedLandingResidual)",
+    )
     eject_swing_min_s: float | None = Field(
         None,
         gt=0,

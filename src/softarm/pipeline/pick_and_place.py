@@ -280,7 +280,14 @@ def run_trials(
     from softarm.pipeline.release import release_timing
     from softarm.tasks.eject_landing import load_landing_residual
 
-    residual = None if kind == "iteration0" else load_landing_residual(run_dir / "joint")
+    learnt = None if kind == "iteration0" else load_landing_residual(run_dir / "joint")
+    residual: Any = learnt
+    on_trial = None
+    if learnt is not None and cfg.pick_and_place.eject_residual_from_trials:
+        from softarm.tasks.eject_landing import UpdatedLandingResidual
+
+        updated = UpdatedLandingResidual(learnt, read_manifest(manifest))
+        residual, on_trial = updated, updated.add  # each trial's own residual joins the samples
     timing = release_timing(cfg, run_dir / "joint" / "release_timing.json")
     trial = cycle_trial(
         cfg, cell, model, cycle, backend, settled, mass_calibration=load_calibration(run_dir),
@@ -296,7 +303,7 @@ def run_trials(
         signals = (
             run_dir / kind / "signals" if realtime or cfg.pick_and_place.trial_signals else None
         )
-        return pr.trials_stage(manifest, trial, corr, n, first, done, signals)
+        return pr.trials_stage(manifest, trial, corr, n, first, done, signals, on_trial)
 
 
 def resampled_correction(source: Path, cycle: Any) -> dict[str, Any]:

@@ -137,6 +137,78 @@ def fit_landing_residual(
     return LandingResidual(m, ry, rz, h, rates)
 
 
+class UpdatedLandingResidual:
+    r"""The learnt residual r(m̂) refined by the trials' own measurements.
+
+    The joint learning's samples were each measured with another iterate's correction, the
+    trials run the kept one: on the campaign's range run the learning's samples scatter
+    −74…+27 mm about the trials' own residuals, which lie on a smooth curve in m̂ within a few mm
+    (+5…+11 mm at 0.05–0.16 kg, −13…−20 mm at 0.28–0.35 kg); the learning's fit said +18 mm at
+    0.125 kg, the trials then measured +6…+9 mm, and 0.12 kg objects landed 30–34 mm out.
+    After each trial that the stack did not measure as failed (no ``measured.deviation``), its
+    (m̂, r) at the release (:func:`record_sample`) joins the trials' samples, and at a mass m
+
+    .. math::
+
+        r(m) = \frac{W_T(m)\, r_T(m) + r_L(m)}{W_T(m) + 1},\qquad
+        W_T(m) = \sum_{k \in T} e^{-\frac12 ((m_k - m)/h)^2},
+
+    r_T the trials' own fit and r_L the learning's (:class:`LandingResidual`, same bandwidth
+    h): one trial at m weighs as much as the whole learning's fit there (whose local error,
+    20–30 mm scatter over a few samples, is several times a trial's), and where no trial was
+    near, the learning's fit stands. Only the stack's measurements are read, never the twin's
+    judgement. Rebuilt from the trials' manifest on resume (``records``), so a resumed run
+    plans as an uninterrupted one.
+    """
+
+    def __init__(self, base: LandingResidual, records: Iterable[Mapping[str, Any]] = ()) -> None:
+        self.base = base
+        self.trials: LandingResidual | None = None
+        for rec in records:
+            self.add(rec)
+
+    @property
+    def added(self) -> int:
+        """Trials' samples so far."""
+        return 0 if self.trials is None else len(self.trials.masses_kg)
+
+    def add(self, rec: Mapping[str, Any]) -> None:
+        """Add one trial record's sample (ignored if measured as failed or without one)."""
+        if (rec.get("measured") or {}).get("deviation") is not None:
+            return
+        s = record_sample(rec)
+        if s is None or not all(math.isfinite(v) for v in s) or s[0] <= 0:
+            return
+        t = self.trials or LandingResidual((), (), (), self.base.bandwidth_kg, ())
+        self.trials = LandingResidual(
+            (*t.masses_kg, s[0]),
+            (*t.residual_y_m, s[1]),
+            (*t.residual_z_m, s[2]),
+            t.bandwidth_kg,
+            (*t.release_rates_rad_s, s[3]),
+        )
+
+    def trial_weight(self, mass_kg: float) -> float:
+        """W_T(m): the kernel weight of the trials' samples at ``mass_kg``."""
+        if self.trials is None:
+            return 0.0
+        m = np.asarray(self.trials.masses_kg, dtype=float)
+        return float(np.sum(np.exp(-0.5 * ((m - mass_kg) / self.base.bandwidth_kg) ** 2)))
+
+    def __call__(self, mass_kg: float) -> tuple[float, float]:
+        """(r_y, r_z) [m] at ``mass_kg``: the blend of the class docstring."""
+        ry, rz = self.base(mass_kg)
+        w = self.trial_weight(mass_kg)
+        if self.trials is None or w == 0.0:
+            return ry, rz
+        ty, tz = self.trials(mass_kg)
+        return (w * ty + ry) / (w + 1.0), (w * tz + rz) / (w + 1.0)
+
+    def swing_share(self, mass_kg: float) -> float:
+        """:meth:`LandingResidual.swing_share` of the learning's samples."""
+        return self.base.swing_share(mass_kg)
+
+
 def record_sample(rec: Mapping[str, Any]) -> tuple[float, float, float, float] | None:
     """(m̂, r_y, r_z, planned release rate [rad/s]) of a trial record (its ``mass`` block),
     None if it has no residual."""

@@ -16,7 +16,7 @@ from softarm.backends.base import Command, Measurement, Vacuum
 from softarm.control.elongation import ElongationLoop
 from softarm.control.mass_estimator import MassEstimate, MassEstimator, RateLimiter
 from softarm.control.release_timing import ReleaseTiming
-from softarm.tasks.eject_landing import LandingResidual, landing_residual
+from softarm.tasks.eject_landing import LandingResidual, UpdatedLandingResidual, landing_residual
 from softarm.tasks.eject_schedule import EjectModel
 from softarm.tasks.eject_swing import ReleasePlan, release_plan
 from softarm.tasks.grip import GripDetector
@@ -103,7 +103,7 @@ class GripScheduledPolicy(TrackingPolicy):
         seal_lift_rad: float = 0.0,
         seal_lift_steps: int = 1,
         elongation: ElongationLoop | None = None,
-        eject_residual: LandingResidual | None = None,
+        eject_residual: LandingResidual | UpdatedLandingResidual | None = None,
         release: ReleaseTiming | None = None,
         seal_search: SealSearch | None = None,
         boost: Any = None,

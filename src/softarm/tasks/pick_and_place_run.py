@@ -401,17 +401,20 @@ def trials_stage(
     first_index: int,
     progress: Progress | None = None,
     signals_dir: Path | None = None,
+    on_record: Callable[[dict[str, Any]], None] | None = None,
 ) -> list[dict[str, Any]]:
     """N consecutive trials (resumable, one manifest line each); zero correction if None;
     each trial's signals into ``signals_dir`` if given (``run_trials`` of
-    :mod:`softarm.tasks.cycle_trial`)."""
+    :mod:`softarm.tasks.cycle_trial`); ``on_record`` is given each new trial's record."""
     n = trial.cycle.trajectory.n_samples
     corr: dict[str, np.ndarray] = (
         {a: np.zeros(n) for a in AXES} if correction is None else dict(correction)
     )
     count = [len([r for r in read_manifest(manifest) if "trial" in r])]
 
-    def tick(_: dict[str, Any]) -> None:
+    def tick(rec: dict[str, Any]) -> None:
+        if on_record is not None:
+            on_record(rec)
         count[0] += 1
         if progress is not None:
             progress(count[0], n_trials)

@@ -15,7 +15,7 @@ from softarm.control.mass_estimator import MassEstimator, MassEstimatorConfig, R
 from softarm.control.release_timing import ReleaseTiming
 from softarm.tasks.cycle import Cycle
 from softarm.tasks.eject_boost import make_boost
-from softarm.tasks.eject_landing import LandingResidual
+from softarm.tasks.eject_landing import LandingResidual, UpdatedLandingResidual
 from softarm.tasks.eject_schedule import EjectModel
 from softarm.tasks.grip_policy import GripScheduledPolicy
 from softarm.tasks.pick_elongation import elongation_loop
@@ -69,7 +69,7 @@ def policy_factory(
     fb: Any,
     cycle: Cycle,
     calibration: Mapping[str, Any] | None = None,
-    eject_residual: LandingResidual | None = None,
+    eject_residual: LandingResidual | UpdatedLandingResidual | None = None,
     release_timing: ReleaseTiming | None = None,
 ) -> Callable[[Mapping[str, Array]], TrackingPolicy] | None:
     """``make_policy`` for :class:`TrackingTrial`: the grip-scheduled policy with
