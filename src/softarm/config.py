@@ -594,6 +594,11 @@ class PickAndPlace(_Frozen):
     eject_max_dalpha_deg: float = Field(
         4.0, ge=0, le=20, description="largest α shift of the release pose [deg]"
     )
+    eject_residual_from_trials: bool = Field(
+        True,
+        description="an unknown object: each trial's measured landing residual refines the "
+        "learnt r(m̂) for the trials after it (tasks.eject_landing.UpdatedLandingResidual)",
+    )
     eject_swing_min_s: float | None = Field(
         None,
         gt=0,
@@ -809,6 +814,12 @@ class StackSections(_Frozen):
             )
         _check_identification_levels(self.experiments.identification, (lo, hi))
         _check_output_room(self)
+        if self.control.eject_boost != "none" and self.pick_and_place.mass_schedule != "measured":
+            raise ValueError(
+                f"control.eject_boost={self.control.eject_boost!r} needs "
+                "pick_and_place.mass_schedule='measured' (the boost acts in the grip-scheduled "
+                f"policy), got {self.pick_and_place.mass_schedule!r}"
+            )
         return self
 
 

@@ -60,6 +60,7 @@ from softarm.tasks import cycle as cy
 from softarm.tasks import keep_landing as kl
 from softarm.tasks import learning as lt
 from softarm.tasks import pick_and_place as pp
+from softarm.tasks.eject_boost_cert import with_boost_certificate
 from softarm.tasks.policy_factory import eject_model
 
 Progress = Callable[[int, int], None]
@@ -146,6 +147,7 @@ def joint_learning(
     write_json(run_dir / "warm_start_correction.json", {a: warm[a] for a in AXES})
     problem = _joint_problem(cfg, model, fb, cycle, valve_rates)
     axes, certs, cert = problem.axes, problem.certificates, problem.summary
+    cert = with_boost_certificate(cfg, model, fb, traj, problem.axes, cert)
     write_json(run_dir / "certificate.json", cert)
     if not cert["converges"] and not override_certificate:
         raise CertificateRefused(
@@ -399,17 +401,20 @@ def trials_stage(
     first_index: int,
     progress: Progress | None = None,
     signals_dir: Path | None = None,
+    on_record: Callable[[dict[str, Any]], None] | None = None,
 ) -> list[dict[str, Any]]:
     """N consecutive trials (resumable, one manifest line each); zero correction if None;
     each trial's signals into ``signals_dir`` if given (``run_trials`` of
-    :mod:`softarm.tasks.cycle_trial`)."""
+    :mod:`softarm.tasks.cycle_trial`); ``on_record`` is given each new trial's record."""
     n = trial.cycle.trajectory.n_samples
     corr: dict[str, np.ndarray] = (
         {a: np.zeros(n) for a in AXES} if correction is None else dict(correction)
     )
     count = [len([r for r in read_manifest(manifest) if "trial" in r])]
 
-    def tick(_: dict[str, Any]) -> None:
+    def tick(rec: dict[str, Any]) -> None:
+        if on_record is not None:
+            on_record(rec)
         count[0] += 1
         if progress is not None:
             progress(count[0], n_trials)
