@@ -128,7 +128,7 @@ def fit_landing_residual(
     """:class:`LandingResidual` of the samples (m̂ [kg], r_y [m], r_z [m][, planned release
     rate β̇ [rad/s], 0 if absent]) with the bandwidth (hi − lo)/8 of the prior range; None with
     fewer than :data:`MIN_SAMPLES` finite ones."""
-    rows = [s for s in samples if all(math.isfinite(v) for v in s) and s[0] > 0]
+    rows = [s for s in samples if _usable(s)]
     if len(rows) < MIN_SAMPLES:
         return None
     h = max((prior_kg[1] - prior_kg[0]) / 8.0, 1e-3)
@@ -174,10 +174,8 @@ class UpdatedLandingResidual:
 
     def add(self, rec: Mapping[str, Any]) -> None:
         """Add one trial record's sample (ignored if measured as failed or without one)."""
-        if (rec.get("measured") or {}).get("deviation") is not None:
-            return
-        s = record_sample(rec)
-        if s is None or not all(math.isfinite(v) for v in s) or s[0] <= 0:
+        s = trusted_sample(rec)
+        if s is None or not _usable(s):
             return
         t = self.trials or LandingResidual((), (), (), self.base.bandwidth_kg, ())
         self.trials = LandingResidual(
@@ -221,6 +219,19 @@ def record_sample(rec: Mapping[str, Any]) -> tuple[float, float, float, float] |
     return float(m), float(r[0]), float(r[1]), rate
 
 
+def trusted_sample(rec: Mapping[str, Any]) -> tuple[float, float, float, float] | None:
+    """:func:`record_sample` of a record the stack did not measure as failed (no
+    ``measured.deviation``: a missed pick, a lost load), else None."""
+    if (rec.get("measured") or {}).get("deviation") is not None:
+        return None
+    return record_sample(rec)
+
+
+def _usable(sample: Sequence[float]) -> bool:
+    """A sample the fit takes: finite, at a positive m̂."""
+    return all(math.isfinite(v) for v in sample) and sample[0] > 0
+
+
 def write_landing_residual(
     joint_dir: Path, records: Sequence[Mapping[str, Any]], prior_kg: tuple[float, float]
 ) -> LandingResidual | None:
@@ -231,12 +242,8 @@ def write_landing_residual(
 
     records = [r for r in records if "mass" in r]
     n = len(records)
-    half = [
-        r
-        for r in records[n // 2 :]
-        if (r.get("measured") or {}).get("deviation") is None and record_sample(r) is not None
-    ]
-    fit = fit_landing_residual([s for r in half if (s := record_sample(r))], prior_kg)
+    half = [r for r in records[n // 2 :] if trusted_sample(r) is not None]
+    fit = fit_landing_residual([s for r in half if (s := trusted_sample(r))], prior_kg)
     if fit is not None:
         write_json(
             joint_dir / FILE,
