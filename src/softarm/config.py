@@ -689,6 +689,18 @@ class PickAndPlace(_Frozen):
         description="joint learning: an error norm above this × the best counts as worse "
         "(two in a row: back to the best, W_Δu × 4); null (default): only against the last",
     )
+    joint_step_decay_start: int | None = Field(
+        None,
+        ge=0,
+        le=500,
+        description="joint learning: from this iteration on each update is a decreasing step "
+        "n0/(n0 + j - start + 1) toward the norm-optimal correction "
+        "(softarm.ilc.driver.step_size), "
+        "averaging out the non-repetitive error; null (default): full steps",
+    )
+    joint_step_decay_trials: float = Field(
+        2.0, gt=0, le=500, description="n0 of joint_step_decay_start [iterations]"
+    )
     joint_keep: Literal["auto", "best", "best_landing", "mean_last_half"] = Field(
         "auto",
         description="correction the trials use after joint learning: 'best' (the driver's "

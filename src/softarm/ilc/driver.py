@@ -169,6 +169,11 @@ class DriverConfig:
         Fixed number of samples after each lost frame (a masked run not at the start) without
         learning signal (0: off); the stack sizes the guard by the predicted kick instead
         (``kick_model`` of :class:`LearningDriver`, see the module docstring).
+    step_decay_start : int or None
+        First trial index :math:`j_0` (0-based) from which the update is a decreasing step
+        toward the solver's correction (see :func:`step_size`); None (default): full steps.
+    step_decay_trials : float
+        :math:`n_0` of :func:`step_size` (> 0): the number of trials over which the step halves.
     """
 
     n_trials: int
@@ -181,6 +186,8 @@ class DriverConfig:
     max_du_scale: float = 256.0
     best_growth_limit: float | None = None
     dropout_guard_samples: int = 0
+    step_decay_start: int | None = None
+    step_decay_trials: float = 2.0
 
     def __post_init__(self) -> None:
         checks = {
@@ -194,10 +201,32 @@ class DriverConfig:
             "max_du_scale": self.max_du_scale >= 1.0,
             "best_growth_limit": self.best_growth_limit is None or self.best_growth_limit > 1.0,
             "dropout_guard_samples": self.dropout_guard_samples >= 0,
+            "step_decay_start": self.step_decay_start is None or self.step_decay_start >= 0,
+            "step_decay_trials": self.step_decay_trials > 0,
         }
         for name, ok in checks.items():
             if not ok:
                 raise ValueError(f"DriverConfig.{name} out of range: {getattr(self, name)!r}")
+
+
+def step_size(trial: int, start: int | None, n0: float) -> float:
+    r"""Step :math:`\gamma_j` of trial :math:`j` (0-based) toward the solver's correction
+    :math:`u^*`, :math:`u^{j+1} = u^j + \gamma_j (u^* - u^j)`:
+
+    .. math:: \gamma_j = 1 \; (j < j_0), \qquad \gamma_j = \frac{n_0}{n_0 + j - j_0 + 1}
+              \; (j \ge j_0).
+
+    A Robbins–Monro step (Σγ = ∞, Σγ² < ∞): the part of each trial's error that does not repeat
+    (measurement noise, the ejection's and the vacuum's spread) enters the correction with weight
+    γ_j, so from :math:`j_0` on the correction averages it out instead of copying the last trial's,
+    while the repetitive error is still driven to the fixed point. With a monotone certificate,
+    :math:`\bar\sigma(I - L G) = s < 1`, the damped map :math:`(1 - \gamma) I + \gamma (I - L G)`
+    has :math:`\bar\sigma \le 1 - \gamma (1 - s) < 1`: still monotone, only slower; a constrained
+    step stays feasible (a convex combination of two feasible corrections).
+    """
+    if start is None or trial < start:
+        return 1.0
+    return n0 / (n0 + trial - start + 1)
 
 
 @dataclass
@@ -524,7 +553,10 @@ class LearningDriver:
                 rec["action"] = "revert"
             else:
                 nxt, notes = self._next(u, errors, outcome)
-                rec |= notes
+                gamma = step_size(st.trial, self._cfg.step_decay_start, self._cfg.step_decay_trials)
+                if gamma < 1.0:
+                    nxt = {k: u[k] + gamma * (v - u[k]) for k, v in nxt.items()}
+                rec |= notes | {"step": gamma}
                 rec["clamped"] = int(
                     sum(np.sum(np.abs(v) >= self._cfg.correction_bound) for v in nxt.values())
                 )

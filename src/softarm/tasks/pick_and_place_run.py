@@ -160,6 +160,8 @@ def joint_learning(
         # a missed pick masks everything after phase I (it still teaches the pick)
         max_masked_fraction=0.95,
         best_growth_limit=ppc.joint_best_growth_limit,
+        step_decay_start=ppc.joint_step_decay_start,
+        step_decay_trials=ppc.joint_step_decay_trials,
     )
     driver = LearningDriver(
         axes,
