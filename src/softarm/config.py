@@ -316,7 +316,7 @@ class Control(_Frozen):
         "docs/feedback.md)",
     )
     crossover_rule: str = Field(
-        "phase_margin",
+        "grid_margins",
         pattern="^(phase_margin|grid_margins)$",
         description="how ω_c is chosen when crossover_rad_s is None: phase_margin (the ideal "
         "loop's phase margin, capped by crossover_max_rad_s) or grid_margins (the largest ω_c "
@@ -324,7 +324,7 @@ class Control(_Frozen):
         "the whole (p̄, m) grid; softarm.control.margins)",
     )
     grid_phase_margin_deg: float = Field(
-        45.0, gt=0, lt=90, description="grid_margins: least phase margin over the grid [°]"
+        55.0, gt=0, lt=90, description="grid_margins: least phase margin over the grid [°]"
     )
     grid_gain_margin_db: float = Field(
         6.0, ge=0, le=40, description="grid_margins: least gain margin over the grid [dB]"
@@ -355,7 +355,7 @@ class Control(_Frozen):
         0.005, ge=0, le=0.5, description="motion-capture latency (margins: rounded up to samples)"
     )
     reference_prefilter: str = Field(
-        "none",
+        "inverse",
         pattern="^(none|inverse)$",
         description="reference prefilter on the planned set point: none (the paper's feedback) "
         "or inverse (low-order inverse of the nominal closed loop from the identified model, "
@@ -428,7 +428,7 @@ class Learning(_Frozen):
     uncertainty_sigmas: float = Field(2.0, ge=0, le=10, description="parameter ±kσ corners")
     mass_max_kg: float = Field(0.3, ge=0, le=5, description="certified load range [0, m]")
     certificate_latency: str = Field(
-        "whole_sample",
+        "fractional",
         pattern="^(whole_sample|fractional)$",
         description="measurement latency in the certified plant set: whole_sample (0 and 1 "
         "more sample) or fractional (control.measurement_delay_s × {0, 1, 2}, discretised "
@@ -690,13 +690,13 @@ class PickAndPlace(_Frozen):
         "(two in a row: back to the best, W_Δu × 4); null (default): only against the last",
     )
     joint_step_decay_start: int | None = Field(
-        None,
+        5,
         ge=0,
         le=500,
         description="joint learning: from this iteration on each update is a decreasing step "
         "n0/(n0 + j - start + 1) toward the norm-optimal correction "
         "(softarm.ilc.driver.step_size), "
-        "averaging out the non-repetitive error; null (default): full steps",
+        "averaging out the non-repetitive error (docs/feedback.md); null: full steps",
     )
     joint_step_decay_trials: float = Field(
         2.0, gt=0, le=500, description="n0 of joint_step_decay_start [iterations]"
@@ -725,7 +725,7 @@ class PickAndPlace(_Frozen):
         "(control.release_ff; docs/feedback.md)",
     )
     release_load: Literal["believed", "measured"] = Field(
-        "believed",
+        "measured",
         description="load the release feedforward removes with a known object: 'believed' "
         "(pick_and_place.object_mass_kg) or 'measured' (the believed one plus the deviation "
         "the arm is measured to hold before the release, the offset learnt over the joint "
