@@ -194,13 +194,33 @@ def test_the_kept_correction_is_the_one_that_trial_ran(tmp_path: Path) -> None:
     other = 1 if best != 1 else 2
     far = kl.Landing(0.05, 0.0, 0.05)
     near = kl.Landing(0.0, 0.0, 0.001)
+    lowest = StackConfig.model_validate({"pick_and_place": {"joint_keep": "best_landing"}})
     landings = {k: (near if k == other else far) for k in range(1, 6)}
-    k, corr, rule = _landing_choice(tmp_path, d.state, d, warm, landings, StackConfig())
+    k, corr, rule = _landing_choice(tmp_path, d.state, d, warm, landings, lowest)
     assert (k, rule) == (other, kl.RULE_LANDS)
     assert np.array_equal(corr["a"], inputs[other - 1])
     landings = {k: near for k in range(1, 6)}
-    k, corr, _ = _landing_choice(tmp_path, d.state, d, warm, landings, StackConfig())
+    k, corr, _ = _landing_choice(tmp_path, d.state, d, warm, landings, lowest)
     assert k == best and np.array_equal(corr["a"], d.best_correction["a"])
+    # the default (auto with the decreasing step): the last landing trial, with what it ran
+    landings = {k: (far if k == 5 else near) for k in range(1, 6)}
+    k, corr, rule = _landing_choice(tmp_path, d.state, d, warm, landings, StackConfig())
+    assert (k, rule) == (4, kl.RULE_LAST) and np.array_equal(corr["a"], inputs[3])
+
+
+def test_with_the_decreasing_step_the_last_landing_beats_a_lucky_low_score() -> None:
+    """The campaign's relearn/gain-30 learning in miniature: an early trial with an outlying low
+    score lands, and so do the later ones; the lowest-score rule keeps the outlier, the
+    last-landing rule the latest landing trial; no landing within target still falls back to
+    the closest."""
+    em = _em()
+    rows = [(0.32, 0.0, 0.0), (0.17, 0.0, 0.0), (0.25, 0.0, 0.0), (0.22, 0.0, 0.0), (0.23, -40, 0)]
+    table = kl.landing_table(em, _records(rows))
+    scores = {j + 1: r[0] for j, r in enumerate(rows)}
+    assert kl.choose(scores, table, em.target_m, 2) == (2, kl.RULE_LANDS)
+    assert kl.choose(scores, table, em.target_m, 2, last=True) == (4, kl.RULE_LAST)
+    far = kl.landing_table(em, _records([(0.1, -40.0, 0.0), (0.2, -25.0, 0.0)]))
+    assert kl.choose({1: 0.1, 2: 0.2}, far, em.target_m, 1, last=True) == (2, kl.RULE_CLOSEST)
 
 
 def test_a_plan_that_cannot_reach_the_target_is_judged_against_its_own_worst() -> None:

@@ -701,14 +701,16 @@ class PickAndPlace(_Frozen):
     joint_step_decay_trials: float = Field(
         2.0, gt=0, le=500, description="n0 of joint_step_decay_start [iterations]"
     )
-    joint_keep: Literal["auto", "best", "best_landing", "mean_last_half"] = Field(
+    joint_keep: Literal["auto", "best", "best_landing", "last_landing", "mean_last_half"] = Field(
         "auto",
         description="correction the trials use after joint learning: 'best' (the driver's "
         "lowest error norm), 'best_landing' (the lowest error norm among the iterations whose "
         "measured landing is within eject_landing_target_m, tasks.keep_landing), "
-        "'mean_last_half' (the mean of the valid corrections of the last half, "
+        "'last_landing' (the last judged iteration whose measured landing is within the "
+        "target), 'mean_last_half' (the mean of the valid corrections of the last half, "
         "tasks.pick_and_place_run.mean_good_correction), 'auto' (the mean with an object of "
-        "unknown mass, best_landing otherwise)",
+        "unknown mass, otherwise last_landing with joint_step_decay_start and best_landing "
+        "without)",
     )
     seal_weight: float = Field(
         10.0, ge=1, le=1e4, description="W_e, W_Δu factor over approach + adhere (the seal)"

@@ -31,6 +31,14 @@ Rule (:func:`choose`): among the iterations the driver judged (valid, not measur
 the lowest score (error norm) of those that land; if none lands, the smallest :math:`w_j`
 (where the object goes decides a trial; tracking alone does not); if no iteration has a
 measured landing (no ejection schedule), the driver's best.
+
+With the decreasing step (``pick_and_place.joint_step_decay_start``, :func:`softarm.ilc.driver.
+step_size`) the correction is a running average, and the *last* judged iteration that lands is
+kept instead (``last=True``): one trial's score carries the non-repetitive spread, so the lowest
+one picks a lucky trial, not a better correction. Measured (campaign cell relearn/gain-30, 30
+trials from the same learnt state): the lowest norm kept iteration 6 of 33 (score 0.174 against
+0.22–0.29 over the last half) and 28 of 30 trials succeeded; the last landing iteration, 30 of
+30.
 """
 
 from __future__ import annotations
@@ -43,6 +51,7 @@ from typing import Any
 from softarm.tasks.eject_schedule import EjectModel, measured_landing_offset, spread_impulses
 
 RULE_LANDS = "lowest norm landing within target"
+RULE_LAST = "last landing within target"
 RULE_CLOSEST = "closest landing (none within target)"
 RULE_BEST = "best"
 
@@ -96,11 +105,15 @@ def choose(
     landings: Mapping[int, Landing | None],
     target_m: float,
     best: int | None,
+    last: bool = False,
 ) -> tuple[int | None, str]:
     """(trial, rule) kept: ``scores`` [trial -> driver score] of the judged trials,
-    ``landings`` [trial -> measured landing], ``best`` the driver's best (module docstring)."""
+    ``landings`` [trial -> measured landing], ``best`` the driver's best; ``last``: the latest
+    landing trial rather than the lowest score (module docstring)."""
     measured = {k: w for k in scores if (w := landings.get(k)) is not None}
     lands = [k for k, w in measured.items() if w.lands(target_m)]
+    if lands and last:
+        return max(lands), RULE_LAST
     if lands:
         return min(lands, key=lambda k: (scores[k], k)), RULE_LANDS
     if measured:

@@ -23,12 +23,14 @@ re-identified, seed 1): a missed pick at iteration 31, whose norm covers phase I
 chosen as the best and gave 2 of 30 trials; excluding it, the norm chooses iteration 13
 (28 of 30). ``pick_and_place.joint_best_growth_limit`` also reverts a drift away from the best.
 
-The trials repeat where the kept correction lands the object, so with ``joint_keep`` 'auto'
-(a known object) or 'best_landing' the pipeline keeps the lowest norm among the judged
+The trials repeat where the kept correction lands the object, so with ``joint_keep``
+'best_landing' (or 'auto' with full steps) the pipeline keeps the lowest norm among the judged
 iterations whose *measured* landing (the planned landing + the landing residual the stack
 measured at the release) is within ``pick_and_place.eject_landing_target_m``
 (:mod:`softarm.tasks.keep_landing`, :func:`_landing_choice`; fallbacks there); 'best' keeps the
-driver's best. ``learnt_correction.json`` records the rule, the target and every iteration's
+driver's best; 'last_landing' (and 'auto' with the decreasing step,
+``pick_and_place.joint_step_decay_start``) the last judged iteration that lands.
+``learnt_correction.json`` records the rule, the target and every iteration's
 landing (keyed by driver trial = iteration + 1).
 
 With an object of unknown mass (``pick_and_place.object_mass_prior_kg``) every iteration
@@ -276,7 +278,11 @@ def _landing_choice(
     """(trial, correction [rad], rule) of :func:`softarm.tasks.keep_landing.choose` over the
     driver's judged trials; the driver's own best correction when it chooses that trial."""
     scores = {r["trial"]: r["score"] for r in st.history if r.get("score") is not None}
-    k, rule = kl.choose(scores, landings, cfg.pick_and_place.eject_landing_target_m, st.best_trial)
+    ppc = cfg.pick_and_place
+    last = ppc.joint_keep == "last_landing" or (
+        ppc.joint_keep == "auto" and ppc.joint_step_decay_start is not None
+    )
+    k, rule = kl.choose(scores, landings, ppc.eject_landing_target_m, st.best_trial, last)
     if k is None or k == st.best_trial:
         return st.best_trial, driver.best_correction, rule
     runs = dict(_trial_corrections(learn_dir, warm)[1])
