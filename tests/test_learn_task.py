@@ -127,7 +127,7 @@ def test_certificate_set_covers_grid_and_uncertainty() -> None:
     plants = lt.certificate_plants(model, fb, "alpha", cfg.learning)
     grid = [k for k in plants if k.startswith("grid")]
     unc = [k for k in plants if k.startswith("uncertainty")]
-    assert len(grid) == 5 * 4 * 2  # p̄ points × masses × delays
+    assert len(grid) == 5 * 4 * 3  # p̄ points × masses × latencies (0, τ_m, 2 τ_m: fractional)
     assert len(unc) == 3 * 2 * 16  # p̄ ∈ {lo, 1.10, hi} × m ∈ {0, m_max} × 2⁴ corners
     # without covariance there is no uncertainty set
     assert not [k for k in lt.certificate_plants(_model(), fb, "alpha", cfg.learning) if "unc" in k]

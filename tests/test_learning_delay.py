@@ -13,6 +13,8 @@ from softarm.model.lpv import AxisModel, LPVModel, ParamPolynomial
 from softarm.tasks import learning as lrn
 from softarm.tasks import track_experiment as te
 
+WHOLE = ["learning.certificate_latency=whole_sample"]  # the whole-sample latency set
+
 
 def _model(tau: float, std: float = 0.0, pbar=(0.2, 0.4)) -> LPVModel:
     ax = AxisModel(
@@ -40,7 +42,7 @@ def test_nominal_system_has_the_delay_in_samples(tau: float) -> None:
 
 def test_certificate_covers_the_delay_uncertainty() -> None:
     """σ_τ = 25 ms at 50 Hz: ±⌈2σ/dt⌉ = ±3 samples around D = 15, and one more (latency)."""
-    cfg = load_config()
+    cfg = load_config(overrides=WHOLE)
     m = _model(0.3, std=0.025)
     fb = te.feedback_config(cfg, m)
     plants = lrn.certificate_plants(m, fb, "alpha", cfg.learning)
@@ -51,7 +53,7 @@ def test_certificate_covers_the_delay_uncertainty() -> None:
 
 
 def test_no_delay_is_the_previous_set() -> None:
-    cfg = load_config()
+    cfg = load_config(overrides=WHOLE)
     m = _model(0.0, pbar=(1.0, 1.2))
     plants = lrn.certificate_plants(m, te.feedback_config(cfg, m), "alpha", cfg.learning)
     assert {int(x) for lab in plants for x in re.findall(r"delay=(\d+)", lab)} == {0, 1}
@@ -113,7 +115,7 @@ def test_an_arm_range_alone_moves_the_experiments_p_bar() -> None:
 def test_no_delay_with_a_std_adds_no_delay_plants() -> None:
     """A model without delay but with a std (e.g. written by hand) keeps the set {0, 1}: the
     default twin's learning weights do not converge with 2 samples (ρ ≈ 1.2 in joint learning)."""
-    cfg = load_config()
+    cfg = load_config(overrides=WHOLE)
     m = _model(0.0, std=0.002, pbar=(1.0, 1.2))
     plants = lrn.certificate_plants(m, te.feedback_config(cfg, m), "alpha", cfg.learning)
     assert {int(x) for lab in plants for x in re.findall(r"delay=(\d+)", lab)} == {0, 1}

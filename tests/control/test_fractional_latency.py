@@ -65,7 +65,7 @@ def test_fraction_interpolates_between_whole_samples() -> None:
 
 def test_certificate_delay_sets() -> None:
     fb = FeedbackConfig(measurement_delay_s=0.005)
-    whole = Learning()
+    whole = Learning(certificate_latency="whole_sample")
     frac = Learning(certificate_latency="fractional")
     assert certificate_delays(MODEL, fb, whole) == [(0, 0.0), (1, 0.0)]
     got = certificate_delays(MODEL, fb, frac)

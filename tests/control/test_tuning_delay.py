@@ -30,16 +30,17 @@ def _margin(w: float, T: float, tau: float) -> float:
 
 
 def test_default_twin_keeps_its_10_rad_s() -> None:
-    """The default twin's identified lag (T ≈ 3.2 ms, no transport delay): the default 50°
-    allows more than the 10 rad/s bound, so the stack keeps 10 rad/s exactly (74° alone would
-    give it within 1 %)."""
+    """The default twin's identified lag (T ≈ 3.2 ms, no transport delay) under the paper's
+    rule (``control.crossover_rule=phase_margin``): 50° allows more than the 10 rad/s bound, so
+    the stack keeps 10 rad/s exactly (74° alone would give it within 1 %)."""
     from softarm.config import load_stack_config as load_config
     from softarm.tasks.track_experiment import crossover_rad_s
 
     assert crossover_for_phase_margin(_model(), 50.0, **KW) > 20.0
-    assert crossover_rad_s(load_config(), _model()) == 10.0
+    paper = load_config(overrides=["control.crossover_rule=phase_margin"])
+    assert crossover_rad_s(paper, _model()) == 10.0
     assert crossover_for_phase_margin(_model(), 74.0, **KW) == pytest.approx(10.0, rel=0.01)
-    assert crossover_rad_s(load_config(), _model(tau=0.1)) == pytest.approx(5.2, rel=0.05)
+    assert crossover_rad_s(paper, _model(tau=0.1)) == pytest.approx(5.2, rel=0.05)
 
 
 @pytest.mark.parametrize("tau", [0.0, 0.1, 0.3, 0.6])

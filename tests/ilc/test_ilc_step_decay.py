@@ -4,6 +4,7 @@ trial's (:func:`softarm.ilc.driver.step_size`)."""
 
 from __future__ import annotations
 
+from itertools import pairwise
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +30,7 @@ def test_step_size_is_one_before_the_start_then_harmonic() -> None:
     assert [step_size(j, 5, 2.0) for j in range(5)] == [1.0] * 5
     g = [step_size(j, 5, 2.0) for j in range(5, 200)]
     assert g[0] == pytest.approx(2.0 / 3.0) and g[1] == pytest.approx(0.5)
-    assert all(a > b for a, b in zip(g, g[1:], strict=False))
+    assert all(a > b for a, b in pairwise(g))
     # Σγ diverges (harmonic: the repetitive error is still driven out), Σγ² stays bounded
     assert sum(g) > 2.0 * np.log(len(g)) - 2.0 and sum(x * x for x in g) < 4.0
 
@@ -84,5 +85,5 @@ def test_decay_keeps_the_noise_free_learning_monotone(tmp_path: Path) -> None:
     error of every trial from j0 on is at most the one before, and the learning still ends far
     below where it started."""
     _, clean = _run(tmp_path, 0.0, 0, 5)
-    assert all(b <= a * (1 + 1e-9) for a, b in zip(clean[5:], clean[6:], strict=False))
+    assert all(b <= a * (1 + 1e-9) for a, b in pairwise(clean[5:]))
     assert clean[-1] < 1e-3 * clean[0]
