@@ -420,6 +420,18 @@ class Learning(_Frozen):
     w_udot: float = Field(3e-5, ge=0, le=1e6, description="W_u̇, rate weight [s²/rad²]")
     solver: str = Field("dense", pattern="^(dense|structured)$", description="update solver")
     correction_bound_deg: float = Field(60.0, gt=0, le=90, description="clamp |δr| [deg]")
+    step_decay_start: int | None = Field(
+        5,
+        ge=0,
+        le=500,
+        description="from this iteration on each update of softarm learn and of the pipeline's "
+        "phases is a decreasing step n0/(n0 + j - start + 1) toward the norm-optimal correction "
+        "(softarm.ilc.driver.step_size; the joint learning's is "
+        "pick_and_place.joint_step_decay_start); null: full steps",
+    )
+    step_decay_trials: float = Field(
+        2.0, gt=0, le=500, description="n0 of step_decay_start [iterations]"
+    )
     settle_s: float = Field(2.0, ge=0, le=30, description="rest before each trial [s]")
     preroll_s: float = Field(
         1.0, ge=0, le=30, description="feedback hold at the start pose before the task [s]"

@@ -76,6 +76,8 @@ def learn_phase(
         n_trials=n_iter + 1,
         correction_bound=math.radians(ls.correction_bound_deg),
         max_masked_fraction=min(0.95, lt.preroll_samples(traj) / traj.n_samples + 0.2),
+        step_decay_start=ls.step_decay_start,
+        step_decay_trials=ls.step_decay_trials,
     )
     try:
         driver = LearningDriver(
