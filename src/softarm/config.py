@@ -466,6 +466,28 @@ class Learning(_Frozen):
         pattern="^(piqp|clarabel|osqp|workset)$",
         description="solver of the constrained update (workset: docs/constrained_ilc.md)",
     )
+    lifted_model_update: str = Field(
+        "none",
+        pattern="^(none|broyden)$",
+        description="correct the lifted model from each pair of trials (causal Broyden, "
+        "softarm.ilc.broyden); none: the identified model only",
+    )
+    lifted_model_damping: float = Field(
+        0.5, gt=0, le=1, description="Broyden damping γ (1: the secant met exactly)"
+    )
+    lifted_model_noise_deg: float = Field(
+        0.25,
+        gt=0,
+        le=10,
+        description="per-sample non-repetitive σ of the angle for the Broyden noise gate [deg] "
+        "(the spread of the repeats; 0.24° α on the default return)",
+    )
+    lifted_model_snr: float = Field(
+        3.0, ge=0, le=100, description="Broyden gate: predicted change / noise at least this"
+    )
+    lifted_model_row_floor: float = Field(
+        0.1, gt=0, le=1, description="Broyden row floor μ (a row's step at least μ‖Δu‖²)"
+    )
 
 
 class MassEstimation(_Frozen):

@@ -336,6 +336,7 @@ class ConstrainedNormOptimalILC:
         *,
         bound: float | None = None,
         candidate: Mapping[str, FloatArray] | None = None,
+        closed: Mapping[str, Any] | None = None,
     ) -> ConstrainedStep:
         """Constrained :math:`u^{j+1}` from trial j's correction, error and actuation.
 
@@ -351,6 +352,10 @@ class ConstrainedNormOptimalILC:
             Correction clamp [rad].
         candidate : mapping axis -> ndarray, optional
             The unconstrained update (fast path); checked first, returned if feasible.
+        closed : mapping axis -> solver, optional
+            Closed forms to use instead of the nominal ones (a corrected lifted model,
+            :mod:`softarm.ilc.broyden`; anything with ``n``, ``solve`` and ``update``); only the
+            ``workset`` solver takes them.
         """
         t0 = time.perf_counter()
         n = self.n
@@ -366,10 +371,12 @@ class ConstrainedNormOptimalILC:
             if in_bound and all(v <= 1e-9 for v in viol.values()):
                 corr = {a: np.asarray(candidate[a], float).copy() for a in self.loops}
                 return ConstrainedStep(corr, False, "unconstrained", time.perf_counter() - t0, viol)
+        if closed is not None and self.solver != "workset":
+            raise ValueError("a corrected lifted model needs learning.qp_solver = workset")
         at: Mapping[str, FloatArray] = dp
         passes: list[int] = []
         for _ in range(self.relinearise + 1):
-            step = self._solve_once(u, e, dp, weights, bound, t0, at)
+            step = self._solve_once(u, e, dp, weights, bound, t0, at, closed)
             pred = self.predict(dp, {a: step.corrections[a] - u[a] for a in self.loops})
             changed = int(np.sum(active_pieces(pred) != active_pieces(at)))
             passes.append(changed)
@@ -388,10 +395,11 @@ class ConstrainedNormOptimalILC:
         bound: float | None,
         t0: float,
         at: Mapping[str, FloatArray],
+        closed: Mapping[str, Any] | None = None,
     ) -> ConstrainedStep:
         """One solve over the rows with the bounding pieces of ``at`` [bar]."""
         if self.solver == "workset":
-            return self._update_workset(u, e, dp, weights, bound, t0, at)
+            return self._update_workset(u, e, dp, weights, bound, t0, at, closed)
         qp = _assemble(self.loops, self.limits, u, e, dp, weights, bound, at)
         t_asm = time.perf_counter() - t0
         z, status, info = _SOLVE[self.solver](qp, self.tol)
@@ -424,9 +432,11 @@ class ConstrainedNormOptimalILC:
         bound: float | None,
         t0: float,
         at: Mapping[str, FloatArray] | None = None,
+        given: Mapping[str, Any] | None = None,
     ) -> ConstrainedStep:
         """The working-set dual method of :mod:`softarm.ilc.workset` (same rows as the QP)."""
-        closed = {a: self.closed_form(a, weights[a]) for a in self.loops}
+        closed = {a: self.closed_form(a, weights[a]) if given is None else given[a]
+                  for a in self.loops}  # fmt: skip
         ua = {a: np.asarray(u[a], dtype=float) for a in self.loops}
         delta0 = {a: closed[a].update(ua[a], np.asarray(e[a], float)) - ua[a] for a in self.loops}
         rows = constraint_rows(self.limits, dp, tuple(self.loops), ua, bound, at)

@@ -46,6 +46,10 @@ Rules
 * Constraints: with a ``constrained`` update (:mod:`softarm.ilc.constrained`) and a trial that
   reports its ``actuation``, the update is the constrained minimiser (the closed form when no
   limit would be hit); the record holds what the QP did.
+* Lifted-model correction: with a ``lifted_model`` (:class:`~softarm.ilc.broyden.LiftedModelUpdate`,
+  ``learning.lifted_model_update = broyden``) every valid trial corrects the lifted model from
+  the pair of the last two trials (their corrections, errors and usable samples) and the update
+  (closed form and constrained) uses the corrected model; its state is saved with the rest.
 * After every trial the learning state is written atomically to ``states/trial_NNNNN.json`` and a
   line with its checksum is appended to ``manifest.jsonl``. ``resume=True`` restarts from the
   state of the last complete manifest line: a trial killed before its line was written is run
@@ -63,6 +67,7 @@ from typing import Any, Protocol
 import numpy as np
 import numpy.typing as npt
 
+from softarm.ilc.broyden import LiftedModelUpdate
 from softarm.ilc.certificate import Certificate, CertificateError
 from softarm.ilc.constrained import ConstrainedSolveError, ConstrainedStep
 from softarm.ilc.dropout import KickModel
@@ -216,6 +221,7 @@ class LearningState:
     consecutive_invalid: int = 0
     n_reverts: int = 0
     history: list[dict[str, Any]] = field(default_factory=list)
+    lifted_model: dict[str, Any] | None = None  # LiftedModelUpdate.state()
 
     def correction_arrays(self) -> dict[str, FloatArray]:
         """Current correction as arrays."""
@@ -237,6 +243,7 @@ class ConstrainedLike(Protocol):
         *,
         bound: float | None = None,
         candidate: Mapping[str, FloatArray] | None = None,
+        closed: Mapping[str, Any] | None = None,
     ) -> ConstrainedStep: ...
 
 
@@ -286,6 +293,8 @@ class LearningDriver:
     kick_model : KickModel, optional
         Nominal loop per axis for the lost-frame guard (see the module docstring); None: only
         ``config.dropout_guard_samples``.
+    lifted_model : LiftedModelUpdate, optional
+        Correction of the lifted model from the trials (module docstring); None: the nominal.
     """
 
     def __init__(
@@ -303,6 +312,7 @@ class LearningDriver:
         index_offset: int = 0,
         constrained: ConstrainedLike | None = None,
         kick_model: KickModel | None = None,
+        lifted_model: LiftedModelUpdate | None = None,
     ) -> None:
         if not axes:
             raise ValueError("at least one axis is required")
@@ -316,11 +326,15 @@ class LearningDriver:
         self.index_offset = int(index_offset)
         self._constrained = constrained
         self._kick = kick_model
+        self._lifted = lifted_model
+        self._keep: dict[str, npt.NDArray[np.bool_]] = {}
         self._dir = Path(run_dir)
         self._cfg = config
         self._check_certificate(certificate, override_certificate)
         self._info = self._run_info(override_certificate)
         self.state = self._open(resume, force, initial_correction)
+        if self._lifted is not None:
+            self._lifted.load(self.state.lifted_model)
         self._refactor()
 
     # -- setup ---------------------------------------------------------------------------------
@@ -440,6 +454,7 @@ class LearningDriver:
                 kept, theta = self._kick.guard(k, ok, np.where(ok, y, 0.0), e, fed)
                 keep &= kept
             errors[k] = np.where(keep, e, 0.0)
+            self._keep[k] = keep
             e_deg = np.degrees(e[ok])
             metrics[k] = {
                 "rms_deg": float(np.sqrt(np.mean(e_deg**2))),
@@ -476,7 +491,10 @@ class LearningDriver:
     ) -> tuple[dict[str, FloatArray], dict[str, Any]]:
         """Next correction (closed form, or the constrained minimiser) and notes for the record."""
         bound = self._cfg.correction_bound
-        unc = {k: self._solvers[k].update(u[k], errors[k]) for k in u}
+        solvers: Mapping[str, Any] = self._solvers
+        if self._lifted is not None:
+            solvers = {k: self._lifted.solver(k, s.weights) for k, s in self._solvers.items()}
+        unc = {k: solvers[k].update(u[k], errors[k]) for k in u}
         if self._constrained is None:
             return {k: self._clamp(v) for k, v in unc.items()}, {}
         if out.actuation is None:
@@ -486,8 +504,9 @@ class LearningDriver:
         weights = {k: s.weights for k, s in self._solvers.items()}
         try:
             res = self._constrained.update(
-                u, errors, out.actuation, weights, bound=bound, candidate=unc
-            )
+                u, errors, out.actuation, weights, bound=bound, candidate=unc,
+                closed=None if self._lifted is None else solvers,
+            )  # fmt: skip
         except ConstrainedSolveError as exc:  # keep the correction rather than violate limits
             return {k: v.copy() for k, v in u.items()}, {"constraints": {"status": str(exc)}}
         return {k: self._clamp(v) for k, v in res.corrections.items()}, {
@@ -513,6 +532,10 @@ class LearningDriver:
             score = norm if outcome.score is None else float(outcome.score)
             judged = None if outcome.failed or not np.isfinite(score) else score
             rec |= {"valid": True, "error_norm": norm, "score": judged, "axes": metrics}
+            if self._lifted is not None:
+                weights = {k: s.weights for k, s in self._solvers.items()}
+                rec["lifted_model"] = self._lifted.observe(u, errors, self._keep, weights)
+                st.lifted_model = self._lifted.state()
             if judged is None:
                 rec["failed"] = True
             if self._judge(judged, u):

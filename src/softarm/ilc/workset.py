@@ -81,7 +81,7 @@ so at exit the KKT conditions of the *full* QP hold to ``tol``: for a convex QP 
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -89,7 +89,18 @@ from scipy import sparse
 from scipy.sparse.linalg import splu
 
 from softarm.ilc.constrained_rows import ConstrainedSolveError, ConstraintRows
-from softarm.ilc.structured import StructuredNormOptimalILC
+
+
+class ClosedForm(Protocol):
+    """What the method needs of a factored closed form: the horizon and :math:`M^{-1} x`
+    (:class:`~softarm.ilc.structured.StructuredNormOptimalILC`, or the dense
+    :class:`~softarm.ilc.norm_optimal.NormOptimalILC` of a corrected model)."""
+
+    @property
+    def n(self) -> int: ...
+
+    def solve(self, b: Any) -> Any: ...
+
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
@@ -116,7 +127,7 @@ class _Ops:
         self,
         rows: ConstraintRows,
         h_u: Mapping[str, FloatArray],
-        closed: Mapping[str, StructuredNormOptimalILC],
+        closed: Mapping[str, ClosedForm],
     ) -> None:
         self.rows, self.axes = rows, rows.axes
         self.n = closed[self.axes[0]].n
@@ -261,7 +272,7 @@ class _Workset:
 def solve_workset(
     rows: ConstraintRows,
     h_u: Mapping[str, FloatArray],
-    closed: Mapping[str, StructuredNormOptimalILC],
+    closed: Mapping[str, ClosedForm],
     delta0: Mapping[str, FloatArray],
     tol: float = 1e-8,
     reach: int | None = None,
@@ -276,7 +287,7 @@ def solve_workset(
         All limit rows (the same as the sparse QP's).
     h_u : mapping axis -> ndarray
         First column of each :math:`G_a` (actuation Markov parameters) [bar/rad].
-    closed : mapping axis -> StructuredNormOptimalILC
+    closed : mapping axis -> ClosedForm
         The factored closed form of each axis for the current weights (gives :math:`M^{-1}`).
     delta0 : mapping axis -> ndarray
         The unconstrained change :math:`\\Delta_0 = M^{-1} b` [rad].

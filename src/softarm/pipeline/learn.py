@@ -59,6 +59,7 @@ def learn_phase(
     from softarm.ilc import DriverConfig, LearningAborted, LearningDriver
     from softarm.tasks import learning as lt
     from softarm.tasks import track_experiment as te
+    from softarm.tasks.lifted_model import lifted_model_update
 
     if task not in lt.TASKS:
         raise UserError(f"--task: {task!r} is not one of {', '.join(lt.TASKS)}")
@@ -89,6 +90,7 @@ def learn_phase(
             force=not resume,
             constrained=problem.constrained,
             kick_model=lt.kick_model(model, fb, traj.n_samples),
+            lifted_model=lifted_model_update(model, fb, traj.n_samples, ls),
         )
     except FileExistsError as exc:
         raise UserError(f"--out: {exc}") from None
