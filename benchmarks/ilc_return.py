@@ -4,7 +4,7 @@
         --model MODEL.json [--out benchmarks/results/ilc_return.json] [--label NAME]
 
 Learns ``--task return`` (:func:`softarm.pipeline.learn_phase`, the same step as ``softarm
-learn``) on the twin, seed 0, into ``RUN_DIR/learn_unconstrained`` and
+learn``) on the twin (seed ``--seed``, 0 by default), into ``RUN_DIR/learn_unconstrained`` and
 ``RUN_DIR/learn_constrained`` (``learning.constraints`` false / true, every other setting from the
 config and ``--set``), and records per iteration what the stack measures and commands: max and
 RMS error per axis (the step's metrics), the largest bellows setpoint and measured pressure
@@ -48,6 +48,7 @@ class _Recorder:
             t["sp"].append([float(v) for v in command.p_sp_bar])
             t["p"].append([float(v) for v in m.p_bar])
             t["sat"].append(int(m.saturated_ticks))
+            t["angles"].append([float(m.alpha_rad), float(m.beta_rad)])
         return m
 
 
@@ -65,7 +66,7 @@ class _RecordingCell:
         return _Recorder(self.inner.backend(load_kg, with_object), self.trials)
 
     def reset(self, backend: Any, sp: Any, settle: float, trial: int) -> Any:
-        self.trials.append({"index": trial, "sp": [], "p": [], "sat": []})
+        self.trials.append({"index": trial, "sp": [], "p": [], "sat": [], "angles": []})
         return self.inner.reset(backend.inner, sp, settle, trial)
 
     def observer(self, backend: Any) -> Any:
@@ -114,6 +115,31 @@ def trial_limits(rec: dict[str, Any], cfg: Any, ticks: int) -> dict[str, Any]:
     }
 
 
+def repeat_split(recs: list[dict[str, Any]], traj: Any) -> dict[str, Any]:
+    """Repetitive and non-repetitive parts of the repeats of one correction, per axis [deg]:
+    the mean error over the repeats (what learning could still remove) and the per-sample
+    spread (ddof 1; what it cannot), with the largest of each and where."""
+    from softarm.tasks import learning as lt
+
+    n, first = traj.n_samples, lt.preroll_samples(traj)
+    out: dict[str, Any] = {"repeats": len(recs)}
+    for i, a in enumerate(("alpha", "beta")):
+        ref = lt.lifted_reference(traj, a)[0]
+        # step k's measurement is y_{k+1} (y_0 is the reset's): the lifted y_1..y_N
+        y = np.array([np.asarray(r["angles"], float)[:n, i] for r in recs])
+        e = np.degrees(ref - y)[:, first:]
+        mean, sd = np.nanmean(e, axis=0), np.nanstd(e, axis=0, ddof=1)  # lost frames: NaN
+        out[a] = {
+            "max_error_per_repeat": np.nanmax(np.abs(e), axis=1).round(3).tolist(),
+            "max_abs_mean_error": float(np.nanmax(np.abs(mean))),
+            "at_sample": int(first + np.nanargmax(np.abs(mean))),
+            "max_spread": float(np.nanmax(sd)),
+            "spread_at_sample": int(first + np.nanargmax(sd)),
+            "rms_spread": float(np.sqrt(np.nanmean(sd**2))),
+        }
+    return out
+
+
 def learn(
     run_dir: Path,
     name: str,
@@ -121,16 +147,18 @@ def learn(
     model_path: Path,
     iters: int,
     valve_rates: Any = None,
+    seed: int = 0,
 ) -> dict[str, Any]:
     """One learning of the return into ``run_dir/name`` (the identified ``model_path``;
     ``valve_rates``: the identified rate limits of the constrained update, else the stated)."""
     from softarm import pipeline
     from softarm.sim.cell import TwinCell
     from softarm.simconfig import load_config
+    from softarm.tasks import learning as lt
 
     sim = load_config(None, overrides)
     cfg = sim.stack()
-    cell = _RecordingCell(TwinCell(sim, seed=0))
+    cell = _RecordingCell(TwinCell(sim, seed=seed))
     work = run_dir / name
     work.mkdir(parents=True, exist_ok=True)
     model = pipeline.load_model(model_path)
@@ -147,6 +175,12 @@ def learn(
         "actions": m["actions"],
         "limits_per_trial": per[:n_learn],
         "floor_repeats_limits": per[n_learn:],
+        "repeat_split_check": repeat_split(
+            cell.trials[:n_learn], lt.task_trajectory("return", model, cfg)[0]
+        ),  # the learning trials: must equal max_error_deg
+        "repeat_split": repeat_split(
+            cell.trials[n_learn:], lt.task_trajectory("return", model, cfg)[0]
+        ),
         "max_pressure_bar": cfg.safety.max_pressure_bar,
         "dp_limit_bar": cfg.control.dp_limit_bar,
         "pressure_limit_violated": any(t["setpoints_above_max_pressure"] for t in per),
@@ -235,10 +269,12 @@ def main() -> None:
         "measured first by the valve-step stage into RUN_DIR/valves",
     )
     ap.add_argument("--skip-unconstrained", action="store_true")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the twin (noise, disturbances)")
     args = ap.parse_args()
     entry: dict[str, Any] = {"iterations": args.iterations, "overrides": args.overrides}
     entry["valve_rates_source"] = args.valve_rates
-    rates = identified_rates(args.run_dir, args.overrides, args.model) if (
+    entry["seed"] = args.seed
+    rates = identified_rates(args.run_dir, args.overrides, args.model, args.seed) if (
         args.valve_rates == "identified") else None  # fmt: skip
     if rates is not None:
         entry["valve_rates"] = rates.record()
@@ -246,11 +282,13 @@ def main() -> None:
         runs = [("learn_unconstrained", "false"), ("learn_constrained", "true")]
         for name, flag in runs[1:] if args.skip_unconstrained else runs:
             ov = [*args.overrides, f"learning.constraints={flag}"]
-            entry[name] = learn(args.run_dir, name, ov, args.model, args.iterations, rates)
+            entry[name] = learn(args.run_dir, name, ov, args.model, args.iterations, rates,
+                                args.seed)  # fmt: skip
             e = entry[name]
             mx = e["max_error_deg"]
             print(name, "max α", [round(v, 2) for v in mx["alpha"]], flush=True)
             print(name, "max β", [round(v, 2) for v in mx["beta"]], flush=True)
+            print(name, "repeats", e["repeat_split"], flush=True)
     if args.only in ("floor", "both"):
         entry["floor"] = floors(args.overrides, args.model, rates)
     for run in args.cycle_run:
@@ -263,7 +301,7 @@ def main() -> None:
     print(f"wrote {args.out} [{args.label}]")
 
 
-def identified_rates(run_dir: Path, overrides: list[str], model_path: Path) -> Any:
+def identified_rates(run_dir: Path, overrides: list[str], model_path: Path, seed: int = 0) -> Any:
     """The valve-step stage (:mod:`softarm.pipeline.valves`) on the twin into ``run_dir/valves``."""
     from softarm import pipeline
     from softarm.pipeline.valves import identify_valves
@@ -271,7 +309,7 @@ def identified_rates(run_dir: Path, overrides: list[str], model_path: Path) -> A
     from softarm.simconfig import load_config
 
     sim = load_config(None, overrides)
-    res = identify_valves(sim.stack(), TwinCell(sim, seed=0), pipeline.load_model(model_path))
+    res = identify_valves(sim.stack(), TwinCell(sim, seed=seed), pipeline.load_model(model_path))
     pipeline.save_result(res, run_dir / "valves")
     print("valve rates", res.metrics["min_rate_bar_s"], flush=True)
     return res.value

@@ -337,6 +337,7 @@ def solve_workset(
                 "rejected_steps": rejected,
                 "working_set": int(ws.idx.size),
                 "active_rows": int(np.count_nonzero(ws.lam > 0)),
+                "active_samples": sorted({int(t) for t in ws.t_all[ws.idx[ws.lam > 0]]}),
                 "colors": ws.colors,
                 "reach_samples": ws.reach,
                 "widened": widened,
