@@ -466,6 +466,16 @@ class Learning(_Frozen):
         pattern="^(piqp|clarabel|osqp|workset)$",
         description="solver of the constrained update (workset: docs/constrained_ilc.md)",
     )
+    w_e_speed_emphasis: float = Field(
+        1.0,
+        ge=1,
+        le=1000,
+        description="W_e raised to this factor where the set point moves fastest "
+        "(softarm.tasks.speed_weights; 1: off, the scalar w_e)",
+    )
+    w_e_speed_power: float = Field(
+        4.0, gt=0, le=20, description="exponent q of the relative set-point speed in that weight"
+    )
     lifted_model_update: str = Field(
         "none",
         pattern="^(none|broyden)$",

@@ -84,6 +84,7 @@ from softarm.model.valve_rates import ValveRates
 from softarm.runner import RunLog, run
 from softarm.supervisor import Supervisor, SupervisorConfig
 from softarm.tasks.cycle import cycle_timing, object_mass_kg
+from softarm.tasks.speed_weights import speed_weights
 from softarm.tasks.tracking import TrackingPolicy, check_sample_time, start_setpoints
 
 Array = NDArray[np.float64]
@@ -654,6 +655,8 @@ def ilc_problem(
     identified rate limits of the constrained update (:func:`actuation_limits`).
     """
     n = traj.n_samples
+    if w_e is None:  # None unless learning.w_e_speed_emphasis > 1
+        w_e = speed_weights([lifted_reference(traj, a)[0] for a in AXES], traj.dt_s, settings)
     delay = loop_delay_samples(model, fb)
     if delay + delay_spread_samples(model, fb) + 1 >= n:
         raise ValueError(
