@@ -160,3 +160,13 @@ def test_driver_learns_with_the_corrected_model_and_resumes(tmp_path):
     LearningDriver(axes, trial, tmp_path / "full", DriverConfig(n_trials=8), cert, resume=True,
                    lifted_model=upd)  # fmt: skip
     np.testing.assert_allclose(upd.P["a"], full._lifted.P["a"], rtol=0, atol=1e-15)
+
+
+def test_broyden_with_a_sparse_qp_solver_is_a_user_error(tmp_path):
+    from softarm.config import Learning
+    from softarm.tasks.lifted_model import lifted_model_update
+
+    s = Learning(lifted_model_update="broyden", constraints=True, qp_solver="piqp")
+    with pytest.raises(ValueError, match=r"learning\.qp_solver=workset"):
+        lifted_model_update(None, None, N, s)
+    assert lifted_model_update(None, None, N, Learning()) is None  # off: nothing built

@@ -72,6 +72,10 @@ def learn_phase(
         valve=valve_rates,
     )  # fmt: skip
     cert = problem.summary
+    try:
+        lifted = lifted_model_update(model, fb, traj.n_samples, ls)
+    except ValueError as exc:  # e.g. broyden with a QP solver that cannot take it
+        raise UserError(f"--set: {exc}") from None
     backend, trial = _tracking_trial(cfg, cell, model, fb, traj, load, workdir)
     dcfg = DriverConfig(
         n_trials=n_iter + 1,
@@ -90,7 +94,7 @@ def learn_phase(
             force=not resume,
             constrained=problem.constrained,
             kick_model=lt.kick_model(model, fb, traj.n_samples),
-            lifted_model=lifted_model_update(model, fb, traj.n_samples, ls),
+            lifted_model=lifted,
         )
     except FileExistsError as exc:
         raise UserError(f"--out: {exc}") from None
