@@ -59,6 +59,7 @@ def learn_phase(
     from softarm.ilc import DriverConfig, LearningAborted, LearningDriver
     from softarm.tasks import learning as lt
     from softarm.tasks import track_experiment as te
+    from softarm.tasks.lifted_model import lifted_model_update
 
     if task not in lt.TASKS:
         raise UserError(f"--task: {task!r} is not one of {', '.join(lt.TASKS)}")
@@ -71,6 +72,10 @@ def learn_phase(
         valve=valve_rates,
     )  # fmt: skip
     cert = problem.summary
+    try:
+        lifted = lifted_model_update(model, fb, traj.n_samples, ls)
+    except ValueError as exc:  # e.g. broyden with a QP solver that cannot take it
+        raise UserError(f"--set: {exc}") from None
     backend, trial = _tracking_trial(cfg, cell, model, fb, traj, load, workdir)
     dcfg = DriverConfig(
         n_trials=n_iter + 1,
@@ -91,6 +96,7 @@ def learn_phase(
             force=not resume,
             constrained=problem.constrained,
             kick_model=lt.kick_model(model, fb, traj.n_samples),
+            lifted_model=lifted,
         )
     except FileExistsError as exc:
         raise UserError(f"--out: {exc}") from None
