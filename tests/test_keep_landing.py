@@ -220,7 +220,21 @@ def test_with_the_decreasing_step_the_last_landing_beats_a_lucky_low_score() -> 
     assert kl.choose(scores, table, em.target_m, 2) == (2, kl.RULE_LANDS)
     assert kl.choose(scores, table, em.target_m, 2, last=True) == (4, kl.RULE_LAST)
     far = kl.landing_table(em, _records([(0.1, -40.0, 0.0), (0.2, -25.0, 0.0)]))
-    assert kl.choose({1: 0.1, 2: 0.2}, far, em.target_m, 1, last=True) == (2, kl.RULE_CLOSEST)
+    assert kl.choose({1: 0.1, 2: 0.2}, far, em.target_m, 1, last=True) == (
+        2,
+        kl.RULE_CLOSEST_LATE,
+    )
+
+
+def test_with_the_decreasing_step_an_early_landing_is_not_kept() -> None:
+    """The relearn/valve-30 learning in miniature: only the early (transient) trials land within
+    the target; the rule keeps the closest landing of the last half, not an early trial."""
+    em = _em()
+    rows = [(0.4, 0.0, 0.0), (0.3, 0.0, 0.0), (0.25, -40, 0), (0.22, -30, 0), (0.2, -35, 0)]
+    table = kl.landing_table(em, _records(rows))
+    scores = {j + 1: r[0] for j, r in enumerate(rows)}
+    assert kl.choose(scores, table, em.target_m, 5, last=True) == (4, kl.RULE_CLOSEST_LATE)
+    assert kl.choose(scores, table, em.target_m, 5) == (2, kl.RULE_LANDS)
 
 
 def test_a_plan_that_cannot_reach_the_target_is_judged_against_its_own_worst() -> None:

@@ -38,7 +38,10 @@ kept instead (``last=True``): one trial's score carries the non-repetitive sprea
 one picks a lucky trial, not a better correction. Measured (campaign cell relearn/gain-30, 30
 trials from the same learnt state): the lowest norm kept iteration 6 of 33 (score 0.174 against
 0.22–0.29 over the last half) and 28 of 30 trials succeeded; the last landing iteration, 30 of
-30.
+30. The candidates are the last half of the judged trials (the first half is the learning's
+transient); if none of them lands, the closest of them. Measured on the −30 % valve arm
+(relearn/valve-30): every iteration after the 6th measured 29–44 mm against the 20 mm target,
+and the last landing one over all iterations, the 6th, gave 0 of 30 trials (tray collisions).
 """
 
 from __future__ import annotations
@@ -52,6 +55,7 @@ from softarm.tasks.eject_schedule import EjectModel, measured_landing_offset, sp
 
 RULE_LANDS = "lowest norm landing within target"
 RULE_LAST = "last landing within target"
+RULE_CLOSEST_LATE = "closest landing of the last half (none within target)"
 RULE_CLOSEST = "closest landing (none within target)"
 RULE_BEST = "best"
 
@@ -112,13 +116,23 @@ def choose(
     landing trial rather than the lowest score (module docstring)."""
     measured = {k: w for k in scores if (w := landings.get(k)) is not None}
     lands = [k for k, w in measured.items() if w.lands(target_m)]
-    if lands and last:
-        return max(lands), RULE_LAST
+    if last and (late := _last_half(measured)):
+        late_lands = [k for k in late if measured[k].lands(target_m)]
+        if late_lands:
+            return max(late_lands), RULE_LAST
+        return min(late, key=lambda k: (measured[k].worst_m, k)), RULE_CLOSEST_LATE
     if lands:
         return min(lands, key=lambda k: (scores[k], k)), RULE_LANDS
     if measured:
         return min(measured, key=lambda k: (measured[k].worst_m, k)), RULE_CLOSEST
     return best, RULE_BEST
+
+
+def _last_half(measured: Mapping[int, Landing]) -> list[int]:
+    """The judged trials with a measured landing in the last half of their order (the running
+    average of the decreasing step; the first half is the learning's transient)."""
+    ks = sorted(measured)
+    return ks[len(ks) // 2 :]
 
 
 def landing_table(
