@@ -121,4 +121,6 @@ def test_learn_carry_end_to_end_on_the_twin(tmp_path: Path) -> None:
     m = json.loads((out / "metrics.json").read_text())
     conv = m["converged_mean_over_repeats_deg"]["rms_error_deg"]["alpha"]
     assert conv < 1.5 * max(0.32, 1.2 * m["non_repetitive_floor_deg"]["alpha"])
-    assert m["max_error_deg"]["alpha"][-1] < m["max_error_deg"]["alpha"][0] / 10
+    # the max after learning below the paper's (1.4°, Sec. VI-A) and below a third of iteration
+    # 0's (with the default reference prefilter iteration 0 is already ≈ 4°, not ≈ 23°)
+    assert m["max_error_deg"]["alpha"][-1] < min(1.4, m["max_error_deg"]["alpha"][0] / 3)

@@ -266,13 +266,18 @@ def compare_closed_loop(
     delays: tuple[int, ...] = (0, 1),
 ) -> ClosedLoopComparison:
     """Closed-loop stepped sine on each axis vs the realised closed loop at the nominal p̄ (the
-    middle of the model's range), with ``delays`` + round(τ f) samples."""
+    middle of the model's range), with ``delays`` + round(τ f) samples.
+
+    The experiment validates the feedback loop's model, so the reference prefilter (outside the
+    loop, ``FeedbackConfig.prefilter``) is not applied: with it the measured response would be
+    the prefilter's inverse times the loop, ≈ 1, not the loop the model predicts."""
     tcfg = cfg.experiments.tracking
+    loop = replace(fb, prefilter="none")
     measured: dict[str, ClosedLoopFRF] = {
         axis: measure_closed_loop(
             make_backend(0.0),
             model,
-            fb,
+            loop,
             axis,
             amplitude_rad=math.radians(tcfg.sine_amplitude_deg),
             n_periods=tcfg.sine_periods,
