@@ -48,6 +48,7 @@ def track(
         "crossover_rad_s": te.crossover_rad_s(cfg, model),
         "phase_margin_target_deg": cfg.control.phase_margin_deg,
         "crossover_rule": cfg.control.crossover_rule,
+        "reference_prefilter": fb.prefilter,
         "transport_delay_s": float(getattr(model, "transport_delay_s", 0.0)),
     }
     res = StepResult("track", metrics, value=fb)
@@ -65,7 +66,8 @@ def track(
     report = getattr(cell, "realtime_report", None)  # a cell on a real-time link
     if report is not None:
         metrics["realtime"] = report()
-    title = f"Tracking, trajectory {trajectory}, feedback only (ILC iteration 0)"
+    what = "feedback + reference prefilter" if fb.prefilter != "none" else "feedback only"
+    title = f"Tracking, trajectory {trajectory}, {what} (ILC iteration 0)"
     res.figures["tracking"] = tp.tracking_figure(results, title)
     delay, masses = te.delay_samples(cfg, model), te.mass_grid_kg(cfg)
     stab = te.stability_summary(model, fb, delay, masses)

@@ -94,8 +94,10 @@ def _tracking(run: RunData) -> str:
         key = f"rms_error_deg_{case}"
         return fmt_pair(dig(m, key, "alpha"), dig(m, key, "beta"))
 
+    pre = dig(m, "reference_prefilter") not in (None, "none")
+    what = "feedback and the reference prefilter, no learning" if pre else "feedback only"
     return (
-        f"The twin on the {dig(m, 'trajectory') or 'carry'} trajectory, feedback only, with the "
+        f"The twin on the {dig(m, 'trajectory') or 'carry'} trajectory, {what}, with the "
         f"load ({fmt(dig(m, 'mass_kg'), 'kg')}) and without. RMS error with load "
         f"{rms('with_load')}, without {rms('no_load')}."
     )
