@@ -276,7 +276,9 @@ def _landing_choice(
     cfg: Any,
 ) -> tuple[int | None, dict[str, np.ndarray], str]:
     """(trial, correction [rad], rule) of :func:`softarm.tasks.keep_landing.choose` over the
-    driver's judged trials; the driver's own best correction when it chooses that trial."""
+    driver's judged trials; the driver's own best correction when it chooses that trial.
+    ``last`` (the latest landing of the last half rather than the lowest norm): ``joint_keep``
+    'last_landing', or 'auto' with the decreasing step."""
     scores = {r["trial"]: r["score"] for r in st.history if r.get("score") is not None}
     ppc = cfg.pick_and_place
     last = ppc.joint_keep == "last_landing" or (
@@ -299,8 +301,10 @@ def keeps_mean(rule: str, mass_unknown: bool) -> bool:
     The best (lowest error norm) judges tracking only; on the mocap100hz-10ms arm at seed 0 it
     kept the one iteration that landed out of the box (2/30 trials; with the mean, 30/30), while
     on the default arm the mean costs (E) accuracy (worst α 0.73° against 0.60°), so 'auto'
-    keeps, for a known object, the lowest norm among the iterations whose measured landing is
-    within the target (:mod:`softarm.tasks.keep_landing`).
+    keeps, for a known object, an iteration judged by its measured landing
+    (:func:`_landing_choice`, :mod:`softarm.tasks.keep_landing`): with the decreasing step
+    (``pick_and_place.joint_step_decay_start``) the last one that lands among the last half,
+    with full steps the lowest norm of those that land.
     """
     return rule == "mean_last_half" or (rule == "auto" and mass_unknown)
 
