@@ -765,6 +765,13 @@ class PickAndPlace(_Frozen):
         "(softarm.control.stiffness_path), each in [0, p̄_hi − p̄_lo]; (0, 0, 0) (default): p̄ "
         "stays at p̄_lo outside the pick",
     )
+    return_stiffness_shape: Literal["hat", "rise_hold"] = Field(
+        "hat",
+        description="shape of stiffness_path_bar's return offset: 'hat' (rises to the middle of "
+        "the return, back to 0 at its end) or 'rise_hold' (held to the end of the return, back "
+        "to 0 over the return hold: the swing's Δp reversal partly by filling; "
+        "softarm.control.stiffness_path, docs/constrained_ilc.md)",
+    )
     release_ff: bool = Field(
         True,
         description="remove the load's gravity feedforward and schedule in step with the release "

@@ -99,8 +99,10 @@ def test_torque_disturbance_response_shrinks_when_stiffer() -> None:
     assert peaks[1] < 0.97 * peaks[0]
 
 
-def _cycle_like() -> tr.Trajectory:
+def _cycle_like(return_hold: int = 0) -> tr.Trajectory:
     n_phase = {"pick": 20, "carry": 30, "place_dwell": 7, "eject": 3, "release": 7, "return": 15}
+    if return_hold:
+        n_phase["return_hold"] = return_hold
     k, phases = 1, []
     for name, m in n_phase.items():
         phases.append(tr.Phase(name, k, k + m))
@@ -122,6 +124,22 @@ def test_basis_is_a_bounded_smooth_partition() -> None:
     assert np.all(phi[1, t.phase("eject")] == 1.0)
     # min-jerk edges: no jump larger than the steepest min-jerk step of the shortest segment
     assert np.max(np.abs(np.diff(phi, axis=1))) < 0.5
+
+
+def test_rise_hold_basis_holds_the_return_and_closes_over_the_return_hold() -> None:
+    t = _cycle_like(return_hold=12)
+    hat, rh = sp.basis(t), sp.basis(t, "rise_hold")
+    ret, hold = t.phase("return"), t.phase("return_hold")
+    mid = (ret.start - 1 + ret.stop - 1) // 2
+    assert np.array_equal(hat[:, : mid + 1], rh[:, : mid + 1])  # the same up to the return's middle
+    assert np.all(rh[2, mid : ret.stop] == 1.0) and hat[2, ret.stop - 1] == 0.0
+    assert np.all(rh[:, hold.stop - 1 :] == 0.0)  # the cycle still closes
+    assert np.all(np.diff(rh[2, ret.stop - 1 : hold.stop]) <= 1e-15)
+    assert np.all(rh.sum(axis=0) <= 1.0 + 1e-12) and np.all(rh >= -1e-15)
+    # without a return hold there is nothing to fall over: the hat
+    assert np.array_equal(sp.basis(_cycle_like(), "rise_hold"), sp.basis(_cycle_like()))
+    with pytest.raises(ValueError, match="return_shape"):
+        sp.basis(t, "bump")
 
 
 def test_apply_path_bounds_and_names_the_coefficient() -> None:

@@ -235,3 +235,13 @@ def test_projected_certificate_exact_model_is_monotone_and_cost_never_grows() ->
     assert active >= 6  # the limits really bind
     # proximal-point step: non-increasing; 1e-9 relative covers the solver tolerance
     assert all(b <= a * (1 + 1e-9) for a, b in itertools.pairwise(norms))
+
+
+def test_pbar_path_is_checked_against_the_fill_rate_rising_and_the_vent_rate_falling() -> None:
+    # p̄ steps of 0.1 bar per 20 ms sample = 5 bar/s: within a 8 bar/s fill, beyond a 4 bar/s vent
+    up = 1.0 + 0.1 * np.minimum(np.arange(N), 5)
+    ActuationLimits(up, 3.0, None, 4.0, 0.0, DT, 8.0)  # rising by filling: feasible
+    with pytest.raises(ValueError, match="filling rate limit"):
+        ActuationLimits(up, 3.0, None, 8.0, 0.0, DT, 4.0)
+    with pytest.raises(ValueError, match="venting rate limit"):
+        ActuationLimits(up[::-1].copy(), 3.0, None, 4.0, 0.0, DT, 8.0)

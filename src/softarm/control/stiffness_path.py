@@ -26,6 +26,17 @@ return middle        ``return_bar``    stiffer through the unloaded return
 return end           0                 back to p̄_lo: the cycle closes
 ==================== ================= ===========================================================
 
+With ``return_shape="rise_hold"`` the return's offset instead stays at ``return_bar`` to the end of
+phase ``return`` and falls back to 0 over ``return_hold`` (knots ``return stop`` = ``return_bar``,
+``return_hold stop`` = 0). Why: in the Delta Representation the lowest bellows sits at p̄, so the
+60° return reverses Δp by *venting* the high bellows to p̄ while the other one waits at p̄. A p̄
+that rises during the swing takes part of that reversal from filling instead (the lowest
+bellows and the third one rise with p̄), and the valves fill about 2.8 times faster than they
+vent on the twin (``softarm.model.valve_rates``); the hat's fall inside the return would vent all
+three bellows again during the swing. The fall over the hold is slow enough for the venting
+rate (checked by the constrained update's :class:`~softarm.ilc.constrained_rows.
+ActuationLimits`). Without a ``return_hold`` phase the shape is the hat.
+
 Knots whose phase the trajectory does not hold are skipped; before the first knot the offset is
 0 and after the last one the last value is held (a task that is only the carry ends stiff). The
 result is bounded by the identified model's range (:func:`apply_path` refuses a path whose
@@ -48,6 +59,7 @@ from softarm.control.trajectories import Trajectory, TrajectoryError, min_jerk
 
 Array = NDArray[np.float64]
 COEFFS = ("carry_bar", "eject_bar", "return_bar")
+RETURN_SHAPES = ("hat", "rise_hold")
 # (phase, where in the phase, coefficient or None for 0)
 KNOTS: tuple[tuple[str, str, str | None], ...] = (
     ("carry", "start", None),
@@ -57,6 +69,17 @@ KNOTS: tuple[tuple[str, str, str | None], ...] = (
     ("return", "mid", "return_bar"),
     ("return", "stop", None),
 )
+#: the return's knots of ``return_shape="rise_hold"`` (module doc)
+RISE_HOLD_KNOTS: tuple[tuple[str, str, str | None], ...] = (
+    *KNOTS[:-1],
+    ("return", "stop", "return_bar"),
+    ("return_hold", "stop", None),
+)
+
+
+def _check_shape(return_shape: str) -> None:
+    if return_shape not in RETURN_SHAPES:
+        raise ValueError(f"return_shape must be one of {RETURN_SHAPES}, got {return_shape!r}")
 
 
 @dataclass(frozen=True)
@@ -103,10 +126,19 @@ def _knot_index(traj: Trajectory, phase: str, where: str) -> int | None:
     return (sl.start - 1 + sl.stop - 1) // 2
 
 
-def basis(traj: Trajectory) -> Array:
-    r"""Basis functions :math:`\varphi_j(n)`, shape (3, N), rows in the order of ``COEFFS``."""
+def _knots(traj: Trajectory, return_shape: str) -> list[tuple[int, str | None]]:
+    _check_shape(return_shape)
+    table = KNOTS
+    if return_shape == "rise_hold" and _knot_index(traj, "return_hold", "stop") is not None:
+        table = RISE_HOLD_KNOTS
+    return [(k, c) for ph, w, c in table if (k := _knot_index(traj, ph, w)) is not None]
+
+
+def basis(traj: Trajectory, return_shape: str = "hat") -> Array:
+    r"""Basis functions :math:`\varphi_j(n)`, shape (3, N), rows in the order of ``COEFFS``
+    (``return_shape``: the return's, module doc)."""
     n = traj.n_samples
-    knots = [(k, c) for ph, w, c in KNOTS if (k := _knot_index(traj, ph, w)) is not None]
+    knots = _knots(traj, return_shape)
     out = np.zeros((len(COEFFS), n))
     for j, name in enumerate(COEFFS):
         vals = [(k, 1.0 if c == name else 0.0) for k, c in knots]
@@ -119,13 +151,16 @@ def basis(traj: Trajectory) -> Array:
     return out
 
 
-def offset(traj: Trajectory, path: StiffnessPath) -> Array:
+def offset(traj: Trajectory, path: StiffnessPath, return_shape: str = "hat") -> Array:
     """The p̄ offset :math:`\\sum_j c_j \\varphi_j(n)` [bar] along ``traj``."""
-    return np.asarray(path.vector @ basis(traj), dtype=float)
+    return np.asarray(path.vector @ basis(traj, return_shape), dtype=float)
 
 
 def apply_path(
-    traj: Trajectory, path: StiffnessPath, pbar_range_bar: tuple[float, float]
+    traj: Trajectory,
+    path: StiffnessPath,
+    pbar_range_bar: tuple[float, float],
+    return_shape: str = "hat",
 ) -> Trajectory:
     """``traj`` with the path's offset added to its planned p̄ [bar].
 
@@ -138,7 +173,7 @@ def apply_path(
     if path.is_zero:
         return traj
     lo, hi = pbar_range_bar
-    phi = basis(traj)
+    phi = basis(traj, return_shape)
     p = np.asarray(traj.pbar_bar, dtype=float) + path.vector @ phi
     if np.max(p) > hi + 1e-12:
         worst = int(np.argmax(p))
@@ -164,12 +199,22 @@ def max_coefficients(traj: Trajectory, pbar_range_bar: tuple[float, float]) -> A
 
 
 def return_alone(
-    traj: Trajectory, return_bar: float, pbar_range_bar: tuple[float, float]
+    traj: Trajectory,
+    return_bar: float,
+    pbar_range_bar: tuple[float, float],
+    return_shape: str = "hat",
+    fall_samples: int = 0,
 ) -> Trajectory:
     """The return learnt alone (``softarm learn --task return``) with the path's return
     coefficient: the offset rises by min-jerk from 0 at the start of phase ``return`` to
     ``return_bar`` [bar] at its middle and falls back to 0 at its end (in the cycle the same
-    knot is reached from the ejection's; alone, the return starts from p̄ as planned)."""
+    knot is reached from the ejection's; alone, the return starts from p̄ as planned).
+
+    With ``return_shape="rise_hold"`` it stays at ``return_bar`` to the end of the return and
+    falls over the ``fall_samples`` after it (the cycle's return hold, so that the return alone
+    has the cycle's p̄; module doc); with ``fall_samples`` < 1 the shape is the hat.
+    """
+    _check_shape(return_shape)
     if return_bar == 0.0:
         return traj
     path = StiffnessPath(return_bar=return_bar)
@@ -178,7 +223,12 @@ def return_alone(
         raise TrajectoryError("the trajectory has no return phase of at least 3 samples")
     off = np.zeros(traj.n_samples)
     off[ka : kb + 1] = return_bar * min_jerk(kb - ka)
-    off[kb : kc + 1] = return_bar * (1.0 - min_jerk(kc - kb))
+    fall = min(int(fall_samples), traj.n_samples - 1 - kc)
+    if return_shape == "rise_hold" and fall >= 1:
+        off[kb : kc + 1] = return_bar
+        off[kc : kc + fall + 1] = return_bar * (1.0 - min_jerk(fall))
+    else:
+        off[kb : kc + 1] = return_bar * (1.0 - min_jerk(kc - kb))
     pbar = np.asarray(traj.pbar_bar, dtype=float) + off
     lo, hi = pbar_range_bar
     if np.any(pbar > hi + 1e-12) or np.any(pbar < lo - 1e-12):

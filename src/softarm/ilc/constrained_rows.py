@@ -103,13 +103,19 @@ class ActuationLimits:
         object.__setattr__(self, "pbar_bar", pb)
         if self.p_max_bar is not None and np.any(self.p_max_bar - pb - self.margin_bar <= 0):
             raise ValueError("p_max_bar - margin_bar must exceed p̄ at every sample")
-        fill = self.fill_rate_max_bar_s
-        rates = [r for r in (self.rate_max_bar_s, fill) if r is not None]
+        # p̄ rising is limited by the filling rate, p̄ falling by the venting rate (the lowest
+        # bellows follows p̄ and has nothing else to give)
+        fill, vent = self.fill_rate_max_bar_s, self.rate_max_bar_s
         if self.valve is not None:
             top = float(pb.max()) if self.p_max_bar is None else self.p_max_bar
-            rates = [self.valve.min_rate(d, float(pb.min()), top) for d in ("fill", "vent")]
-        if rates and np.any(min(rates) * self.dt_s <= np.abs(np.diff(pb))):
-            raise ValueError("the valve rate limit is below the p̄ rate of the trajectory itself")
+            fill, vent = (self.valve.min_rate(d, float(pb.min()), top) for d in ("fill", "vent"))
+        step = np.diff(pb)
+        for name, rate, moves in (("filling", fill, step), ("venting", vent, -step)):
+            if rate is not None and np.any(rate * self.dt_s <= moves):
+                raise ValueError(
+                    f"the valve {name} rate limit ({rate:g} bar/s) is below the p̄ rate of the "
+                    f"trajectory itself ({float(np.max(moves)) / self.dt_s:g} bar/s)"
+                )
         for name in ("dp_limit_bar", "rate_max_bar_s", "fill_rate_max_bar_s"):
             v = getattr(self, name)
             if v is not None and not v > 0:

@@ -57,7 +57,9 @@ def _with_stiffness_path(cycle: Any, cfg: Any, model: Any) -> Any:
     if path.is_zero:
         return cycle
     rng = cfg.arm.pbar_range_bar if model is None else model.pbar_range_bar
-    return dataclasses.replace(cycle, trajectory=sp.apply_path(cycle.trajectory, path, rng))
+    shape = cfg.pick_and_place.return_stiffness_shape
+    traj = sp.apply_path(cycle.trajectory, path, rng, shape)
+    return dataclasses.replace(cycle, trajectory=traj)
 
 
 def pick_and_place(

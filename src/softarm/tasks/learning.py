@@ -156,7 +156,13 @@ def task_trajectory(
         traj = tr.return_move(
             **back, duration_s=tm.return_s, hold_after_s=hold_after, pbar_bar=lo, dt_s=dt
         )
-        traj = return_alone(traj, float(pp.stiffness_path_bar[2]), (lo, hi))
+        traj = return_alone(
+            traj,
+            float(pp.stiffness_path_bar[2]),
+            (lo, hi),
+            pp.return_stiffness_shape,
+            fall_samples=round(tm.return_hold_s / dt),
+        )
     elif task == "pick":
         m = 0.0
         p = tr.pick(
