@@ -354,6 +354,14 @@ class Control(_Frozen):
     measurement_delay_s: float = Field(
         0.005, ge=0, le=0.5, description="motion-capture latency (margins: rounded up to samples)"
     )
+    trial_gain_max_rel: float = Field(
+        0.0,
+        ge=0,
+        le=0.5,
+        description="per-trial gain normalisation: the hold over the second half of each "
+        "trial's pre-roll, against the earlier trials' holds, scales the change of the output "
+        "from then on, the ratio clipped to 1 ± this (softarm.control.trial_gain); 0: off",
+    )
     reference_prefilter: str = Field(
         "inverse",
         pattern="^(none|inverse)$",

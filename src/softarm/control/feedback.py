@@ -154,6 +154,10 @@ class FeedbackConfig:
         Reference prefilter on the planned set point (:mod:`softarm.control.prefilter`):
         ``"none"`` (the paper's feedback) or ``"inverse"`` (low-order inverse of the nominal
         closed loop, outside the loop; the ILC correction is added after it).
+    trial_gain_max_rel : float
+        Per-trial gain normalisation from the pre-roll hold (:mod:`softarm.control.trial_gain`),
+        the ratio clipped to 1 ± this, in [0, 0.5]; 0: off. The tasks' runners hold the
+        reference across their trials.
     measurement_delay_s : float
         Motion-capture latency [s], in [0, 1]: what the prefilter inverts besides the loop,
         and what a fractional-latency certificate covers (``learning.certificate_latency``).
@@ -171,8 +175,10 @@ class FeedbackConfig:
     pressure_margin_bar: float = 0.0
     prefilter: str = "none"
     measurement_delay_s: float = 0.0
+    trial_gain_max_rel: float = 0.0
 
     def __post_init__(self) -> None:
+        _check_range("trial_gain_max_rel", self.trial_gain_max_rel, 0.0, 0.5)
         if self.prefilter not in ("none", "inverse"):
             raise ValueError(f"prefilter must be 'none' or 'inverse', got {self.prefilter!r}")
         _check_range("measurement_delay_s", self.measurement_delay_s, 0.0, 1.0)

@@ -55,6 +55,7 @@ from softarm.control.feedback import (
 )
 from softarm.control.prefilter import prefilter_offset
 from softarm.control.stiffness_path import StiffnessPath, apply_path, return_alone
+from softarm.control.trial_gain import TrialGainReference
 from softarm.control.tuning import transport_delay_s
 from softarm.ilc import (
     AxisProblem,
@@ -513,6 +514,8 @@ class TrackingTrial:
         self.on_trial = on_trial
         self.index = 0
         self.last_log: RunLog | None = None
+        mr = feedback.trial_gain_max_rel
+        self.gain_reference = TrialGainReference(mr) if mr > 0 else None
 
     def __call__(self, correction: Mapping[str, Array], index: int) -> TrialOutcome:
         self.index = index
@@ -521,7 +524,13 @@ class TrackingTrial:
             policy = self.make_policy(correction)
         else:
             policy = TrackingPolicy(
-                self.model, self.fb, self.traj, correction, self.vacuum, self.p_max_bar
+                self.model,
+                self.fb,
+                self.traj,
+                correction,
+                self.vacuum,
+                self.p_max_bar,
+                gain_reference=self.gain_reference,
             )
         sp0 = start_setpoints(self.model, self.traj, self.fb)
         if self._reset is None:

@@ -13,6 +13,7 @@ from numpy.typing import NDArray
 from softarm.config import StackConfig
 from softarm.control.mass_estimator import MassEstimator, MassEstimatorConfig, RateLimiter
 from softarm.control.release_timing import ReleaseTiming
+from softarm.control.trial_gain import TrialGainReference
 from softarm.tasks.cycle import Cycle
 from softarm.tasks.eject_boost import make_boost
 from softarm.tasks.eject_landing import LandingResidual, UpdatedLandingResidual
@@ -122,6 +123,9 @@ def policy_factory(
             (t.phase("approach").stop, t.phase("retract").stop),
         )
 
+    mr = fb.trial_gain_max_rel
+    gain_ref = TrialGainReference(mr) if mr > 0 else None  # shared by the cycle's trials
+
     def make(correction: Mapping[str, Array]) -> TrackingPolicy:
         return GripScheduledPolicy(
             model,
@@ -148,6 +152,7 @@ def policy_factory(
             eject_residual=eject_residual if unknown else None,
             release=timing if ppc.release_ff else None,
             seal_search=search(),
+            gain_reference=gain_ref,
             boost=boost,
         )
 

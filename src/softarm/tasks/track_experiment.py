@@ -126,6 +126,7 @@ def feedback_config(cfg: StackConfig, model: LPVModelLike) -> FeedbackConfig:
         bellows=BellowsGeometry(cfg.arm.bellows_angles_deg),
         prefilter=c.reference_prefilter,
         measurement_delay_s=c.measurement_delay_s,
+        trial_gain_max_rel=c.trial_gain_max_rel,
     )
 
 

@@ -47,6 +47,7 @@ from softarm.control.feedforward import feedforward_pair, static_hold_dp
 from softarm.control.predictor import FramePredictor
 from softarm.control.prefilter import prefilter_offsets
 from softarm.control.trajectories import Trajectory, TrajectoryError
+from softarm.control.trial_gain import TrialGain, TrialGainReference
 from softarm.model.params import AXES
 from softarm.runner import RunLog, run
 from softarm.supervisor import Supervisor, SupervisorConfig
@@ -107,6 +108,10 @@ class TrackingPolicy:
     max_coast_s : float, optional
         Longest run of invalid frames bridged by the model's prediction [s] (default the
         supervisor's ``hold_time_s``, after which it stops the arm); 0 feeds the stale angle.
+    gain_reference : TrialGainReference, optional
+        The task's per-trial gain normalisation (:mod:`softarm.control.trial_gain`): the hold
+        over the second half of the ``preroll`` phase sets the trial's gain ratio, which scales
+        the change of the output from then on. None (or no pre-roll): off.
     """
 
     def __init__(
@@ -118,6 +123,7 @@ class TrackingPolicy:
         vacuum: Sequence[Vacuum] | None = None,
         p_max_bar: float = 3.0,
         max_coast_s: float | None = None,
+        gain_reference: TrialGainReference | None = None,
     ) -> None:
         n = trajectory.n_samples
         if vacuum is not None and len(vacuum) != n:
@@ -141,6 +147,7 @@ class TrackingPolicy:
         self.predictor = FramePredictor(
             model, feedback, math.floor(coast_s / trajectory.dt_s + 1e-9)
         )
+        self.gain = _trial_gain(gain_reference, trajectory)
 
     def _reference(
         self, n: int, prefilter: bool = True
@@ -201,7 +208,8 @@ class TrackingPolicy:
             )
         self.state = new
         self.predictor.record((dp[0] - ff[0], dp[1] - ff[1]))
-        sp = np.array(xi(pbar, dp[0], dp[1], bellows), dtype=float).reshape(3)
+        out = dp if self.gain is None else self.gain.apply(step, (dp[0], dp[1]))
+        sp = np.array(xi(pbar, out[0], out[1], bellows), dtype=float).reshape(3)
         sp = np.clip(sp, 0.0, self.p_max_bar)
         if not np.all(np.isfinite(sp)):
             self.n_nonfinite += 1
@@ -227,7 +235,21 @@ class TrackingPolicy:
             "fed_beta_rad": y[1],
             "saturated_alpha": float(info.saturated[0]),
             "saturated_beta": float(info.saturated[1]),
+            "trial_gain": 1.0 if self.gain is None else self.gain.rho,
         }
+
+
+def _trial_gain(ref: TrialGainReference | None, traj: Trajectory) -> TrialGain | None:
+    """The trial's gain normalisation over the second half of its pre-roll (None: off)."""
+    if ref is None:
+        return None
+    try:
+        pre = traj.phase("preroll")
+    except KeyError:
+        return None
+    if pre.stop - pre.start < 4:
+        return None
+    return TrialGain(ref, ((pre.start + pre.stop) // 2, pre.stop))
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,129 @@
+r"""Per-trial gain normalisation from the pre-roll hold (``control.trial_gain_max_rel``).
+
+The pressure-to-torque gain of a soft arm drifts from trial to trial (temperature, the bellows'
+material, the supply; ±2 % (1σ) on the twin, docs/twin.md). Learning cannot remove it: it is not
+repetitive. It is measurable before the move, though. Every task starts with a pre-roll that
+holds the start pose under feedback (:func:`softarm.tasks.learning.preroll_samples`), and at a
+steady hold the controller's output is
+
+.. math::
+
+    \Delta p_{hold,j} = \frac{k\,\theta_0 - \tau_g(\theta_0)}{\eta_j}
+    \quad (\text{per axis}),
+
+so its ratio to the hold of the earlier trials measures the trial's gain relative to theirs:
+:math:`\rho_j = \eta_{ref} / \eta_j`, estimated by the projection
+
+.. math::
+
+    \hat\rho_j = \frac{h_j^T \bar h}{\bar h^T \bar h}, \qquad
+    \bar h = \frac{1}{j} \sum_{i<j} h_i ,
+
+where :math:`h_i` is the controller output :math:`(\Delta p_\alpha, \Delta p_\beta)` [bar]
+averaged over the second half of trial i's pre-roll. From the end of the pre-roll on, the
+policy commands
+
+.. math::
+
+    \Delta p_{cmd,k} = \Delta p_k + (\hat\rho_j - 1)\,(\Delta p_k - \Delta p_{sw}),
+
+:math:`\Delta p_{sw}` the output at the switch. The hold itself is already compensated by the
+integrator, so only the *change* from it is scaled: the command stays continuous at the switch
+and the torque of the move is that of the reference gain, to first order in
+:math:`\hat\rho - 1`. The loop gain changes by the same factor, within the certified plant
+set's gain corners for the clip used here.
+
+The estimate is used only when it is well determined. The hold must be steady, so the standard
+error of :math:`\hat\rho` from the spread of the averaged samples must be at most a quarter of
+``max_rel``. The ratio is then clipped to :math:`1 \pm` ``max_rel``. Otherwise
+:math:`\hat\rho = 1`, for example at a start pose that needs almost no pressure. The first
+trial of a task sets the reference and runs with :math:`\hat\rho = 1`.
+
+Rates: the estimate is formed once per trial, at the first 50 Hz step after the pre-roll.
+:class:`TrialGainReference` is the explicit state across the trials of one task (learning or
+trials). It is not saved with the learning state: a resumed run rebuilds it from its first
+trial.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+
+
+@dataclass
+class TrialGainReference:
+    """The pre-roll holds of the earlier trials of one task (mutable state across trials).
+
+    Attributes
+    ----------
+    max_rel : float
+        Clip of :math:`|\\hat\\rho - 1|`, in (0, 0.5].
+    holds : list of (float, float)
+        Each trial's averaged hold :math:`(\\Delta p_\\alpha, \\Delta p_\\beta)` [bar].
+    """
+
+    max_rel: float
+    holds: list[tuple[float, float]] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.max_rel) and 0.0 < self.max_rel <= 0.5):
+            raise ValueError(f"trial_gain_max_rel must be in (0, 0.5], got {self.max_rel!r}")
+
+    def ratio(self, samples: Array) -> float:
+        """:math:`\\hat\\rho` of a trial from its hold samples, shape (n, 2) [bar] (module doc);
+        records the trial's hold as a reference for the later ones."""
+        s = np.asarray(samples, dtype=float).reshape(-1, 2)
+        s = s[np.all(np.isfinite(s), axis=1)]
+        if s.shape[0] < 2:
+            return 1.0
+        h = s.mean(axis=0)
+        rho = 1.0
+        if self.holds:
+            ref = np.mean(np.asarray(self.holds), axis=0)
+            nn = float(ref @ ref)
+            if nn > 0.0:
+                proj = (s @ ref) / nn  # per-sample ratio
+                se = float(np.std(proj, ddof=1)) / math.sqrt(proj.size)
+                if se <= self.max_rel / 4.0:
+                    rho = float(np.clip(h @ ref / nn, 1.0 - self.max_rel, 1.0 + self.max_rel))
+        self.holds.append((float(h[0]), float(h[1])))
+        return rho
+
+
+@dataclass
+class TrialGain:
+    """One trial's normalisation: collects the hold, then scales the change of the output.
+
+    Parameters
+    ----------
+    reference : TrialGainReference
+        The task's reference (shared by its trials).
+    window : (int, int)
+        Steps ``[start, stop)`` of the hold average (the second half of the pre-roll); the
+        estimate is formed at step ``stop``.
+    """
+
+    reference: TrialGainReference
+    window: tuple[int, int]
+    rho: float = 1.0
+    _samples: list[tuple[float, float]] = field(default_factory=list)
+    _switch: tuple[float, float] | None = None
+
+    def apply(self, step: int, dp: tuple[float, float]) -> tuple[float, float]:
+        """The command's Δp [bar] at ``step`` from the controller's ``dp`` (module doc)."""
+        start, stop = self.window
+        if step < stop:
+            if step >= start:
+                self._samples.append((float(dp[0]), float(dp[1])))
+            return dp
+        if self._switch is None:
+            self.rho = self.reference.ratio(np.asarray(self._samples, dtype=float))
+            self._switch = (float(dp[0]), float(dp[1]))
+        g, sw = self.rho - 1.0, self._switch
+        return (dp[0] + g * (dp[0] - sw[0]), dp[1] + g * (dp[1] - sw[1]))

@@ -1,0 +1,85 @@
+"""Per-trial gain normalisation from the pre-roll hold (softarm.control.trial_gain)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from softarm.control.trial_gain import TrialGain, TrialGainReference
+
+
+def _hold(h: tuple[float, float], n: int = 25, noise: float = 1e-3, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return np.asarray(h) + noise * rng.standard_normal((n, 2))
+
+
+def test_the_first_trial_sets_the_reference_and_a_weaker_gain_raises_the_ratio() -> None:
+    ref = TrialGainReference(0.1)
+    assert ref.ratio(_hold((0.80, 0.05))) == 1.0 and len(ref.holds) == 1
+    # a trial whose gain is 4 % lower needs 1/0.96 of the hold: the ratio is that, to the noise
+    rho = ref.ratio(_hold((0.80 / 0.96, 0.05 / 0.96), seed=1))
+    assert rho == pytest.approx(1.0 / 0.96, abs=3 * 1e-3 / 0.8)
+    # the reference is the mean of the earlier holds
+    assert ref.ratio(_hold((0.80, 0.05), seed=2)) == pytest.approx(2 / (1 + 1 / 0.96), abs=4e-3)
+
+
+def test_the_ratio_is_clipped_and_an_unsteady_or_empty_hold_is_not_used() -> None:
+    ref = TrialGainReference(0.05)
+    ref.ratio(_hold((0.8, 0.0)))
+    assert ref.ratio(_hold((1.2, 0.0), seed=1)) == pytest.approx(1.05)
+    assert ref.ratio(_hold((0.4, 0.0), seed=2)) == pytest.approx(0.95)
+    # se of the per-sample ratio 0.2 / 0.8 / 5 = 0.05 > 0.05 / 4: not determined
+    assert ref.ratio(_hold((0.84, 0.0), noise=0.2, seed=3)) == 1.0
+    assert ref.ratio(np.zeros((1, 2))) == 1.0
+    with pytest.raises(ValueError, match="trial_gain_max_rel"):
+        TrialGainReference(0.0)
+
+
+def test_the_command_is_continuous_at_the_switch_and_scales_only_the_change() -> None:
+    ref = TrialGainReference(0.1)
+    ref.holds.append((0.8, 0.0))
+    g = TrialGain(ref, (5, 10))
+    for k in range(10):
+        assert g.apply(k, (0.8 * 1.05, 0.0)) == (0.8 * 1.05, 0.0)  # the hold: untouched
+    assert g.apply(10, (0.84, 0.0)) == pytest.approx((0.84, 0.0))  # the switch: continuous
+    assert g.rho == pytest.approx(1.05)
+    out = g.apply(11, (-0.96, 0.1))  # the move: the change from the switch × ρ
+    assert out == pytest.approx((0.84 + 1.05 * (-0.96 - 0.84), 1.05 * 0.1))
+
+
+def _weak_trial(eta_scale: float, ref: TrialGainReference | None) -> np.ndarray:
+    """α [rad] of a 40° move after a 1 s pre-roll on the exact linear fake plant with its
+    actuation gain η scaled by ``eta_scale`` (the stand-in model is exact at scale 1)."""
+    from dataclasses import replace
+
+    from tests.control._control_standin import StandInModel
+
+    from softarm.backends.fake import FakeBackend
+    from softarm.control import trajectories as tr
+    from softarm.control.tuning import tuned_config
+    from softarm.runner import run
+    from softarm.tasks.tracking import TrackingPolicy, prepend_hold, start_setpoints
+
+    model = StandInModel()
+    pa, pb = (model.axis_params(a, 1.0) for a in ("alpha", "beta"))
+    fake = FakeBackend(replace(pa, eta=pa.eta * eta_scale), replace(pb, eta=pb.eta * eta_scale))
+    move = tr.return_move(20.0, -20.0, duration_s=0.4, hold_after_s=0.4, pbar_bar=1.0, dt_s=0.02)
+    full = prepend_hold(move, 50)
+    full = replace(full, phases=(tr.Phase("preroll", 0, 50), *full.phases))
+    fb = tuned_config(model, 8.0)
+    pol = TrackingPolicy(model, fb, full, gain_reference=ref)
+    log = run(fake, pol, full.n_samples, start_setpoints(model, full, fb), settle_s=1.0)
+    return np.asarray(log.measured["alpha_rad"][50:])
+
+
+def test_a_weaker_trial_tracks_as_the_reference_trial_once_normalised() -> None:
+    # linear plant and controller: with ρ = 1/0.95 from the hold the torque of the move is the
+    # reference trial's exactly (module doc), so the angles agree to the integration error
+    ref = TrialGainReference(0.1)
+    nominal = _weak_trial(1.0, ref)
+    normalised = _weak_trial(0.95, ref)
+    plain = _weak_trial(0.95, None)
+    off_plain = float(np.max(np.abs(plain - nominal)))
+    off_norm = float(np.max(np.abs(normalised - nominal)))
+    assert off_plain > np.radians(0.2)  # 5 % less gain is seen in the move …
+    assert off_norm < 0.05 * off_plain  # … and the normalisation removes it
