@@ -216,3 +216,18 @@ def test_resample_maps_phase_boundaries() -> None:
         assert v[new.phase(name).stop - 1] == pytest.approx(old.phase(name).stop - 1)
     assert np.all(np.diff(v) >= 0)
     assert np.allclose(cy.resample(u, old, old), u)
+
+
+def test_the_approach_can_stop_below_the_top_of_a_wider_range() -> None:
+    wide = (1.0, 1.6)
+    pp = PickAndPlace(approach_pbar_bar=1.2)
+    c = cy.build_cycle(pp, 0.2, wide, dt_s=DT)
+    p = np.asarray(c.trajectory.pbar_bar)
+    assert p.max() == pytest.approx(1.2) and p.min() == pytest.approx(1.0)
+    # the default is the range's top, as before
+    top = np.asarray(cy.build_cycle(PickAndPlace(), 0.2, wide, dt_s=DT).trajectory.pbar_bar)
+    assert top.max() == pytest.approx(1.6)
+    with pytest.raises(tr.TrajectoryError, match="approach_pbar_bar"):
+        cy.approach_range(PickAndPlace(approach_pbar_bar=1.7), wide)
+    with pytest.raises(tr.TrajectoryError, match="approach_pbar_bar"):
+        cy.approach_range(PickAndPlace(approach_pbar_bar=1.0), wide)

@@ -661,6 +661,14 @@ class PickAndPlace(_Frozen):
     )
     pick_hold_s: float = Field(0.1, ge=0, le=5, description="hold before the approach")
     pick_ramp_s: float = Field(0.4, gt=0, le=5, description="p̄ ramp up (and down) time")
+    approach_pbar_bar: float | None = Field(
+        None,
+        gt=0,
+        le=5,
+        description="p̄ at the top of the axial approach [bar], inside the p̄ range; None: the "
+        "range's top (the paper: 1.2 bar). Lets a model identified over a wider range (for a "
+        "stiffness path) keep the pick's elongation",
+    )
     pick_dwell_s: float = Field(0.12, ge=0, le=5, description="dwell at the top of the ramp")
     carry_s: float = Field(0.6, gt=0, le=5, description="phase II transition; paper 0.6 s")
     lift_deg: float = Field(

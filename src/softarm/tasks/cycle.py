@@ -262,6 +262,25 @@ class _Segments:
         self.phases.append(tr.Phase(name, start, start + n))
 
 
+def approach_range(pp: PickAndPlace, pbar_range_bar: tuple[float, float]) -> tuple[float, float]:
+    """(p̄_lo, p̄ at the top of the approach) [bar]: ``pick_and_place.approach_pbar_bar`` or
+    the range's top.
+
+    Raises
+    ------
+    TrajectoryError
+        If the approach's p̄ is not above p̄_lo and inside the range, naming the field.
+    """
+    lo, hi = pbar_range_bar
+    top = hi if pp.approach_pbar_bar is None else float(pp.approach_pbar_bar)
+    if not lo < top <= hi:
+        raise tr.TrajectoryError(
+            f"pick_and_place.approach_pbar_bar = {top:g} bar must lie in ({lo:g}, {hi:g}] bar, "
+            "the p̄ range"
+        )
+    return lo, top
+
+
 def build_cycle(
     pp: PickAndPlace,
     mass_kg: float,
@@ -278,12 +297,13 @@ def build_cycle(
     mass_kg : float
         Object mass assumed by the controller's schedule [kg].
     pbar_range_bar : (float, float)
-        (p̄_lo, p̄_hi) [bar]: carry/return at p̄_lo, the axial approach to p̄_hi.
+        (p̄_lo, p̄_hi) [bar]: carry/return at p̄_lo, the axial approach to p̄_hi (or to
+        ``pp.approach_pbar_bar``, :func:`approach_range`).
     dt_s : float
         Sample time [s]: the outer period (``timing.outer_dt_s``).
     """
     tm = cycle_timing(pp, dt_s)
-    lo, hi = pbar_range_bar
+    lo, hi = approach_range(pp, pbar_range_bar)
     pa, pb = math.radians(pp.pick_alpha_deg), math.radians(pp.pick_beta_deg)
     qa, qb = math.radians(pp.place_alpha_deg), math.radians(pp.place_beta_deg)
     g = _Segments((pa, pb, lo, 0.0), dt_s)

@@ -84,7 +84,7 @@ from softarm.model.params import AXES, AxisParams
 from softarm.model.valve_rates import ValveRates
 from softarm.runner import RunLog, run
 from softarm.supervisor import Supervisor, SupervisorConfig
-from softarm.tasks.cycle import cycle_timing, object_mass_kg
+from softarm.tasks.cycle import approach_range, cycle_timing, object_mass_kg
 from softarm.tasks.speed_weights import speed_weights
 from softarm.tasks.tracking import TrackingPolicy, check_sample_time, start_setpoints
 
@@ -170,7 +170,7 @@ def task_trajectory(
             pp.pick_alpha_deg,
             pp.pick_beta_deg,
             pbar_low_bar=lo,
-            pbar_high_bar=hi,
+            pbar_high_bar=approach_range(pp, (lo, hi))[1],
             ramp_s=tm.pick_ramp_s,
             dwell_s=tm.pick_dwell_s,
             load_kg=0.0,

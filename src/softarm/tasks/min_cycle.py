@@ -44,7 +44,7 @@ from softarm.config import StackConfig
 from softarm.control.min_time import MoveBound, ValveLimits, move_bound
 from softarm.model.lpv import LPVModel
 from softarm.model.params import AXES
-from softarm.tasks.cycle import cycle_timing, object_mass_kg
+from softarm.tasks.cycle import approach_range, cycle_timing, object_mass_kg
 
 
 @dataclass(frozen=True)
@@ -143,7 +143,7 @@ def _move(
 def cycle_bound(cfg: StackConfig, model: LPVModel, *, dt_s: float = 1e-3) -> CycleBound:
     """The lower bound of the pick-and-place period for ``cfg`` on the identified ``model``."""
     pp, lr = cfg.pick_and_place, cfg.learning
-    lo, hi = cfg.arm.pbar_range_bar
+    lo, hi = approach_range(pp, cfg.arm.pbar_range_bar)
     valve_limits(cfg)
     plan = cycle_timing(pp, cfg.timing.outer_dt_s)
     pick = (pp.pick_alpha_deg, pp.pick_beta_deg)
