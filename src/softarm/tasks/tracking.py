@@ -224,8 +224,10 @@ class TrackingPolicy:
             "pbar_bar": pbar,
             "mass_kg": mass,
             "ff_mass_kg": m_ff,
-            "dp_alpha_bar": dp[0],
-            "dp_beta_bar": dp[1],
+            "dp_alpha_bar": out[0],  # the commanded Δp (the controller's, normalised)
+            "dp_beta_bar": out[1],
+            "dp_ctrl_alpha_bar": dp[0],
+            "dp_ctrl_beta_bar": dp[1],
             "ff_alpha_bar": ff[0],
             "ff_beta_bar": ff[1],
             "integ_alpha_bar": new.alpha.integ_bar,
