@@ -231,3 +231,26 @@ def test_the_approach_can_stop_below_the_top_of_a_wider_range() -> None:
         cy.approach_range(PickAndPlace(approach_pbar_bar=1.7), wide)
     with pytest.raises(tr.TrajectoryError, match="approach_pbar_bar"):
         cy.approach_range(PickAndPlace(approach_pbar_bar=1.0), wide)
+
+
+def test_trial_summary_measures_the_return_over_return_and_its_hold() -> None:
+    from softarm.runner import RunLog
+    from softarm.tasks.cycle_record import trial_summary
+
+    c = _cycle().with_preroll(0.2)
+    t = c.trajectory
+    n = t.n_samples
+    y = {a: np.asarray(getattr(t, f"{a}_rad"), float).copy() for a in ("alpha", "beta")}
+    k = t.phase("return_hold").start + 3
+    y["alpha"][k] -= math.radians(2.0)  # 2° behind in the return hold only
+    log = RunLog(
+        time_s=np.arange(n + 1) * DT,
+        measured={
+            "valid": np.ones(n + 1),
+            **{f"{a}_rad": np.append(v, v[-1]) for a, v in y.items()},
+        },
+    )
+    s = trial_summary(log, c)
+    assert s["return_max_error_deg"]["alpha"] == pytest.approx(2.0)
+    assert s["return_max_error_deg"]["beta"] == pytest.approx(0.0, abs=1e-12)
+    assert s["eject_max_error_deg"]["alpha"] == pytest.approx(0.0, abs=1e-12)

@@ -85,12 +85,14 @@ def window_max(err: Mapping[str, Array], cycle: Cycle, window: slice) -> dict[st
 
 def trial_summary(log: RunLog, cycle: Cycle) -> dict[str, Any]:
     """Measured part of a trial's record: (E) errors, seal-window errors (phases ``approach``
-    and ``adhere``), cycle RMS/max errors [deg]."""
+    and ``adhere``), return errors (phases ``return`` and ``return_hold``), cycle RMS/max
+    errors [deg]."""
     err = cycle_errors(log, cycle)
     t = cycle.trajectory
     e_win = t.phase("E")
     post = slice(e_win.start, t.phase("release").stop)
     seal = slice(t.phase("approach").start, t.phase("adhere").stop)
+    back = slice(t.phase("return").start, t.phase("return_hold").stop)
     rms, mx = {}, {}
     for a in AXES:
         e = err[a][np.isfinite(err[a])]
@@ -100,6 +102,7 @@ def trial_summary(log: RunLog, cycle: Cycle) -> dict[str, Any]:
         "eject_max_error_deg": window_max(err, cycle, e_win),
         "post_eject_max_error_deg": window_max(err, cycle, post),
         "seal_max_error_deg": window_max(err, cycle, seal),
+        "return_max_error_deg": window_max(err, cycle, back),
         "rms_error_deg": rms,
         "max_error_deg": mx,
     }

@@ -98,7 +98,9 @@ def _per_axis(
     """``reduce`` over the records of ``record[key][axis]`` per axis (None: no records)."""
     if not records:
         return None
-    vals = {a: [r[key][a] for r in records if r[key][a] is not None] for a in AXES}
+    vals = {
+        a: [r[key][a] for r in records if r.get(key) and r[key].get(a) is not None] for a in AXES
+    }  # a record of an older run may lack the key
     return {a: (float(reduce(v)) if v else None) for a, v in vals.items()}
 
 
@@ -134,6 +136,8 @@ def summarize(records: list[dict[str, Any]]) -> dict[str, Any]:
         "eject_max_error_deg_worst_all_trials": _per_axis(records, e, np.nanmax),
         "post_eject_max_error_deg_worst": _per_axis(ok, post, np.nanmax),
         "post_eject_max_error_deg_worst_all_trials": _per_axis(records, post, np.nanmax),
+        "return_max_error_deg_worst": _per_axis(ok, "return_max_error_deg", np.nanmax),
+        "return_max_error_deg_mean": _per_axis(ok, "return_max_error_deg", np.nanmean),
     }
 
 

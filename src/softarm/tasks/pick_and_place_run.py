@@ -475,6 +475,8 @@ def run_metrics(
         "eject_max_error_deg_mean": s["eject_max_error_deg_mean"],
         "post_eject_max_error_deg": s["post_eject_max_error_deg_worst"],
         "post_eject_max_error_deg_all_trials": s["post_eject_max_error_deg_worst_all_trials"],
+        "return_max_error_deg": s["return_max_error_deg_worst"],
+        "return_max_error_deg_mean": s["return_max_error_deg_mean"],
         "iteration0_success_rate": s0["success_rate"],
         "iteration0": {k: s0[k] for k in ("trials", "successes", "failures")},
         "warm_start": {
