@@ -254,3 +254,22 @@ def test_trial_summary_measures_the_return_over_return_and_its_hold() -> None:
     assert s["return_max_error_deg"]["alpha"] == pytest.approx(2.0)
     assert s["return_max_error_deg"]["beta"] == pytest.approx(0.0, abs=1e-12)
     assert s["eject_max_error_deg"]["alpha"] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_the_return_stiffness_example_plans_the_held_return_and_the_papers_pick() -> None:
+    from pathlib import Path
+
+    from softarm.control import stiffness_path as sp
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "return_stiffness.yaml"
+    cfg = load_config(path).stack()
+    pp = cfg.pick_and_place
+    c = cy.build_cycle(pp, 0.2, cfg.arm.pbar_range_bar, dt_s=DT)
+    shape = pp.return_stiffness_shape
+    t = sp.apply_path(c.trajectory, sp.StiffnessPath.from_vector(pp.stiffness_path_bar),
+                      cfg.arm.pbar_range_bar, shape)  # fmt: skip
+    p = np.asarray(t.pbar_bar)
+    ret, hold = t.phase("return"), t.phase("return_hold")
+    assert p[: t.phase("carry").start].max() == pytest.approx(1.2)  # the approach's top
+    assert p[ret.stop - 1] == pytest.approx(1.5) and p[hold.stop - 1] == pytest.approx(1.0)
+    assert cfg.control.trial_gain_max_rel > 0

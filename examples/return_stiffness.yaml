@@ -1,0 +1,18 @@
+# The 60° return within the issue-16 line (max α ≤ 1.5°, β ≤ 1.0° after learning):
+# p̄ raised by 0.5 bar through the swing and held to its end (rise_hold), and each trial's
+# actuation gain normalised from its pre-roll hold. The model must cover p̄ up to 1.5 bar, so
+# the identification range is widened; the pick's approach keeps the paper's 1.2 bar.
+# docs/constrained_ilc.md, the last two sections.
+#
+#   softarm pick-and-place --config examples/return_stiffness.yaml --trials 50 --out runs/ret
+#   softarm identify --config examples/return_stiffness.yaml --out runs/wide
+#   softarm learn --task return --config examples/return_stiffness.yaml \
+#       --model runs/wide/model.json --set learning.constraints=true --out runs/ret_alone
+arm:
+  pbar_range_bar: [1.0, 1.6]
+pick_and_place:
+  approach_pbar_bar: 1.2
+  stiffness_path_bar: [0.0, 0.0, 0.5]
+  return_stiffness_shape: rise_hold
+control:
+  trial_gain_max_rel: 0.1
