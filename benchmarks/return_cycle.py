@@ -1,0 +1,74 @@
+"""Benchmark: the return in the full pick-and-place cycle, default against the return settings.
+
+    .venv/bin/python benchmarks/return_cycle.py --out DIR [--seeds 0,1,2] [--trials 50]
+        [--jobs 2] [--results benchmarks/results/return_cycle.json]
+
+Runs ``softarm pick-and-place --trials T --seed S`` for every seed twice: with the default
+configuration, and with ``examples/return_stiffness.yaml`` (the identification range widened to
+1.0–1.6 bar, the approach at 1.2 bar, p̄ raised 0.5 bar through the return and held, the
+per-trial gain normalisation; docs/constrained_ilc.md). From each run's ``metrics.json`` it
+records the successes, the return's max error (phases ``return`` + ``return_hold``) worst and
+mean over the successful trials, and the ejection window's (E) worst and mean [deg]. This
+script only measures; the pipeline runs are the CLI's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIGS = {"default": None, "return_stiffness": ROOT / "examples" / "return_stiffness.yaml"}
+KEYS = (
+    "return_max_error_deg",
+    "return_max_error_deg_mean",
+    "eject_max_error_deg",
+    "eject_max_error_deg_mean",
+)
+
+
+def _run(out: Path, name: str, config: Path | None, seed: int, trials: int) -> dict[str, Any]:
+    run = out / f"{name}_s{seed}"
+    cli = Path(sys.executable).with_name("softarm")  # the console script of this environment
+    cmd = [str(cli), "pick-and-place", "--trials", str(trials)]
+    cmd += ["--seed", str(seed), "--out", str(run)]
+    if config is not None:
+        cmd += ["--config", str(config)]
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+    m = json.loads((run / "metrics.json").read_text())
+    row = {"config": name, "seed": seed, "successes": m["successes"], "trials": m["trials"]}
+    row.update({k: m[k] for k in KEYS})
+    print(json.dumps(row), flush=True)
+    return row
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", type=Path, required=True, help="directory for the runs")
+    ap.add_argument("--seeds", default="0,1,2")
+    ap.add_argument("--trials", type=int, default=50)
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--results", type=Path, default=ROOT / "benchmarks/results/return_cycle.json")
+    args = ap.parse_args()
+    seeds = [int(s) for s in args.seeds.split(",")]
+    jobs = [(n, c, s) for s in seeds for n, c in CONFIGS.items()]
+    with ThreadPoolExecutor(args.jobs) as pool:
+        rows = list(pool.map(lambda j: _run(args.out, *j, args.trials), jobs))
+    doc = {
+        "command": "python benchmarks/return_cycle.py --out DIR "
+        f"--seeds {args.seeds} --trials {args.trials}",
+        "configs": {n: None if c is None else str(c.relative_to(ROOT)) for n, c in CONFIGS.items()},
+        "runs": rows,
+    }
+    args.results.parent.mkdir(parents=True, exist_ok=True)
+    args.results.write_text(json.dumps(doc, indent=1) + "\n")
+    print(f"wrote {args.results}")
+
+
+if __name__ == "__main__":
+    main()
