@@ -1,7 +1,8 @@
 # The 60° return within the issue-16 line (max α ≤ 1.5°, β ≤ 1.0° after learning):
 # p̄ raised by 0.5 bar through the swing and held to its end (rise_hold), and each trial's
 # actuation gain normalised from its pre-roll hold. The model must cover p̄ up to 1.5 bar, so
-# the identification range is widened; the pick's approach keeps the paper's 1.2 bar.
+# the identification range is widened; the pick's approach keeps the paper's 1.2 bar; the
+# feedback keeps 45° over the (p̄, m) grid.
 # docs/constrained_ilc.md, the last two sections.
 #
 #   softarm pick-and-place --config examples/return_stiffness.yaml --trials 50 --out runs/ret
@@ -16,3 +17,7 @@ pick_and_place:
   return_stiffness_shape: rise_hold
 control:
   trial_gain_max_rel: 0.1
+  # the model identified over the wider range has a larger η at p̄ = 1.0 bar (where the carry and
+  # the ejection run), so the same 55° rule gives a slower true loop there; 45° over the grid
+  # gives the ejection back its accuracy (docs/constrained_ilc.md)
+  grid_phase_margin_deg: 45
