@@ -124,3 +124,20 @@ def test_learn_carry_end_to_end_on_the_twin(tmp_path: Path) -> None:
     # the max after learning below the paper's (1.4°, Sec. VI-A) and below a third of iteration
     # 0's (with the default reference prefilter iteration 0 is already ≈ 4°, not ≈ 23°)
     assert m["max_error_deg"]["alpha"][-1] < min(1.4, m["max_error_deg"]["alpha"][0] / 3)
+
+
+@pytest.mark.parametrize(
+    ("task", "setting", "named"),
+    [
+        ("pick", "pick_and_place.approach_pbar_bar=1.5", "approach_pbar_bar"),
+        ("return", "pick_and_place.stiffness_path_bar=[0,0,0.5]", "return_bar"),
+    ],
+)
+def test_a_plan_outside_the_models_range_is_a_named_error(
+    tmp_path: Path, task: str, setting: str, named: str
+) -> None:
+    model, out = _model(tmp_path / "m.json"), tmp_path / "run"
+    args = ["learn", "--task", task, "--model", str(model), "--out", str(out), "--set", setting]
+    res = runner.invoke(app, args)
+    assert res.exit_code == 2, res.output
+    assert named in res.output and "Traceback" not in res.output

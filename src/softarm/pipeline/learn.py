@@ -66,7 +66,12 @@ def learn_phase(
     ls = cfg.learning
     n_iter = ls.iterations if iterations is None else iterations
     fb = te.feedback_config(cfg, model)
-    traj, load = lt.task_trajectory(task, model, cfg)
+    from softarm.control.trajectories import TrajectoryError
+
+    try:
+        traj, load = lt.task_trajectory(task, model, cfg)
+    except TrajectoryError as exc:  # e.g. a stiffness path or an approach outside the range
+        raise UserError(f"--task {task}: {exc}") from None
     problem = certified_problem(
         model, fb, traj, ls, workdir, override_certificate, cfg.safety.max_pressure_bar,
         valve=valve_rates,
@@ -166,7 +171,10 @@ def certified_problem(
     from softarm.results import write_json
     from softarm.tasks import learning as lt
 
-    problem = lt.ilc_problem(model, fb, traj, settings, p_max_bar=p_max_bar, valve=valve)
+    try:
+        problem = lt.ilc_problem(model, fb, traj, settings, p_max_bar=p_max_bar, valve=valve)
+    except ValueError as exc:  # the actuation limits refuse the trajectory (e.g. p̄'s own rate)
+        raise UserError(f"learning.constraints: {exc}") from None
     if problem.constrained is not None:
         lim = problem.constrained.limits
         problem.summary["valve_rates"] = (
