@@ -4,6 +4,7 @@ worker processes (the table, resumption, a worker killed mid-campaign), the camp
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import threading
@@ -190,6 +191,15 @@ def test_tiny_campaign_table_resume_and_page(tmp_path: Path, dask_client: Any) -
     trials = pq.read_table(out / "trials.parquet").to_pylist()
     assert len(trials) == 8
     assert sum(t["success"] for t in trials) == sum(r["successes"] for r in table)
+    # the return's worst error per cell is that of its successful trials
+    # every trial measures the return; a cell's worst is over its successful trials only
+    assert all(math.isfinite(t["return_max_error_deg_alpha"]) for t in trials)
+    for r in table:
+        mine = [t["return_max_error_deg_alpha"] for t in trials if t["cell"] == r["cell"]]
+        ok = [v for v, t in zip(mine, [t for t in trials if t["cell"] == r["cell"]], strict=True)
+              if t["success"]]  # fmt: skip
+        want = max(ok) if ok else None
+        assert r["return_max_error_deg_alpha_worst"] == (pytest.approx(want) if ok else None)
     assert (out / "results.csv").read_text().count("\n") == 5
     # the same cell twice gives the same trials (deterministic seeds)
     rec = json.loads((cell_dir(out, "learnt/nominal/seed0") / "row.json").read_text())

@@ -210,6 +210,7 @@ def make_row(
     worst = s["eject_max_error_deg_worst"] or {}
     mean = s["eject_max_error_deg_mean"] or {}
     post = s["post_eject_max_error_deg_worst"] or {}
+    back = s["return_max_error_deg_worst"] or {}
     return {
         "cell": cell.id,
         "study": cell.study,
@@ -231,6 +232,8 @@ def make_row(
         "eject_max_error_deg_beta_mean": _axis(mean, "beta"),
         "post_eject_max_error_deg_alpha_worst": _axis(post, "alpha"),
         "post_eject_max_error_deg_beta_worst": _axis(post, "beta"),
+        "return_max_error_deg_alpha_worst": _axis(back, "alpha"),
+        "return_max_error_deg_beta_worst": _axis(back, "beta"),
         "iteration0_success_rate": extra.get("iteration0_success_rate"),
         "joint_iterations": extra.get("joint_iterations"),
         "source": extra.get("source"),

@@ -57,6 +57,8 @@ def trial_rows(row: dict[str, Any], out: Path) -> list[dict[str, Any]]:
                 "eject_max_error_deg_beta": _num(r.get("eject_max_error_deg"), "beta"),
                 "post_eject_max_error_deg_alpha": _num(r.get("post_eject_max_error_deg"), "alpha"),
                 "post_eject_max_error_deg_beta": _num(r.get("post_eject_max_error_deg"), "beta"),
+                "return_max_error_deg_alpha": _num(r.get("return_max_error_deg"), "alpha"),
+                "return_max_error_deg_beta": _num(r.get("return_max_error_deg"), "beta"),
                 "rms_error_deg_alpha": _num(r.get("rms_error_deg"), "alpha"),
                 "rms_error_deg_beta": _num(r.get("rms_error_deg"), "beta"),
                 "landing_offset_m_x": None if land[0] is None else float(land[0]),
