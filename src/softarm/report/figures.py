@@ -139,10 +139,16 @@ def _pick(run: RunData) -> str:
 
 def _cycle(run: RunData) -> str:
     e = dig(run.metrics, "eject_max_error_deg")
+    r = dig(run.metrics, "return_max_error_deg")
+    back = (
+        ""
+        if r is None
+        else f"; during the return and its hold {fmt_pair(dig(r, 'alpha'), dig(r, 'beta'))}"
+    )
     return (
         "The whole cycle on the twin with the warm start (iteration 0) and after joint learning, "
         "phases marked. Max error during (E), worst over the successful trials: "
-        f"{fmt_pair(dig(e, 'alpha'), dig(e, 'beta'))}; cycle time "
+        f"{fmt_pair(dig(e, 'alpha'), dig(e, 'beta'))}{back}; cycle time "
         f"{fmt(dig(run.metrics, 'cycle_time_s'), 's')}."
     )
 
