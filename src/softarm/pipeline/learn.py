@@ -250,6 +250,8 @@ def learning_metrics(
 
 
 def _figures(workdir: Path, task: str, traj: Any, metrics: dict[str, Any]) -> dict[str, Any]:
+    import numpy as np
+
     from softarm.ilc.storage import read_json
     from softarm.tasks import learn_plots as lp
     from softarm.tasks import learning as lt
@@ -262,7 +264,14 @@ def _figures(workdir: Path, task: str, traj: Any, metrics: dict[str, Any]) -> di
     t0 = max(lt.preroll_samples(traj) - 1, 0) * traj.dt_s
     title = f"softarm learn --task {task}: iteration {first['iteration']} vs {last['iteration']}"
     return {
-        "iterations": lp.iterations_figure(first, last, t0, title, with_radius=task == "pick"),
+        "iterations": lp.iterations_figure(
+            first,
+            last,
+            t0,
+            title,
+            with_radius=task == "pick",
+            with_pbar=bool(np.ptp(np.asarray(traj.pbar_bar, dtype=float)) > 0.0),
+        ),
         "convergence": lp.convergence_figure(
             metrics["rms_error_deg"],
             metrics["max_error_deg"],

@@ -27,14 +27,16 @@ def iterations_figure(
     t0_s: float,
     title: str,
     with_radius: bool = False,
+    with_pbar: bool = False,
 ) -> Figure:
     """Paper Figs. 8/9: reference, iteration 0 and the converged iteration per axis.
 
     ``first``/``last`` are trial records (``time_s``, ``setpoint``, ``measured`` per axis [rad],
     ``pbar_bar``, ``truth_radius_m``, ``iteration``). With ``with_radius`` a third row shows the
-    commanded p̄ and the twin's *ground-truth* radius (the stack does not measure R).
+    commanded p̄ and the twin's *ground-truth* radius (the stack does not measure R); with
+    ``with_pbar`` only the commanded p̄ (a planned stiffness path).
     """
-    rows = 3 if with_radius else 2
+    rows = 3 if with_radius or with_pbar else 2
     fig = Figure(figsize=(10, 2.9 * rows + 0.6), layout="constrained")
     axs = fig.subplots(rows, 1, sharex=True)
     t = np.asarray(first["time_s"], dtype=float)
@@ -51,13 +53,13 @@ def iterations_figure(
         ax.set_ylabel(f"{_LABEL[axis]} [°]")
         ax.grid(alpha=0.3)
         ax.legend(loc="best", fontsize=9)
-    if with_radius:
+    if with_radius or with_pbar:
         ax = axs[2]
         p = _arr(first["pbar_bar"])[keep]
         ax.plot(tt, p, "k--", lw=1.2, label="p̄ commanded [bar]")
         ax.set_ylabel("p̄ [bar]")
         ax.grid(alpha=0.3)
-        if last.get("truth_radius_m") is not None:
+        if with_radius and last.get("truth_radius_m") is not None:
             ax2 = ax.twinx()
             r = 1e3 * _arr(last["truth_radius_m"])[keep]
             ax2.plot(tt, r, "C2", lw=1.5, label="R, twin ground truth [mm]")
