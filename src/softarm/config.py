@@ -781,6 +781,16 @@ class PickAndPlace(_Frozen):
         "(softarm.control.stiffness_path), each in [0, p̄_hi − p̄_lo]; (0, 0, 0) (default): p̄ "
         "stays at p̄_lo outside the pick",
     )
+    return_bar_candidates: tuple[float, ...] | None = Field(
+        None,
+        description="return coefficients of stiffness_path_bar [bar] to try: stage return_path "
+        "learns the return alone with each and keeps the lowest measured score "
+        "(softarm.pipeline.return_path); None: stiffness_path_bar as given",
+    )
+    return_score_weights_deg: tuple[float, float] = Field(
+        (1.5, 1.0),
+        description="(α, β) [deg] dividing the learnt return's max errors in return_path's score",
+    )
     return_stiffness_shape: Literal["hat", "rise_hold"] = Field(
         "hat",
         description="shape of stiffness_path_bar's return offset: 'hat' (rises to the middle of "
@@ -816,6 +826,18 @@ class PickAndPlace(_Frozen):
                 f"seal_on_bar must lie in [grip_on_bar, grip_off_bar) = [{self.grip_on_bar:g}, "
                 f"{self.grip_off_bar:g}) bar, got {self.seal_on_bar:g}"
             )
+        return self
+
+    @model_validator(mode="after")
+    def _return_candidates(self) -> Self:
+        c = self.return_bar_candidates
+        if c is not None and (not c or any(not (math.isfinite(v) and 0 <= v <= 5) for v in c)):
+            raise ValueError(
+                f"return_bar_candidates must be one or more values in [0, 5] bar, got {c}"
+            )
+        w = self.return_score_weights_deg
+        if not all(math.isfinite(v) and v > 0 for v in w):
+            raise ValueError(f"return_score_weights_deg must be two values > 0 deg, got {w}")
         return self
 
     @model_validator(mode="after")

@@ -13,6 +13,7 @@ run only the trials not yet in their manifests, so a larger ``trials`` extends a
 
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 from typing import Any
@@ -99,6 +100,16 @@ def pick_and_place(
     if model is None:
         st.run("identify", lambda: save_result(identify(cfg, cell, seed), run_dir / "identify"))
         model = load_model(run_dir / "identify" / "model.json")
+    from softarm.pipeline import return_path as rp
+    from softarm.pipeline.valves import rates_for
+
+    if cfg.learning.constraints:  # the only user of the valves' measured rate limits
+        st.run("valves", lambda: rates_for(cfg, cell, model, run_dir))
+    valves = rates_for(cfg, cell, model, run_dir)  # measured just now or before; None if unused
+    if cfg.pick_and_place.return_bar_candidates is not None and initial is None:
+        st.run("return_path", lambda: rp.choose(cfg, cell, model, run_dir, override_certificate,
+                                                valves))  # fmt: skip
+        cfg = rp.chosen(cfg, run_dir)  # the chosen return coefficient from here on
     cycle = build_cycle(cfg, model)
     from softarm.pipeline import mass_calibration as mc
     from softarm.tasks.cycle import mass_unknown
@@ -108,11 +119,6 @@ def pick_and_place(
             "mass_calibration",
             lambda: mc.calibrate(cfg, cell, model, run_dir / "mass_calibration", cycle),
         )
-    from softarm.pipeline.valves import rates_for
-
-    if cfg.learning.constraints:  # the only user of the valves' measured rate limits
-        st.run("valves", lambda: rates_for(cfg, cell, model, run_dir))
-    valves = rates_for(cfg, cell, model, run_dir)  # measured just now or before; None if unused
     sources = None
     if initial is None:
         sources = _learn_phases(cfg, cell, model, st, override_certificate, seed, progress, valves)
@@ -124,6 +130,9 @@ def pick_and_place(
 
     metrics = pr.run_metrics(run_dir, cycle, n_trials, st.seconds)
     metrics["session_seconds"] = time.perf_counter() - t_session
+    choice = run_dir / "return_path" / "choice.json"
+    if choice.is_file():  # the return coefficient chosen on the arm (stage return_path)
+        metrics["return_path"] = json.loads(choice.read_text())
     report = getattr(cell, "realtime_report", None)  # a cell on a real-time link
     if report is not None:
         metrics["realtime"] = report()  # this session's runs: deadline misses, latencies

@@ -1,0 +1,87 @@
+r"""Stage ``return_path``: the return's stiffness coefficient chosen on the arm, by measurement.
+
+How far p̄ may rise through the 60° return (``pick_and_place.stiffness_path_bar[2]``,
+:mod:`softarm.control.stiffness_path`) depends on the arm: the Δp it needs to hold and swing,
+its valves and ``safety.max_pressure_bar``. On the twin, 0.5 bar suits the nominal arm, while an
+arm with 30 % less actuation gain does best at 0.3 bar (docs/constrained_ilc.md). With
+``pick_and_place.return_bar_candidates`` set, this stage learns the return alone
+(:func:`softarm.pipeline.learn.learn_phase`, the same step as ``softarm learn --task return``)
+once per candidate c, into ``RUN/return_path/c_<c>``. It keeps the candidate with the lowest
+score
+
+.. math::
+
+    s(c) = \max\left(\frac{\bar e_\alpha(c)}{w_\alpha}, \frac{\bar e_\beta(c)}{w_\beta}\right),
+
+where :math:`\bar e_a` is the max error of axis a [deg] averaged over the repeats of the learnt
+correction (``converged_mean_over_repeats_deg``), and ``w`` are
+``pick_and_place.return_score_weights_deg``: the return line of issue 16, 1.5° and 1.0°.
+Everything is measured; nothing of the twin is read. A candidate whose path leaves the model's
+p̄ range, or which the actuation limits refuse, is skipped with its reason. The choice is
+written to ``RUN/return_path/choice.json`` and read back on resume. Cost: ``learning.iterations``
++ 1 + ``learning.repeats`` trials per candidate.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+from softarm.pipeline.errors import UserError
+
+
+def choose(
+    cfg: Any, cell: Any, model: Any, run_dir: Path, override: bool, valves: Any = None
+) -> dict[str, Any]:
+    """Learn the return per candidate and return the choice record (module doc)."""
+    from softarm.pipeline.cell import save_result
+    from softarm.pipeline.learn import learn_phase
+    from softarm.results import write_json
+
+    pp = cfg.pick_and_place
+    wa, wb = pp.return_score_weights_deg
+    out = run_dir / "return_path"
+    tried: list[dict[str, Any]] = []
+    for c in pp.return_bar_candidates:
+        sub = with_return_bar(cfg, c)
+        work = out / f"c_{c:g}"
+        again = (work / "learning" / "manifest.jsonl").is_file()  # an interrupted stage
+        try:
+            res = learn_phase(sub, cell, model, "return", work, resume=again,
+                              override_certificate=override, valve_rates=valves)  # fmt: skip
+        except UserError as exc:  # outside the range, refused by the limits
+            tried.append({"return_bar": c, "skipped": str(exc)})
+            continue
+        save_result(res, work)
+        mx = res.metrics["converged_mean_over_repeats_deg"]["max_error_deg"]
+        score = max(mx["alpha"] / wa, mx["beta"] / wb)
+        tried.append({"return_bar": c, "max_error_deg": mx, "score": score})
+    scored = [t for t in tried if math.isfinite(t.get("score", math.nan))]
+    if not scored:
+        raise UserError(
+            "pick_and_place.return_bar_candidates: no candidate could be learnt "
+            f"({'; '.join(str(t.get('skipped')) for t in tried)})"
+        )
+    best = min(scored, key=lambda t: t["score"])
+    rec = {"chosen_return_bar": best["return_bar"], "candidates": tried,
+           "weights_deg": [wa, wb]}  # fmt: skip
+    write_json(out / "choice.json", rec)
+    return rec
+
+
+def with_return_bar(cfg: Any, c: float) -> Any:
+    """``cfg`` with ``pick_and_place.stiffness_path_bar[2]`` = ``c`` [bar]."""
+    pp = cfg.pick_and_place
+    path = (*pp.stiffness_path_bar[:2], float(c))
+    new = pp.model_copy(update={"stiffness_path_bar": path})
+    return cfg.model_copy(update={"pick_and_place": new})
+
+
+def chosen(cfg: Any, run_dir: Path) -> Any:
+    """``cfg`` with the coefficient of ``RUN/return_path/choice.json`` (as it is without one)."""
+    f = run_dir / "return_path" / "choice.json"
+    if cfg.pick_and_place.return_bar_candidates is None or not f.is_file():
+        return cfg
+    return with_return_bar(cfg, float(json.loads(f.read_text())["chosen_return_bar"]))

@@ -1,0 +1,68 @@
+"""Stage return_path: the return coefficient chosen by the learnt return's measured score."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from softarm.config import ConfigError
+from softarm.pipeline import learn as pl
+from softarm.pipeline import return_path as rp
+from softarm.pipeline.cell import StepResult
+from softarm.pipeline.errors import UserError
+from softarm.simconfig import load_config as _load
+
+# measured max errors (α, β) [deg] the fake learning reports per return coefficient
+MEASURED = {0.2: (2.0, 0.5), 0.3: (1.2, 1.1), 0.5: (1.35, 0.6)}
+
+
+def load_config(path: None, sets: list[str]) -> Any:
+    return _load(path, sets).stack()
+
+
+def _fake_learn(cfg: Any, cell: Any, model: Any, task: str, work: Path, **kw: Any) -> StepResult:
+    c = cfg.pick_and_place.stiffness_path_bar[2]
+    if c not in MEASURED:
+        raise UserError(f"--task return: stiffness_path.return_bar = {c:g} outside the range")
+    a, b = MEASURED[c]
+    mx = {"alpha": a, "beta": b}
+    return StepResult("learn_return", {"converged_mean_over_repeats_deg": {"max_error_deg": mx}})
+
+
+def test_the_lowest_weighted_score_is_kept_and_a_refused_candidate_skipped(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(pl, "learn_phase", _fake_learn)
+    cfg = load_config(None, ["pick_and_place.return_bar_candidates=[0.2,0.3,0.5,0.9]"])
+    rec = rp.choose(cfg, None, None, tmp_path, False)
+    # scores max(α/1.5, β/1.0): 1.33, 1.1, 0.9 → 0.5 bar; 0.9 bar is refused and skipped
+    assert rec["chosen_return_bar"] == 0.5
+    assert [t["return_bar"] for t in rec["candidates"]] == [0.2, 0.3, 0.5, 0.9]
+    assert "outside the range" in rec["candidates"][3]["skipped"]
+    assert rp.chosen(cfg, tmp_path).pick_and_place.stiffness_path_bar[2] == 0.5
+    # other weights, another choice: max(α/1, β/2) = 2.0, 1.2, 1.35 → 0.3 bar
+    w = load_config(None, ["pick_and_place.return_bar_candidates=[0.2,0.3,0.5]",
+                           "pick_and_place.return_score_weights_deg=[1.0,2.0]"])  # fmt: skip
+    assert rp.choose(w, None, None, tmp_path / "w", False)["chosen_return_bar"] == 0.3
+
+
+def test_no_learnable_candidate_is_a_named_error(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(pl, "learn_phase", _fake_learn)
+    cfg = load_config(None, ["pick_and_place.return_bar_candidates=[0.9]"])
+    with pytest.raises(UserError, match="return_bar_candidates"):
+        rp.choose(cfg, None, None, tmp_path, False)
+    assert rp.chosen(cfg, tmp_path) is cfg  # nothing chosen: the config as given
+
+
+@pytest.mark.parametrize(
+    "setting",
+    ["pick_and_place.return_bar_candidates=[]", "pick_and_place.return_bar_candidates=[6]",
+     "pick_and_place.return_score_weights_deg=[1.5,0]"],
+)  # fmt: skip
+def test_bad_candidates_or_weights_are_refused_by_name(setting: str) -> None:
+    with pytest.raises(ConfigError, match=setting.split("=")[0].split(".")[1]):
+        load_config(None, [setting])
