@@ -15,6 +15,9 @@ pick_and_place:
   approach_pbar_bar: 1.2
   stiffness_path_bar: [0.0, 0.0, 0.5]
   return_stiffness_shape: rise_hold
+  # the return coefficient is chosen on the arm: stage return_path learns the return alone with
+  # each and keeps the lowest measured score (0.5 bar on the nominal twin, 0.3 on gain-30)
+  return_bar_candidates: [0.2, 0.3, 0.5]
 control:
   trial_gain_max_rel: 0.1
   # the model identified over the wider range has a larger η at p̄ = 1.0 bar (where the carry and
