@@ -1,9 +1,11 @@
 # The 60° return within the issue-16 line (max α ≤ 1.5°, β ≤ 1.0° after learning):
-# p̄ raised by 0.5 bar through the swing and held to its end (rise_hold), and each trial's
-# actuation gain normalised from its pre-roll hold. The model must cover p̄ up to 1.5 bar, so
+# p̄ raised through the swing and held to its end (rise_hold; by 0.5 bar, or by the candidate
+# the return_path stage finds best on the arm), and each trial's actuation gain normalised from
+# its pre-roll hold. The model must cover p̄ up to 1.5 bar, so
 # the identification range is widened; the pick's approach keeps the paper's 1.2 bar; the
 # feedback keeps 45° over the (p̄, m) grid.
-# docs/constrained_ilc.md, the last two sections.
+# docs/constrained_ilc.md, the last sections. `softarm learn --task return` uses
+# stiffness_path_bar as given (the candidates are the pipeline's).
 #
 #   softarm pick-and-place --config examples/return_stiffness.yaml --trials 50 --out runs/ret
 #   softarm identify --config examples/return_stiffness.yaml --out runs/wide
