@@ -6,10 +6,10 @@
 Runs ``softarm pick-and-place --trials T --seed S`` for every seed twice: with the default
 configuration, and with ``examples/return_stiffness.yaml`` (the identification range widened to
 1.0–1.6 bar, the approach at 1.2 bar, p̄ raised 0.5 bar through the return and held, the
-per-trial gain normalisation, 45° over the grid; docs/constrained_ilc.md). From each run's ``metrics.json`` it
-records the successes, the return's max error (phases ``return`` + ``return_hold``) worst and
-mean over the successful trials, and the ejection window's (E) worst and mean [deg]. This
-script only measures; the pipeline runs are the CLI's.
+per-trial gain normalisation, 45° over the grid; docs/constrained_ilc.md). From each run's
+``metrics.json`` it records the successes, the return's max error (phases ``return`` +
+``return_hold``) worst and mean over the successful trials, and the ejection window's (E) worst
+and mean [deg]. This script only measures; the pipeline runs are the CLI's.
 """
 
 from __future__ import annotations
