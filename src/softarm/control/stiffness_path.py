@@ -137,18 +137,21 @@ def _knots(traj: Trajectory, return_shape: str) -> list[tuple[int, str | None]]:
 def basis(traj: Trajectory, return_shape: str = "hat") -> Array:
     r"""Basis functions :math:`\varphi_j(n)`, shape (3, N), rows in the order of ``COEFFS``
     (``return_shape``: the return's, module doc)."""
-    n = traj.n_samples
     knots = _knots(traj, return_shape)
-    out = np.zeros((len(COEFFS), n))
-    for j, name in enumerate(COEFFS):
-        vals = [(k, 1.0 if c == name else 0.0) for k, c in knots]
-        row = out[j]
-        for (ka, va), (kb, vb) in itertools.pairwise(vals):
-            if kb > ka:
-                row[ka : kb + 1] = va + (vb - va) * min_jerk(kb - ka)
-        if vals:
-            row[vals[-1][0] :] = vals[-1][1]
-    return out
+    n = traj.n_samples
+    return np.vstack([_piecewise(n, [(k, float(c == name)) for k, c in knots]) for name in COEFFS])
+
+
+def _piecewise(n: int, vals: list[tuple[int, float]]) -> Array:
+    """Min-jerk segments between the knots ``(sample, value)``, shape (n,): 0 before the first
+    knot, the last value after the last one."""
+    row = np.zeros(n)
+    for (ka, va), (kb, vb) in itertools.pairwise(vals):
+        if kb > ka:
+            row[ka : kb + 1] = va + (vb - va) * min_jerk(kb - ka)
+    if vals:
+        row[vals[-1][0] :] = vals[-1][1]
+    return row
 
 
 def offset(traj: Trajectory, path: StiffnessPath, return_shape: str = "hat") -> Array:
@@ -221,14 +224,11 @@ def return_alone(
     ka, kb, kc = (_knot_index(traj, "return", w) for w in ("start", "mid", "stop"))
     if ka is None or kb is None or kc is None or not ka < kb < kc:
         raise TrajectoryError("the trajectory has no return phase of at least 3 samples")
-    off = np.zeros(traj.n_samples)
-    off[ka : kb + 1] = return_bar * min_jerk(kb - ka)
     fall = min(int(fall_samples), traj.n_samples - 1 - kc)
+    knots = [(ka, 0.0), (kb, 1.0), (kc, 0.0)]  # the hat
     if return_shape == "rise_hold" and fall >= 1:
-        off[kb : kc + 1] = return_bar
-        off[kc : kc + fall + 1] = return_bar * (1.0 - min_jerk(fall))
-    else:
-        off[kb : kc + 1] = return_bar * (1.0 - min_jerk(kc - kb))
+        knots = [(ka, 0.0), (kb, 1.0), (kc, 1.0), (kc + fall, 0.0)]
+    off = return_bar * _piecewise(traj.n_samples, knots)
     pbar = np.asarray(traj.pbar_bar, dtype=float) + off
     lo, hi = pbar_range_bar
     if np.any(pbar > hi + 1e-12) or np.any(pbar < lo - 1e-12):

@@ -96,6 +96,12 @@ class TrialGainReference:
         return rho
 
 
+def reference_for(max_rel: float) -> TrialGainReference | None:
+    """A fresh reference for one task's trials with the clip ``max_rel`` (0: normalisation off,
+    None)."""
+    return TrialGainReference(max_rel) if max_rel > 0 else None
+
+
 @dataclass
 class TrialGain:
     """One trial's normalisation: collects the hold, then scales the change of the output.

@@ -56,6 +56,7 @@ def learn_phase(
     RunFailedError
         The learning aborted (divergence guard, protective stop).
     """
+    from softarm.control.trajectories import TrajectoryError
     from softarm.ilc import DriverConfig, LearningAborted, LearningDriver
     from softarm.tasks import learning as lt
     from softarm.tasks import track_experiment as te
@@ -66,8 +67,6 @@ def learn_phase(
     ls = cfg.learning
     n_iter = ls.iterations if iterations is None else iterations
     fb = te.feedback_config(cfg, model)
-    from softarm.control.trajectories import TrajectoryError
-
     try:
         traj, load = lt.task_trajectory(task, model, cfg)
     except TrajectoryError as exc:  # e.g. a stiffness path or an approach outside the range

@@ -55,7 +55,7 @@ from softarm.control.feedback import (
 )
 from softarm.control.prefilter import prefilter_offset
 from softarm.control.stiffness_path import StiffnessPath, apply_path, return_alone
-from softarm.control.trial_gain import TrialGainReference
+from softarm.control.trial_gain import reference_for
 from softarm.control.tuning import transport_delay_s
 from softarm.ilc import (
     AxisProblem,
@@ -514,8 +514,7 @@ class TrackingTrial:
         self.on_trial = on_trial
         self.index = 0
         self.last_log: RunLog | None = None
-        mr = feedback.trial_gain_max_rel
-        self.gain_reference = TrialGainReference(mr) if mr > 0 else None
+        self.gain_reference = reference_for(feedback.trial_gain_max_rel)
 
     def __call__(self, correction: Mapping[str, Array], index: int) -> TrialOutcome:
         self.index = index

@@ -13,7 +13,7 @@ from numpy.typing import NDArray
 from softarm.config import StackConfig
 from softarm.control.mass_estimator import MassEstimator, MassEstimatorConfig, RateLimiter
 from softarm.control.release_timing import ReleaseTiming
-from softarm.control.trial_gain import TrialGainReference
+from softarm.control.trial_gain import reference_for
 from softarm.tasks.cycle import Cycle
 from softarm.tasks.eject_boost import make_boost
 from softarm.tasks.eject_landing import LandingResidual, UpdatedLandingResidual
@@ -123,8 +123,7 @@ def policy_factory(
             (t.phase("approach").stop, t.phase("retract").stop),
         )
 
-    mr = fb.trial_gain_max_rel
-    gain_ref = TrialGainReference(mr) if mr > 0 else None  # shared by the cycle's trials
+    gain_ref = reference_for(fb.trial_gain_max_rel)  # shared by the cycle's trials
 
     def make(correction: Mapping[str, Array]) -> TrackingPolicy:
         return GripScheduledPolicy(
