@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -83,3 +85,55 @@ def test_a_weaker_trial_tracks_as_the_reference_trial_once_normalised() -> None:
     off_norm = float(np.max(np.abs(normalised - nominal)))
     assert off_plain > np.radians(0.2)  # 5 % less gain is seen in the move …
     assert off_norm < 0.05 * off_plain  # … and the normalisation removes it
+
+
+def test_a_saved_reference_is_continued_with_the_current_clip(tmp_path: Path) -> None:
+    from softarm.control.trial_gain import load_reference, save_reference
+
+    ref = TrialGainReference(0.1)
+    ref.ratio(_hold((0.80, 0.05)))
+    ref.ratio(_hold((0.84, 0.05), seed=1))
+    save_reference(tmp_path / "ref.json", ref)
+    again = load_reference(tmp_path / "ref.json", 0.05)
+    assert again is not None and again.max_rel == 0.05
+    assert again.holds == ref.holds  # JSON keeps the floats exactly
+    # the next trial is normalised to the saved trials' mean gain, not set as a new reference
+    rho = again.ratio(_hold((0.82 / 0.97, 0.05 / 0.97), seed=2))
+    assert rho == pytest.approx(1 / 0.97, abs=3e-3)
+    fresh = load_reference(tmp_path / "none.json", 0.1)
+    assert fresh is not None and fresh.holds == []
+    assert load_reference(tmp_path / "ref.json", 0.0) is None  # normalisation off
+    (tmp_path / "bad.json").write_text('{"holds_bar": [[0.8]]}')
+    with pytest.raises(ValueError, match=r"bad\.json: holds_bar"):
+        load_reference(tmp_path / "bad.json", 0.1)
+
+
+def test_the_trials_after_learning_share_the_learnt_reference(tmp_path: Path) -> None:
+    """The pipeline's trials continue the joint learning's reference (saved in ``joint/``),
+    and every policy of the trials normalises against that one state."""
+    from tests.test_track_cli import _model
+
+    from softarm import pipeline
+    from softarm.control.trial_gain import save_reference
+    from softarm.model.lpv import LPVModel
+    from softarm.pipeline.errors import UserError
+    from softarm.pipeline.pick_and_place import GAIN_REFERENCE, _gain_reference
+    from softarm.simconfig import load_config
+    from softarm.tasks import track_experiment as te
+    from softarm.tasks.policy_factory import policy_factory
+
+    cfg = load_config(overrides=["control.trial_gain_max_rel=0.1"]).stack()
+    ref = TrialGainReference(0.1, [(0.8, 0.05), (0.82, 0.05)])
+    save_reference(tmp_path / GAIN_REFERENCE, ref)
+    loaded = _gain_reference(cfg, tmp_path)
+    assert loaded is not None and loaded.holds == ref.holds
+    model = LPVModel.load(_model(tmp_path / "model.json"))
+    cycle = pipeline.build_cycle(cfg, model)
+    make = policy_factory(cfg, model, te.feedback_config(cfg, model), cycle, gain_reference=loaded)
+    assert make is not None
+    zero = {a: np.zeros(cycle.trajectory.n_samples) for a in ("alpha", "beta")}
+    gains = [make(zero).gain for _ in range(2)]
+    assert all(g is not None and g.reference is loaded for g in gains)
+    (tmp_path / GAIN_REFERENCE).write_text("{}")
+    with pytest.raises(UserError, match="holds_bar"):
+        _gain_reference(cfg, tmp_path)

@@ -40,15 +40,21 @@ error of :math:`\hat\rho` from the spread of the averaged samples must be at mos
 trial of a task sets the reference and runs with :math:`\hat\rho = 1`.
 
 Rates: the estimate is formed once per trial, at the first 50 Hz step after the pre-roll.
-:class:`TrialGainReference` is the explicit state across the trials of one task (learning or
-trials). It is not saved with the learning state: a resumed run rebuilds it from its first
-trial.
+:class:`TrialGainReference` is the explicit state across the trials of one task. The
+pick-and-place pipeline saves the joint learning's reference (:func:`save_reference`,
+``joint/gain_reference.json``) and the trials after learning continue it
+(:func:`load_reference`): the learnt correction was learnt at the learning trials' mean gain, so
+the trials are normalised to that gain from their first one. (Starting them with an empty
+reference left the first trials of a run at their own drawn gain: on the twin at seed 2 the
+return's first four trials were 1.4–2.0° α against 0.7–1.1° after.)
 """
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
@@ -100,6 +106,36 @@ def reference_for(max_rel: float) -> TrialGainReference | None:
     """A fresh reference for one task's trials with the clip ``max_rel`` (0: normalisation off,
     None)."""
     return TrialGainReference(max_rel) if max_rel > 0 else None
+
+
+def save_reference(path: Path, ref: TrialGainReference) -> None:
+    """Write ``ref``'s holds [bar] to ``path`` (JSON; softarm's own file, replaced whole)."""
+    from softarm.results import write_json
+
+    holds = [list(h) for h in ref.holds]
+    write_json(path, {"max_rel": ref.max_rel, "holds_bar": holds, "unit": "bar"})
+
+
+def load_reference(path: Path, max_rel: float) -> TrialGainReference | None:
+    """The reference saved at ``path`` continued with the clip ``max_rel`` (the current
+    configuration's); a fresh one when the file does not exist; None when ``max_rel`` is 0.
+
+    Raises
+    ------
+    ValueError
+        If the file is not a saved reference (names the file and the field).
+    """
+    ref = reference_for(max_rel)
+    if ref is None or not path.is_file():
+        return ref
+    try:
+        data = json.loads(path.read_text())
+        holds = [(float(a), float(b)) for a, b in data["holds_bar"]]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        msg = f"{path}: holds_bar must be a list of [Δp_α, Δp_β] in bar ({exc})"
+        raise ValueError(msg) from None
+    ref.holds.extend(holds)
+    return ref
 
 
 @dataclass

@@ -17,6 +17,7 @@ def cycle_trial(
     mass_calibration: dict[str, float] | None = None,
     eject_residual: Any = None,
     release_timing: Any = None,
+    gain_reference: Any = None,
 ) -> Any:
     """A :class:`~softarm.tasks.pick_and_place.CycleTrial` on a backend of ``cell`` with the
     object on the tray: the grip-scheduled tracking policy, the cycle's vacuum commands, and the
@@ -29,7 +30,9 @@ def cycle_trial(
     ``mass_calibration`` is the mass estimator's (:mod:`softarm.pipeline.mass_calibration`);
     ``eject_residual`` the measured landing residual (:mod:`softarm.tasks.eject_landing`).
     ``release_timing`` the release feedforward's delay estimate
-    (:mod:`softarm.control.release_timing`, shared by the trials).
+    (:mod:`softarm.control.release_timing`, shared by the trials). ``gain_reference`` the
+    per-trial gain normalisation's reference (:mod:`softarm.control.trial_gain`, shared by the
+    trials; a fresh one if None).
     """
     from softarm.tasks import learning as lt
     from softarm.tasks import pick_and_place as pp
@@ -65,6 +68,7 @@ def cycle_trial(
             mass_calibration,
             eject_residual=eject_residual,
             release_timing=release_timing,
+            gain_reference=gain_reference,
         ),
     )
     ppc = cfg.pick_and_place

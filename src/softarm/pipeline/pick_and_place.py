@@ -214,6 +214,7 @@ def _joint(
     valves: Any = None,
 ) -> None:
     """Stage ``joint``: resumes the driver; more ``n_iter`` than before continues learning."""
+    from softarm.control.trial_gain import save_reference
     from softarm.pipeline.cycle_trial import cycle_trial
     from softarm.pipeline.release import release_timing, timing_record
     from softarm.results import write_json
@@ -231,9 +232,10 @@ def _joint(
         from softarm.pipeline.mass_calibration import load_calibration
 
         timing = release_timing(cfg)
+        gain_ref = _gain_reference(cfg, jdir)  # continued when learning goes on
         trial = cycle_trial(
             cfg, cell, model, cycle, mass_calibration=load_calibration(st.dir),
-            release_timing=timing,
+            release_timing=timing, gain_reference=gain_ref,
         )  # fmt: skip
         with progress("joint learning", n_iter + 1) as bar:
             try:
@@ -247,9 +249,25 @@ def _joint(
                 raise RunFailedError(str(exc)) from None
         if timing is not None:  # the estimate the trials use (fixed)
             write_json(jdir / "release_timing.json", timing_record(timing))
+        if gain_ref is not None:  # the gain the correction was learnt at (the trials go on)
+            save_reference(jdir / GAIN_REFERENCE, gain_ref)
         pr.joint_figures(jdir, cycle, m)
 
     st.run("joint", go, mark=False)
+
+
+GAIN_REFERENCE = "gain_reference.json"
+
+
+def _gain_reference(cfg: Any, jdir: Path) -> Any:
+    """The trial-gain reference saved in ``jdir`` continued (a fresh one if none; None when
+    ``control.trial_gain_max_rel`` is 0); a damaged file is a :class:`UserError`."""
+    from softarm.control.trial_gain import load_reference
+
+    try:
+        return load_reference(jdir / GAIN_REFERENCE, cfg.control.trial_gain_max_rel)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
 
 
 def _joint_iterations(jdir: Path) -> int:
@@ -300,9 +318,10 @@ def run_trials(
         updated = UpdatedLandingResidual(learnt, read_manifest(manifest))
         residual, on_trial = updated, updated.add  # each trial's own residual joins the samples
     timing = release_timing(cfg, run_dir / "joint" / "release_timing.json")
+    gain_ref = None if kind == "iteration0" else _gain_reference(cfg, run_dir / "joint")
     trial = cycle_trial(
         cfg, cell, model, cycle, backend, settled, mass_calibration=load_calibration(run_dir),
-        eject_residual=residual, release_timing=timing,
+        eject_residual=residual, release_timing=timing, gain_reference=gain_ref,
     )  # fmt: skip
     with progress(kind, n) as bar:
 

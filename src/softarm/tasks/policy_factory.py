@@ -13,7 +13,7 @@ from numpy.typing import NDArray
 from softarm.config import StackConfig
 from softarm.control.mass_estimator import MassEstimator, MassEstimatorConfig, RateLimiter
 from softarm.control.release_timing import ReleaseTiming
-from softarm.control.trial_gain import reference_for
+from softarm.control.trial_gain import TrialGainReference, reference_for
 from softarm.tasks.cycle import Cycle
 from softarm.tasks.eject_boost import make_boost
 from softarm.tasks.eject_landing import LandingResidual, UpdatedLandingResidual
@@ -72,6 +72,7 @@ def policy_factory(
     calibration: Mapping[str, Any] | None = None,
     eject_residual: LandingResidual | UpdatedLandingResidual | None = None,
     release_timing: ReleaseTiming | None = None,
+    gain_reference: TrialGainReference | None = None,
 ) -> Callable[[Mapping[str, Array]], TrackingPolicy] | None:
     """``make_policy`` for :class:`TrackingTrial`: the grip-scheduled policy with
     ``mass_schedule = "measured"``, None (the planned schedule) otherwise; ``calibration``
@@ -82,7 +83,8 @@ def policy_factory(
     (:mod:`softarm.control.release_timing`). Each policy has its own seal search
     (``pick_and_place.seal_search_mm``, :mod:`softarm.tasks.seal_search`). With
     ``control.eject_boost`` the policies raise the loop gain around the ejection
-    (:mod:`softarm.tasks.eject_boost`)."""
+    (:mod:`softarm.tasks.eject_boost`). With ``control.trial_gain_max_rel`` the policies share
+    ``gain_reference`` (a fresh one if None; :mod:`softarm.control.trial_gain`)."""
     ppc = cfg.pick_and_place
     if ppc.mass_schedule != "measured":
         return None
@@ -123,7 +125,9 @@ def policy_factory(
             (t.phase("approach").stop, t.phase("retract").stop),
         )
 
-    gain_ref = reference_for(fb.trial_gain_max_rel)  # shared by the cycle's trials
+    gain_ref = gain_reference  # shared by the trials
+    if gain_ref is None:
+        gain_ref = reference_for(fb.trial_gain_max_rel)
 
     def make(correction: Mapping[str, Array]) -> TrackingPolicy:
         return GripScheduledPolicy(
