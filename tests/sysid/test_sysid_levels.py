@@ -81,37 +81,3 @@ def test_the_resonance_is_never_dropped() -> None:
     _, _, dropped = fit_levels(pts, J)
     peak = max((FREQS[int(np.argmax([abs(p.G) for p in plist])) + 1]) for plist in pts.values())
     assert all(f > peak for f in dropped)
-
-
-def test_the_resonance_is_protected_level_by_level() -> None:
-    # A wide p̄ range: k triples, the resonance moves from 2.4 to 4.2 Hz. Everything above 3.5 Hz
-    # carries an unmodelled rise. The point just above the stiffest level's peak must stay in
-    # that level's fit, but at the soft levels it lies in the misfit band and must go.
-    def truth(pb: float) -> AxisParams:
-        return AxisParams(TRUE.eta, TRUE.T, TRUE.d, TRUE.k * (1.0 + 10.0 * (pb - 1.0)))
-
-    rng = np.random.default_rng(8)
-    pts = {}
-    for pb in LEVELS:
-        g = lti.frf(truth(pb), J, 2j * np.pi * FREQS)
-        g = g * np.where(FREQS > 3.5, 1.0 + 0.3 * (FREQS / FREQS[-1]) ** 2, 1.0)
-        sd = NOISE_REL * np.abs(g)
-        noise = sd / np.sqrt(2) * (rng.standard_normal(g.size) + 1j * rng.standard_normal(g.size))
-        pts[pb] = [
-            FrequencyPoint(float(f), complex(x), float(s**2), 6, DIAG)
-            for f, x, s in zip(FREQS, g + noise, sd, strict=True)
-        ]
-    fits, _, dropped = fit_levels(pts, J)
-    guard = {pb: FREQS[int(np.argmax([abs(p.G) for p in pts[pb]])) + 1] for pb in LEVELS}
-    assert guard[LEVELS[0]] < 3.5 < guard[LEVELS[-1]]  # the construction
-    top = float(f"{guard[LEVELS[-1]]:.6g}")
-    assert top in dropped  # tested at the soft levels and dropped there
-    for pb, fit in fits.items():
-        kept = {float(f"{f:.6g}") for f in fit.freq_hz}
-        assert float(f"{guard[pb]:.6g}") in kept  # each level's own guard stays
-        # a dropped frequency is gone from every level whose guard it lies above
-        assert all(f <= guard[pb] + 1e-9 for f in kept & set(dropped))
-        # 0.5 % noise per point: a 2 % error in k or η would be the misfit's bias
-        assert abs(fit.params.k / truth(pb).k - 1) < 0.02
-        assert abs(fit.params.eta / TRUE.eta - 1) < 0.02
-    assert top not in {float(f"{f:.6g}") for f in fits[LEVELS[0]].freq_hz}

@@ -21,12 +21,7 @@ frequency set and give an outlying k):
   ``min_keep_fraction`` of the frequencies and 3 points per level. Pooling the levels also gives
   the test the power to see a misfit that is moderate at each level but the same at all.
   Frequencies up to the first one above the magnitude peak of a level (``protect_peak``) are
-  never dropped *from that level*: without the resonance and a point beyond it k and d are not
-  determined. The protection is per level: where the resonance moves with p̄ (a wide p̄ range),
-  the point just above the stiffest level's peak is kept there but is tested, and may be
-  dropped, at the softer levels, where it lies in the misfit band. (Protecting it at every level
-  kept, on a 1.0–1.6 bar range, an 8.3 Hz point at 1.0 bar that the 1.0–1.2 bar range drops, and
-  moved η at 1.0 bar by +12 % and T by +50 % on the same measurements.)
+  never dropped: without the resonance and a point beyond it k and d are not determined.
 
 Frequencies of different levels are matched after rounding to ``freq_digits`` significant digits
 (recorded data may use different frequency sets per level; a frequency measured at only some
@@ -88,8 +83,7 @@ def fit_levels(
     Returns
     -------
     fits, eps, dropped
-        ``fits[pbar]`` → :class:`AxisFit`, the floor ε, and the dropped frequencies [Hz] (keys;
-        each is dropped from every level whose protected band it lies above).
+        ``fits[pbar]`` → :class:`AxisFit`, the floor ε, and the dropped frequencies [Hz] (keys).
     """
     levels = {pb: list(p) for pb, p in points.items() if len(p) >= 3}
     if not levels:
@@ -111,39 +105,26 @@ def fit_levels(
 
     all_keys = {key(p) for pts in levels.values() for p in pts}
     n_min = max(4, math.ceil(min_keep_fraction * len(all_keys)))
-    guard = {
-        pb: freq_key(_first_above_peak(pts), freq_digits) if protect_peak else -math.inf
-        for pb, pts in levels.items()
-    }
-
-    def droppable(pb: float, f: float) -> bool:
-        return f > guard[pb]
-
+    protected = max(_first_above_peak(pts) for pts in levels.values()) if protect_peak else 0.0
     dropped: list[float] = []
     while True:
-        kept = {
-            pb: [p for p in pts if key(p) not in dropped or not droppable(pb, key(p))]
-            for pb, pts in levels.items()
-        }
+        kept = {pb: [p for p in pts if key(p) not in dropped] for pb, pts in levels.items()}
         fits, eps = _pooled_floor(kept, inertia_kg_m2, prior_T, p_accept, fitter)
-        # the pooled residual of each frequency over the levels where it may be dropped
         z_sum: dict[float, float] = {}
         z_cnt: dict[float, int] = {}
         for pb, fit in fits.items():
             z2 = 2.0 * np.abs(fit.G - fit.frf(fit.freq_hz)) ** 2 / fit.var
             for p, z in zip(kept[pb], z2, strict=True):
-                if key(p) in dropped or not droppable(pb, key(p)):
-                    continue
                 z_sum[key(p)] = z_sum.get(key(p), 0.0) + float(z)
                 z_cnt[key(p)] = z_cnt.get(key(p), 0) + 1
-        n_keys = len(all_keys) - len(dropped)
+        n_keys = len(z_sum)
         pval = {f: float(chi2.sf(z_sum[f], 2 * z_cnt[f])) for f in z_sum}
-        if not pval:
+        free = [f for f in pval if f > freq_key(protected, freq_digits)]
+        if not free:
             return fits, eps, sorted(dropped)
-        worst = min(pval, key=lambda f: pval[f])
+        worst = min(free, key=lambda f: pval[f])
         room = n_keys - 1 >= n_min and all(
-            sum(key(p) != worst or not droppable(pb, worst) for p in pts) >= 3
-            for pb, pts in kept.items()
+            sum(key(p) != worst for p in pts) >= 3 for pts in kept.values()
         )
         if not room or pval[worst] >= p_outlier / n_keys:
             return fits, eps, sorted(dropped)
