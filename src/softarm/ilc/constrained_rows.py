@@ -11,6 +11,21 @@ the axes in ``axes`` order, each of length :math:`n_{ax} N`:
 
 Row :math:`i` reads :math:`lo_i \le (R_p \delta p + R_d \Delta)_i \le hi_i`
 (:class:`ConstraintRows`); one-sided rows have :math:`lo_i = -\infty`.
+
+With the per-trial gain normalisation (:mod:`softarm.control.trial_gain`, :class:`GainScaling`)
+the next trial commands, from its switch sample :math:`s` on,
+
+.. math::
+
+    \Delta p^{cmd}_k = (1 + g)\,\Delta p_k - g\,\Delta p_s, \qquad |g| \le r,
+
+with :math:`\Delta p` the controller's output, which the rows then predict. The command is
+linear in :math:`\Delta p` for each g and every row is linear in the command, so the rows of
+:math:`g = +r` and :math:`g = -r` hold the limits for every :math:`|g| \le r`; the rows of the
+second g before :math:`s` equal the first's and are not repeated. (For the rate rows this needs
+one bounding piece of ξ per bellows and sample for both factors: the rise
+:math:`f_X(\cdot_{k+1}) - f_X(\cdot_k)` is a difference of convex functions of g, so rows whose
+pieces followed each g's own command did not bound the factors in between.)
 """
 
 from __future__ import annotations
@@ -62,6 +77,46 @@ def bellows_above_pbar(dp_alpha: npt.ArrayLike, dp_beta: npt.ArrayLike) -> Float
 
 
 @dataclass(frozen=True)
+class GainScaling:
+    r"""The next trial's gain normalisation (module docstring): from sample ``switch`` of the
+    horizon on, the command is :math:`(1 + g)\Delta p_k - g\Delta p_{switch}`, :math:`|g| \le`
+    ``max_rel`` (``control.trial_gain_max_rel``)."""
+
+    switch: int
+    max_rel: float
+
+    def __post_init__(self) -> None:
+        if self.switch < 0 or not (0.0 < self.max_rel <= 0.5):
+            raise ValueError(
+                f"GainScaling: switch must be >= 0 and max_rel in (0, 0.5], got "
+                f"{self.switch}, {self.max_rel}"
+            )
+
+    def matrix(self, n: int, g: float) -> sparse.csr_matrix:
+        """The map (n, n) from the controller's output to the command for the factor g."""
+        s = self.switch
+        diag = np.ones(n)
+        if s >= n:
+            return sparse.identity(n, format="csr")
+        diag[s + 1 :] = 1.0 + g
+        k = np.arange(s + 1, n)
+        rows = np.concatenate([np.arange(n), k])
+        cols = np.concatenate([np.arange(n), np.full(k.size, s)])
+        vals = np.concatenate([diag, np.full(k.size, -g)])
+        return sparse.csr_matrix((vals, (rows, cols)), shape=(n, n))
+
+    def commands(self, dp: Mapping[str, FloatArray], g: float) -> dict[str, FloatArray]:
+        """The command [bar] for the controller's output ``dp`` [bar] and the factor g."""
+        out = {}
+        for a, v in dp.items():
+            c = np.array(v, dtype=float)
+            if self.switch < c.size:
+                c[self.switch :] = (1.0 + g) * c[self.switch :] - g * c[self.switch]
+            out[a] = c
+        return out
+
+
+@dataclass(frozen=True)
 class ActuationLimits:
     r"""Limits of the actuation along a trajectory of N samples.
 
@@ -87,6 +142,10 @@ class ActuationLimits:
         bellows' limit over the interval [k, k+1] is evaluated at the mean of its levels
         :math:`\bar p + f_X(\Delta p)` at k and k+1 of the actuation the rows are built from
         (trial j's; :meth:`bellows_rate_bounds`).
+    gain_scaling : GainScaling or None
+        The next trial's gain normalisation; the actuation of the rows is then the
+        controller's output and the limits hold for the command of every factor (module
+        docstring).
     """
 
     pbar_bar: FloatArray
@@ -97,6 +156,7 @@ class ActuationLimits:
     dt_s: float = 0.02
     fill_rate_max_bar_s: float | None = None
     valve: ValveRates | None = None
+    gain_scaling: GainScaling | None = None
 
     def __post_init__(self) -> None:
         pb = np.asarray(self.pbar_bar, dtype=float).reshape(-1)
@@ -167,7 +227,15 @@ class ActuationLimits:
         return fill, vent
 
     def violation(self, dp: Mapping[str, FloatArray]) -> dict[str, float]:
-        """Largest excess [bar] of each limit by an actuation ``dp`` (≤ 0: satisfied)."""
+        """Largest excess [bar] of each limit by an actuation ``dp`` (≤ 0: satisfied); with
+        ``gain_scaling``, by the commands of both extreme factors."""
+        if self.gain_scaling is None:
+            return self._violation(dp)
+        r = self.gain_scaling.max_rel
+        both = [self._violation(self.gain_scaling.commands(dp, g)) for g in (r, -r)]
+        return {k: max(v[k] for v in both) for k in both[0]}
+
+    def _violation(self, dp: Mapping[str, FloatArray]) -> dict[str, float]:
         out: dict[str, float] = {}
         if self.dp_limit_bar is not None:
             lim = self.dp_limit_bar - self.margin_bar
@@ -214,13 +282,7 @@ class ConstraintRows:
     def sample(self) -> npt.NDArray[np.intp]:
         """Latest sample each row involves (its place in time, for the working set)."""
         n = self.R_p.shape[1] // len(self.axes)
-        t = np.full(self.m, -1, dtype=np.intp)
-        for R in (self.R_p, self.R_d):
-            filled = np.flatnonzero(np.diff(R.indptr) > 0)
-            if filled.size:
-                last = np.maximum.reduceat(R.indices % n, R.indptr[filled])
-                t[filled] = np.maximum(t[filled], last)
-        return t
+        return np.maximum(_last_sample(self.R_p, n), _last_sample(self.R_d, n))
 
 
 def constraint_rows(
@@ -247,7 +309,7 @@ def constraint_rows(
         a: sparse.csr_matrix((np.ones(n), (np.arange(n), i * n + np.arange(n))), shape=(n, width))
         for i, a in enumerate(axes)
     }
-    rows, lo, hi = _limit_rows(limits, dp, sel, dp if pieces_at is None else pieces_at)
+    rows, lo, hi = _scaled_limit_rows(limits, dp, sel, dp if pieces_at is None else pieces_at)
     m_p = sum(r.shape[0] for r in rows)
     drows = []
     if bound is not None:
@@ -265,6 +327,49 @@ def constraint_rows(
     touched = (np.diff(R_p.indptr) > 0) | (np.diff(R_d.indptr) > 0)
     keep = np.flatnonzero(touched | (lo_a > 0) | (hi_a < 0))
     return ConstraintRows(R_p[keep], R_d[keep], lo_a[keep], hi_a[keep], axes)
+
+
+def _scaled_limit_rows(
+    limits: ActuationLimits,
+    dp: Mapping[str, FloatArray],
+    sel: Mapping[str, sparse.csr_matrix],
+    pieces_at: Mapping[str, FloatArray],
+) -> tuple[list[sparse.csr_matrix], list[FloatArray], list[FloatArray]]:
+    """:func:`_limit_rows` of the command: as is without ``gain_scaling``, else for both
+    extreme factors (module docstring), the second's rows from the switch on only."""
+    gs = limits.gain_scaling
+    if gs is None:
+        return _limit_rows(limits, dp, sel, pieces_at)
+    n = limits.n
+    rows: list[sparse.csr_matrix] = []
+    lo: list[FloatArray] = []
+    hi: list[FloatArray] = []
+    for i, g in enumerate((gs.max_rel, -gs.max_rel)):
+        t = gs.matrix(n, g)
+        # one bounding piece per bellows and sample for both factors: each row is then linear
+        # in g, so the rows of ±r hold for every |g| <= r
+        r_g, lo_g, hi_g = _limit_rows(
+            limits, gs.commands(dp, g), {a: t @ m for a, m in sel.items()}, pieces_at
+        )
+        for r, a, b in zip(r_g, lo_g, hi_g, strict=True):
+            if i == 1:  # before the switch the rows of both factors are the same
+                last = _last_sample(r, n)
+                keep = np.flatnonzero(last >= gs.switch)
+                r, a, b = r[keep], a[keep], b[keep]
+            rows.append(r)
+            lo.append(a)
+            hi.append(b)
+    return rows, lo, hi
+
+
+def _last_sample(r: sparse.csr_matrix, n: int) -> npt.NDArray[np.intp]:
+    """Latest sample each row of ``r`` involves (-1: none)."""
+    r = sparse.csr_matrix(r)
+    t = np.full(r.shape[0], -1, dtype=np.intp)
+    filled = np.flatnonzero(np.diff(r.indptr) > 0)
+    if filled.size:
+        t[filled] = np.maximum.reduceat(r.indices % n, r.indptr[filled])
+    return t
 
 
 def _limit_rows(

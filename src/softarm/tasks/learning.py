@@ -79,6 +79,7 @@ from softarm.ilc.constrained import (
     LoopModel,
     projected_certificate,
 )
+from softarm.ilc.constrained_rows import GainScaling
 from softarm.ilc.dropout import KickModel
 from softarm.model.params import AXES, AxisParams
 from softarm.model.valve_rates import ValveRates
@@ -86,7 +87,12 @@ from softarm.runner import RunLog, run
 from softarm.supervisor import Supervisor, SupervisorConfig
 from softarm.tasks.cycle import approach_range, cycle_timing, object_mass_kg
 from softarm.tasks.speed_weights import speed_weights
-from softarm.tasks.tracking import TrackingPolicy, check_sample_time, start_setpoints
+from softarm.tasks.tracking import (
+    TrackingPolicy,
+    check_sample_time,
+    gain_window,
+    start_setpoints,
+)
 
 Array = NDArray[np.float64]
 TASKS = ("carry", "return", "pick")
@@ -583,7 +589,10 @@ class TrackingTrial:
                     None if truth is None else output_window(truth, n).tolist(),
                 )
             )
-        actuation: dict[str, Array] = {a: input_window(log.info[f"dp_{a}_bar"], n) for a in AXES}
+        # with the gain normalisation the limits' rows predict the controller's output and
+        # hold for every normalised command (actuation_limits); else it is the command itself
+        key = "dp_ctrl_{}_bar" if self.gain_reference is not None else "dp_{}_bar"
+        actuation: dict[str, Array] = {a: input_window(log.info[key.format(a)], n) for a in AXES}
         fed: dict[str, Array] = {a: output_window(log.info[f"fed_{a}_rad"], n) for a in AXES}
         return TrialOutcome(outputs, valid, mask, info, actuation, fed=fed)
 
@@ -731,9 +740,14 @@ def actuation_limits(
 
     ``valve``: the identified rate limits per bellows and level (:mod:`softarm.model.valve_rates`,
     measured by :mod:`softarm.pipeline.valves`); without it the stated constants
-    ``learning.valve_rate_bar_s`` / ``valve_fill_rate_bar_s`` are the limits.
+    ``learning.valve_rate_bar_s`` / ``valve_fill_rate_bar_s`` are the limits. With
+    ``control.trial_gain_max_rel`` the limits hold for the normalised command of every factor
+    within the clip (:class:`~softarm.ilc.constrained_rows.GainScaling`); the rows' actuation is
+    then the controller's output (:meth:`TrackingTrial.run`).
     """
     rate = settings.valve_rate_bar_s if settings.valve_rate_bar_s > 0 else None
+    window = gain_window(traj) if fb.trial_gain_max_rel > 0 else None
+    scaling = None if window is None else GainScaling(window[1], fb.trial_gain_max_rel)
     return ActuationLimits(
         np.asarray(traj.pbar_bar, dtype=float),
         p_max_bar,
@@ -743,6 +757,7 @@ def actuation_limits(
         traj.dt_s,
         settings.valve_fill_rate_bar_s if rate is not None else None,
         valve,
+        scaling,
     )
 
 

@@ -241,17 +241,24 @@ class TrackingPolicy:
         }
 
 
-def _trial_gain(ref: TrialGainReference | None, traj: Trajectory) -> TrialGain | None:
-    """The trial's gain normalisation over the second half of its pre-roll (None: off)."""
-    if ref is None:
-        return None
+def gain_window(traj: Trajectory) -> tuple[int, int] | None:
+    """Steps ``[start, stop)`` of the gain normalisation's hold average, the second half of the
+    pre-roll; the switch is at ``stop`` (None: no pre-roll of at least 4 samples)."""
     try:
         pre = traj.phase("preroll")
     except KeyError:
         return None
     if pre.stop - pre.start < 4:
         return None
-    return TrialGain(ref, ((pre.start + pre.stop) // 2, pre.stop))
+    return (pre.start + pre.stop) // 2, pre.stop
+
+
+def _trial_gain(ref: TrialGainReference | None, traj: Trajectory) -> TrialGain | None:
+    """The trial's gain normalisation over the second half of its pre-roll (None: off)."""
+    window = None if ref is None else gain_window(traj)
+    if ref is None or window is None:
+        return None
+    return TrialGain(ref, window)
 
 
 @dataclass(frozen=True)
