@@ -470,6 +470,14 @@ class Learning(_Frozen):
     constraint_margin_bar: float = Field(
         0.05, ge=0, le=1, description="back-off from the pressure and Δp limits [bar]"
     )
+    constraint_gain_rel: float = Field(
+        0.0,
+        ge=0,
+        le=0.5,
+        description="with control.trial_gain_max_rel: the normalisation factors |ρ − 1| up to "
+        "which the constrained update's limits hold for the normalised command (at most the "
+        "clip; 0: the plan's factor 1, the setpoint clamp holds the rest)",
+    )
     constraint_relinearise: int = Field(
         0,
         ge=0,

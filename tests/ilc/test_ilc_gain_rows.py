@@ -9,6 +9,8 @@ nothing changes.
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -64,3 +66,31 @@ def test_the_update_holds_the_limits_for_every_normalised_command(seed: int) -> 
     with_rows, without = excess(scaled), excess(plain)
     assert max(with_rows.values()) <= 1e-7  # every factor within the clip: within the limits
     assert max(without.values()) > 1e-3  # the plain rows: the scaled command exceeds them
+
+
+def test_the_learning_settings_choose_the_factors_the_rows_cover(tmp_path: Path) -> None:
+    from tests.test_track_cli import _model
+
+    from softarm.control.feedback import FeedbackConfig
+    from softarm.model.lpv import LPVModel
+    from softarm.simconfig import load_config
+    from softarm.tasks import learning as lt
+    from softarm.tasks.tracking import gain_window
+
+    model = LPVModel.load(_model(Path(tmp_path) / "model.json"))
+
+    def limits(*sets: str) -> tuple[ActuationLimits, Any]:
+        cfg = load_config(overrides=list(sets)).stack()
+        traj, _ = lt.task_trajectory("return", model, cfg)
+        fb = FeedbackConfig(1.0, 1.0, trial_gain_max_rel=cfg.control.trial_gain_max_rel)
+        return lt.actuation_limits(traj, fb, cfg.learning, 3.0), traj
+
+    lim, _ = limits("control.trial_gain_max_rel=0.1")
+    assert lim.gain_scaling is None  # by default the plan's factor only
+    lim, traj = limits("control.trial_gain_max_rel=0.1", "learning.constraint_gain_rel=0.05")
+    window = gain_window(traj)
+    assert window is not None and lim.gain_scaling == GainScaling(window[1], 0.05)
+    lim, _ = limits("control.trial_gain_max_rel=0.02", "learning.constraint_gain_rel=0.05")
+    assert lim.gain_scaling is not None and lim.gain_scaling.max_rel == 0.02  # at most the clip
+    lim, _ = limits("learning.constraint_gain_rel=0.05")
+    assert lim.gain_scaling is None  # no normalisation, nothing to cover

@@ -487,8 +487,9 @@ class TrackingTrial:
     Samples with an invalid or non-finite frame, and the pre-roll, are masked
     (give the driver ``max_masked_fraction`` above the pre-roll fraction); the trial is invalid
     when the backend tripped (protective stop) or a non-finite command was replaced. The
-    outcome carries the controller output Δp [bar] at samples 0..N-1 (``actuation``, for the
-    constrained update); :attr:`index` is the index of the last call.
+    outcome carries the commanded Δp [bar] at samples 0..N-1 (``actuation``, for the
+    constrained update), with ``control.trial_gain_max_rel`` the controller's output before the
+    normalisation; :attr:`index` is the index of the last call.
     """
 
     def __init__(
@@ -741,13 +742,15 @@ def actuation_limits(
     ``valve``: the identified rate limits per bellows and level (:mod:`softarm.model.valve_rates`,
     measured by :mod:`softarm.pipeline.valves`); without it the stated constants
     ``learning.valve_rate_bar_s`` / ``valve_fill_rate_bar_s`` are the limits. With
-    ``control.trial_gain_max_rel`` the limits hold for the normalised command of every factor
-    within the clip (:class:`~softarm.ilc.constrained_rows.GainScaling`); the rows' actuation is
-    then the controller's output (:meth:`TrackingTrial.run`).
+    ``control.trial_gain_max_rel`` the rows' actuation is the controller's output
+    (:class:`TrackingTrial`), and with ``learning.constraint_gain_rel`` the limits hold for the
+    normalised command of every factor up to it
+    (:class:`~softarm.ilc.constrained_rows.GainScaling`).
     """
     rate = settings.valve_rate_bar_s if settings.valve_rate_bar_s > 0 else None
-    window = gain_window(traj) if fb.trial_gain_max_rel > 0 else None
-    scaling = None if window is None else GainScaling(window[1], fb.trial_gain_max_rel)
+    r = min(settings.constraint_gain_rel, fb.trial_gain_max_rel)
+    window = gain_window(traj) if r > 0 else None
+    scaling = None if window is None else GainScaling(window[1], r)
     return ActuationLimits(
         np.asarray(traj.pbar_bar, dtype=float),
         p_max_bar,
