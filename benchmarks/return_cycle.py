@@ -8,8 +8,9 @@ configuration, and with ``examples/return_stiffness.yaml`` (the identification r
 1.0–1.6 bar, the approach at 1.2 bar, p̄ raised 0.5 bar through the return and held, the
 per-trial gain normalisation, 45° over the grid; docs/constrained_ilc.md). From each run's
 ``metrics.json`` it records the successes, the return's max error (phases ``return`` +
-``return_hold``) worst and mean over the successful trials, and the ejection window's (E) worst
-and mean [deg]. This script only measures; the pipeline runs are the CLI's.
+``return_hold``) worst and mean over the successful trials, how many of those are within the
+line (max α ≤ 1.5°, β ≤ 1.0°), and the ejection window's (E) worst and mean [deg]. This script
+only measures; the pipeline runs are the CLI's.
 """
 
 from __future__ import annotations
@@ -24,6 +25,8 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = {"default": None, "return_stiffness": ROOT / "examples" / "return_stiffness.yaml"}
+#: issue 16's line for the return after learning: max error per axis [deg]
+LINE_DEG = {"alpha": 1.5, "beta": 1.0}
 KEYS = (
     "return_max_error_deg",
     "return_max_error_deg_mean",
@@ -43,6 +46,11 @@ def _run(out: Path, name: str, config: Path | None, seed: int, trials: int) -> d
     m = json.loads((run / "metrics.json").read_text())
     row = {"config": name, "seed": seed, "successes": m["successes"], "trials": m["trials"]}
     row.update({k: m[k] for k in KEYS})
+    recs = [json.loads(x) for x in (run / "trials" / "manifest.jsonl").read_text().splitlines()]
+    ret = [r["return_max_error_deg"] for r in recs if r.get("success")]
+    row["return_within_line"] = sum(
+        e["alpha"] <= LINE_DEG["alpha"] and e["beta"] <= LINE_DEG["beta"] for e in ret
+    )
     print(json.dumps(row), flush=True)
     return row
 
