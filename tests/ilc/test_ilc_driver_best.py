@@ -122,3 +122,47 @@ def test_a_failed_trial_is_never_the_best_and_counts_as_worse(tmp_path: Path) ->
     assert hist[2]["failed"] and hist[2]["score"] is None
     assert d.state.du_scale == 4.0
     assert np.array_equal(inputs[4], inputs[1])  # the best (trial 2) is re-applied
+
+
+def test_a_stopped_trial_returns_to_the_best_correction(tmp_path: Path) -> None:
+    """A protective stop caused by the command: retried unchanged, the correction would stop the
+    arm again, so the driver skips the trial (no update from it) and returns to the best
+    correction with W_Δu raised. A stop at the best itself is only skipped (a dropout or a
+    disturbance is not the correction's doing); the consecutive count still aborts."""
+    prob, P = axis()
+    inputs: list[np.ndarray] = []
+    # trips at the 3rd trial (after two updates) and at the 4th (the best, re-applied)
+    trips = iter([False, False, True, True, False, False])
+
+    def trial(u: dict[str, np.ndarray], index: int) -> TrialOutcome:
+        inputs.append(u["a"].copy())
+        t = next(trips)
+        return TrialOutcome({"a": P @ u["a"]}, valid=not t, tripped=t)
+
+    d = LearningDriver(
+        {"a": prob}, trial, tmp_path, DriverConfig(6), None, override_certificate=True
+    )
+    d.run()
+    hist = d.state.history
+    acts = [h["action"] for h in hist]
+    assert acts[:5] == ["update", "update", "revert", "skip", "update"]
+    assert not hist[2]["valid"] and not hist[3]["valid"]
+    best = int(np.argmin([hist[0]["error_norm"], hist[1]["error_norm"]]))  # before the stop
+    assert np.array_equal(inputs[3], inputs[best])  # the best, after the stop
+    assert np.array_equal(inputs[4], inputs[best])  # a stop at the best: retried as is
+    assert d.state.du_scale == 4.0 and d.state.n_invalid == 2
+    # an invalid trial that was not stopped (e.g. too many lost frames) is retried unchanged
+    prob, P = axis()
+    inputs.clear()
+    plan = iter([True, False, True, True])
+
+    def lost(u: dict[str, np.ndarray], index: int) -> TrialOutcome:
+        inputs.append(u["a"].copy())
+        return TrialOutcome({"a": P @ u["a"]}, valid=next(plan))
+
+    d2 = LearningDriver(
+        {"a": prob}, lost, tmp_path / "b", DriverConfig(4), None, override_certificate=True
+    )
+    d2.run()
+    assert [h["action"] for h in d2.state.history] == ["update", "skip", "update", "update"]
+    assert np.array_equal(inputs[1], inputs[2]) and d2.state.du_scale == 1.0

@@ -40,7 +40,11 @@ Rules
   learning's ``pick_and_place.joint_best_growth_limit``). The pick-and-place pipeline chooses
   the correction its trials keep from the driver's judged trials afterwards, also by where each
   iteration's object was measured to land (:mod:`softarm.tasks.keep_landing`); the driver's
-  best stays the one its reverts return to.
+  best stays the one its reverts return to. A trial the backend stopped (``tripped``, a
+  protective stop) is skipped and also returns to the best correction with the same raise of
+  :math:`W_{\Delta u}`: retried unchanged, the correction that caused the stop repeats it (on
+  the twin with 30 % more actuation gain and 45° of margin, five stops in a row aborted the
+  carry's learning).
 * Trial index: the driver calls ``trial_fn(correction, index)`` with
   ``index = index_offset + trial`` (the backend's reset uses it for its disturbances).
 * Constraints: with a ``constrained`` update (:mod:`softarm.ilc.constrained`) and a trial that
@@ -100,7 +104,7 @@ class LearningAborted(RuntimeError):
 
 @dataclass(frozen=True)
 class TrialOutcome:
-    """Result of one trial as seen by the learning.
+    r"""Result of one trial as seen by the learning.
 
     Attributes
     ----------
@@ -124,6 +128,11 @@ class TrialOutcome:
         The angle fed to the controller on each lifted output sample [rad] (the model's
         prediction on a lost frame, :mod:`softarm.control.predictor`), for the lost-frame
         guard (:mod:`softarm.ilc.dropout`); None: the stale hold is assumed.
+    tripped : bool
+        The backend stopped the trial (protective stop). With ``valid`` False the trial is
+        skipped as any invalid one, and the driver also returns to the best correction with
+        :math:`W_{\Delta u}` raised (the stop came from the command, which the same correction
+        would repeat).
     """
 
     outputs: Mapping[str, npt.ArrayLike]
@@ -134,6 +143,7 @@ class TrialOutcome:
     score: float | None = None
     failed: bool = False
     fed: Mapping[str, npt.ArrayLike] | None = None
+    tripped: bool = False
 
 
 @dataclass(frozen=True)
@@ -542,6 +552,19 @@ class LearningDriver:
             "constraints": res.record()
         }
 
+    def _revert(self) -> None:
+        r"""The next correction is the best one, with :math:`W_{\Delta u}` raised."""
+        st = self.state
+        st.correction = {k: list(v) for k, v in st.best_correction.items()}
+        st.du_scale = min(st.du_scale * self._cfg.du_scale_factor, self._cfg.max_du_scale)
+        st.growth_count, st.last_norm = 0, None
+        st.n_reverts += 1
+        self._refactor()
+
+    def _at_best(self, u: Mapping[str, FloatArray]) -> bool:
+        best = self.state.best_correction
+        return all(k in best and np.array_equal(np.asarray(best[k]), v) for k, v in u.items())
+
     def step(self) -> dict[str, Any]:
         """Run one trial, update, save; returns the trial's manifest record."""
         st = self.state
@@ -554,6 +577,9 @@ class LearningDriver:
             st.n_invalid += 1
             st.consecutive_invalid += 1
             rec |= {"valid": False, "action": "skip", "reason": res}
+            if outcome.tripped and st.best_norm is not None and not self._at_best(u):
+                self._revert()  # a stop by the command: the same correction would repeat it
+                rec["action"] = "revert"
         else:
             errors, metrics = res
             st.consecutive_invalid = 0
@@ -568,11 +594,7 @@ class LearningDriver:
             if judged is None:
                 rec["failed"] = True
             if self._judge(judged, u):
-                st.correction = {k: list(v) for k, v in st.best_correction.items()}
-                st.du_scale = min(st.du_scale * self._cfg.du_scale_factor, self._cfg.max_du_scale)
-                st.growth_count, st.last_norm = 0, None
-                st.n_reverts += 1
-                self._refactor()
+                self._revert()
                 rec["action"] = "revert"
             else:
                 nxt, notes = self._next(u, errors, outcome)

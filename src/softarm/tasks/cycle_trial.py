@@ -151,7 +151,9 @@ class CycleTrial:
         )
         rec["cycle_score_deg"] = cycle_score(rec)  # recorded only (see the class docstring)
         failed = valid and deviation is not None  # a missed pick: learnt from, never the best
-        outcome = TrialOutcome(outputs, valid, mask, info, out.actuation, failed=failed, fed=fed)
+        outcome = TrialOutcome(
+            outputs, valid, mask, info, out.actuation, failed=failed, fed=fed, tripped=out.tripped
+        )
         return outcome, rec
 
     def run(
@@ -164,8 +166,9 @@ class CycleTrial:
         rec.update(scored)
         info = {**out.info, "success": scored["success"], "cause": scored["cause"]}
         judged = TrialOutcome(
-            out.outputs, out.valid, out.mask, info, out.actuation, out.score, out.failed, out.fed
-        )
+            out.outputs, out.valid, out.mask, info, out.actuation, out.score, out.failed, out.fed,
+            out.tripped,
+        )  # fmt: skip
         return judged, rec
 
     def __call__(self, correction: Mapping[str, Array], index: int) -> TrialOutcome:
