@@ -15,7 +15,12 @@ from softarm.pipeline.errors import UserError
 from softarm.simconfig import load_config as _load
 
 # measured max errors (α, β) [deg] the fake learning reports per return coefficient
-MEASURED = {0.2: (2.0, 0.5), 0.3: (1.2, 1.1), 0.5: (1.35, 0.6)}
+MEASURED: dict[float, tuple[Any, Any]] = {0.2: (2.0, 0.5), 0.3: (1.2, 1.1), 0.5: (1.35, 0.6)}
+# per repeat: at 0.45 bar one repeat draws a high gain (2.6° α); the others are below 0.35's
+MEASURED_REPEATS: dict[float, tuple[Any, Any]] = {
+    0.35: ([1.0] * 5, [0.3] * 5),
+    0.45: ([0.7, 0.8, 2.6, 0.75, 0.7], [0.3] * 5),
+}
 
 
 def load_config(path: None, sets: list[str]) -> Any:
@@ -24,11 +29,19 @@ def load_config(path: None, sets: list[str]) -> Any:
 
 def _fake_learn(cfg: Any, cell: Any, model: Any, task: str, work: Path, **kw: Any) -> StepResult:
     c = cfg.pick_and_place.stiffness_path_bar[2]
-    if c not in MEASURED:
+    if c not in MEASURED and c not in MEASURED_REPEATS:
         raise UserError(f"--task return: stiffness_path.return_bar = {c:g} outside the range")
-    a, b = MEASURED[c]
-    mx = {"alpha": a, "beta": b}
-    return StepResult("learn_return", {"converged_mean_over_repeats_deg": {"max_error_deg": mx}})
+    a, b = MEASURED[c] if c in MEASURED else MEASURED_REPEATS[c]
+    rep_a, rep_b = (a, b) if isinstance(a, list) else ([a] * 5, [b] * 5)
+    assert isinstance(rep_a, list) and isinstance(rep_b, list)
+    mx = {"alpha": sum(rep_a) / len(rep_a), "beta": sum(rep_b) / len(rep_b)}
+    return StepResult(
+        "learn_return",
+        {
+            "converged_mean_over_repeats_deg": {"max_error_deg": mx},
+            "floor_repeats": {"max_error_deg": {"alpha": rep_a, "beta": rep_b}},
+        },
+    )
 
 
 def test_the_lowest_weighted_score_is_kept_and_a_refused_candidate_skipped(
@@ -66,3 +79,15 @@ def test_no_learnable_candidate_is_a_named_error(
 def test_bad_candidates_or_weights_are_refused_by_name(setting: str) -> None:
     with pytest.raises(ConfigError, match=setting.split("=")[0].split(".")[1]):
         load_config(None, [setting])
+
+
+def test_the_median_repeat_decides_not_one_high_gain_draw(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(pl, "learn_phase", _fake_learn)
+    cfg = load_config(None, ["pick_and_place.return_bar_candidates=[0.35,0.45]"])
+    rec = rp.choose(cfg, None, None, tmp_path, False)
+    # means 1.0 and 1.11 (scores 0.67, 0.74) would keep 0.35; the medians, 0.67 and 0.5, 0.45
+    assert rec["chosen_return_bar"] == 0.45
+    assert rec["candidates"][1]["score"] == pytest.approx(0.75 / 1.5)
+    assert rec["candidates"][1]["repeat_scores"][2] == pytest.approx(2.6 / 1.5)

@@ -11,11 +11,14 @@ score
 
 .. math::
 
-    s(c) = \max\left(\frac{\bar e_\alpha(c)}{w_\alpha}, \frac{\bar e_\beta(c)}{w_\beta}\right),
+    s(c) = \operatorname{median}_r \max\left(\frac{e_{\alpha,r}(c)}{w_\alpha},
+    \frac{e_{\beta,r}(c)}{w_\beta}\right),
 
-where :math:`\bar e_a` is the max error of axis a [deg] averaged over the repeats of the learnt
-correction (``converged_mean_over_repeats_deg``), and ``w`` are
-``pick_and_place.return_score_weights_deg``: the return line of issue 16, 1.5° and 1.0°.
+where :math:`e_{a,r}` is the max error of axis a [deg] in repeat r of the learnt correction
+(``floor_repeats``), and ``w`` are ``pick_and_place.return_score_weights_deg``: the return line
+of issue 16, 1.5° and 1.0°. The median, not the mean: one repeat that draws a high actuation
+gain moved the mean enough to choose the smaller coefficient on the nominal twin at seed 2
+(scores 0.58 against 0.75), whose cycle was then worse.
 Everything is measured; nothing of the twin is read. A candidate whose path leaves the model's
 p̄ range, or which the actuation limits refuse, is skipped with its reason. The choice is
 written to ``RUN/return_path/choice.json`` and read back on resume. Cost: ``learning.iterations``
@@ -28,6 +31,8 @@ import json
 import math
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from softarm.pipeline.errors import UserError
 
@@ -56,8 +61,11 @@ def choose(
             continue
         save_result(res, work)
         mx = res.metrics["converged_mean_over_repeats_deg"]["max_error_deg"]
-        score = max(mx["alpha"] / wa, mx["beta"] / wb)
-        tried.append({"return_bar": c, "max_error_deg": mx, "score": score})
+        per = res.metrics["floor_repeats"]["max_error_deg"]
+        each = [max(ea / wa, eb / wb) for ea, eb in zip(per["alpha"], per["beta"], strict=True)]
+        score = float(np.median(each)) if each else math.nan
+        tried.append({"return_bar": c, "max_error_deg": mx, "repeat_scores": each,
+                      "score": score})  # fmt: skip
     scored = [t for t in tried if math.isfinite(t.get("score", math.nan))]
     if not scored:
         raise UserError(
