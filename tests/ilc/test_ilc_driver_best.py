@@ -137,7 +137,7 @@ def test_a_stopped_trial_returns_to_the_best_correction(tmp_path: Path) -> None:
     def trial(u: dict[str, np.ndarray], index: int) -> TrialOutcome:
         inputs.append(u["a"].copy())
         t = next(trips)
-        return TrialOutcome({"a": P @ u["a"]}, valid=not t, tripped=t)
+        return TrialOutcome({"a": P @ u["a"]}, valid=not t, command_fault=t)
 
     d = LearningDriver(
         {"a": prob}, trial, tmp_path, DriverConfig(6), None, override_certificate=True

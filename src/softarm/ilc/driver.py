@@ -40,11 +40,11 @@ Rules
   learning's ``pick_and_place.joint_best_growth_limit``). The pick-and-place pipeline chooses
   the correction its trials keep from the driver's judged trials afterwards, also by where each
   iteration's object was measured to land (:mod:`softarm.tasks.keep_landing`); the driver's
-  best stays the one its reverts return to. A trial the backend stopped (``tripped``, a
-  protective stop) is skipped and also returns to the best correction with the same raise of
-  :math:`W_{\Delta u}`: retried unchanged, the correction that caused the stop repeats it (on
-  the twin with 30 % more actuation gain and 45° of margin, five stops in a row aborted the
-  carry's learning).
+  best stays the one its reverts return to. An invalid trial spoiled by its command
+  (``command_fault``: a protective stop, a lost load) is skipped and also returns to the best
+  correction with the same raise of :math:`W_{\Delta u}`: retried unchanged, the correction
+  that caused it repeats it (on the twin with 30 % more actuation gain and 45° of margin, five
+  stops in a row aborted the carry's learning, and five lost loads the joint learning).
 * Trial index: the driver calls ``trial_fn(correction, index)`` with
   ``index = index_offset + trial`` (the backend's reset uses it for its disturbances).
 * Constraints: with a ``constrained`` update (:mod:`softarm.ilc.constrained`) and a trial that
@@ -128,11 +128,11 @@ class TrialOutcome:
         The angle fed to the controller on each lifted output sample [rad] (the model's
         prediction on a lost frame, :mod:`softarm.control.predictor`), for the lost-frame
         guard (:mod:`softarm.ilc.dropout`); None: the stale hold is assumed.
-    tripped : bool
-        The backend stopped the trial (protective stop). With ``valid`` False the trial is
-        skipped as any invalid one, and the driver also returns to the best correction with
-        :math:`W_{\Delta u}` raised (the stop came from the command, which the same correction
-        would repeat).
+    command_fault : bool
+        The command spoiled the trial (the backend's protective stop, a lost load). With
+        ``valid`` False the trial is skipped as any invalid one, and the driver also returns to
+        the best correction with :math:`W_{\Delta u}` raised (the same correction would repeat
+        it).
     """
 
     outputs: Mapping[str, npt.ArrayLike]
@@ -143,7 +143,7 @@ class TrialOutcome:
     score: float | None = None
     failed: bool = False
     fed: Mapping[str, npt.ArrayLike] | None = None
-    tripped: bool = False
+    command_fault: bool = False
 
 
 @dataclass(frozen=True)
@@ -577,8 +577,8 @@ class LearningDriver:
             st.n_invalid += 1
             st.consecutive_invalid += 1
             rec |= {"valid": False, "action": "skip", "reason": res}
-            if outcome.tripped and st.best_norm is not None and not self._at_best(u):
-                self._revert()  # a stop by the command: the same correction would repeat it
+            if outcome.command_fault and st.best_norm is not None and not self._at_best(u):
+                self._revert()  # spoiled by the command: the same correction would repeat it
                 rec["action"] = "revert"
         else:
             errors, metrics = res

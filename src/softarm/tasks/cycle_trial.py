@@ -151,8 +151,10 @@ class CycleTrial:
         )
         rec["cycle_score_deg"] = cycle_score(rec)  # recorded only (see the class docstring)
         failed = valid and deviation is not None  # a missed pick: learnt from, never the best
+        # a lost load spoils the cycle as a protective stop does: the same correction repeats it
+        fault = out.command_fault or deviation == "load_lost"
         outcome = TrialOutcome(
-            outputs, valid, mask, info, out.actuation, failed=failed, fed=fed, tripped=out.tripped
+            outputs, valid, mask, info, out.actuation, failed=failed, fed=fed, command_fault=fault
         )
         return outcome, rec
 
@@ -167,7 +169,7 @@ class CycleTrial:
         info = {**out.info, "success": scored["success"], "cause": scored["cause"]}
         judged = TrialOutcome(
             out.outputs, out.valid, out.mask, info, out.actuation, out.score, out.failed, out.fed,
-            out.tripped,
+            out.command_fault,
         )  # fmt: skip
         return judged, rec
 

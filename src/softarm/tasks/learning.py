@@ -595,7 +595,7 @@ class TrackingTrial:
         key = "dp_ctrl_{}_bar" if self.gain_reference is not None else "dp_{}_bar"
         actuation: dict[str, Array] = {a: input_window(log.info[key.format(a)], n) for a in AXES}
         fed: dict[str, Array] = {a: output_window(log.info[f"fed_{a}_rad"], n) for a in AXES}
-        return TrialOutcome(outputs, valid, mask, info, actuation, fed=fed, tripped=tripped)
+        return TrialOutcome(outputs, valid, mask, info, actuation, fed=fed, command_fault=tripped)
 
 
 def repeat_floor(
