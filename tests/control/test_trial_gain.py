@@ -103,9 +103,29 @@ def test_a_saved_reference_is_continued_with_the_current_clip(tmp_path: Path) ->
     fresh = load_reference(tmp_path / "none.json", 0.1)
     assert fresh is not None and fresh.holds == []
     assert load_reference(tmp_path / "ref.json", 0.0) is None  # normalisation off
-    (tmp_path / "bad.json").write_text('{"holds_bar": [[0.8]]}')
-    with pytest.raises(ValueError, match=r"bad\.json: holds_bar"):
-        load_reference(tmp_path / "bad.json", 0.1)
+    for bad in (
+        '{"holds_bar": [[0.8]]}',
+        '{"holds_bar": [[0.8, NaN]]}',
+        '{"holds_bar": [[0.8, "1"]]}',
+        '{"holds_bar": [[true, 0.1]]}',
+        "{}",
+        "[1",
+    ):
+        (tmp_path / "bad.json").write_text(bad)
+        with pytest.raises(ValueError, match=r"bad\.json: holds_bar"):
+            load_reference(tmp_path / "bad.json", 0.1)
+
+
+def test_a_frozen_reference_normalises_without_adding_and_a_hook_sees_each_hold() -> None:
+    seen: list[int] = []
+    ref = TrialGainReference(0.1, on_change=lambda r: seen.append(len(r.holds)))
+    ref.ratio(_hold((0.80, 0.05)))
+    ref.ratio(_hold((0.84, 0.05), seed=1))
+    assert seen == [1, 2]
+    ref.frozen = True
+    rho = [ref.ratio(_hold((0.82 / 0.97, 0.05 / 0.97), seed=s)) for s in (2, 3)]
+    assert rho == pytest.approx([1 / 0.97] * 2, abs=3e-3)  # both against the same two holds
+    assert len(ref.holds) == 2 and seen == [1, 2]
 
 
 def test_the_trials_after_learning_share_the_learnt_reference(tmp_path: Path) -> None:

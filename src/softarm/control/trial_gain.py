@@ -42,17 +42,21 @@ trial of a task sets the reference and runs with :math:`\hat\rho = 1`.
 Rates: the estimate is formed once per trial, at the first 50 Hz step after the pre-roll.
 :class:`TrialGainReference` is the explicit state across the trials of one task. The
 pick-and-place pipeline saves the joint learning's reference (:func:`save_reference`,
-``joint/gain_reference.json``) and the trials after learning continue it
+``joint/gain_reference.json``) and the trials after learning use it
 (:func:`load_reference`): the learnt correction was learnt at the learning trials' mean gain, so
-the trials are normalised to that gain from their first one. (Starting them with an empty
-reference left the first trials of a run at their own drawn gain: on the twin at seed 2 the
-return's first four trials were 1.4–2.0° α against 0.7–1.1° after.)
+the trials are normalised to that gain from their first one; their own holds are not added
+(``frozen``), so every trial, and a resumed trials stage, uses the same reference. The joint
+learning saves its reference after every trial (``on_change``), and a resumed learning continues
+it. (Starting the trials with an empty reference left the first trials of a run at their own
+drawn gain: on the twin at seed 2 the return's first four trials were 1.4–1.9° α against
+0.8–1.2° after.)
 """
 
 from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -72,10 +76,18 @@ class TrialGainReference:
         Clip of :math:`|\\hat\\rho - 1|`, in (0, 0.5].
     holds : list of (float, float)
         Each trial's averaged hold :math:`(\\Delta p_\\alpha, \\Delta p_\\beta)` [bar].
+    frozen : bool
+        Later trials are normalised against ``holds`` but not added to them (the trials after
+        learning keep the gain the correction was learnt at).
+    on_change : callable, optional
+        Called with the reference after each hold is added (e.g. to save it, so that a resumed
+        learning continues it).
     """
 
     max_rel: float
     holds: list[tuple[float, float]] = field(default_factory=list)
+    frozen: bool = False
+    on_change: Callable[[TrialGainReference], None] | None = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.max_rel) and 0.0 < self.max_rel <= 0.5):
@@ -98,7 +110,10 @@ class TrialGainReference:
                 se = float(np.std(proj, ddof=1)) / math.sqrt(proj.size)
                 if se <= self.max_rel / 4.0:
                     rho = float(np.clip(h @ ref / nn, 1.0 - self.max_rel, 1.0 + self.max_rel))
-        self.holds.append((float(h[0]), float(h[1])))
+        if not self.frozen:
+            self.holds.append((float(h[0]), float(h[1])))
+            if self.on_change is not None:
+                self.on_change(self)
         return rho
 
 
@@ -116,9 +131,12 @@ def save_reference(path: Path, ref: TrialGainReference) -> None:
     write_json(path, {"max_rel": ref.max_rel, "holds_bar": holds, "unit": "bar"})
 
 
-def load_reference(path: Path, max_rel: float) -> TrialGainReference | None:
-    """The reference saved at ``path`` continued with the clip ``max_rel`` (the current
-    configuration's); a fresh one when the file does not exist; None when ``max_rel`` is 0.
+def load_reference(
+    path: Path, max_rel: float, *, frozen: bool = False
+) -> TrialGainReference | None:
+    """The reference saved at ``path`` with the clip ``max_rel`` (the current configuration's),
+    continued or ``frozen``; a fresh one when the file does not exist; None when ``max_rel`` is
+    0.
 
     Raises
     ------
@@ -126,14 +144,25 @@ def load_reference(path: Path, max_rel: float) -> TrialGainReference | None:
         If the file is not a saved reference (names the file and the field).
     """
     ref = reference_for(max_rel)
-    if ref is None or not path.is_file():
+    if ref is None:
+        return None
+    ref.frozen = frozen
+    if not path.is_file():
         return ref
+    msg = f"{path}: holds_bar must be a list of [Δp_α, Δp_β], finite numbers in bar"
     try:
-        data = json.loads(path.read_text())
-        holds = [(float(a), float(b)) for a, b in data["holds_bar"]]
+        raw = json.loads(path.read_text())["holds_bar"]
     except (OSError, ValueError, KeyError, TypeError) as exc:
-        msg = f"{path}: holds_bar must be a list of [Δp_α, Δp_β] in bar ({exc})"
-        raise ValueError(msg) from None
+        raise ValueError(f"{msg} ({exc})") from None
+    ok = isinstance(raw, list) and all(
+        isinstance(h, list)
+        and len(h) == 2
+        and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in h)
+        for h in raw
+    )
+    holds = [(float(a), float(b)) for a, b in raw] if ok else []
+    if not ok or not all(math.isfinite(v) for h in holds for v in h):
+        raise ValueError(msg)
     ref.holds.extend(holds)
     return ref
 

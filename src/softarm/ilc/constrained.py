@@ -362,7 +362,9 @@ class ConstrainedNormOptimalILC:
         dp = {a: np.asarray(actuation[a], dtype=float).reshape(-1) for a in self.loops}
         if any(v.shape != (n,) for v in dp.values()):
             raise ValueError(f"actuation must have {n} samples per axis")
-        if candidate is not None:
+        # with the gain normalisation the check at g = ±r does not bound the rate limits for the
+        # factors in between (a difference of convex functions of g); only the rows do
+        if candidate is not None and self.limits.gain_scaling is None:
             delta = {a: np.asarray(candidate[a], float) - u[a] for a in self.loops}
             viol = self.limits.violation(self.predict(dp, delta))
             in_bound = bound is None or all(

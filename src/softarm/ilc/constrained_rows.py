@@ -228,7 +228,9 @@ class ActuationLimits:
 
     def violation(self, dp: Mapping[str, FloatArray]) -> dict[str, float]:
         """Largest excess [bar] of each limit by an actuation ``dp`` (≤ 0: satisfied); with
-        ``gain_scaling``, by the commands of both extreme factors."""
+        ``gain_scaling``, by the commands of both extreme factors (exact for the Δp and
+        pressure limits; the rate limit may be exceeded for a factor in between, which the
+        rows bound)."""
         if self.gain_scaling is None:
             return self._violation(dp)
         r = self.gain_scaling.max_rel
@@ -354,7 +356,7 @@ def _scaled_limit_rows(
         for r, a, b in zip(r_g, lo_g, hi_g, strict=True):
             if i == 1:  # before the switch the rows of both factors are the same
                 last = _last_sample(r, n)
-                keep = np.flatnonzero(last >= gs.switch)
+                keep = np.flatnonzero(last > gs.switch)  # at s the command is Δp_s for all g
                 r, a, b = r[keep], a[keep], b[keep]
             rows.append(r)
             lo.append(a)

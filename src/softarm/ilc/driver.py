@@ -132,7 +132,9 @@ class TrialOutcome:
         The command spoiled the trial (the backend's protective stop, a lost load). With
         ``valid`` False the trial is skipped as any invalid one, and the driver also returns to
         the best correction with :math:`W_{\Delta u}` raised (the same correction would repeat
-        it).
+        it); a fault at the best is only skipped. Faults alternating with valid trials at the
+        best are bounded by ``n_trials`` and ``max_du_scale``, not by
+        ``max_consecutive_invalid``.
     """
 
     outputs: Mapping[str, npt.ArrayLike]

@@ -70,6 +70,7 @@ def cycle_trial(
             release_timing=release_timing,
             gain_reference=gain_reference,
         ),
+        gain_reference=gain_reference,  # the plain policy's (mass_schedule "planned")
     )
     ppc = cfg.pick_and_place
     return pp.CycleTrial(

@@ -232,7 +232,9 @@ def _joint(
         from softarm.pipeline.mass_calibration import load_calibration
 
         timing = release_timing(cfg)
-        gain_ref = _gain_reference(cfg, jdir)  # continued when learning goes on
+        gain_ref = _gain_reference(cfg, jdir)  # saved after every trial, continued on resume
+        if gain_ref is not None:
+            gain_ref.on_change = lambda ref: save_reference(jdir / GAIN_REFERENCE, ref)
         trial = cycle_trial(
             cfg, cell, model, cycle, mass_calibration=load_calibration(st.dir),
             release_timing=timing, gain_reference=gain_ref,
@@ -249,7 +251,7 @@ def _joint(
                 raise RunFailedError(str(exc)) from None
         if timing is not None:  # the estimate the trials use (fixed)
             write_json(jdir / "release_timing.json", timing_record(timing))
-        if gain_ref is not None:  # the gain the correction was learnt at (the trials go on)
+        if gain_ref is not None:  # the gain the correction was learnt at (the trials keep it)
             save_reference(jdir / GAIN_REFERENCE, gain_ref)
         pr.joint_figures(jdir, cycle, m)
 
@@ -259,13 +261,13 @@ def _joint(
 GAIN_REFERENCE = "gain_reference.json"
 
 
-def _gain_reference(cfg: Any, jdir: Path) -> Any:
-    """The trial-gain reference saved in ``jdir`` continued (a fresh one if none; None when
-    ``control.trial_gain_max_rel`` is 0); a damaged file is a :class:`UserError`."""
+def _gain_reference(cfg: Any, jdir: Path, frozen: bool = False) -> Any:
+    """The trial-gain reference saved in ``jdir``, continued or ``frozen`` (a fresh one if none;
+    None when ``control.trial_gain_max_rel`` is 0); a damaged file is a :class:`UserError`."""
     from softarm.control.trial_gain import load_reference
 
     try:
-        return load_reference(jdir / GAIN_REFERENCE, cfg.control.trial_gain_max_rel)
+        return load_reference(jdir / GAIN_REFERENCE, cfg.control.trial_gain_max_rel, frozen=frozen)
     except ValueError as exc:
         raise UserError(str(exc)) from None
 
@@ -318,7 +320,8 @@ def run_trials(
         updated = UpdatedLandingResidual(learnt, read_manifest(manifest))
         residual, on_trial = updated, updated.add  # each trial's own residual joins the samples
     timing = release_timing(cfg, run_dir / "joint" / "release_timing.json")
-    gain_ref = None if kind == "iteration0" else _gain_reference(cfg, run_dir / "joint")
+    # the trials keep the gain the correction was learnt at (their holds are not added)
+    gain_ref = None if kind == "iteration0" else _gain_reference(cfg, run_dir / "joint", True)
     trial = cycle_trial(
         cfg, cell, model, cycle, backend, settled, mass_calibration=load_calibration(run_dir),
         eject_residual=residual, release_timing=timing, gain_reference=gain_ref,

@@ -62,8 +62,9 @@ def choose(
         save_result(res, work)
         mx = res.metrics["converged_mean_over_repeats_deg"]["max_error_deg"]
         per = res.metrics["floor_repeats"]["max_error_deg"]
-        each = [max(ea / wa, eb / wb) for ea, eb in zip(per["alpha"], per["beta"], strict=True)]
-        score = float(np.median(each)) if each else math.nan
+        pairs = zip(per["alpha"], per["beta"], strict=True)
+        each = [max(ea / wa, eb / wb) for ea, eb in pairs if math.isfinite(ea + eb)]
+        score = float(np.median(each)) if each else math.nan  # no measured repeat: not scored
         tried.append({"return_bar": c, "max_error_deg": mx, "repeat_scores": each,
                       "score": score})  # fmt: skip
     scored = [t for t in tried if math.isfinite(t.get("score", math.nan))]

@@ -55,7 +55,7 @@ from softarm.control.feedback import (
 )
 from softarm.control.prefilter import prefilter_offset
 from softarm.control.stiffness_path import StiffnessPath, apply_path, return_alone
-from softarm.control.trial_gain import reference_for
+from softarm.control.trial_gain import TrialGainReference, reference_for
 from softarm.control.tuning import transport_delay_s
 from softarm.ilc import (
     AxisProblem,
@@ -506,6 +506,7 @@ class TrackingTrial:
         on_trial: Callable[[TrialRecord], None] | None = None,
         vacuum: Sequence[Vacuum] | None = None,
         make_policy: Callable[[Mapping[str, Array]], TrackingPolicy] | None = None,
+        gain_reference: TrialGainReference | None = None,
     ) -> None:
         check_sample_time(backend, trajectory, feedback)
         self.backend = backend
@@ -521,7 +522,9 @@ class TrackingTrial:
         self.on_trial = on_trial
         self.index = 0
         self.last_log: RunLog | None = None
-        self.gain_reference = reference_for(feedback.trial_gain_max_rel)
+        self.gain_reference = gain_reference
+        if gain_reference is None:
+            self.gain_reference = reference_for(feedback.trial_gain_max_rel)
 
     def __call__(self, correction: Mapping[str, Array], index: int) -> TrialOutcome:
         self.index = index
