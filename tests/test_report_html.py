@@ -202,3 +202,27 @@ def test_linked_images_are_relative_to_the_page(tmp_path: Path) -> None:
     assert "../lissajous/figures/lissajous.png" in srcs
     assert all(not s.startswith(("/", "data:")) for s in srcs)
     assert all((res.html.parent / s).is_file() for s in srcs)
+
+
+def test_the_return_raise_chosen_on_the_arm_is_shown_when_the_run_has_one(tmp_path: Path) -> None:
+    import json
+
+    from softarm.report.html import return_path_html
+
+    root = make_run(tmp_path / "run", complete=False)
+    assert return_path_html(load_run(root)) == ""  # no stage return_path: no section
+    m = json.loads((root / "metrics.json").read_text()) if (root / "metrics.json").is_file() else {}
+    m["return_path"] = {
+        "chosen_return_bar": 0.5,
+        "weights_deg": [1.5, 1.0],
+        "candidates": [
+            {"return_bar": 0.3, "score": 0.603, "repeat_scores": [0.53, 0.6, 0.8]},
+            {"return_bar": 0.5, "score": 0.491, "repeat_scores": [0.88, 0.44, 2.1]},
+            {"return_bar": 0.9, "skipped": "outside the model's range <1.6 bar>"},
+        ],
+    }
+    (root / "metrics.json").write_text(json.dumps(m))
+    page = build_report(root).html.read_text(encoding="utf-8")
+    section = page[page.index("chosen on the arm") :]
+    assert "<b>0.5 bar</b>" in section and "0.49" in section and "0.88, 0.44, 2.10" in section
+    assert "skipped: outside the model&#x27;s range &lt;1.6 bar&gt;" in section  # escaped
