@@ -5,8 +5,9 @@
 
 Runs ``softarm pick-and-place --trials T --seed S`` for every seed twice: with the default
 configuration, and with ``examples/return_stiffness.yaml`` (the identification range widened to
-1.0–1.6 bar, the approach at 1.2 bar, p̄ raised 0.5 bar through the return and held, the
-per-trial gain normalisation, 45° over the grid; docs/constrained_ilc.md). From each run's
+1.0–1.6 bar, the approach at 1.2 bar, p̄ raised through the return and held by a raise chosen
+on the arm among 0, 0.3 and 0.5 bar, the per-trial gain normalisation, 45° over the grid;
+docs/constrained_ilc.md). From each run's
 ``metrics.json`` it records the successes, the return's max error (phases ``return`` +
 ``return_hold``) worst and mean over the successful trials, how many of those are within the
 line (max α ≤ 1.5°, β ≤ 1.0°), and the ejection window's (E) worst and mean [deg]. This script

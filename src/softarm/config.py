@@ -792,7 +792,8 @@ class PickAndPlace(_Frozen):
     return_bar_candidates: tuple[float, ...] | None = Field(
         None,
         description="return coefficients of stiffness_path_bar [bar] to try: stage return_path "
-        "learns the return alone with each and keeps the lowest measured score "
+        "learns the return alone with each and keeps the lowest measured score (the median "
+        "over the repeats) "
         "(softarm.pipeline.return_path); None: stiffness_path_bar as given",
     )
     return_score_weights_deg: tuple[float, float] = Field(
