@@ -95,9 +95,9 @@ class GainScaling:
     def matrix(self, n: int, g: float) -> sparse.csr_matrix:
         """The map (n, n) from the controller's output to the command for the factor g."""
         s = self.switch
-        diag = np.ones(n)
         if s >= n:
             return sparse.identity(n, format="csr")
+        diag = np.ones(n)
         diag[s + 1 :] = 1.0 + g
         k = np.arange(s + 1, n)
         rows = np.concatenate([np.arange(n), k])
@@ -106,14 +106,12 @@ class GainScaling:
         return sparse.csr_matrix((vals, (rows, cols)), shape=(n, n))
 
     def commands(self, dp: Mapping[str, FloatArray], g: float) -> dict[str, FloatArray]:
-        """The command [bar] for the controller's output ``dp`` [bar] and the factor g."""
-        out = {}
-        for a, v in dp.items():
-            c = np.array(v, dtype=float)
-            if self.switch < c.size:
-                c[self.switch :] = (1.0 + g) * c[self.switch :] - g * c[self.switch]
-            out[a] = c
-        return out
+        """The command [bar] for the controller's output ``dp`` [bar] and the factor g
+        (:meth:`matrix` applied to each axis)."""
+        return {
+            a: np.asarray(self.matrix(len(v), g) @ np.asarray(v, dtype=float), dtype=float)
+            for a, v in dp.items()
+        }
 
 
 @dataclass(frozen=True)

@@ -251,8 +251,6 @@ def _joint(
                 raise RunFailedError(str(exc)) from None
         if timing is not None:  # the estimate the trials use (fixed)
             write_json(jdir / "release_timing.json", timing_record(timing))
-        if gain_ref is not None:  # the gain the correction was learnt at (the trials keep it)
-            save_reference(jdir / GAIN_REFERENCE, gain_ref)
         pr.joint_figures(jdir, cycle, m)
 
     st.run("joint", go, mark=False)
