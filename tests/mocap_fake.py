@@ -35,9 +35,11 @@ class RigidBody:
 
 class FakeMotionCapture:
     """Frames at ``rate_hz`` of one body following ``angles(t)`` (t [s] since creation);
-    the body is absent (occluded) while ``occluded(t)``; from ``frozen_after_s`` on the frames
+    the body is absent (occluded) while ``occluded(s)``; from ``frozen_after_s`` on the frames
     keep coming with the pose of that instant, bit for bit (a stalled tracker); no frames after
-    ``silent_after_s``."""
+    ``silent_after_s``. The scenario's times s count from creation, or from the frame at which
+    :meth:`rebase` was called (a run's first step: setting up a run takes a host-dependent
+    time, e.g. the runner's ``gc.collect()``, during which the capture thread may not run)."""
 
     def __init__(
         self, base: BaseFrame, angles: Any, rate_hz: float = 200.0,
@@ -49,20 +51,25 @@ class FakeMotionCapture:
         self.frozen_after_s = frozen_after_s
         self.t0 = time.perf_counter()
         self.k = 0
+        self.origin_s = 0.0
         self.wake = threading.Event()  # set: a silent server speaks again
         self._bodies: dict[str, RigidBody] = {}
+
+    def rebase(self) -> None:
+        """Count the scenario's times from the current frame."""
+        self.origin_s = self.k * self.dt
 
     def waitForNextFrame(self) -> None:
         self.k += 1
         t = self.k * self.dt
-        while t > self.silent_after_s and not self.wake.wait(0.05):
+        while t - self.origin_s > self.silent_after_s and not self.wake.wait(0.05):
             pass
         time.sleep(max(0.0, self.t0 + t - time.perf_counter()))
         wand = RigidBody("wand", np.zeros(3, dtype=np.float32), Quaternion(1.0, 0.0, 0.0, 0.0))
         self._bodies = {"wand": wand}  # another body, always seen
-        if self.occluded(t):
+        if self.occluded(t - self.origin_s):
             return
-        a, b = self.angles(min(t, self.frozen_after_s))
+        a, b = self.angles(min(t, self.origin_s + self.frozen_after_s))
         p, q = pose_of(a, b, R0, self.base)
         pos = np.asarray(p, dtype=np.float32)
         self._bodies["arm"] = RigidBody("arm", pos, Quaternion(*np.float32(q)))

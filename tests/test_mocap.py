@@ -197,13 +197,27 @@ def _body(p: Any, q: Any) -> Any:
     return RigidBody("arm", np.asarray(p, dtype=np.float32), Quaternion(*np.float32(q)))
 
 
-def _hold(cell: Any, cfg: Any, steps: int) -> tuple[Any, Any]:
+class _Rebased(Hold):
+    """The hold, with the fake's scenario clock started at the run's first step."""
+
+    def __init__(self, mc: FakeMotionCapture) -> None:
+        super().__init__()
+        self.mc = mc
+
+    def command(self, step: int, time_s: float, meas: Any) -> tuple[Any, dict[str, Any]]:
+        if step == 0:
+            self.mc.rebase()
+        return super().command(step, time_s, meas)
+
+
+def _hold(cell: Any, cfg: Any, steps: int, mc: FakeMotionCapture | None = None) -> tuple[Any, Any]:
     """A supervised real-time hold run on a new backend of ``cell``, which is then closed;
-    (log, last measurement)."""
+    (log, last measurement). With ``mc`` its scenario times count from the run's first step."""
     backend = cell.backend()
     sup = Supervisor(SupervisorConfig(max_pressure_bar=cfg.safety.max_pressure_bar))
+    policy = Hold() if mc is None else _Rebased(mc)
     with cell:
-        log = run(backend, Hold(), steps, HOLD_BAR, 0.2, supervisor=sup)
+        log = run(backend, policy, steps, HOLD_BAR, 0.2, supervisor=sup)
         return log, backend.receive(time.perf_counter() + 0.01)
 
 
@@ -216,7 +230,8 @@ def _cell(cfg: Any, mc: FakeMotionCapture, base: BaseFrame) -> Any:
 def test_live_path_takes_the_angles_from_the_capture_system() -> None:
     """Hold run on the virtual board: the measured angles and radius are the fake capture
     system's (a known 0.5 Hz sine, R0), not the board's own frames, with increasing frame
-    numbers; a 40 ms occlusion (8 frames at 200 Hz) is counted and reported."""
+    numbers; a 40 ms occlusion (8 frames at 200 Hz, 0.3 s into the run) is counted and
+    reported."""
     base = _bases()[1]
     with served_board() as s:
         mc = FakeMotionCapture(
@@ -224,7 +239,7 @@ def test_live_path_takes_the_angles_from_the_capture_system() -> None:
             occluded=lambda t: 0.2975 < t < 0.3375,
         )  # fmt: skip
         cell = _cell(s.cfg, mc, base)
-        log, last = _hold(cell, s.cfg, 50)
+        log, last = _hold(cell, s.cfg, 50, mc)
     assert not log.stopped, log.events
     m = log.measured
     ok = m["valid"] > 0
@@ -256,7 +271,7 @@ def test_a_silent_or_frozen_capture_system_ends_in_a_protective_stop(fault: str)
     with served_board() as s:
         mc = FakeMotionCapture(base, moving, **{f"{fault}_after_s": 0.8})
         cell = _cell(s.cfg, mc, base)
-        log, _ = _hold(cell, s.cfg, 60)
+        log, _ = _hold(cell, s.cfg, 60, mc)
         last = cell.source.latest
         mc.wake.set()  # a silent fake blocks its thread until woken
     t = stop_time(log)
@@ -265,7 +280,7 @@ def test_a_silent_or_frozen_capture_system_ends_in_a_protective_stop(fault: str)
     assert last_rx < t <= last_rx + 0.15 + 0.02 + 0.05, (t, last_rx)
     stop = [e for e in log.events if e["kind"] == "protective_stop"]
     assert "stale" in stop[0]["detail"], log.events
-    assert last is not None and last.frame == round(0.8 / mc.dt)
+    assert last is not None and last.frame == round((mc.origin_s + 0.8) / mc.dt)
     repeated = cell.source.counts()["repeated"]
     assert repeated > 10 if fault == "frozen" else repeated == 0  # frames did keep coming
 
