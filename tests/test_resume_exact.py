@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
 from typer.testing import CliRunner
 
 from softarm.cli import app
@@ -22,9 +23,13 @@ def _iterations(out: Path) -> list[dict]:  # type: ignore[type-arg]
     return [json.loads(p.read_text()) for p in sorted((out / "trials").glob("iter_*.json"))]
 
 
-def test_learn_resumed_is_bit_identical_to_uninterrupted(tmp_path: Path) -> None:
+@pytest.mark.parametrize("gain_rel", [0.0, 0.1], ids=["plain", "gain_normalised"])
+def test_learn_resumed_is_bit_identical_to_uninterrupted(tmp_path: Path, gain_rel: float) -> None:
+    """Also with the per-trial gain normalisation, whose reference (the earlier trials' holds)
+    the resumed session continues from ``gain_reference.json``."""
     model = _model(tmp_path / "m.json")
-    base = ["learn", "--task", "return", "--model", str(model), *FAST]
+    gain = ["--set", f"control.trial_gain_max_rel={gain_rel}"]
+    base = ["learn", "--task", "return", "--model", str(model), *FAST, *gain]
     whole, split = tmp_path / "whole", tmp_path / "split"
     assert runner.invoke(app, [*base, "--iterations", "3", "--out", str(whole)]).exit_code == 0
     assert runner.invoke(app, [*base, "--iterations", "1", "--out", str(split)]).exit_code == 0
@@ -38,3 +43,8 @@ def test_learn_resumed_is_bit_identical_to_uninterrupted(tmp_path: Path) -> None
     mb = json.loads((split / "metrics.json").read_text())
     assert ma["rms_error_deg"] == mb["rms_error_deg"]
     assert ma["non_repetitive_floor_deg"] == mb["non_repetitive_floor_deg"]
+    saved = (split / "gain_reference.json").exists()
+    assert saved == (gain_rel > 0)
+    if saved:  # the holds of the four learning trials, not the floor's repeats
+        holds = json.loads((split / "gain_reference.json").read_text())["holds_bar"]
+        assert len(holds) == 4

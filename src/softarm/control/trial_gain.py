@@ -131,6 +131,20 @@ def save_reference(path: Path, ref: TrialGainReference) -> None:
     write_json(path, {"max_rel": ref.max_rel, "holds_bar": holds, "unit": "bar"})
 
 
+def kept_reference(path: Path, max_rel: float, *, resume: bool) -> TrialGainReference | None:
+    """The reference of one learning's trials: continued from ``path`` when ``resume`` (a fresh
+    one otherwise); None when ``max_rel`` is 0. The caller saves it (:func:`save_reference`)
+    after every completed trial, as it snapshots the arm, so that a resumed learning normalises
+    its trials as the uninterrupted one would.
+
+    Raises
+    ------
+    ValueError
+        If ``resume`` and the file is not a saved reference (:func:`load_reference`).
+    """
+    return load_reference(path, max_rel) if resume else reference_for(max_rel)
+
+
 def load_reference(
     path: Path, max_rel: float, *, frozen: bool = False
 ) -> TrialGainReference | None:

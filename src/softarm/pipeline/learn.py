@@ -9,7 +9,9 @@ floor; it is the step's value. With ``learning.constraints`` the update respects
 pressure, Δp and valve-rate limits (:mod:`softarm.ilc.constrained`).
 
 Files in ``workdir``: ``certificate.json``, ``learning/`` (the driver's durable state, so a
-killed run resumes), ``trials/iter_NNNNN.json`` (one per iteration).
+killed run resumes), ``trials/iter_NNNNN.json`` (one per iteration) and, with
+``control.trial_gain_max_rel`` > 0, ``gain_reference.json`` (the trials' gain reference after the
+last completed trial, continued on resume).
 """
 
 from __future__ import annotations
@@ -57,6 +59,7 @@ def learn_phase(
         The learning aborted (divergence guard, protective stop).
     """
     from softarm.control.trajectories import TrajectoryError
+    from softarm.control.trial_gain import save_reference
     from softarm.ilc import DriverConfig, LearningAborted, LearningDriver
     from softarm.tasks import learning as lt
     from softarm.tasks import track_experiment as te
@@ -80,7 +83,7 @@ def learn_phase(
         lifted = lifted_model_update(model, fb, traj.n_samples, ls)
     except ValueError as exc:  # e.g. broyden with a QP solver that cannot take it
         raise UserError(f"--set: {exc}") from None
-    backend, trial = _tracking_trial(cfg, cell, model, fb, traj, load, workdir)
+    backend, trial = _tracking_trial(cfg, cell, model, fb, traj, load, workdir, resume)
     dcfg = DriverConfig(
         n_trials=n_iter + 1,
         correction_bound=math.radians(ls.correction_bound_deg),
@@ -112,6 +115,8 @@ def learn_phase(
         except LearningAborted as exc:
             raise RunFailedError(f"learning aborted: {exc}") from None
         arm.save(driver.state.trial)
+        if trial.gain_reference is not None:  # with the arm's snapshot: exact on resume
+            save_reference(workdir / GAIN_REFERENCE, trial.gain_reference)
         if progress is not None:
             progress(driver.state.trial, dcfg.n_trials)
     trial.on_trial = None
@@ -124,14 +129,25 @@ def learn_phase(
     return res
 
 
+GAIN_REFERENCE = "gain_reference.json"
+
+
 def _tracking_trial(
-    cfg: Any, cell: Cell, model: Any, fb: Any, traj: Any, load: float, workdir: Path
-) -> tuple[Any, Any]:
+    cfg: Any, cell: Cell, model: Any, fb: Any, traj: Any, load: float, workdir: Path,
+    resume: bool,
+) -> tuple[Any, Any]:  # fmt: skip
     """A backend of ``cell`` with ``load`` [kg] mounted and the tracking trial on it, which
-    stores each iteration in ``workdir/trials/iter_NNNNN.json``."""
+    stores each iteration in ``workdir/trials/iter_NNNNN.json``; with
+    ``control.trial_gain_max_rel`` > 0 its gain reference is continued from
+    ``workdir/gain_reference.json`` on ``resume``."""
+    from softarm.control.trial_gain import kept_reference
     from softarm.results import write_json
     from softarm.tasks import learning as lt
 
+    try:
+        ref = kept_reference(workdir / GAIN_REFERENCE, fb.trial_gain_max_rel, resume=resume)
+    except ValueError as exc:  # a damaged file of the interrupted run
+        raise UserError(f"--resume: {exc}") from None
     ls = cfg.learning
     backend = cell.backend(load_kg=load)
     trial = lt.TrackingTrial(
@@ -147,6 +163,7 @@ def _tracking_trial(
             workdir / "trials" / f"iter_{rec.index:05d}.json",
             {**rec.__dict__, "iteration": rec.index},
         ),
+        gain_reference=ref,
     )
     return backend, trial
 
