@@ -116,16 +116,15 @@ def test_a_saved_reference_is_continued_with_the_current_clip(tmp_path: Path) ->
             load_reference(tmp_path / "bad.json", 0.1)
 
 
-def test_a_frozen_reference_normalises_without_adding_and_a_hook_sees_each_hold() -> None:
-    seen: list[int] = []
-    ref = TrialGainReference(0.1, on_change=lambda r: seen.append(len(r.holds)))
+def test_a_frozen_reference_normalises_without_adding() -> None:
+    ref = TrialGainReference(0.1)
     ref.ratio(_hold((0.80, 0.05)))
     ref.ratio(_hold((0.84, 0.05), seed=1))
-    assert seen == [1, 2]
+    assert len(ref.holds) == 2
     ref.frozen = True
     rho = [ref.ratio(_hold((0.82 / 0.97, 0.05 / 0.97), seed=s)) for s in (2, 3)]
     assert rho == pytest.approx([1 / 0.97] * 2, abs=3e-3)  # both against the same two holds
-    assert len(ref.holds) == 2 and seen == [1, 2]
+    assert len(ref.holds) == 2
 
 
 def test_the_trials_after_learning_share_the_learnt_reference(tmp_path: Path) -> None:
@@ -157,3 +156,32 @@ def test_the_trials_after_learning_share_the_learnt_reference(tmp_path: Path) ->
     (tmp_path / GAIN_REFERENCE).write_text("{}")
     with pytest.raises(UserError, match="holds_bar"):
         _gain_reference(cfg, tmp_path)
+
+
+def test_the_joint_learning_saves_one_hold_per_iteration_and_the_trials_keep_it(
+    tmp_path: Path,
+) -> None:
+    """A short pick-and-place run with the normalisation on: ``joint/gain_reference.json``
+    holds one hold per joint iteration (saved after each, beside the driver's state), and the
+    trials after learning leave it as it was (frozen)."""
+    import json
+
+    from tests.test_pick_place_kill import FAST, _model
+    from typer.testing import CliRunner
+
+    from softarm.cli import app
+
+    fast = list(FAST)
+    fast[fast.index("--iterations") + 1] = "2"  # two joint updates
+    out = tmp_path / "run"
+    args = ["pick-and-place", "--model", str(_model(tmp_path / "m.json")), "--out", str(out)]
+    args += ["--trials", "2", *fast, "--set", "control.trial_gain_max_rel=0.1"]
+    res = CliRunner().invoke(app, args)
+    assert res.exit_code == 0, res.output
+    joint = out / "joint"
+    iterations = (joint / "iterations.jsonl").read_text().splitlines()
+    holds = json.loads((joint / "gain_reference.json").read_text())["holds_bar"]
+    assert len(iterations) == 3 and len(holds) == len(iterations)  # warm start + 2 updates
+    assert np.all(np.isfinite(holds))
+    trials = (out / "trials" / "manifest.jsonl").read_text().splitlines()
+    assert len(trials) == 2

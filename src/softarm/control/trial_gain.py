@@ -46,17 +46,16 @@ pick-and-place pipeline saves the joint learning's reference (:func:`save_refere
 (:func:`load_reference`): the learnt correction was learnt at the learning trials' mean gain, so
 the trials are normalised to that gain from their first one; their own holds are not added
 (``frozen``), so every trial, and a resumed trials stage, uses the same reference. The joint
-learning saves its reference after every trial (``on_change``), and a resumed learning continues
-it. (Starting the trials with an empty reference left the first trials of a run at their own
-drawn gain: on the twin at seed 2 the return's first four trials were 1.4–1.9° α against
-0.8–1.2° after.)
+learning, and ``softarm learn``, save the reference after every completed trial, beside the
+arm's snapshot, and a resumed learning continues it (:func:`kept_reference`). (Starting the
+trials with an empty reference left the first trials of a run at their own drawn gain: on the
+twin at seed 2 the return's first four trials were 1.4–1.9° α against 0.8–1.2° after.)
 """
 
 from __future__ import annotations
 
 import json
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -79,15 +78,11 @@ class TrialGainReference:
     frozen : bool
         Later trials are normalised against ``holds`` but not added to them (the trials after
         learning keep the gain the correction was learnt at).
-    on_change : callable, optional
-        Called with the reference after each hold is added (e.g. to save it, so that a resumed
-        learning continues it).
     """
 
     max_rel: float
     holds: list[tuple[float, float]] = field(default_factory=list)
     frozen: bool = False
-    on_change: Callable[[TrialGainReference], None] | None = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.max_rel) and 0.0 < self.max_rel <= 0.5):
@@ -112,8 +107,6 @@ class TrialGainReference:
                     rho = float(np.clip(h @ ref / nn, 1.0 - self.max_rel, 1.0 + self.max_rel))
         if not self.frozen:
             self.holds.append((float(h[0]), float(h[1])))
-            if self.on_change is not None:
-                self.on_change(self)
         return rho
 
 

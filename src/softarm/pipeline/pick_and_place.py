@@ -233,8 +233,7 @@ def _joint(
 
         timing = release_timing(cfg)
         gain_ref = _gain_reference(cfg, jdir)  # saved after every trial, continued on resume
-        if gain_ref is not None:
-            gain_ref.on_change = lambda ref: save_reference(jdir / GAIN_REFERENCE, ref)
+        save = None if gain_ref is None else lambda: save_reference(jdir / GAIN_REFERENCE, gain_ref)
         trial = cycle_trial(
             cfg, cell, model, cycle, mass_calibration=load_calibration(st.dir),
             release_timing=timing, gain_reference=gain_ref,
@@ -243,7 +242,7 @@ def _joint(
             try:
                 m = pr.joint_learning(
                     jdir, cfg, model, trial, sources, n_iter, override, bar, initial=initial,
-                    valve_rates=valves,
+                    valve_rates=valves, after_step=save,
                 )  # fmt: skip
             except pr.CertificateRefused as exc:
                 raise UserError(str(exc)) from None

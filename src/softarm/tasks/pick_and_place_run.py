@@ -135,9 +135,12 @@ def joint_learning(
     progress: Progress | None = None,
     initial: Mapping[str, np.ndarray] | None = None,
     valve_rates: Any = None,
+    after_step: Callable[[], None] | None = None,
 ) -> dict[str, Any]:
     """Warm start + joint learning in ``run_dir`` (``RUN/joint``); returns its metrics.
-    ``valve_rates``: the identified rate limits of the constrained update (else the stated).
+    ``valve_rates``: the identified rate limits of the constrained update (else the stated);
+    ``after_step`` is called after every completed iteration (e.g. to save the trials' gain
+    reference with the driver's state, so that a resumed learning continues exactly).
 
     The learning starts from ``initial`` [rad per axis, on the pre-rolled cycle] when given
     (a correction learnt on another cycle, resampled), else from the warm start of ``sources``.
@@ -188,6 +191,8 @@ def joint_learning(
         except LearningAborted as exc:
             raise RuntimeError(f"joint learning aborted: {exc}") from None
         ran = True
+        if after_step is not None:
+            after_step()
         assert trial.last is not None
         if j not in done_iters:
             append_manifest(it_file, {"iteration": j, **trial.last})
