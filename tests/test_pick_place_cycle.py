@@ -273,3 +273,29 @@ def test_the_return_stiffness_example_plans_the_held_return_and_the_papers_pick(
     assert p[: t.phase("carry").start].max() == pytest.approx(1.2)  # the approach's top
     assert p[ret.stop - 1] == pytest.approx(1.5) and p[hold.stop - 1] == pytest.approx(1.0)
     assert cfg.control.trial_gain_max_rel > 0
+
+
+def test_the_pressure_record_counts_the_samples_the_clip_cut() -> None:
+    """The highest commanded setpoint and the clip's cuts of one trial (rows past the cycle's
+    N samples ignored), and their summary over trials (one record from an older run without
+    them)."""
+    from softarm.runner import RunLog
+    from softarm.tasks.cycle_record import pressure_record
+    from softarm.tasks.pick_and_place import pressure_summary
+
+    c = _cycle().with_preroll(0.2)
+    n = c.trajectory.n_samples
+    sp = np.full((n + 1, 3), 1.0)
+    sp[5] = (3.0, 1.0, 0.0)
+    sp[n] = (9.0, 9.0, 9.0)  # the extra row of the run: not a cycle sample
+    cut = np.zeros(n + 1)
+    cut[[5, 9, n]] = 1.0
+    log = RunLog(time_s=np.arange(n + 1) * DT, command={"p_sp_bar": sp}, info={"clamped": cut})
+    r = pressure_record(log, c)
+    assert r == {"setpoint_max_bar": 3.0, "clamped_samples": 2}
+    plain = pressure_record(RunLog(command={"p_sp_bar": sp[:n]}), c)
+    assert plain["clamped_samples"] is None  # a policy that logs no clip
+    ok = {"setpoint_max_bar": 2.5, "clamped_samples": 0}
+    s = pressure_summary([{"pressure": r}, {"pressure": ok}, {"success": True}])
+    assert s == {"setpoint_max_bar": 3.0, "clamped_samples": 2, "clamped_records": 1}
+    assert pressure_summary([{}])["setpoint_max_bar"] is None

@@ -226,3 +226,25 @@ def test_the_return_raise_chosen_on_the_arm_is_shown_when_the_run_has_one(tmp_pa
     section = page[page.index("chosen on the arm") :]
     assert "<b>0.5 bar</b>" in section and "0.49" in section and "0.88, 0.44, 2.10" in section
     assert "skipped: outside the model&#x27;s range &lt;1.6 bar&gt;" in section  # escaped
+
+
+def test_the_commanded_pressures_are_shown_against_the_limit(tmp_path: Path) -> None:
+    import json
+
+    from softarm.report.html import pressure_html
+
+    root = make_run(tmp_path / "run", complete=False)
+    assert pressure_html(load_run(root)) == ""  # a run without the record: no lines
+    m = json.loads((root / "metrics.json").read_text()) if (root / "metrics.json").is_file() else {}
+    m["pressure"] = {
+        "limit_bar": 3.0,
+        "joint_iterations": {"setpoint_max_bar": 2.99, "clamped_samples": 4, "clamped_records": 2},
+        "trials": {"setpoint_max_bar": 2.7, "clamped_samples": 0, "clamped_records": 0},
+        "iteration0": {"setpoint_max_bar": None, "clamped_samples": None, "clamped_records": None},
+    }
+    (root / "metrics.json").write_text(json.dumps(m))
+    page = build_report(root).html.read_text(encoding="utf-8")
+    section = page[page.index("against the limit of 3.00 bar") :]
+    assert "joint learning: highest 2.99 bar; the clip cut 4 samples in 2 iterations" in section
+    assert "trials: highest 2.70 bar; the clip never cut a setpoint" in section
+    assert "iteration-0" not in section[: section.index("</ul>")]  # none ran

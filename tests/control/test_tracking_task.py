@@ -142,3 +142,15 @@ def test_correction_is_added_to_the_reference_not_the_feedforward() -> None:
     assert info["sp_beta_rad"] == 0.0
     with pytest.raises(ValueError, match="correction"):
         TrackingPolicy(MODEL, fb, traj, correction={"alpha": np.zeros(n + 1)})
+
+
+def test_the_policy_logs_a_setpoint_the_clip_cut() -> None:
+    """Within the limit the command passes as computed (``clamped`` 0); with the limit below
+    the hold's setpoints (p̄ = 1 bar) the clip cuts them to it and the log says so."""
+    fb = tuned_config(MODEL, 5.0)
+    traj = tr.hold(0.2, 10.0, 0.0, 1.0, dt_s=DT)
+    meas = Measurement(0, 0.0, 0, 0.0, 0.0, 0.0, True)
+    cmd, info = TrackingPolicy(MODEL, fb, traj, p_max_bar=3.0).command(0, 0.0, meas)
+    assert info["clamped"] == 0.0 and 0.0 < np.max(cmd.p_sp_bar) < 3.0
+    cmd, info = TrackingPolicy(MODEL, fb, traj, p_max_bar=0.5).command(0, 0.0, meas)
+    assert info["clamped"] == 1.0 and np.max(cmd.p_sp_bar) == 0.5

@@ -185,3 +185,7 @@ def test_the_joint_learning_saves_one_hold_per_iteration_and_the_trials_keep_it(
     assert np.all(np.isfinite(holds))
     trials = (out / "trials" / "manifest.jsonl").read_text().splitlines()
     assert len(trials) == 2
+    p = json.loads((out / "metrics.json").read_text())["pressure"]  # every cycle's setpoints
+    assert p["limit_bar"] == 3.0 and p["trials"]["clamped_records"] <= 2
+    for part in ("joint_iterations", "trials"):
+        assert 1.0 < p[part]["setpoint_max_bar"] <= 3.0 and p[part]["clamped_samples"] >= 0

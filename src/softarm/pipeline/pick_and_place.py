@@ -128,7 +128,7 @@ def pick_and_place(
     run_trials(cfg, cell, model, cycle, run_dir, "trials", n_trials, progress)
     from softarm.tasks import pick_and_place_run as pr
 
-    metrics = pr.run_metrics(run_dir, cycle, n_trials, st.seconds)
+    metrics = pr.run_metrics(run_dir, cycle, n_trials, st.seconds, cfg.safety.max_pressure_bar)
     metrics["session_seconds"] = time.perf_counter() - t_session
     choice = run_dir / "return_path" / "choice.json"
     if choice.is_file():  # the return coefficient chosen on the arm (stage return_path)

@@ -138,6 +138,21 @@ def summarize(records: list[dict[str, Any]]) -> dict[str, Any]:
         "post_eject_max_error_deg_worst_all_trials": _per_axis(records, post, np.nanmax),
         "return_max_error_deg_worst": _per_axis(ok, "return_max_error_deg", np.nanmax),
         "return_max_error_deg_mean": _per_axis(ok, "return_max_error_deg", np.nanmean),
+        **pressure_summary(records),
+    }
+
+
+def pressure_summary(records: list[dict[str, Any]]) -> dict[str, Any]:
+    """Over all ``records`` (:func:`softarm.tasks.cycle_record.pressure_record`): the highest
+    bellows setpoint [bar], the samples the clip to the pressure limits cut, and in how many
+    records; None where no record has them (an older run)."""
+    p = [r["pressure"] for r in records if r.get("pressure")]
+    top = [v["setpoint_max_bar"] for v in p if v.get("setpoint_max_bar") is not None]
+    cut = [v["clamped_samples"] for v in p if v.get("clamped_samples") is not None]
+    return {
+        "setpoint_max_bar": float(np.nanmax(top)) if top else None,
+        "clamped_samples": int(sum(cut)) if cut else None,
+        "clamped_records": sum(1 for c in cut if c > 0) if cut else None,
     }
 
 

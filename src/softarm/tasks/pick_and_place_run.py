@@ -441,16 +441,21 @@ def trials_stage(
 
 
 def run_metrics(
-    run_dir: Path, cycle: cy.Cycle, n_trials: int, stage_seconds: Mapping[str, float]
-) -> dict[str, Any]:
+    run_dir: Path, cycle: cy.Cycle, n_trials: int, stage_seconds: Mapping[str, float],
+    limit_bar: float | None = None,
+) -> dict[str, Any]:  # fmt: skip
     """``RUN/metrics.json`` from the stage outputs (keys listed in the module of the command).
 
     ``successes``, ``failures`` (by cause) and the per-iteration ``learning.success`` are the
     experiment's score: the twin's judgement, the simulator's verdict, which the stack never
     reads (``score_source``). ``eject_max_error_deg`` is the worst over the successful trials;
-    ``eject_max_error_deg_all_trials`` the worst over all of them.
+    ``eject_max_error_deg_all_trials`` the worst over all of them. ``pressure``: the highest
+    setpoint and the samples cut by the clip to ``limit_bar`` (``safety.max_pressure_bar``) over
+    the joint iterations, the trials and the iteration-0 trials
+    (:func:`softarm.tasks.pick_and_place.pressure_summary`).
     """
     joint = read_json(run_dir / "joint" / "metrics.json")
+    joint_it = run_dir / "joint" / "iterations.jsonl"
     rec = [r for r in read_manifest(run_dir / "trials" / "manifest.jsonl") if "trial" in r]
     rec0 = [r for r in read_manifest(run_dir / "iteration0" / "manifest.jsonl") if "trial" in r]
     s, s0 = pp.summarize(rec[:n_trials]), pp.summarize(rec0)
@@ -482,6 +487,12 @@ def run_metrics(
         "post_eject_max_error_deg_all_trials": s["post_eject_max_error_deg_worst_all_trials"],
         "return_max_error_deg": s["return_max_error_deg_worst"],
         "return_max_error_deg_mean": s["return_max_error_deg_mean"],
+        "pressure": {  # the commanded setpoints against the pressure limit, every cycle run
+            "limit_bar": limit_bar,
+            "joint_iterations": pp.pressure_summary(read_manifest(joint_it)),
+            "trials": pp.pressure_summary(rec[:n_trials]),
+            "iteration0": pp.pressure_summary(rec0),
+        },
         "iteration0_success_rate": s0["success_rate"],
         "iteration0": {k: s0[k] for k in ("trials", "successes", "failures")},
         "warm_start": {

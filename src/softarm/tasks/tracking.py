@@ -23,8 +23,8 @@ At outer step n (t_n = n·dt) the policy
    direction ``feedback.gravity_dir`` (on the set point, not the correction);
 5. maps :math:`(\\bar p_n, \\Delta p_\\alpha, \\Delta p_\\beta)` by ξ with the bellows placement
    ``feedback.bellows`` to the three setpoints,
-   clipped to [0, ``p_max_bar``]. A non-finite command is never emitted: the previous one is
-   repeated.
+   clipped to [0, ``p_max_bar``] (logged ``clamped`` when the clip cut a setpoint). A
+   non-finite command is never emitted: the previous one is repeated.
 
 The tracking error reported is :math:`e_n = SP_n - y_n` (set point minus measured angle, NaN on
 invalid frames) on the 50 Hz grid.
@@ -209,8 +209,9 @@ class TrackingPolicy:
         self.state = new
         self.predictor.record((dp[0] - ff[0], dp[1] - ff[1]))
         out = dp if self.gain is None else self.gain.apply(step, (dp[0], dp[1]))
-        sp = np.array(xi(pbar, out[0], out[1], bellows), dtype=float).reshape(3)
-        sp = np.clip(sp, 0.0, self.p_max_bar)
+        raw = np.array(xi(pbar, out[0], out[1], bellows), dtype=float).reshape(3)
+        sp = np.clip(raw, 0.0, self.p_max_bar)
+        clamped = bool(np.any(raw > self.p_max_bar) or np.any(raw < 0.0))
         if not np.all(np.isfinite(sp)):
             self.n_nonfinite += 1
             sp = self.last_sp
@@ -238,6 +239,7 @@ class TrackingPolicy:
             "saturated_alpha": float(info.saturated[0]),
             "saturated_beta": float(info.saturated[1]),
             "trial_gain": 1.0 if self.gain is None else self.gain.rho,
+            "clamped": float(clamped),  # a setpoint cut to [0, p_max_bar]
         }
 
 
