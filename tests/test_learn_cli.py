@@ -53,6 +53,13 @@ def test_learn_writes_metrics_figures_and_refuses_existing_dir(tmp_path: Path) -
     assert set(m["non_repetitive_floor_deg"]) == {"alpha", "beta"}
     assert {"sigma_max", "spectral_radius"} <= set(m["certificate"])
     assert m["rms_error_deg"]["alpha"][-1] < m["rms_error_deg"]["alpha"][0]
+    # the commanded pressures of every iteration and repeat, within the 3 bar clip
+    top, cut = m["setpoint_max_bar"], m["clamped_samples"]
+    assert len(top) == len(cut) == 3 and all(1.0 < v <= 3.0 for v in top)
+    assert all(isinstance(c, int) and c >= 0 for c in cut)
+    assert len(m["repeat_pressure"]) == 2 and all(
+        p["setpoint_max_bar"] <= 3.0 for p in m["repeat_pressure"]
+    )
     for f in ("iterations.png", "convergence.png"):
         assert (out / "figures" / f).stat().st_size > 10_000
     assert len(list((out / "trials").glob("iter_*.json"))) == 3

@@ -575,11 +575,16 @@ class TrackingTrial:
             mask[a] = output_window(good.astype(float), n) > 0.5
         tripped = bool(np.any(log.measured["tripped"] > 0.5)) or log.stopped
         valid = not tripped and policy.n_nonfinite == 0
+        sp = np.asarray(log.command["p_sp_bar"], dtype=float)
+        cut = log.info.get("clamped")  # None: a policy that logs no clip
         info = {
             "trial_index": self.index,
             "tripped": tripped,
             "nonfinite_commands": policy.n_nonfinite,
             "invalid_frames": policy.n_invalid,
+            # the commanded pressures: highest setpoint [bar], samples the clip to p_max cut
+            "setpoint_max_bar": float(np.max(sp)) if sp.size else math.nan,
+            "clamped_samples": None if cut is None else int(np.sum(np.asarray(cut) > 0.5)),
         }
         if self.on_trial is not None:
             truth = log.truth.get("radius_m")
@@ -614,8 +619,10 @@ def repeat_floor(
     ys: dict[str, list[Array]] = {a: [] for a in AXES}
     per: dict[str, dict[str, list[float]]] = {"rms_error_deg": {}, "max_error_deg": {}}
     refs = {a: lifted_reference(trial.traj, a)[0] for a in AXES}
+    pressure: list[dict[str, Any]] = []
     for j in range(repeats):
         out = trial(correction, first_index + j)
+        pressure.append({k: out.info.get(k) for k in ("setpoint_max_bar", "clamped_samples")})
         for a in AXES:
             assert out.mask is not None
             y = np.where(np.asarray(out.mask[a]), np.asarray(out.outputs[a], dtype=float), np.nan)
@@ -630,7 +637,10 @@ def repeat_floor(
         cols = np.sum(np.isfinite(Y), axis=0) >= 2  # masked (pre-roll, dropouts) excluded
         s = np.nanstd(Y[:, cols], axis=0, ddof=1)
         floor[a] = float(np.sqrt(np.mean(s**2)))
-    return {"floor_deg": floor, "repeats": per, "first_trial_index": first_index}
+    return {
+        "floor_deg": floor, "repeats": per, "first_trial_index": first_index,
+        "repeat_pressure": pressure,
+    }  # fmt: skip
 
 
 # --- the learning problem -----------------------------------------------------------------------
