@@ -63,6 +63,8 @@ def trial_rows(row: dict[str, Any], out: Path) -> list[dict[str, Any]]:
                 "rms_error_deg_beta": _num(r.get("rms_error_deg"), "beta"),
                 "landing_offset_m_x": None if land[0] is None else float(land[0]),
                 "landing_offset_m_y": None if land[1] is None else float(land[1]),
+                "setpoint_max_bar": _num(r.get("pressure"), "setpoint_max_bar"),
+                "clamped_samples": _num(r.get("pressure"), "clamped_samples"),
             }
         )
     return out_rows
