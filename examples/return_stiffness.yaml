@@ -22,9 +22,9 @@ pick_and_place:
   return_bar_candidates: [0.0, 0.3, 0.5]
 learning:
   # every learning, the joint one included, updates within the bellows-pressure, Δp and valve
-  # limits (the default's closed form does not): on the nominal twin the return's worst over 150
-  # cycles goes from 0.96–1.07° to 0.85–0.89° α, and the joint iterations' command reaches the
-  # 3 bar clip in 1 of the 102 joint iterations of seeds 0–2 instead of 2 (docs/constrained_ilc.md)
+  # limits (the default's closed form does not): on the nominal twin the return's worst over
+  # 150 cycles goes from 0.96–1.07° to 0.85–0.89° α, and the command reaches the 3 bar clip
+  # in 1 of the 102 joint iterations of seeds 0–2 instead of 2 (docs/constrained_ilc.md)
   constraints: true
 control:
   trial_gain_max_rel: 0.1
