@@ -37,39 +37,45 @@ class FakeMotionCapture:
     """Frames at ``rate_hz`` of one body following ``angles(t)`` (t [s] since creation);
     the body is absent (occluded) while ``occluded(s)``; from ``frozen_after_s`` on the frames
     keep coming with the pose of that instant, bit for bit (a stalled tracker); no frames after
-    ``silent_after_s``. The scenario's times s count from creation, or from the frame at which
-    :meth:`rebase` was called (a run's first step: setting up a run takes a host-dependent
-    time, e.g. the runner's ``gc.collect()``, during which the capture thread may not run)."""
+    ``silent_after_s``. The scenario's times s = j / ``rate_hz`` count frames j from creation,
+    or from the frame :meth:`rebase` names (a run's first step: setting up a run takes a
+    host-dependent time, e.g. the runner's ``gc.collect()``, during which the capture thread
+    may not run). Frame k0 + j is the last one with s ≤ a scenario time, exactly."""
 
     def __init__(
         self, base: BaseFrame, angles: Any, rate_hz: float = 200.0,
         occluded: Any = lambda t: False, silent_after_s: float = math.inf,
         frozen_after_s: float = math.inf,
     ) -> None:  # fmt: skip
-        self.base, self.angles, self.dt = base, angles, 1.0 / rate_hz
+        self.base, self.angles, self.dt, self.rate_hz = base, angles, 1.0 / rate_hz, rate_hz
         self.occluded, self.silent_after_s = occluded, silent_after_s
         self.frozen_after_s = frozen_after_s
         self.t0 = time.perf_counter()
         self.k = 0
-        self.origin_s = 0.0
+        self.k0 = 0  # the scenario's origin [frames]
         self.wake = threading.Event()  # set: a silent server speaks again
         self._bodies: dict[str, RigidBody] = {}
 
     def rebase(self) -> None:
-        """Count the scenario's times from the current frame."""
-        self.origin_s = self.k * self.dt
+        """Count the scenario's times from now: the frame due now by the wall clock, or the
+        current one if the thread runs ahead (a starved thread then catches up to the origin
+        before the scenario starts, instead of playing it in a burst)."""
+        due = math.ceil((time.perf_counter() - self.t0) * self.rate_hz)
+        self.k0 = max(self.k, due)
 
     def waitForNextFrame(self) -> None:
         self.k += 1
         t = self.k * self.dt
-        while t - self.origin_s > self.silent_after_s and not self.wake.wait(0.05):
+        s = (self.k - self.k0) / self.rate_hz  # exact for the scenario's times at frames
+        while s > self.silent_after_s and not self.wake.wait(0.05):
             pass
         time.sleep(max(0.0, self.t0 + t - time.perf_counter()))
         wand = RigidBody("wand", np.zeros(3, dtype=np.float32), Quaternion(1.0, 0.0, 0.0, 0.0))
         self._bodies = {"wand": wand}  # another body, always seen
-        if self.occluded(t - self.origin_s):
+        if self.occluded(s):
             return
-        a, b = self.angles(min(t, self.origin_s + self.frozen_after_s))
+        frozen = (self.k0 + self.frozen_after_s * self.rate_hz) * self.dt
+        a, b = self.angles(min(t, frozen))
         p, q = pose_of(a, b, R0, self.base)
         pos = np.asarray(p, dtype=np.float32)
         self._bodies["arm"] = RigidBody("arm", pos, Quaternion(*np.float32(q)))

@@ -280,7 +280,7 @@ def test_a_silent_or_frozen_capture_system_ends_in_a_protective_stop(fault: str)
     assert last_rx < t <= last_rx + 0.15 + 0.02 + 0.05, (t, last_rx)
     stop = [e for e in log.events if e["kind"] == "protective_stop"]
     assert "stale" in stop[0]["detail"], log.events
-    assert last is not None and last.frame == round((mc.origin_s + 0.8) / mc.dt)
+    assert last is not None and last.frame == mc.k0 + 160  # 0.8 s at 200 Hz
     repeated = cell.source.counts()["repeated"]
     assert repeated > 10 if fault == "frozen" else repeated == 0  # frames did keep coming
 
