@@ -275,25 +275,24 @@ def test_the_return_stiffness_example_plans_the_held_return_and_the_papers_pick(
     assert cfg.control.trial_gain_max_rel > 0
 
 
-def test_the_pressure_record_counts_the_samples_the_clip_cut() -> None:
-    """The highest commanded setpoint and the clip's cuts of one trial (rows past the cycle's
-    N samples ignored), and their summary over trials (one record from an older run without
-    them)."""
+def test_the_pressure_record_counts_the_rows_the_clip_cut() -> None:
+    """The highest commanded setpoint and the clip's cuts of one run (every row sent), and
+    their summary over trials (one record from an older run without them)."""
     from softarm.runner import RunLog
-    from softarm.tasks.cycle_record import pressure_record
     from softarm.tasks.pick_and_place import pressure_summary
+    from softarm.tasks.tracking import command_pressures
 
-    c = _cycle().with_preroll(0.2)
-    n = c.trajectory.n_samples
+    n = 40
     sp = np.full((n + 1, 3), 1.0)
     sp[5] = (3.0, 1.0, 0.0)
-    sp[n] = (9.0, 9.0, 9.0)  # the extra row of the run: not a cycle sample
+    sp[n] = (2.5, 1.0, 1.0)  # the run's last row is sent too
     cut = np.zeros(n + 1)
-    cut[[5, 9, n]] = 1.0
+    cut[[5, n]] = 1.0
     log = RunLog(time_s=np.arange(n + 1) * DT, command={"p_sp_bar": sp}, info={"clamped": cut})
-    r = pressure_record(log, c)
+    r = command_pressures(log)
     assert r == {"setpoint_max_bar": 3.0, "clamped_samples": 2}
-    plain = pressure_record(RunLog(command={"p_sp_bar": sp[:n]}), c)
+    assert isinstance(r["clamped_samples"], int)
+    plain = command_pressures(RunLog(command={"p_sp_bar": sp}))
     assert plain["clamped_samples"] is None  # a policy that logs no clip
     ok = {"setpoint_max_bar": 2.5, "clamped_samples": 0}
     s = pressure_summary([{"pressure": r}, {"pressure": ok}, {"success": True}])

@@ -46,5 +46,5 @@ def test_learn_resumed_is_bit_identical_to_uninterrupted(tmp_path: Path, gain_re
     saved = (split / "gain_reference.json").exists()
     assert saved == (gain_rel > 0)
     if saved:  # the holds of the four learning trials, not the floor's repeats
-        holds = json.loads((split / "gain_reference.json").read_text())["holds_bar"]
-        assert len(holds) == 4
+        saved = json.loads((split / "gain_reference.json").read_text())
+        assert len(saved["holds_bar"]) == 4 and saved["trials"] == 4

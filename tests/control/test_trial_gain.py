@@ -182,10 +182,25 @@ def test_the_joint_learning_saves_one_hold_per_iteration_and_the_trials_keep_it(
     iterations = (joint / "iterations.jsonl").read_text().splitlines()
     holds = json.loads((joint / "gain_reference.json").read_text())["holds_bar"]
     assert len(iterations) == 3 and len(holds) == len(iterations)  # warm start + 2 updates
+    assert json.loads((joint / "gain_reference.json").read_text())["trials"] == 3
     assert np.all(np.isfinite(holds))
     trials = (out / "trials" / "manifest.jsonl").read_text().splitlines()
     assert len(trials) == 2
     p = json.loads((out / "metrics.json").read_text())["pressure"]  # every cycle's setpoints
-    assert p["limit_bar"] == 3.0 and p["trials"]["clamped_records"] <= 2
+    assert p["limit_bar"] == 3.0
     for part in ("joint_iterations", "trials"):
         assert 1.0 < p[part]["setpoint_max_bar"] <= 3.0 and p[part]["clamped_samples"] >= 0
+
+
+def test_a_resume_notes_a_reference_saved_at_another_count(tmp_path: Path) -> None:
+    from softarm.control.trial_gain import resume_note, save_reference
+
+    path = tmp_path / "ref.json"
+    assert resume_note(path, 3) is None  # nothing saved yet
+    ref = TrialGainReference(0.1, [(0.8, 0.05)] * 3)
+    save_reference(path, ref, 3)
+    assert resume_note(path, 3) is None
+    note = resume_note(path, 4)
+    assert note is not None and "saved after 3 trials" in note and "resumes after 4" in note
+    save_reference(path, ref)  # no count (an older file): nothing to compare
+    assert resume_note(path, 4) is None

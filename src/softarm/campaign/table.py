@@ -35,6 +35,11 @@ def _num(d: Any, axis: str) -> float | None:
     return None if v is None else float(v)
 
 
+def _int(d: Any, key: str) -> int | None:
+    v = d.get(key) if isinstance(d, dict) else None
+    return None if v is None else int(v)
+
+
 def trial_rows(row: dict[str, Any], out: Path) -> list[dict[str, Any]]:
     """One row per trial of the finished cell ``row`` (from its ``trials/manifest.jsonl``)."""
     from softarm.store import read_jsonl
@@ -64,7 +69,7 @@ def trial_rows(row: dict[str, Any], out: Path) -> list[dict[str, Any]]:
                 "landing_offset_m_x": None if land[0] is None else float(land[0]),
                 "landing_offset_m_y": None if land[1] is None else float(land[1]),
                 "setpoint_max_bar": _num(r.get("pressure"), "setpoint_max_bar"),
-                "clamped_samples": _num(r.get("pressure"), "clamped_samples"),
+                "clamped_samples": _int(r.get("pressure"), "clamped_samples"),
             }
         )
     return out_rows

@@ -46,8 +46,9 @@ pick-and-place pipeline saves the joint learning's reference (:func:`save_refere
 (:func:`load_reference`): the learnt correction was learnt at the learning trials' mean gain, so
 the trials are normalised to that gain from their first one; their own holds are not added
 (``frozen``), so every trial, and a resumed trials stage, uses the same reference. The joint
-learning, and ``softarm learn``, save the reference after every completed trial, beside the
-arm's snapshot, and a resumed learning continues it (:func:`kept_reference`). (Starting the
+learning saves the reference after every completed iteration, and ``softarm learn`` after every
+completed trial, beside its snapshot of the arm; a resumed learning continues it
+(:func:`kept_reference`, :func:`resume_note`). (Starting the
 trials with an empty reference left the first trials of a run at their own drawn gain: on the
 twin at seed 2 the return's first four trials were 1.4–1.9° α against 0.8–1.2° after.)
 """
@@ -116,19 +117,40 @@ def reference_for(max_rel: float) -> TrialGainReference | None:
     return TrialGainReference(max_rel) if max_rel > 0 else None
 
 
-def save_reference(path: Path, ref: TrialGainReference) -> None:
-    """Write ``ref``'s holds [bar] to ``path`` (JSON; softarm's own file, replaced whole)."""
+def save_reference(path: Path, ref: TrialGainReference, trials: int | None = None) -> None:
+    """Write ``ref``'s holds [bar] to ``path`` (JSON; softarm's own file, replaced whole), with
+    ``trials``, the learning trials completed when it was saved (see :func:`resume_note`)."""
     from softarm.results import write_json
 
     holds = [list(h) for h in ref.holds]
-    write_json(path, {"max_rel": ref.max_rel, "holds_bar": holds, "unit": "bar"})
+    doc: dict[str, object] = {"max_rel": ref.max_rel, "holds_bar": holds, "unit": "bar"}
+    if trials is not None:
+        doc["trials"] = int(trials)
+    write_json(path, doc)
+
+
+def resume_note(path: Path, done: int) -> str | None:
+    """None when the reference at ``path`` was saved after ``done`` completed trials (the
+    learning's durable count at a resume), else a note saying it was not: the reference is
+    saved just after the learning's state, so a run killed between the two resumes with the
+    reference one trial behind, and its trials are then normalised against that one."""
+    try:
+        saved = json.loads(path.read_text()).get("trials")
+    except (OSError, ValueError, AttributeError):
+        return None  # no file yet, or one load_reference reports
+    if saved is None or int(saved) == done:
+        return None
+    return (
+        f"{path}: the gain reference was saved after {saved} trials, the learning resumes after "
+        f"{done}; its next trials are normalised against the reference as saved"
+    )
 
 
 def kept_reference(path: Path, max_rel: float, *, resume: bool) -> TrialGainReference | None:
     """The reference of one learning's trials: continued from ``path`` when ``resume`` (a fresh
     one otherwise); None when ``max_rel`` is 0. The caller saves it (:func:`save_reference`)
-    after every completed trial, as it snapshots the arm, so that a resumed learning normalises
-    its trials as the uninterrupted one would.
+    after every completed trial, with the count, so that a resumed learning normalises its
+    trials as the uninterrupted one would (:func:`resume_note` checks the count).
 
     Raises
     ------

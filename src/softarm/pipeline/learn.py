@@ -17,6 +17,7 @@ last completed trial, continued on resume).
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -59,7 +60,7 @@ def learn_phase(
         The learning aborted (divergence guard, protective stop).
     """
     from softarm.control.trajectories import TrajectoryError
-    from softarm.control.trial_gain import save_reference
+    from softarm.control.trial_gain import resume_note, save_reference
     from softarm.ilc import DriverConfig, LearningAborted, LearningDriver
     from softarm.tasks import learning as lt
     from softarm.tasks import track_experiment as te
@@ -109,6 +110,9 @@ def learn_phase(
         raise UserError(f"--out: {exc}") from None
     arm = CellState(cell, backend, workdir / "learning" / "cell_state.json")
     arm.restore(driver.state.trial)
+    if resume and trial.gain_reference is not None:
+        if note := resume_note(workdir / GAIN_REFERENCE, driver.state.trial):
+            warnings.warn(note, stacklevel=1)
     while driver.state.trial < dcfg.n_trials:
         try:
             driver.step()
@@ -116,7 +120,7 @@ def learn_phase(
             raise RunFailedError(f"learning aborted: {exc}") from None
         arm.save(driver.state.trial)
         if trial.gain_reference is not None:  # with the arm's snapshot: exact on resume
-            save_reference(workdir / GAIN_REFERENCE, trial.gain_reference)
+            save_reference(workdir / GAIN_REFERENCE, trial.gain_reference, driver.state.trial)
         if progress is not None:
             progress(driver.state.trial, dcfg.n_trials)
     trial.on_trial = None

@@ -214,7 +214,7 @@ def _joint(
     valves: Any = None,
 ) -> None:
     """Stage ``joint``: resumes the driver; more ``n_iter`` than before continues learning."""
-    from softarm.control.trial_gain import save_reference
+    from softarm.control.trial_gain import resume_note, save_reference
     from softarm.pipeline.cycle_trial import cycle_trial
     from softarm.pipeline.release import release_timing, timing_record
     from softarm.results import write_json
@@ -232,8 +232,17 @@ def _joint(
         from softarm.pipeline.mass_calibration import load_calibration
 
         timing = release_timing(cfg)
-        gain_ref = _gain_reference(cfg, jdir)  # saved after every trial, continued on resume
-        save = None if gain_ref is None else lambda: save_reference(jdir / GAIN_REFERENCE, gain_ref)
+        gain_ref = _gain_reference(cfg, jdir)  # saved per completed iteration, resumed
+        save = start = None
+        if gain_ref is not None:
+
+            def save(done: int) -> None:
+                save_reference(jdir / GAIN_REFERENCE, gain_ref, done)
+
+            def start(done: int) -> None:  # a resumed learning: was it saved with the state?
+                if note := resume_note(jdir / GAIN_REFERENCE, done):
+                    st.echo(note)
+
         trial = cycle_trial(
             cfg, cell, model, cycle, mass_calibration=load_calibration(st.dir),
             release_timing=timing, gain_reference=gain_ref,
@@ -242,7 +251,7 @@ def _joint(
             try:
                 m = pr.joint_learning(
                     jdir, cfg, model, trial, sources, n_iter, override, bar, initial=initial,
-                    valve_rates=valves, after_step=save,
+                    valve_rates=valves, after_step=save, on_start=start,
                 )  # fmt: skip
             except pr.CertificateRefused as exc:
                 raise UserError(str(exc)) from None

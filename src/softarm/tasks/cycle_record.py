@@ -108,20 +108,6 @@ def trial_summary(log: RunLog, cycle: Cycle) -> dict[str, Any]:
     }
 
 
-def pressure_record(log: RunLog, cycle: Cycle) -> dict[str, Any]:
-    """The commanded pressures of a trial over the cycle's samples (pre-roll included): the
-    highest bellows setpoint [bar gauge] and the samples at which the policy's clip to
-    [0, ``safety.max_pressure_bar``] cut one (``clamped`` in its log; None if it logs none).
-    A learnt command that respects the pressure limits never reaches the clip."""
-    n = cycle.trajectory.n_samples
-    sp = np.asarray(log.command.get("p_sp_bar", np.zeros((0, 3))), dtype=float)[:n]
-    cut = log.info.get("clamped")
-    return {
-        "setpoint_max_bar": float(np.max(sp)) if sp.size else math.nan,
-        "clamped_samples": None if cut is None else int(np.sum(np.asarray(cut[:n]) > 0.5)),
-    }
-
-
 def cycle_score(rec: Mapping[str, Any]) -> float | None:
     r"""The stack's own judgement of one cycle from its measured record (lower is better) [deg]:
 

@@ -25,13 +25,13 @@ from softarm.tasks.cycle_record import (
     cycle_score,
     eject_offsets,
     mass_record,
-    pressure_record,
     score_record,
     trial_summary,
 )
 from softarm.tasks.elongation_record import elongation_record
 from softarm.tasks.grip import GripDetector, measure_grip
 from softarm.tasks.learning import TrackingTrial
+from softarm.tasks.tracking import command_pressures
 
 Array = NDArray[np.float64]
 
@@ -134,7 +134,7 @@ class CycleTrial:
         rec["measured"] = {**grip.__dict__, "deviation": deviation, "learning_valid": valid}
         rec["mass"] = mass_record(log, self.cycle)
         rec["elongation"] = elongation_record(log, self.cycle)
-        rec["pressure"] = pressure_record(log, self.cycle)
+        rec["pressure"] = command_pressures(log)
         seal = rec["mass"].get("seal_sample")
         if self.unlearnt_seal and mask is not None and seal is not None:
             stop = self.tracking.traj.phase("retract").stop

@@ -90,6 +90,7 @@ from softarm.tasks.speed_weights import speed_weights
 from softarm.tasks.tracking import (
     TrackingPolicy,
     check_sample_time,
+    command_pressures,
     gain_window,
     start_setpoints,
 )
@@ -575,16 +576,12 @@ class TrackingTrial:
             mask[a] = output_window(good.astype(float), n) > 0.5
         tripped = bool(np.any(log.measured["tripped"] > 0.5)) or log.stopped
         valid = not tripped and policy.n_nonfinite == 0
-        sp = np.asarray(log.command["p_sp_bar"], dtype=float)
-        cut = log.info.get("clamped")  # None: a policy that logs no clip
         info = {
             "trial_index": self.index,
             "tripped": tripped,
             "nonfinite_commands": policy.n_nonfinite,
             "invalid_frames": policy.n_invalid,
-            # the commanded pressures: highest setpoint [bar], samples the clip to p_max cut
-            "setpoint_max_bar": float(np.max(sp)) if sp.size else math.nan,
-            "clamped_samples": None if cut is None else int(np.sum(np.asarray(cut) > 0.5)),
+            **command_pressures(log),  # highest setpoint [bar], rows the clip cut
         }
         if self.on_trial is not None:
             truth = log.truth.get("radius_m")

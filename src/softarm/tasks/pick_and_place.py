@@ -143,7 +143,7 @@ def summarize(records: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def pressure_summary(records: list[dict[str, Any]]) -> dict[str, Any]:
-    """Over all ``records`` (:func:`softarm.tasks.cycle_record.pressure_record`): the highest
+    """Over all ``records`` (:func:`softarm.tasks.tracking.command_pressures`): the highest
     bellows setpoint [bar], the samples the clip to the pressure limits cut, and in how many
     records; None where no record has them (an older run)."""
     p = [r["pressure"] for r in records if r.get("pressure")]

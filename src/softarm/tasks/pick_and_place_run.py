@@ -135,12 +135,14 @@ def joint_learning(
     progress: Progress | None = None,
     initial: Mapping[str, np.ndarray] | None = None,
     valve_rates: Any = None,
-    after_step: Callable[[], None] | None = None,
+    after_step: Callable[[int], None] | None = None,
+    on_start: Callable[[int], None] | None = None,
 ) -> dict[str, Any]:
     """Warm start + joint learning in ``run_dir`` (``RUN/joint``); returns its metrics.
     ``valve_rates``: the identified rate limits of the constrained update (else the stated);
-    ``after_step`` is called after every completed iteration (e.g. to save the trials' gain
-    reference with the driver's state, so that a resumed learning continues exactly).
+    ``after_step(n)`` is called after every completed iteration, n the iterations completed
+    (e.g. to save the trials' gain reference just after the driver's state, for a resume), and
+    ``on_start(n)`` once before the first, n the iterations the driver resumed after.
 
     The learning starts from ``initial`` [rad per axis, on the pre-rolled cycle] when given
     (a correction learnt on another cycle, resampled), else from the warm start of ``sources``.
@@ -184,6 +186,8 @@ def joint_learning(
     it_file = run_dir / "iterations.jsonl"
     done_iters = {r["iteration"] for r in read_manifest(it_file)}
     ran = False
+    if on_start is not None:
+        on_start(driver.state.trial)
     while driver.state.trial < dcfg.n_trials:
         j = driver.state.trial
         try:
@@ -192,7 +196,7 @@ def joint_learning(
             raise RuntimeError(f"joint learning aborted: {exc}") from None
         ran = True
         if after_step is not None:
-            after_step()
+            after_step(driver.state.trial)
         assert trial.last is not None
         if j not in done_iters:
             append_manifest(it_file, {"iteration": j, **trial.last})

@@ -23,7 +23,7 @@ At outer step n (t_n = n·dt) the policy
    direction ``feedback.gravity_dir`` (on the set point, not the correction);
 5. maps :math:`(\\bar p_n, \\Delta p_\\alpha, \\Delta p_\\beta)` by ξ with the bellows placement
    ``feedback.bellows`` to the three setpoints,
-   clipped to [0, ``p_max_bar``] (logged ``clamped`` when the clip cut a setpoint). A
+   clipped to [0, ``p_max_bar``] (logged ``clamped`` when it cut a setpoint down to the limit). A
    non-finite command is never emitted: the previous one is repeated.
 
 The tracking error reported is :math:`e_n = SP_n - y_n` (set point minus measured angle, NaN on
@@ -211,7 +211,7 @@ class TrackingPolicy:
         out = dp if self.gain is None else self.gain.apply(step, (dp[0], dp[1]))
         raw = np.array(xi(pbar, out[0], out[1], bellows), dtype=float).reshape(3)
         sp = np.clip(raw, 0.0, self.p_max_bar)
-        clamped = bool(np.any(raw > self.p_max_bar) or np.any(raw < 0.0))
+        clamped = bool(np.any(raw > self.p_max_bar))
         if not np.all(np.isfinite(sp)):
             self.n_nonfinite += 1
             sp = self.last_sp
@@ -239,7 +239,7 @@ class TrackingPolicy:
             "saturated_alpha": float(info.saturated[0]),
             "saturated_beta": float(info.saturated[1]),
             "trial_gain": 1.0 if self.gain is None else self.gain.rho,
-            "clamped": float(clamped),  # a setpoint cut to [0, p_max_bar]
+            "clamped": float(clamped),  # a setpoint cut down to p_max_bar
         }
 
 
@@ -287,6 +287,19 @@ class TrackingResult:
             "invalid_frames": self.n_invalid,
             "nonfinite_commands": self.n_nonfinite,
         }
+
+
+def command_pressures(log: RunLog) -> dict[str, Any]:
+    """The commanded pressures of one run, over every row it sent (a trial's N trajectory
+    samples and its last row): the highest bellows setpoint [bar gauge] and the rows at which
+    the policy's clip cut a setpoint down to ``p_max_bar`` (``clamped`` in its log; None for a
+    policy that logs none). A command within the pressure limits never reaches the clip."""
+    sp = np.asarray(log.command.get("p_sp_bar", np.zeros((0, 3))), dtype=float)
+    cut = log.info.get("clamped")
+    return {
+        "setpoint_max_bar": float(np.max(sp)) if sp.size else math.nan,
+        "clamped_samples": None if cut is None else int(np.sum(np.asarray(cut) > 0.5)),
+    }
 
 
 def tracking_errors(log: RunLog) -> dict[str, Array]:
