@@ -8,7 +8,7 @@
 #   softarm pick-and-place --config examples/return_stiffness.yaml --trials 50 --out runs/ret
 #   softarm identify --config examples/return_stiffness.yaml --out runs/wide
 #   softarm learn --task return --config examples/return_stiffness.yaml \
-#       --model runs/wide/model.json --out runs/ret_alone
+#       --model runs/wide/model.json --set learning.constraints=true --out runs/ret_alone
 arm:
   pbar_range_bar: [1.0, 1.6]
 pick_and_place:
@@ -20,12 +20,6 @@ pick_and_place:
   # is kept (0.5 bar on the nominal twin; 0.3 bar on the twin with 30 % less actuation gain or
   # 30 % more stiffness); `softarm learn --task return` uses stiffness_path_bar's 0.5 bar
   return_bar_candidates: [0.0, 0.3, 0.5]
-learning:
-  # every learning, the joint one included, updates within the bellows-pressure, Δp and valve
-  # limits (the default's closed form does not): on the nominal twin the return's worst over
-  # 150 cycles goes from 0.96–1.07° to 0.85–0.89° α, and the command reaches the 3 bar clip
-  # in 1 of the 102 joint iterations of seeds 0–2 instead of 2 (docs/constrained_ilc.md)
-  constraints: true
 control:
   trial_gain_max_rel: 0.1
   # the model identified over the wider range has a larger η at p̄ = 1.0 bar (where the carry and
