@@ -188,8 +188,11 @@ def test_the_joint_learning_saves_one_hold_per_iteration_and_the_trials_keep_it(
     assert len(trials) == 2
     p = json.loads((out / "metrics.json").read_text())["pressure"]  # every cycle's setpoints
     assert p["limit_bar"] == 3.0
-    for part in ("joint_iterations", "trials"):
-        assert 1.0 < p[part]["setpoint_max_bar"] <= 3.0 and p[part]["clamped_samples"] >= 0
+    for part, lines in (("joint_iterations", iterations), ("trials", trials)):
+        recs = [json.loads(x)["pressure"] for x in lines]  # the summary is over the records
+        assert p[part]["setpoint_max_bar"] == max(r["setpoint_max_bar"] for r in recs)
+        assert p[part]["clamped_samples"] == sum(r["clamped_samples"] for r in recs)
+        assert p[part]["setpoint_max_bar"] > 1.0  # a bellows above p̄_lo holds the pose
 
 
 def test_a_resume_notes_a_reference_saved_at_another_count(tmp_path: Path) -> None:
