@@ -111,6 +111,10 @@ class TrialGainReference:
         return rho
 
 
+#: the file name of a saved reference in a learning's directory (``joint/``, a learn run's)
+GAIN_REFERENCE = "gain_reference.json"
+
+
 def reference_for(max_rel: float) -> TrialGainReference | None:
     """A fresh reference for one task's trials with the clip ``max_rel`` (0: normalisation off,
     None)."""

@@ -22,6 +22,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from softarm.control.trial_gain import GAIN_REFERENCE
 from softarm.model.params import AXES
 from softarm.pipeline.cell import Cell, StepResult
 from softarm.pipeline.cell_state import CellState
@@ -131,9 +132,6 @@ def learn_phase(
     res = StepResult(f"learn_{task}", metrics, value=best)
     res.figures.update(_figures(workdir, task, traj, metrics))
     return res
-
-
-GAIN_REFERENCE = "gain_reference.json"
 
 
 def _tracking_trial(

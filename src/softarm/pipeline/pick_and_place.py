@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from softarm.control.trial_gain import GAIN_REFERENCE
 from softarm.model.params import AXES
 from softarm.pipeline.cell import Cell, save_result
 from softarm.pipeline.cell_state import CellState
@@ -262,9 +263,6 @@ def _joint(
         pr.joint_figures(jdir, cycle, m)
 
     st.run("joint", go, mark=False)
-
-
-GAIN_REFERENCE = "gain_reference.json"
 
 
 def _gain_reference(cfg: Any, jdir: Path, frozen: bool = False) -> Any:

@@ -31,7 +31,7 @@ from softarm.tasks.cycle_record import (
 from softarm.tasks.elongation_record import elongation_record
 from softarm.tasks.grip import GripDetector, measure_grip
 from softarm.tasks.learning import TrackingTrial
-from softarm.tasks.tracking import command_pressures
+from softarm.tasks.tracking import PRESSURE_KEYS
 
 Array = NDArray[np.float64]
 
@@ -134,7 +134,7 @@ class CycleTrial:
         rec["measured"] = {**grip.__dict__, "deviation": deviation, "learning_valid": valid}
         rec["mass"] = mass_record(log, self.cycle)
         rec["elongation"] = elongation_record(log, self.cycle)
-        rec["pressure"] = command_pressures(log)
+        rec["pressure"] = {k: out.info[k] for k in PRESSURE_KEYS}  # the tracking trial's
         seal = rec["mass"].get("seal_sample")
         if self.unlearnt_seal and mask is not None and seal is not None:
             stop = self.tracking.traj.phase("retract").stop

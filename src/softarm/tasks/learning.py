@@ -88,6 +88,7 @@ from softarm.supervisor import Supervisor, SupervisorConfig
 from softarm.tasks.cycle import approach_range, cycle_timing, object_mass_kg
 from softarm.tasks.speed_weights import speed_weights
 from softarm.tasks.tracking import (
+    PRESSURE_KEYS,
     TrackingPolicy,
     check_sample_time,
     command_pressures,
@@ -619,7 +620,7 @@ def repeat_floor(
     pressure: list[dict[str, Any]] = []
     for j in range(repeats):
         out = trial(correction, first_index + j)
-        pressure.append({k: out.info.get(k) for k in ("setpoint_max_bar", "clamped_samples")})
+        pressure.append({k: out.info.get(k) for k in PRESSURE_KEYS})
         for a in AXES:
             assert out.mask is not None
             y = np.where(np.asarray(out.mask[a]), np.asarray(out.outputs[a], dtype=float), np.nan)

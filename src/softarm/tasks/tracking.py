@@ -289,6 +289,10 @@ class TrackingResult:
         }
 
 
+#: the keys of :func:`command_pressures` (in a trial's outcome info and its record)
+PRESSURE_KEYS = ("setpoint_max_bar", "clamped_samples")
+
+
 def command_pressures(log: RunLog) -> dict[str, Any]:
     """The commanded pressures of one run, over every row it sent (a trial's N trajectory
     samples and its last row): the highest bellows setpoint [bar gauge] and the rows at which
