@@ -27,8 +27,13 @@ lint: $(STAMP)
 	$(BIN)/ruff format --check src tests benchmarks
 	$(BIN)/mypy
 
+# The tests paced by the wall clock (marker `realtime`) run alone, then the rest on
+# TEST_WORKERS pytest-xdist workers. Either run fails on pytest's exit code 5 (no test).
+TEST_WORKERS ?= 2
+
 test: lint
-	$(BIN)/python -m pytest -m "not slow" -q
+	$(BIN)/python -m pytest -m "realtime and not slow" -q
+	$(BIN)/python -m pytest -m "not realtime and not slow" -q -n $(TEST_WORKERS)
 
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -m slow -q

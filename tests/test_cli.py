@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 import h5py
+import pytest
 from typer.testing import CliRunner
 
 from softarm.cli import app
@@ -83,6 +84,7 @@ def test_bench_small(tmp_path: Path) -> None:
     assert m["single_trial_real_time_factor"] > 1.0 and m["batch_size"] == 2
 
 
+@pytest.mark.realtime  # its link rows run against the wall clock
 def test_faults_command_runs_the_matrix(tmp_path: Path) -> None:
     out = tmp_path / "f"
     res = runner.invoke(app, ["faults", "--out", str(out)])

@@ -10,11 +10,15 @@ from typing import Any
 
 import h5py
 import numpy as np
+import pytest
 
 from softarm.backends.net_steps import COLUMNS, LinkSteps
 from softarm.runner import RunLog
 from softarm.tasks.cycle_trial import run_trials
 from tests.net_support import served_board, supervised_run
+
+#: paced by the wall clock: `make test` runs these alone, before the rest in parallel
+pytestmark = pytest.mark.realtime
 
 
 def test_recorder_rows_frames_held_acks_and_growth() -> None:

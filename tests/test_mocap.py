@@ -30,6 +30,9 @@ from softarm.supervisor import Supervisor, SupervisorConfig
 from tests.mocap_fake import R0, FakeMotionCapture, moving
 from tests.net_support import HOLD_BAR, Hold, served_board, stop_time
 
+#: paced by the wall clock: `make test` runs these alone, before the rest in parallel
+pytestmark = pytest.mark.realtime
+
 # float32 poses (the library reports Eigen floats): ~6e-8 relative, so 1e-6 rad / 1e-6 m
 F32_TOL = 1e-6
 

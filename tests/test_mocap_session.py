@@ -27,6 +27,9 @@ from softarm.supervisor import Supervisor, SupervisorConfig
 from tests.net_support import HOLD_BAR, Hold, served_board
 from tests.test_track_cli import _model
 
+#: paced by the wall clock: `make test` runs these alone, before the rest in parallel
+pytestmark = pytest.mark.realtime
+
 FAKE = "tests.mocap_fake:fake_cell"
 
 

@@ -18,6 +18,9 @@ from softarm.sim.fault_matrix import SimFaultCell
 from softarm.simconfig import load_config
 from softarm.supervisor import Supervisor, SupervisorConfig
 
+#: paced by the wall clock: `make test` runs these alone, before the rest in parallel
+pytestmark = pytest.mark.realtime
+
 
 @pytest.mark.parametrize("spec", LINK_TABLE, ids=[r.name for r in LINK_TABLE])
 def test_link_fault_row_ends_in_its_reaction(spec) -> None:  # type: ignore[no-untyped-def]

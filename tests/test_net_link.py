@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
 from typer.testing import CliRunner
 
 from softarm.cli import app
@@ -25,6 +26,9 @@ from tests.net_support import (
     stop_time,
     supervised_run,
 )
+
+#: paced by the wall clock: `make test` runs these alone, before the rest in parallel
+pytestmark = pytest.mark.realtime
 
 
 def _states(sock, seconds: float) -> list[P.State]:

@@ -26,6 +26,9 @@ from softarm.sim.cell import TwinCell
 from softarm.sim.served import served_board
 from softarm.simconfig import load_config
 
+#: paced by the wall clock: `make test` runs these alone, before the rest in parallel
+pytestmark = pytest.mark.realtime
+
 SHORT = [
     "experiments.lissajous.periods=2", "experiments.lissajous.settle_periods=0",
     "pick_and_place.iteration0_trials=0", "net.rt_priority=10",

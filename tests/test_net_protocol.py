@@ -19,6 +19,9 @@ from softarm.backends.base import Command
 from softarm.net import protocol as P
 from tests.net_support import free_socket, served_board, supervised_run
 
+#: paced by the wall clock: `make test` runs these alone, before the rest in parallel
+pytestmark = pytest.mark.realtime
+
 fin = st.floats(-1e6, 1e6, allow_nan=False)
 pres = st.floats(-1.0, P.MAX_PRESSURE_FIELD_BAR)
 vec3 = st.tuples(pres, pres, pres)

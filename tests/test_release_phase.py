@@ -15,6 +15,9 @@ from softarm.runner import run
 from softarm.timing import Clock
 from tests.net_support import HOLD_BAR, Hold
 
+#: paced by the wall clock: `make test` runs these alone, before the rest in parallel
+pytestmark = pytest.mark.realtime
+
 
 def _backend(phase_s: float = 0.001) -> NetBackend:
     b = NetBackend(Net(release_phase_s=phase_s), Clock(1000, 50))

@@ -41,6 +41,9 @@ from softarm.supervisor import Supervisor, SupervisorConfig
 from tests.net_support import HOLD_BAR, RT_PRIORITY, Hold, stop_time
 from tests.test_net_link import _model
 
+#: paced by the wall clock: `make test` runs these alone, before the rest in parallel
+pytestmark = pytest.mark.realtime
+
 SLACK_S = 0.05
 
 
