@@ -11,8 +11,9 @@ docs/constrained_ilc.md). From each run's
 ``metrics.json`` it records the successes, the return's max error (phases ``return`` +
 ``return_hold``) worst and mean over the successful trials, how many of those are within the
 line (max α ≤ 1.5°, β ≤ 1.0°), the ejection window's (E) worst and mean [deg], and the
-commanded setpoints against the pressure limit (highest, and the samples the clip cut) over the
-joint iterations and the trials. This script only measures; the pipeline runs are the CLI's.
+commanded setpoints against the pressure limit (highest, and the samples the clip cut) and the
+highest measured bellows pressure, over the joint iterations and the trials. This script only
+measures; the pipeline runs are the CLI's.
 """
 
 from __future__ import annotations
@@ -48,7 +49,7 @@ def _run(out: Path, name: str, config: Path | None, seed: int, trials: int) -> d
     m = json.loads((run / "metrics.json").read_text())
     row = {"config": name, "seed": seed, "successes": m["successes"], "trials": m["trials"]}
     row.update({k: m[k] for k in KEYS})
-    row["pressure"] = m.get("pressure")  # highest setpoints and the clip's cuts, every cycle
+    row["pressure"] = m.get("pressure")  # setpoints, the clip's cuts, measured, every cycle
     recs = [json.loads(x) for x in (run / "trials" / "manifest.jsonl").read_text().splitlines()]
     ret = [r["return_max_error_deg"] for r in recs if r.get("success")]
     row["return_within_line"] = sum(

@@ -195,6 +195,7 @@ def test_tiny_campaign_table_resume_and_page(tmp_path: Path, dask_client: Any) -
     # every trial measures the return; a cell's worst is over its successful trials only
     assert all(math.isfinite(t["return_max_error_deg_alpha"]) for t in trials)
     assert all(1.0 < t["setpoint_max_bar"] <= 3.0 and t["clamped_samples"] >= 0 for t in trials)
+    assert all(1.0 < t["measured_max_bar"] <= 3.0 for t in trials)  # what the bellows reached
     for r in table:
         mine = [t["return_max_error_deg_alpha"] for t in trials if t["cell"] == r["cell"]]
         ok = [v for v, t in zip(mine, [t for t in trials if t["cell"] == r["cell"]], strict=True)

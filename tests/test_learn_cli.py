@@ -57,6 +57,8 @@ def test_learn_writes_metrics_figures_and_refuses_existing_dir(tmp_path: Path) -
     top, cut = m["setpoint_max_bar"], m["clamped_samples"]
     assert len(top) == len(cut) == 3 and all(1.0 < v <= 3.0 for v in top)
     assert all(isinstance(c, int) and c >= 0 for c in cut)
+    # what the bellows reached: above p̄ while the arm moves, and no clipped setpoint was sent
+    assert len(m["measured_max_bar"]) == 3 and all(1.0 < v <= 3.0 for v in m["measured_max_bar"])
     assert len(m["repeat_pressure"]) == 2 and all(
         p["setpoint_max_bar"] <= 3.0 for p in m["repeat_pressure"]
     )

@@ -288,13 +288,28 @@ def test_the_pressure_record_counts_the_rows_the_clip_cut() -> None:
     sp[n] = (2.5, 1.0, 1.0)  # the run's last row is sent too
     cut = np.zeros(n + 1)
     cut[[5, n]] = 1.0
-    log = RunLog(time_s=np.arange(n + 1) * DT, command={"p_sp_bar": sp}, info={"clamped": cut})
+    meas = np.full((n + 1, 3), 1.0)
+    meas[6] = (3.02, 1.0, np.nan)  # the bellows overshoots the clipped setpoint; a NaN reading
+    log = RunLog(
+        time_s=np.arange(n + 1) * DT,
+        command={"p_sp_bar": sp},
+        measured={"p_bar": meas},
+        info={"clamped": cut},
+    )
     r = command_pressures(log)
-    assert r == {"setpoint_max_bar": 3.0, "clamped_samples": 2}
+    assert r == {"setpoint_max_bar": 3.0, "clamped_samples": 2, "measured_max_bar": 3.02}
     assert isinstance(r["clamped_samples"], int)
     plain = command_pressures(RunLog(command={"p_sp_bar": sp}))
     assert plain["clamped_samples"] is None  # a policy that logs no clip
-    ok = {"setpoint_max_bar": 2.5, "clamped_samples": 0}
-    s = pressure_summary([{"pressure": r}, {"pressure": ok}, {"success": True}])
-    assert s == {"setpoint_max_bar": 3.0, "clamped_samples": 2, "clamped_records": 1}
-    assert pressure_summary([{}])["setpoint_max_bar"] is None
+    assert np.isnan(plain["measured_max_bar"])  # no measured pressures recorded
+    ok = {"setpoint_max_bar": 2.5, "clamped_samples": 0, "measured_max_bar": 2.6}
+    old = {"setpoint_max_bar": 2.0, "clamped_samples": 0}  # a record from before the measured
+    s = pressure_summary([{"pressure": r}, {"pressure": ok}, {"pressure": old}, {"success": True}])
+    assert s == {
+        "setpoint_max_bar": 3.0,
+        "measured_max_bar": 3.02,
+        "clamped_samples": 2,
+        "clamped_records": 1,
+    }
+    empty = pressure_summary([{}])
+    assert empty["setpoint_max_bar"] is None and empty["measured_max_bar"] is None

@@ -239,12 +239,19 @@ def test_the_commanded_pressures_are_shown_against_the_limit(tmp_path: Path) -> 
     m["pressure"] = {
         "limit_bar": 3.0,
         "joint_iterations": {"setpoint_max_bar": 2.99, "clamped_samples": 4, "clamped_records": 2},
-        "trials": {"setpoint_max_bar": 2.7, "clamped_samples": 0, "clamped_records": 0},
+        "trials": {
+            "setpoint_max_bar": 2.7,
+            "clamped_samples": 0,
+            "clamped_records": 0,
+            "measured_max_bar": 2.61,
+        },
         "iteration0": {"setpoint_max_bar": None, "clamped_samples": None, "clamped_records": None},
     }
     (root / "metrics.json").write_text(json.dumps(m))
     page = build_report(root).html.read_text(encoding="utf-8")
     section = page[page.index("against the limit of 3.00 bar") :]
-    assert "joint learning: highest 2.99 bar; the clip cut 4 samples in 2 iterations" in section
-    assert "trials: highest 2.70 bar; the clip never cut a setpoint" in section
+    joint = "joint learning: highest setpoint 2.99 bar; the clip cut 4 samples in 2 iterations"
+    assert joint + "</li>" in section  # an older record without the measured pressure
+    trials = "trials: highest setpoint 2.70 bar; the clip never cut a setpoint"
+    assert trials + "; highest measured 2.61 bar</li>" in section
     assert "iteration-0" not in section[: section.index("</ul>")]  # none ran

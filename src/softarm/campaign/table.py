@@ -70,6 +70,7 @@ def trial_rows(row: dict[str, Any], out: Path) -> list[dict[str, Any]]:
                 "landing_offset_m_y": None if land[1] is None else float(land[1]),
                 "setpoint_max_bar": _num(r.get("pressure"), "setpoint_max_bar"),
                 "clamped_samples": _int(r.get("pressure"), "clamped_samples"),
+                "measured_max_bar": _num(r.get("pressure"), "measured_max_bar"),
             }
         )
     return out_rows

@@ -249,10 +249,12 @@ def learning_metrics(
         "max_error_deg": mx,
         "valid": [bool(h["valid"]) for h in history],
         "actions": [h.get("action") for h in history],
-        # the commanded pressures per iteration and repeat: highest setpoint [bar] and the
-        # samples the clip to safety.max_pressure_bar cut (a command within the limits: 0)
+        # the commanded pressures per iteration and repeat: highest setpoint [bar], the samples
+        # the clip to safety.max_pressure_bar cut (a command within the limits: 0), and the
+        # highest measured bellows pressure [bar] at the outer rate
         "setpoint_max_bar": [h.get("info", {}).get("setpoint_max_bar") for h in history],
         "clamped_samples": [h.get("info", {}).get("clamped_samples") for h in history],
+        "measured_max_bar": [h.get("info", {}).get("measured_max_bar") for h in history],
         "repeat_pressure": floor.get("repeat_pressure"),
         "non_repetitive_floor_deg": floor["floor_deg"],
         "non_repetitive_floor_definition": (

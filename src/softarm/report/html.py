@@ -154,7 +154,8 @@ def trials_html(run: RunData) -> str:
 
 def pressure_html(run: RunData) -> str:
     """The commanded setpoints against the pressure limit (``metrics.json`` → ``pressure``):
-    per part of the run, the highest setpoint and the samples the clip to the limit cut."""
+    per part of the run, the highest setpoint, the samples the clip to the limit cut and the
+    highest measured bellows pressure."""
     rec = run.metrics.get("pressure") if isinstance(run.metrics, dict) else None
     if not isinstance(rec, dict):
         return ""
@@ -173,13 +174,18 @@ def pressure_html(run: RunData) -> str:
             if cut is not None
             else "clip not logged"
         )
-        items.append(f"<li>{label}: highest {fmt(p['setpoint_max_bar'], 'bar')}; {how}</li>")
+        meas = p.get("measured_max_bar")
+        seen = "" if meas is None else f"; highest measured {fmt(meas, 'bar')}"
+        items.append(
+            f"<li>{label}: highest setpoint {fmt(p['setpoint_max_bar'], 'bar')}; {how}{seen}</li>"
+        )
     if not items:
         return ""
     lim = escape(fmt(rec.get("limit_bar"), "bar"))
     return (
         f"<p>Commanded bellows setpoints against the limit of {lim} "
-        "(<code>safety.max_pressure_bar</code>):</p><ul>" + "".join(items) + "</ul>"
+        "(<code>safety.max_pressure_bar</code>), and the highest bellows pressure measured at "
+        "the outer rate:</p><ul>" + "".join(items) + "</ul>"
     )
 
 

@@ -35,6 +35,7 @@ consecutive trials); this module keeps the summaries over trials.
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Callable
 from typing import Any
 
@@ -144,13 +145,17 @@ def summarize(records: list[dict[str, Any]]) -> dict[str, Any]:
 
 def pressure_summary(records: list[dict[str, Any]]) -> dict[str, Any]:
     """Over all ``records`` (:func:`softarm.tasks.tracking.command_pressures`): the highest
-    bellows setpoint [bar], the samples the clip to the pressure limits cut, and in how many
-    records; None where no record has them (an older run)."""
+    bellows setpoint [bar], the samples the clip to the pressure limits cut, in how many
+    records, and the highest measured bellows pressure [bar]; None where no record has them (an
+    older run)."""
     p = [r["pressure"] for r in records if r.get("pressure")]
     top = [v["setpoint_max_bar"] for v in p if v.get("setpoint_max_bar") is not None]
     cut = [v["clamped_samples"] for v in p if v.get("clamped_samples") is not None]
+    meas = [v["measured_max_bar"] for v in p if v.get("measured_max_bar") is not None]
+    meas = [m for m in meas if math.isfinite(m)]
     return {
         "setpoint_max_bar": float(np.nanmax(top)) if top else None,
+        "measured_max_bar": float(max(meas)) if meas else None,
         "clamped_samples": int(sum(cut)) if cut else None,
         "clamped_records": sum(1 for c in cut if c > 0) if cut else None,
     }

@@ -290,19 +290,25 @@ class TrackingResult:
 
 
 #: the keys of :func:`command_pressures` (in a trial's outcome info and its record)
-PRESSURE_KEYS = ("setpoint_max_bar", "clamped_samples")
+PRESSURE_KEYS = ("setpoint_max_bar", "clamped_samples", "measured_max_bar")
 
 
 def command_pressures(log: RunLog) -> dict[str, Any]:
     """The commanded pressures of one run, over every row it sent (a trial's N trajectory
     samples and its last row): the highest bellows setpoint [bar gauge] and the rows at which
     the policy's clip cut a setpoint down to ``p_max_bar`` (``clamped`` in its log; None for a
-    policy that logs none). A command within the pressure limits never reaches the clip."""
+    policy that logs none). A command within the pressure limits never reaches the clip. Beside
+    them, the highest *measured* bellows pressure [bar gauge] over the run's outer-rate samples
+    (``measured_max_bar``; NaN when none was recorded): what the bellows reached, sampled at
+    the outer rate, so a peak of the 1 kHz pressure loop between two samples is not in it."""
     sp = np.asarray(log.command.get("p_sp_bar", np.zeros((0, 3))), dtype=float)
+    meas = np.asarray(log.measured.get("p_bar", np.zeros((0, 3))), dtype=float)
     cut = log.info.get("clamped")
+    finite = meas[np.isfinite(meas)]
     return {
         "setpoint_max_bar": float(np.max(sp)) if sp.size else math.nan,
         "clamped_samples": None if cut is None else int(np.sum(np.asarray(cut) > 0.5)),
+        "measured_max_bar": float(np.max(finite)) if finite.size else math.nan,
     }
 
 
