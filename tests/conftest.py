@@ -3,8 +3,15 @@
 from __future__ import annotations
 
 import pytest
+from hypothesis import settings
 
 from softarm.simconfig import SimConfig, load_config
+
+# Hypothesis's 200 ms per-example deadline measures the machine, not the code: `make test` runs
+# two test workers on two cores, where a slow example would become a Flaky error. Off for every
+# property test (those that state their own settings already set deadline=None).
+settings.register_profile("softarm", deadline=None)
+settings.load_profile("softarm")
 
 
 def quiet_overrides() -> list[str]:

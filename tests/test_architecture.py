@@ -65,10 +65,12 @@ def _loaded_by(module: str) -> list[str]:
     return list(json.loads(res.stdout.strip().splitlines()[-1]))
 
 
-def _imports(path: Path) -> list[str]:
+def _imports(path: Path, top: Path = ROOT.parent) -> list[str]:
+    """Every module ``path`` imports, relative imports resolved against the package path of
+    ``path`` below ``top`` (the directory that holds the ``softarm`` package)."""
     tree = ast.parse(path.read_text(encoding="utf-8"))
     names = []
-    pkg = ".".join(path.relative_to(ROOT.parent).with_suffix("").parts[:-1])
+    pkg = ".".join(path.relative_to(top).with_suffix("").parts[:-1])
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             names += [a.name for a in node.names]
@@ -94,14 +96,14 @@ def test_control_side_never_imports_the_twin() -> None:
 
 
 def test_scan_catches_a_violation(tmp_path: Path) -> None:
-    """The scanner itself works: an import of the twin is detected (absolute and relative)."""
-    fake = ROOT / "control" / "_probe_tmp.py"
-    try:
-        fake.write_text("from ..twin import core\nimport softarm.twin.params\n")
-        names = _imports(fake)
-        assert "softarm.twin.core" in names and "softarm.twin.params" in names
-    finally:
-        fake.unlink()
+    """The scanner itself works: an import of the twin is detected (absolute and relative). The
+    probe is a module of a copy of the package layout under ``tmp_path``, never of the source
+    tree, which the other scans read (possibly at the same time, on another test worker)."""
+    fake = tmp_path / "softarm" / "control" / "_probe_tmp.py"
+    fake.parent.mkdir(parents=True)
+    fake.write_text("from ..twin import core\nimport softarm.twin.params\n")
+    names = _imports(fake, tmp_path)
+    assert "softarm.twin.core" in names and "softarm.twin.params" in names
 
 
 @pytest.mark.parametrize("module", CONTROL_MODULES)

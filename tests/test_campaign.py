@@ -20,7 +20,7 @@ from typer.testing import CliRunner
 from softarm.campaign import SpecError, expand, read_spec, run_campaign
 from softarm.campaign.cell import cell_dir, finished_row
 from softarm.campaign.spec import CampaignSpec, cell_seeds
-from softarm.config import config_to_dict
+from softarm.config import Safety, config_to_dict
 from softarm.model.lpv import AxisModel, LPVModel, ParamPolynomial
 
 pq = pytest.importorskip("pyarrow.parquet")
@@ -195,7 +195,9 @@ def test_tiny_campaign_table_resume_and_page(tmp_path: Path, dask_client: Any) -
     # every trial measures the return; a cell's worst is over its successful trials only
     assert all(math.isfinite(t["return_max_error_deg_alpha"]) for t in trials)
     assert all(1.0 < t["setpoint_max_bar"] <= 3.0 and t["clamped_samples"] >= 0 for t in trials)
-    assert all(1.0 < t["measured_max_bar"] <= 3.0 for t in trials)  # what the bellows reached
+    # what the bellows reached, within SAFETY.md R1's bound on the peak (the limit + the margin)
+    peak = Safety().max_pressure_bar + Safety().trip_margin_bar
+    assert all(1.0 < t["measured_max_bar"] < peak for t in trials)
     for r in table:
         mine = [t["return_max_error_deg_alpha"] for t in trials if t["cell"] == r["cell"]]
         ok = [v for v, t in zip(mine, [t for t in trials if t["cell"] == r["cell"]], strict=True)
@@ -224,6 +226,7 @@ def _worker_pids(c: Any) -> dict[str, int]:
     return dict(c.run(os.getpid))
 
 
+@pytest.mark.realtime  # a worker killed and restarted within deadlines
 def test_killing_a_worker_loses_no_finished_cell(tmp_path: Path, dask_client: Any) -> None:
     _source(tmp_path / "source")
     spec = _spec(tmp_path, trials=3, variants=4, seeds=2)

@@ -14,6 +14,7 @@ import pytest
 from typer.testing import CliRunner
 
 from softarm.cli import app
+from softarm.config import Safety
 from softarm.model.lpv import AxisModel, LPVModel, ParamPolynomial
 
 runner = CliRunner()
@@ -57,8 +58,10 @@ def test_learn_writes_metrics_figures_and_refuses_existing_dir(tmp_path: Path) -
     top, cut = m["setpoint_max_bar"], m["clamped_samples"]
     assert len(top) == len(cut) == 3 and all(1.0 < v <= 3.0 for v in top)
     assert all(isinstance(c, int) and c >= 0 for c in cut)
-    # what the bellows reached: above p̄ while the arm moves, and no clipped setpoint was sent
-    assert len(m["measured_max_bar"]) == 3 and all(1.0 < v <= 3.0 for v in m["measured_max_bar"])
+    # what the bellows reached: above p̄ while the arm moves, and within SAFETY.md R1's bound on
+    # the peak (the limit + the margin; the pressure loop may overshoot a setpoint at the limit)
+    peak = Safety().max_pressure_bar + Safety().trip_margin_bar
+    assert len(m["measured_max_bar"]) == 3 and all(1.0 < v < peak for v in m["measured_max_bar"])
     assert len(m["repeat_pressure"]) == 2 and all(
         p["setpoint_max_bar"] <= 3.0 for p in m["repeat_pressure"]
     )
@@ -84,6 +87,7 @@ def _manifest(out: Path) -> list[dict]:  # type: ignore[type-arg]
     return [json.loads(x) for x in p.read_text().splitlines() if x.endswith("}")]
 
 
+@pytest.mark.realtime  # it kills the run within a wall-clock deadline
 def test_sigkill_then_resume_loses_and_repeats_nothing(tmp_path: Path) -> None:
     model, out = _model(tmp_path / "m.json"), tmp_path / "run"
     n_iter = 40

@@ -304,7 +304,9 @@ def test_the_pressure_record_counts_the_rows_the_clip_cut() -> None:
     assert np.isnan(plain["measured_max_bar"])  # no measured pressures recorded
     ok = {"setpoint_max_bar": 2.5, "clamped_samples": 0, "measured_max_bar": 2.6}
     old = {"setpoint_max_bar": 2.0, "clamped_samples": 0}  # a record from before the measured
-    s = pressure_summary([{"pressure": r}, {"pressure": ok}, {"pressure": old}, {"success": True}])
+    blind = {"setpoint_max_bar": 2.0, "clamped_samples": 0, "measured_max_bar": math.nan}
+    recs = [{"pressure": r}, {"pressure": ok}, {"pressure": old}, {"pressure": blind}]
+    s = pressure_summary([*recs, {"success": True}])
     assert s == {
         "setpoint_max_bar": 3.0,
         "measured_max_bar": 3.02,
@@ -313,3 +315,4 @@ def test_the_pressure_record_counts_the_rows_the_clip_cut() -> None:
     }
     empty = pressure_summary([{}])
     assert empty["setpoint_max_bar"] is None and empty["measured_max_bar"] is None
+    assert pressure_summary([{"pressure": blind}])["measured_max_bar"] is None  # no reading
