@@ -139,7 +139,6 @@ def summarize(records: list[dict[str, Any]]) -> dict[str, Any]:
         "post_eject_max_error_deg_worst_all_trials": _per_axis(records, post, np.nanmax),
         "return_max_error_deg_worst": _per_axis(ok, "return_max_error_deg", np.nanmax),
         "return_max_error_deg_mean": _per_axis(ok, "return_max_error_deg", np.nanmean),
-        **pressure_summary(records),
     }
 
 
