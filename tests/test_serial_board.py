@@ -118,7 +118,10 @@ def _states(ch: Any, seconds: float) -> list[P.State]:
 
 def test_board_vents_when_the_serial_peer_goes_silent() -> None:
     with served() as (board, port, cfg):
-        ch = SerialLink(open_serial(port.slave_path, 2_000_000)).channel()
+        # this raw peer stands in for the stack; what is timed is the board's heartbeat, not
+        # the peer's writes, which may wait for the pseudo-terminal's kernel buffer on a loaded
+        # machine (a 10 ms write timeout failed once), so they get 0.2 s
+        ch = SerialLink(open_serial(port.slave_path, 2_000_000, write_timeout_s=0.2)).channel()
         ch.send(P.encode(P.Reset(1, 0.0, (1.5, 1.5, 1.5), 0.5, 0, True, False, 0.0, False)))
         assert _states(ch, 1.0)
         for k in range(15):  # 0.3 s of setpoints at 50 Hz, then silence
