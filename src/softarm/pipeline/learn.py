@@ -236,6 +236,7 @@ def learning_metrics(
 ) -> dict[str, Any]:
     """Error per iteration [deg] (None for a skipped trial), the floor and the certificate."""
     from softarm.tasks import learning as lt
+    from softarm.tasks.tracking import PRESSURE_KEYS
 
     rms = {a: [h["axes"][a]["rms_deg"] if h["valid"] else None for h in history] for a in AXES}
     mx = {a: [h["axes"][a]["max_deg"] if h["valid"] else None for h in history] for a in AXES}
@@ -252,9 +253,7 @@ def learning_metrics(
         # the commanded pressures per iteration and repeat: highest setpoint [bar], the samples
         # the clip to safety.max_pressure_bar cut (a command within the limits: 0), and the
         # highest measured bellows pressure [bar] at the outer rate
-        "setpoint_max_bar": [h.get("info", {}).get("setpoint_max_bar") for h in history],
-        "clamped_samples": [h.get("info", {}).get("clamped_samples") for h in history],
-        "measured_max_bar": [h.get("info", {}).get("measured_max_bar") for h in history],
+        **{k: [h.get("info", {}).get(k) for h in history] for k in PRESSURE_KEYS},
         "repeat_pressure": floor.get("repeat_pressure"),
         "non_repetitive_floor_deg": floor["floor_deg"],
         "non_repetitive_floor_definition": (

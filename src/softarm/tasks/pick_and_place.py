@@ -150,8 +150,7 @@ def pressure_summary(records: list[dict[str, Any]]) -> dict[str, Any]:
     p = [r["pressure"] for r in records if r.get("pressure")]
     top = [v["setpoint_max_bar"] for v in p if v.get("setpoint_max_bar") is not None]
     cut = [v["clamped_samples"] for v in p if v.get("clamped_samples") is not None]
-    meas = [v["measured_max_bar"] for v in p if v.get("measured_max_bar") is not None]
-    meas = [m for m in meas if math.isfinite(m)]
+    meas = [m for v in p if (m := v.get("measured_max_bar")) is not None and math.isfinite(m)]
     return {
         "setpoint_max_bar": float(np.nanmax(top)) if top else None,
         "measured_max_bar": float(max(meas)) if meas else None,
