@@ -5,7 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from softarm.control.pressure_pid import S_INT, initial_state, make_gains, pid_step
+from softarm.control.pressure_pid import (
+    P_CEIL,
+    S_INT,
+    initial_state,
+    make_gains,
+    pid_step,
+)
 
 
 def test_against_hand_computation() -> None:
@@ -53,4 +59,39 @@ def test_exhaust_gain_scales_negative_commands() -> None:
 def test_bad_gains_refused() -> None:
     with pytest.raises(ValueError, match="dt > 0"):
         make_gains(1.0, 1.0, 0.0, 0.002, 1.0, 0.0)
-    assert np.all(np.isfinite(make_gains(1, 1, 1, 1, 1, 1)))
+    with pytest.raises(ValueError, match="ceiling_lead_s >= 0"):
+        make_gains(1.0, 1.0, 0.0, 0.002, 1.0, 0.001, ceiling_lead_s=-0.001)
+    g = make_gains(1, 1, 1, 1, 1, 1)
+    assert np.all(np.isfinite(g[:P_CEIL]))
+    assert g[P_CEIL] == np.inf  # no ceiling unless one is given
+
+
+def _wound_up(g: np.ndarray, y: float) -> np.ndarray:
+    """A loop state at ``y`` [bar], at rest, with the integrator at +0.3."""
+    s = initial_state()
+    pid_step(g, s, y, y)
+    s[S_INT] = 0.3
+    return s
+
+
+def test_fill_ceiling_vents_above_it_and_leaves_the_loop_alone_below() -> None:
+    """Kp = 4, Ki = 100, exhaust gain 4, ceiling 3.0 bar, lead 2 ms, h = 1 ms."""
+    free = make_gains(4.0, 100.0, 0.0, 0.002, 1.0, 0.001, exhaust_gain=4.0)
+    ceil = make_gains(4.0, 100.0, 0.0, 0.002, 1.0, 0.001, 4.0, 3.0, 0.002)
+    # below the ceiling, at rest: the same command and integrator as without it
+    a, b = _wound_up(free, 2.9), _wound_up(ceil, 2.9)
+    assert pid_step(ceil, b, 2.95, 2.9) == pid_step(free, a, 2.95, 2.9)
+    assert b[S_INT] == a[S_INT]
+    # 0.01 bar above it at rest, the integrator holding the fill valve open: the loop alone
+    # keeps filling (0.3 - 4 * 0.01 > 0); the ceiling vents, -g_ex Kp (y - p_c) = -0.16
+    assert pid_step(free, _wound_up(free, 3.01), 3.0, 3.01) == pytest.approx(0.26)
+    assert pid_step(ceil, _wound_up(ceil, 3.01), 3.0, 3.01) == pytest.approx(-0.16, abs=1e-12)
+    # the lead: from 2.9 to 2.99 bar in one tick, 90 bar/s raw, 30 bar/s after the filter
+    # (h / (tau_d + h) = 1/3), predicts 2.99 + 0.002 * 30 = 3.05 bar: u = -16 * 0.05
+    s = _wound_up(ceil, 2.9)
+    assert pid_step(ceil, s, 3.0, 2.99) == pytest.approx(-0.8, abs=1e-12)
+    # the integrator does not grow while the ceiling holds the valve (e = +0.01 there)
+    assert s[S_INT] == 0.3
+    # without the lead the same sample is below the ceiling: the loop's own command
+    lag = make_gains(4.0, 100.0, 0.0, 0.002, 1.0, 0.001, 4.0, 3.0, 0.0)
+    assert pid_step(lag, _wound_up(lag, 2.9), 3.0, 2.99) == pytest.approx(0.34)

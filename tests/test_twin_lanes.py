@@ -105,6 +105,18 @@ def test_lanes_match_scalar_kernel_faults_and_delay() -> None:
     _same([f"twin.faults={faults}", "twin.pneumatics.line_delay_s=0.004"], n=9)
 
 
+def test_lanes_match_scalar_kernel_at_the_fill_ceiling() -> None:
+    """A limit of 1.5 bar that the schedule's setpoints cross: clamp and fill ceiling act."""
+    a, b = _batch(["safety.max_pressure_bar=1.5"], 5, 30)
+    sched = _setpoint_schedule(a.cfg, 30, 3)
+    assert sched.max() > 1.6
+    sp = np.ascontiguousarray(np.repeat(sched[:, None, :], 5, axis=1))
+    vac = np.zeros((30, 5))
+    old = _run(advance_batch_schedule, a, sp, vac)
+    _agree(old, _run(advance_lanes_schedule, b, sp, vac))
+    assert old[0][:, :, Ly.M_P : Ly.M_P + 3].max() > 1.5  # the chambers reached the ceiling
+
+
 def test_lanes_match_scalar_kernel_other_orientation_and_effects_off() -> None:
     over = [
         "twin.mechanics.orientation=hanging",

@@ -163,6 +163,17 @@ class PressureLoop(_Frozen):
     derivative_tau_s: float = Field(0.002, gt=0, le=1)
     output_limit: float = Field(1.0, gt=0, le=1)
     exhaust_gain: float = Field(4.0, gt=0, le=100, description="gain on negative commands")
+    fill_ceiling: bool = Field(
+        True,
+        description="no filling once the pressure predicted ceiling_lead_s ahead reaches "
+        "safety.max_pressure_bar, venting above it (softarm.control.pressure_pid)",
+    )
+    ceiling_lead_s: float = Field(
+        0.0022,
+        ge=0,
+        le=0.05,
+        description="the valve's closing time [s]; 2 zeta / omega_n of a second-order spool",
+    )
 
 
 class Lissajous(_Frozen):

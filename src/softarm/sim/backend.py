@@ -138,6 +138,8 @@ def _gains(cfg: SimConfig) -> NDArray[np.float64]:
         pl.output_limit,
         1.0 / cfg.timing.inner_rate_hz,
         pl.exhaust_gain,
+        cfg.safety.max_pressure_bar if pl.fill_ceiling else np.inf,
+        pl.ceiling_lead_s,
     )
 
 

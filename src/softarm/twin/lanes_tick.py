@@ -22,10 +22,12 @@ from softarm.control.pressure_pid import (
     KD,
     KI,
     KP,
+    P_CEIL,
     S_DFILT,
     S_INIT,
     S_INT,
     S_PREV,
+    T_LEAD,
     TAU_D,
     U_MAX,
     H,
@@ -53,7 +55,7 @@ from softarm.twin.lanes import (
 from softarm.twin.packing import BAR
 
 F64 = NDArray[np.float64]
-G7 = tuple[float, float, float, float, float, float, float]
+G9 = tuple[float, float, float, float, float, float, float, float, float]
 S4 = tuple[float, float, float, float]
 _MUL = np.uint64(2685821657736338717)
 _TWO_PI = 2.0 * math.pi
@@ -135,13 +137,13 @@ def delay_line(w: F64, tick: int, n_line: int) -> None:
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
-def _pid(g: G7, sp: float, meas: float, st: S4, run: bool, stuck: bool,
+def _pid(g: G9, sp: float, meas: float, st: S4, run: bool, stuck: bool,
          u_stuck: float) -> tuple[float, float, float, float, float]:  # fmt: skip
     """:func:`~softarm.control.pressure_pid.pid_step` as selects, from the loop's state
     ``st`` = (integrator, filtered rate, previous sample, started): (u, the new state); the
     state is kept where the board has tripped (``run`` false, u = −1), ``stuck`` overrides u;
-    ``g`` the gains (h, u_max, K_p, K_i, K_d, τ_d, g_ex)."""
-    h, u_max, kp, ki, kd, tau_d, g_ex = g
+    ``g`` the gains (h, u_max, K_p, K_i, K_d, τ_d, g_ex, p_c, t_c)."""
+    h, u_max, kp, ki, kd, tau_d, g_ex, p_c, t_c = g
     i_old, df_old, p_old, init = st
     fresh = init == 0.0
     prev = meas if fresh else p_old
@@ -152,6 +154,10 @@ def _pid(g: G7, sp: float, meas: float, st: S4, run: bool, stuck: bool,
     v = v * g_ex if v < 0.0 else v
     u = min(max(v, -u_max), u_max)
     windup = ((v > u_max) & (e > 0.0)) | ((v < -u_max) & (e < 0.0))
+    over = meas + t_c * dfilt - p_c
+    cut = over >= 0.0
+    u = min(u, max(-g_ex * kp * over, -u_max)) if cut else u
+    windup = windup | (cut & (e > 0.0))
     i_new = min(max(i_old + ki * h * e, -u_max), u_max)
     u = u_stuck if stuck else u
     return (
@@ -168,7 +174,17 @@ def valve_board(w: F64, gains: F64, tick: int) -> None:
     """Step 2 after :func:`delay_line`: clamp to [0, p_max], trip to vent, the PID loops (the
     three channels written out, so that every offset is a constant)."""
     u_max = gains[U_MAX]
-    g = (gains[H], u_max, gains[KP], gains[KI], gains[KD], gains[TAU_D], gains[G_EX])
+    g = (
+        gains[H],
+        u_max,
+        gains[KP],
+        gains[KI],
+        gains[KD],
+        gains[TAU_D],
+        gains[G_EX],
+        gains[P_CEIL],
+        gains[T_LEAD],
+    )
     for i in range(L):
         q = R_P * L + i
         run = w[(R_D + Ly.D_TRIPPED) * L + i] <= 0.0
