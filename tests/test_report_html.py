@@ -226,6 +226,14 @@ def test_the_return_raise_chosen_on_the_arm_is_shown_when_the_run_has_one(tmp_pa
     section = page[page.index("chosen on the arm") :]
     assert "<b>0.5 bar</b>" in section and "0.49" in section and "0.88, 0.44, 2.10" in section
     assert "skipped: outside the model&#x27;s range &lt;1.6 bar&gt;" in section  # escaped
+    # with the tie rule: the lowest median's raise and each larger one's p-value are named
+    m["return_path"].update({"lowest_score_bar": 0.3, "significance": 0.05})
+    m["return_path"]["candidates"][1]["p_vs_lowest"] = 0.5
+    (root / "metrics.json").write_text(json.dumps(m))
+    page = build_report(root).html.read_text(encoding="utf-8")
+    section = page[page.index("chosen on the arm") :]
+    assert "The lowest median was 0.3 bar's" in section and "p ≥ 0.05" in section
+    assert "<td>0.50</td></tr>" in section  # 0.5 bar's p against 0.3 bar
 
 
 def test_the_commanded_pressures_are_shown_against_the_limit(tmp_path: Path) -> None:

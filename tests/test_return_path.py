@@ -20,6 +20,16 @@ MEASURED: dict[float, tuple[Any, Any]] = {0.2: (2.0, 0.5), 0.3: (1.2, 1.1), 0.5:
 MEASURED_REPEATS: dict[float, tuple[Any, Any]] = {
     0.35: ([1.0] * 5, [0.3] * 5),
     0.45: ([0.7, 0.8, 2.6, 0.75, 0.7], [0.3] * 5),
+    # the repeat scores measured by the stage (α carries them: β small), ×1.5 for α [deg]:
+    # the nominal twin with the fill ceiling at seed 0, 0.3 and 0.5 bar
+    0.31: ([1.5 * x for x in (0.49, 0.43, 0.64, 0.43, 0.56)], [0.1] * 5),
+    0.51: ([1.5 * x for x in (0.42, 0.41, 1.47, 0.51, 0.90)], [0.1] * 5),
+    # the arm with 30 % less actuation gain (robustness campaign, seed index 1)
+    0.32: ([1.5 * x for x in (4.49, 4.95, 4.31, 4.73, 4.72)], [0.1] * 5),
+    0.52: ([1.5 * x for x in (6.45, 7.51, 6.64, 8.38, 8.33)], [0.1] * 5),
+    # three repeats each: no p-value of the test can reach 0.05 (smallest 1/20)
+    0.33: ([1.5 * x for x in (0.50, 0.45, 0.60)], [0.1] * 3),
+    0.53: ([1.5 * x for x in (0.52, 0.48, 0.70)], [0.1] * 3),
 }
 
 
@@ -91,3 +101,31 @@ def test_the_median_repeat_decides_not_one_high_gain_draw(
     assert rec["chosen_return_bar"] == 0.45
     assert rec["candidates"][1]["score"] == pytest.approx(0.75 / 1.5)
     assert rec["candidates"][1]["repeat_scores"][2] == pytest.approx(2.6 / 1.5)
+
+
+@pytest.mark.parametrize(
+    ("candidates", "sets", "kept", "lowest"),
+    [
+        ("[0.31,0.51]", [], 0.51, 0.31),  # a tie (p = 0.5): the stiffer return
+        ("[0.32,0.52]", [], 0.32, 0.32),  # every repeat worse at 0.52 (p = 0.004): refused
+        ("[0.31,0.51]", ["pick_and_place.return_choice_significance=0"], 0.31, 0.31),
+        ("[0.33,0.53]", [], 0.33, 0.33),  # too few repeats for the test: the lowest score
+    ],
+)
+def test_a_tie_keeps_the_stiffer_return_and_a_clearly_worse_one_is_refused(
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    candidates: str,
+    sets: list[str],
+    kept: float,
+    lowest: float,
+) -> None:
+    monkeypatch.setattr(pl, "learn_phase", _fake_learn)
+    cfg = load_config(None, [f"pick_and_place.return_bar_candidates={candidates}", *sets])
+    rec = rp.choose(cfg, None, None, tmp_path, False)
+    assert (rec["chosen_return_bar"], rec["lowest_score_bar"]) == (kept, lowest)
+    if candidates == "[0.31,0.51]" and not sets:
+        assert rec["candidates"][1]["p_vs_lowest"] == pytest.approx(0.5, abs=0.05)
+    if candidates == "[0.32,0.52]":
+        assert rec["candidates"][1]["p_vs_lowest"] < 0.01
+    assert rp.chosen(cfg, tmp_path).pick_and_place.stiffness_path_bar[2] == kept

@@ -811,6 +811,13 @@ class PickAndPlace(_Frozen):
         (1.5, 1.0),
         description="(α, β) [deg] dividing the learnt return's max errors in return_path's score",
     )
+    return_choice_significance: float = Field(
+        0.05,
+        ge=0,
+        lt=1,
+        description="return_path keeps the largest candidate whose repeats are not worse than "
+        "the lowest score's at this level (one-sided Mann-Whitney U); 0: the lowest score alone",
+    )
     return_stiffness_shape: Literal["hat", "rise_hold"] = Field(
         "hat",
         description="shape of stiffness_path_bar's return offset: 'hat' (rises to the middle of "

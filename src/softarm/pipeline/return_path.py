@@ -19,6 +19,18 @@ where :math:`e_{a,r}` is the max error of axis a [deg] in repeat r of the learnt
 of issue 16, 1.5° and 1.0°. The median, not the mean: one repeat that draws a high actuation
 gain moved the mean enough to choose the smaller coefficient on the nominal twin at seed 2
 (scores 0.58 against 0.75), whose cycle was then worse.
+
+**Ties go to the stiffer return.** Let :math:`c^*` have the lowest score. The stage keeps the
+largest :math:`c \ge c^*` whose repeat scores are not significantly worse than those of
+:math:`c^*`: a one-sided Mann–Whitney U test (:func:`scipy.stats.mannwhitneyu`, H₁: the scores
+of :math:`c^*` are lower) with p ≥ ``pick_and_place.return_choice_significance`` (0.05). The
+return learnt alone under-rates the higher raise as the cycle uses it: on the nominal twin
+with the fill ceiling the two medians were 0.49 (0.3 bar) and 0.51 (0.5 bar), p = 0.5, while
+the cycle held the return line in 33 of 50 trials with 0.3 bar and 50 of 50 with 0.5 bar
+(docs/constrained_ilc.md). A clearly worse higher raise is still refused: on the arm with 30 %
+less actuation gain, 0.5 bar's five repeats were all worse than 0.3 bar's (p = 0.004). With
+too few repeats for the test to reach the level (fewer than 4 each at 0.05), or a level of 0,
+the lowest score decides alone.
 Everything is measured; nothing of the twin is read. A candidate whose path leaves the model's
 p̄ range, or which the actuation limits refuse, is skipped with its reason. The choice is
 written to ``RUN/return_path/choice.json`` and read back on resume. Cost: ``learning.iterations``
@@ -74,10 +86,40 @@ def choose(
             f"({'; '.join(str(t.get('skipped')) for t in tried)})"
         )
     best = min(scored, key=lambda t: t["score"])
-    rec = {"chosen_return_bar": best["return_bar"], "candidates": tried,
-           "weights_deg": [wa, wb]}  # fmt: skip
+    keep = stiffest_tie(scored, best, pp.return_choice_significance)
+    rec = {"chosen_return_bar": keep["return_bar"], "lowest_score_bar": best["return_bar"],
+           "candidates": tried, "weights_deg": [wa, wb],
+           "significance": pp.return_choice_significance}  # fmt: skip
     write_json(out / "choice.json", rec)
     return rec
+
+
+def stiffest_tie(
+    scored: list[dict[str, Any]], best: dict[str, Any], level: float
+) -> dict[str, Any]:
+    """The largest candidate whose repeats are not significantly worse than ``best``'s.
+
+    Each candidate's ``p_vs_lowest`` (the one-sided Mann–Whitney p-value of H₁: ``best``'s
+    repeat scores are lower) is written into its record; ``best`` itself is kept when no
+    larger candidate qualifies, when ``level`` is 0, or when so few repeats are measured that
+    no p-value can fall below ``level``.
+    """
+    from scipy.stats import mannwhitneyu
+
+    keep = best
+    b = best["repeat_scores"]
+    for t in sorted(scored, key=lambda t: t["return_bar"]):
+        if t is best or t["return_bar"] < best["return_bar"]:
+            continue
+        r = t["repeat_scores"]
+        floor = 1.0 / math.comb(len(b) + len(r), len(b))  # the smallest attainable p
+        if level <= 0.0 or floor >= level:
+            continue
+        p = float(mannwhitneyu(b, r, alternative="less").pvalue)
+        t["p_vs_lowest"] = p
+        if p >= level:
+            keep = t
+    return keep
 
 
 def with_return_bar(cfg: Any, c: float) -> Any:

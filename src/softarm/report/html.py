@@ -201,18 +201,31 @@ def return_path_html(run: RunData) -> str:
         bar = escape(f"{c.get('return_bar')}")
         if "skipped" in c:
             why = escape(str(c["skipped"]))
-            rows.append(f'<tr><td>{bar}</td><td colspan="2">skipped: {why}</td></tr>')
+            rows.append(f'<tr><td>{bar}</td><td colspan="3">skipped: {why}</td></tr>')
             continue
         reps = escape(", ".join(f"{v:.2f}" for v in c.get("repeat_scores", [])))
-        rows.append(f"<tr><td>{bar}</td><td>{fmt(c.get('score'))}</td><td>{reps}</td></tr>")
+        pv = fmt(c["p_vs_lowest"]) if "p_vs_lowest" in c else "–"
+        rows.append(
+            f"<tr><td>{bar}</td><td>{fmt(c.get('score'))}</td><td>{reps}</td><td>{pv}</td></tr>"
+        )
+    lowest = rec.get("lowest_score_bar", rec.get("chosen_return_bar"))
+    tie = ""
+    if "significance" in rec:
+        tie = (
+            f" The lowest median was {escape(str(lowest))} bar's; a larger raise whose repeats "
+            "are not significantly worse (one-sided Mann–Whitney U, p ≥ "
+            f"{escape(str(rec['significance']))}) is preferred."
+        )
     return (
         "<h2>The return's stiffness, chosen on the arm</h2>"
         f"<p>Stage <code>return_path</code> learnt the return alone with each candidate raise of "
-        f"p̄ and kept <b>{escape(str(rec.get('chosen_return_bar')))} bar</b>: the lowest median "
-        f"over the repeats of max(e<sub>α</sub>/{escape(str(w[0]))}°, "
-        f"e<sub>β</sub>/{escape(str(w[1]))}°), e the repeat's max error.</p>"
+        f"p̄ and kept <b>{escape(str(rec.get('chosen_return_bar')))} bar</b>. The score is the "
+        f"median over the repeats of max(e<sub>α</sub>/{escape(str(w[0]))}°, "
+        f"e<sub>β</sub>/{escape(str(w[1]))}°), e the repeat's max error.{tie}</p>"
         '<table id="return-path"><thead><tr><th>raise [bar]</th><th>median score</th>'
-        "<th>per repeat</th></tr></thead><tbody>" + "".join(rows) + "</tbody></table>"
+        "<th>per repeat</th><th>p against the lowest</th></tr></thead><tbody>"
+        + "".join(rows)
+        + "</tbody></table>"
     )
 
 
