@@ -17,8 +17,10 @@ pick_and_place:
   return_stiffness_shape: rise_hold
   # the return's coefficient is chosen on the arm (stage return_path): the return is learnt
   # alone with each candidate and the lowest median over the repeats of max(e_α/1.5°, e_β/1.0°)
-  # is kept (0.5 bar on the nominal twin; 0.3 bar on the twin with 30 % less actuation gain or
-  # 30 % more stiffness); `softarm learn --task return` uses stiffness_path_bar's 0.5 bar
+  # is kept, unless a larger raise's repeats are not significantly worse (a one-sided
+  # Mann-Whitney test at pick_and_place.return_choice_significance): 0.5 bar on the nominal
+  # twin; 0.3 bar on the twin with 30 % less actuation gain or 30 % more stiffness;
+  # `softarm learn --task return` uses stiffness_path_bar's 0.5 bar
   return_bar_candidates: [0.0, 0.3, 0.5]
 control:
   trial_gain_max_rel: 0.1
