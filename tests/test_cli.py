@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
+from typing import Any
 
 import h5py
 import pytest
+import typer.main
 from typer.testing import CliRunner
 
 from softarm.cli import app
@@ -28,6 +31,36 @@ def test_help_everywhere() -> None:
         assert r.exit_code == 0
         for opt in ("--out", "--seed", "--config", "--set", "--force"):
             assert opt in r.output, (cmd, opt)
+
+
+def _commands() -> list[tuple[list[str], Any]]:
+    """Every command of the application (groups and leaves), with its argv path."""
+    found: list[tuple[list[str], Any]] = []
+
+    def walk(cmd: Any, path: list[str]) -> None:
+        found.append((path, cmd))
+        for name, sub in getattr(cmd, "commands", {}).items():
+            walk(sub, [*path, name])
+
+    walk(typer.main.get_command(app), [])
+    return found
+
+
+def test_help_keeps_bracketed_units() -> None:
+    # rich markup reads "[kg]" as a style tag and drops it, so help texts escape it as "\\[kg]";
+    # every bracketed token of any command's help must come out of the rendered --help intact
+    bracket = re.compile(r"\\?\[([^\]\s]+)\]")
+    checked = 0
+    for path, cmd in _commands():
+        texts = [cmd.help or "", *(getattr(p, "help", None) or "" for p in cmd.params)]
+        units = {m.group(1) for t in texts for m in bracket.finditer(t)}
+        res = runner.invoke(app, [*path, "--help"])
+        assert res.exit_code == 0, (path, res.output)
+        for unit in units:
+            assert f"[{unit}]" in res.output, (path, unit, res.output)
+        assert "\\[" not in res.output, (path, res.output)
+        checked += len(units)
+    assert checked >= 5  # track --mass [kg], bench, pick-and-place, serial-latency x2
 
 
 def test_lissajous_run_directory(tmp_path: Path) -> None:

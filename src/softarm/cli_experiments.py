@@ -34,7 +34,7 @@ def lissajous(run: RunOptions) -> None:
 def bench(
     run: RunOptions,
     duration_s: Annotated[
-        float, typer.Option(min=1.0, max=600.0, help="Simulated seconds per trial [s].")
+        float, typer.Option(min=1.0, max=600.0, help="Simulated seconds per trial \\[s].")
     ] = 20.0,
     batch_size: Annotated[int, typer.Option(min=1, max=4096, help="Arms in the batch.")] = 64,
     repeats: Annotated[int, typer.Option(min=1, max=50, help="Repeats (median reported).")] = 5,

@@ -27,7 +27,7 @@ ItersOpt = Annotated[
 ]
 CycleOpt = Annotated[
     float | None,
-    typer.Option("--cycle-s", min=0.5, max=60.0, help="Time-scale the cycle to this period [s]."),
+    typer.Option("--cycle-s", min=0.5, max=60.0, help="Time-scale the cycle to this period \\[s]."),
 ]
 FromOpt = Annotated[
     Path | None,

@@ -17,7 +17,7 @@ from softarm.cli_common import RunFailedError, UserError, guarded
 
 PortOpt = Annotated[str, typer.Option("--port", help="Serial device, e.g. /dev/ttyUSB0.")]
 BaudOpt = Annotated[
-    int, typer.Option("--baud", min=9600, max=20_000_000, help="Line rate [bit/s].")
+    int, typer.Option("--baud", min=9600, max=20_000_000, help="Line rate \\[bit/s].")
 ]
 
 
@@ -27,7 +27,7 @@ def serial_latency(
     count: Annotated[int, typer.Option("--count", min=1, max=100_000)] = 500,
     size: Annotated[int, typer.Option("--size", min=12, max=512, help="Echo bytes.")] = 64,
     timeout: Annotated[
-        float, typer.Option("--timeout", min=0.001, max=10.0, help="Lost after [s].")
+        float, typer.Option("--timeout", min=0.001, max=10.0, help="Lost after \\[s].")
     ] = 0.1,
 ) -> None:
     """Latency self-test of the serial line: echo round trips to the board, as JSON."""

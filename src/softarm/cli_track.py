@@ -20,7 +20,7 @@ TrajOpt = Annotated[
 ]
 MassOpt = Annotated[
     float | None,
-    typer.Option("--mass", min=0.0, max=1.0, help="Load [kg] (default: arm.load_mass_kg)."),
+    typer.Option("--mass", min=0.0, max=1.0, help="Load \\[kg] (default: arm.load_mass_kg)."),
 ]
 ModelOpt = Annotated[
     Path | None, typer.Option("--model", help="Identified model (JSON); default: identify first.")
