@@ -100,3 +100,51 @@ def test_stack_config_holds_no_twin(tmp_path: Path) -> None:
         load_stack_config(f)
     (tmp_path / "arm.yaml").write_text("arm:\n  radius_m: 0.35\n")
     assert load_stack_config(tmp_path / "arm.yaml") == stack
+
+
+def test_unbalanced_placement_names_the_angles_and_the_pressure_it_needs() -> None:
+    # [0, 100, 190] is a valid placement (every gap < 180°), but its balance pattern p̄·n/min(n)
+    # has n = (1, 0.174, 0.985): at p̄ = 1.2 bar bellows A needs 1.2 / 0.174 = 6.91 bar > 3 bar
+    with pytest.raises(ConfigError) as exc:
+        load_config(overrides=["arm.bellows_angles_deg=[0,100,190]"])
+    msg = str(exc.value)
+    assert msg.startswith("arm.bellows_angles_deg: ") and "<root>" not in msg
+    assert "Value error" not in msg
+    for needle in ("arm.pbar_range_bar", "6.91 bar", "safety.max_pressure_bar", "3 bar", "0.521"):
+        assert needle in msg, (needle, msg)
+    # the paper's placement over a range reaching the limit names the range itself
+    with pytest.raises(ConfigError, match=r"^arm\.pbar_range_bar: at its top \(3\.5 bar\)"):
+        load_config(overrides=["arm.pbar_range_bar=[1.0,3.5]"])
+    # a root-level message goes under its section, not "<root>"
+    with pytest.raises(ConfigError, match=r"^experiments: experiments\.lissajous\.pbar_bar=1\.5"):
+        load_config(overrides=["experiments.lissajous.pbar_bar=1.5"])
+
+
+@pytest.mark.parametrize(
+    ("override", "pattern"),
+    [
+        ("arm.bellows_angles_deg=[0,120]", r"arm\.bellows_angles_deg: three angles needed .*got 2"),
+        ("arm.bellows_angles_deg=[0]", r"^arm\.bellows_angles_deg: three angles needed .*got 1"),
+        ("arm.pbar_range_bar=[1]", r"arm\.pbar_range_bar: two values needed .*got 1"),
+    ],
+)
+def test_too_few_values_say_how_many_are_needed(override: str, pattern: str) -> None:
+    with pytest.raises(ConfigError, match=pattern) as exc:
+        load_config(overrides=[override])
+    assert "Field required" not in str(exc.value) and str(exc.value).count("needed") == 1
+
+
+@pytest.mark.parametrize(
+    ("overrides", "pattern"),
+    [
+        (["arm.pbar_range=[80,140]"], r"arm\.pbar_range: .*look like kPa .*arm\.pressure_unit=kPa"),
+        (["arm.pbar_range=[15,17]"], r"look like kPa .* or psi \(1\.03-1\.17 bar\)"),
+        (["arm.pbar_range_bar=[80,140]"], r"arm\.pbar_range_bar .*look like kPa \(0\.8-1\.4 bar\)"),
+        (["arm.pbar_range_bar=[6,9]"], r"pbar_range_bar must satisfy [^;]*$"),  # no unit fits
+    ],
+)
+def test_pressure_range_in_another_unit_is_named(overrides: list[str], pattern: str) -> None:
+    with pytest.raises(ConfigError, match=pattern):
+        load_config(overrides=overrides)
+    cfg = load_config(overrides=["arm.pbar_range=[100,120]", "arm.pressure_unit=kPa"])
+    assert cfg.arm.pbar_range_bar == pytest.approx((1.0, 1.2))

@@ -15,6 +15,8 @@ allowed range; :class:`ConfigError` carries the message for the command line.
 from __future__ import annotations
 
 import math
+import re
+import typing
 from pathlib import Path
 from typing import Any, Literal, Self, TypeVar
 
@@ -122,15 +124,43 @@ class Arm(_Frozen):
         rng = data["pbar_range"]
         if not isinstance(rng, list | tuple) or len(rng) != 2:
             raise ValueError(f"arm.pbar_range must be two numbers [{unit}], got {rng!r}")
-        return {**data, "pbar_range_bar": tuple(to_bar(v, unit) for v in rng)}
+        bar = tuple(to_bar(v, unit) for v in rng)
+        hint, units = _pressure_unit_hint(bar) if unit == "bar" else ("", [])
+        if hint:
+            given = "" if "pressure_unit" in data else " (arm.pressure_unit not given: bar)"
+            raise ValueError(
+                f"arm.pbar_range: {list(rng)} read in bar{given} is outside 0 <= lo < hi <= 5 "
+                f"bar; {hint}: set arm.pressure_unit={' or '.join(units)}"
+            )
+        return {**data, "pbar_range_bar": bar}
 
     @model_validator(mode="after")
     def _range(self) -> Arm:
         lo, hi = self.pbar_range_bar
         if not 0 <= lo < hi <= 5:
-            raise ValueError(f"arm.pbar_range_bar must satisfy 0 <= lo < hi <= 5, got {lo}, {hi}")
+            hint, units = _pressure_unit_hint((lo, hi))
+            if hint:
+                hint = (
+                    f"; {hint}: give arm.pbar_range_bar in bar, or arm.pbar_range with "
+                    f"arm.pressure_unit={' or '.join(units)}"
+                )
+            raise ValueError(
+                f"arm.pbar_range_bar must satisfy 0 <= lo < hi <= 5 [bar], got {lo}, {hi}{hint}"
+            )
         check_geometry_keys(self.bellows_angles_deg, self.orientation, "arm")
         return self
+
+
+def _pressure_unit_hint(rng: tuple[float, ...]) -> tuple[str, list[str]]:
+    """For a p̄ range of 10 or more that fits in 0-5 bar read in kPa or psi (the units
+    ``arm.pressure_unit`` takes): ``("the values look like kPa (0.8-1.4 bar)", ["kPa"])``;
+    ``("", [])`` otherwise."""
+    lo, hi = min(rng), max(rng)
+    if not (math.isfinite(lo) and math.isfinite(hi)) or hi < 10:
+        return "", []  # in bar, or too small to be kPa or psi of a plausible range (0.1-5 bar)
+    units = [u for u, f in PRESSURE_UNITS.items() if u != "bar" and lo >= 0 and 0.1 <= hi / f <= 5]
+    parts = [f"{u} ({lo / PRESSURE_UNITS[u]:.3g}-{hi / PRESSURE_UNITS[u]:.3g} bar)" for u in units]
+    return (f"the values look like {' or '.join(parts)}" if units else ""), units
 
 
 class Safety(_Frozen):
@@ -958,15 +988,34 @@ def _check_output_room(cfg: StackSections) -> None:
     ``arm.pbar_range_bar``: with Δp = 0 the highest bellows is p̄ · max n / min n (n the
     placement's balance pattern; p̄ for the paper's), which must stay below
     ``safety.max_pressure_bar − control.pressure_margin_bar``."""
-    n = balance_weights(lever_directions(cfg.arm.bellows_angles_deg))
-    top = cfg.arm.pbar_range_bar[1] * float(n.max() / n.min())
-    room = cfg.safety.max_pressure_bar - cfg.control.pressure_margin_bar
-    if top >= room:
+    angles = cfg.arm.bellows_angles_deg
+    n = balance_weights(lever_directions(angles))
+    ratio = float(n.max() / n.min())
+    hi = cfg.arm.pbar_range_bar[1]
+    top = hi * ratio
+    limit, margin = cfg.safety.max_pressure_bar, cfg.control.pressure_margin_bar
+    room = limit - margin
+    if top < room:
+        return
+    where = (
+        f"safety.max_pressure_bar − control.pressure_margin_bar = {limit:g} − {margin:g} = "
+        f"{room:.3g} bar"
+    )
+    if ratio < 1 + 1e-9:
         raise ValueError(
-            f"control.pressure_margin_bar={cfg.control.pressure_margin_bar}: the highest bellows "
-            f"at the top of arm.pbar_range_bar with Δp = 0 is {top:.3g} bar, not below "
-            f"safety.max_pressure_bar − control.pressure_margin_bar = {room:.3g} bar"
+            f"arm.pbar_range_bar: at its top ({hi:g} bar) the bellows need {top:.3g} bar with "
+            f"Δp = 0, not below {where}; lower the top of arm.pbar_range_bar "
+            f"below {room:.3g} bar"
         )
+    pattern = ", ".join(f"{v:.3g}" for v in n)
+    raise ValueError(
+        f"arm.bellows_angles_deg: the placement {list(angles)} balances with the bellows "
+        f"pressures p̄·n/min(n), n = ({pattern}), so at the top of arm.pbar_range_bar (p̄ = "
+        f"{hi:g} bar) bellows {'ABC'[int(n.argmax())]} needs {top:.3g} bar with Δp = 0, not "
+        f"below {where}; lower the top of arm.pbar_range_bar below {room / ratio:.3g} bar or "
+        f"space the bellows more evenly (max n / min n is {ratio:.3g} here; p̄ = {hi:g} bar needs "
+        f"it below {room / hi:.3g})"
+    )
 
 
 def _check_identification_levels(ident: Identification, pbar_range: tuple[float, float]) -> None:
@@ -1024,7 +1073,7 @@ def _constraint_text(model: type[BaseModel], loc: tuple[Any, ...]) -> str:
 
 def format_validation_error(err: ValidationError, model: type[BaseModel]) -> str:
     """Turn a pydantic error into lines ``field.path: message (allowed range …)``."""
-    lines = []
+    lines: list[str] = []
     for e in err.errors():
         loc = tuple(e["loc"])
         path = ".".join(str(p) for p in loc) or "<root>"
@@ -1033,8 +1082,49 @@ def format_validation_error(err: ValidationError, model: type[BaseModel]) -> str
             msg = "unknown key"
         elif e["type"].startswith(("greater", "less")):
             msg = f"{msg}, got {e.get('input')!r}{_constraint_text(model, loc)}"
-        lines.append(f"{path}: {msg}")
+        elif e["type"] == "missing" and loc and isinstance(loc[-1], int):
+            path, msg = _tuple_length_text(model, loc[:-1], e.get("input"))
+        elif e["type"] == "value_error":
+            # our validators' messages start with the field they name: no "<root>: Value error,"
+            # the validators' messages name their field: "F: …" stands alone, and a message on
+            # the whole config ("F=… outside …") goes under F's section instead of "<root>"
+            msg = msg.removeprefix("Value error, ")
+            named = _FIELD_FIRST.match(msg)
+            if named and named.group(1).startswith(".".join(map(str, loc))):
+                if named.group(2) == ":":
+                    path, msg = named.group(1), msg[named.end() :].lstrip()
+                elif not loc:
+                    path = named.group(1).split(".")[0]
+        line = f"{path}: {msg}"
+        if line not in lines:
+            lines.append(line)
     return "; ".join(lines)
+
+
+_FIELD_FIRST = re.compile(r"([a-z_]+(?:\.[a-z_0-9]+)+)([=: ])")
+
+
+def _tuple_length_text(model: type[BaseModel], loc: tuple[Any, ...], given: Any) -> tuple[str, str]:
+    """``(path, "three angles needed (…description…), got 2: [0, 120]")`` for a fixed-length
+    tuple field given too few values (pydantic says ``path.2: Field required``)."""
+    path = ".".join(str(p) for p in loc)
+    cls: Any = model
+    info = None
+    for part in loc:
+        fields = getattr(cls, "model_fields", None)
+        if not isinstance(part, str) or fields is None or part not in fields:
+            return path, f"too few values, got {given!r}"
+        info = fields[part]
+        cls = info.annotation
+    args = [a for a in typing.get_args(cls) if a is not Ellipsis]
+    count = len(args) if typing.get_origin(cls) is tuple else 0
+    if info is None or not count:
+        return path, f"too few values, got {given!r}"
+    word = {2: "two", 3: "three"}.get(count, str(count))
+    noun = "angles" if "angle" in str(loc[-1]) else "values"
+    what = f" ({info.description})" if info.description else ""
+    got = len(given) if isinstance(given, list | tuple) else given
+    return path, f"{word} {noun} needed{what}, got {got}: {given!r}"
 
 
 def _set_dotted(tree: dict[str, Any], key: str, value: Any) -> None:
