@@ -224,6 +224,7 @@ def read_csv(
         raise _err(name, n_meta + 2, 1, "no data rows")
     data = np.array(rows)
     lines_arr = np.array(line_no)
+    _check_time_unit(data, lines_arr, meta, meta_lines, name)
     _check_pbar_constant(data, lines_arr, name, min_periods)
     segs = _split(data, lines_arr, name, gap_factor)
     for s in segs:
@@ -335,6 +336,44 @@ def _value(name: str, n: int, col: int, txt: str, colname: str, prange: tuple[fl
         msg = f"{colname} {v:g} outside the allowed range [{lo:g}, {hi:g}] {unit} ({why})"
         raise _err(name, n, col, msg)
     return v
+
+
+_TIME_UNITS = ((1e3, "ms"), (1e6, "µs"))
+"""Time units a logger writes instead of seconds: (steps per second, name)."""
+
+
+def _check_time_unit(
+    data: FloatArray,
+    line_no: npt.NDArray[np.int_],
+    meta: dict[str, float | None],
+    meta_lines: dict[str, int],
+    name: str,
+) -> None:
+    """A ``time_s`` column in ms (or µs): its median step ~1000× what a stated
+    ``sample_rate_hz`` gives, or, unstated, fewer than 2 samples per period of the highest
+    ``freq_hz`` where the column read in ms would give a plausible log (≥ 4 samples per period)."""
+    if data.shape[0] < 2:
+        return
+    step = float(np.median(np.diff(data[:, 0])))
+    f_top = float(data[:, 2].max())
+    stated = meta.get("sample_rate_hz")
+    for factor, unit in _TIME_UNITS:
+        if stated is not None:
+            ratio = step * stated / factor
+            if not 1 / 3 <= ratio <= 3:
+                continue
+            why = (f"but # sample_rate_hz={stated:g} (line {meta_lines['sample_rate_hz']}) "
+                   f"means {1 / stated:.3g} s steps")  # fmt: skip
+        elif step * f_top > 0.5 and step / factor * f_top <= 0.25:
+            why = (f"({1 / step:.3g} Hz logging): under 2 samples per period at "
+                   f"freq_hz={f_top:g}, too few to measure a sine")  # fmt: skip
+        else:
+            continue
+        raise _err(
+            name, int(line_no[1]), 1,
+            f"time_s steps by a median {step:.4g} s {why}; the time stamps look like {unit} "
+            f"({step / factor:.4g} s steps, {factor / step:.4g} Hz): give time_s in seconds",
+        )  # fmt: skip
 
 
 def _check_pbar_constant(
