@@ -204,3 +204,82 @@ def test_fuzz_garbage_only_raises_data_file_error(tmp_path: Path, case: tuple[st
         assert str(exc).startswith(str(p) + ":")
     else:
         assert all(isinstance(s, Segment) for s in segs)
+
+
+@pytest.mark.parametrize(
+    ("meta", "scale", "where", "what"),
+    [
+        ("", 1e3, ":3:1:", "(0.02 Hz logging): under 2 samples per period at freq_hz=1"),
+        ("# sample_rate_hz=20\n", 1e3, ":4:1:", "but # sample_rate_hz=20 (line 1) means 0.05 s"),
+        ("# sample_rate_hz=20\n", 1e6, ":4:1:", "the time stamps look like µs"),
+    ],
+)
+def test_time_stamps_in_ms_are_named(
+    tmp_path: Path, meta: str, scale: float, where: str, what: str
+) -> None:
+    # a logger writing ms into time_s: a 20 Hz log reads as one row every 50 s
+    rows = [r.split(",", 1) for r in _rows()]
+    text = meta + HEAD + "\n" + "\n".join(f"{float(t) * scale!r},{rest}" for t, rest in rows)
+    with pytest.raises(DataFileError) as exc:
+        load_csv(_write(tmp_path, text + "\n"))
+    msg = str(exc.value)
+    assert where in msg and what in msg and "time_s" in msg, msg
+    if scale == 1e3:
+        assert "look like ms (0.05 s steps, 20 Hz): give time_s in seconds" in msg, msg
+    # the same rows in seconds load, with or without the stated rate
+    text = meta + HEAD + "\n" + "\n".join(_rows()) + "\n"
+    assert len(load_csv(_write(tmp_path, text))) == 1
+
+
+def _coverage_file(tmp_path: Path, levels: tuple[float, ...], freqs: tuple[float, ...]) -> Path:
+    """Sines on each axis at each (p̄, f), 7 periods at 20 Hz: enough to pass the loader."""
+    fs, t, lines = 20.0, 0.0, [HEAD]
+    for pb in levels:
+        for f in freqs:
+            for ax in ("alpha", "beta"):
+                for k in range(int(7 * fs / f)):
+                    u = float(np.sin(2 * np.pi * f * k / fs))
+                    dp = f"{u!r},0" if ax == "alpha" else f"0,{u!r}"
+                    lines.append(f"{t!r},{pb},{f},{dp},0.1,0.1")
+                    t = round(t + 1 / fs, 9)
+    path = tmp_path / "cov.csv"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+@pytest.mark.parametrize(
+    ("levels", "freqs", "needles"),
+    [
+        (
+            (1.0,),
+            (0.5, 1.0, 2.0, 4.0),
+            ["at least 2 p̄ levels (pbar_bar) for each axis", "has 1 for alpha (1 bar) and 1 for"],
+        ),
+        (
+            (1.0, 1.2),
+            (0.5, 1.0, 2.0),
+            [
+                "transport delay needs at least 4 distinct frequencies (freq_hz)",
+                "has 3 (0.5, 1, 2 Hz)",
+                "experiments.identification.transport_delay_s",
+            ],
+        ),
+    ],
+)
+def test_data_coverage_is_checked_before_the_fit(
+    tmp_path: Path,
+    levels: tuple[float, ...],
+    freqs: tuple[float, ...],
+    needles: list[str],
+) -> None:
+    from typer.testing import CliRunner
+
+    from softarm.cli import app
+
+    path = _coverage_file(tmp_path, levels, freqs)
+    r = CliRunner().invoke(app, ["identify", "--data", str(path), "--out", str(tmp_path / "o")])
+    assert r.exit_code == 2, r.output
+    assert "Traceback" not in r.output and "identification failed" not in r.output, r.output
+    assert str(path) in r.output.replace("\n", ""), r.output
+    for needle in needles:
+        assert needle in r.output.replace("\n", ""), (needle, r.output)

@@ -69,6 +69,7 @@ def identify(
     timing: dict[str, Any] | None = None
     if data:
         segments, timing = _read_data(data, cfg.arm.pbar_range_bar, ident)
+        check_data_coverage(segments, [str(p) for p in data], ident.transport_delay_s)
         source: dict[str, Any] = {"kind": "data", "files": [str(p) for p in data]}
         experiment = None
     else:
@@ -119,6 +120,46 @@ def twin_meta(cfg: Any) -> dict[str, float | None]:
         "input_hold_hz": fs,
         "latency_s": float(cfg.experiments.identification.delay_s),
     }
+
+
+def check_data_coverage(
+    segments: list[Any], files: list[str], transport_delay_s: float | None
+) -> None:
+    """Recorded data cover what the fit needs, checked before it (numpy's messages otherwise):
+    at least 2 p̄ levels per axis (each parameter is a polynomial in p̄) and, with the transport
+    delay estimated, at least 4 distinct frequencies (:mod:`softarm.sysid.delay`).
+
+    Raises
+    ------
+    UserError
+        Naming what is needed, what the files have, and how to proceed.
+    """
+    where = files[0] if len(files) == 1 else f"the {len(files)} files"
+    levels: dict[str, set[float]] = {ax: set() for ax in AXES}
+    for seg in segments:
+        for ax in seg.axes:
+            levels[ax].add(round(float(seg.pbar_bar), 6))
+    # an axis not excited at all is the "both axes" error after the fit (no fit is attempted)
+    few = {ax: sorted(lv) for ax, lv in levels.items() if len(lv) == 1}
+    if few:
+        has = " and ".join(f"1 for {ax} ({lv[0]:g} bar)" for ax, lv in few.items())
+        raise UserError(
+            f"identification needs at least 2 p̄ levels (pbar_bar) for each axis, each parameter "
+            f"being fitted as a polynomial in p̄; {where} has {has}: record the frequencies at "
+            "another p̄ level"
+        )
+    freqs = sorted({float(seg.freq_hz) for seg in segments})
+    if transport_delay_s is None and len(freqs) < 4:
+        raise UserError(_delay_frequencies_text(where, freqs))
+
+
+def _delay_frequencies_text(where: str, freqs: list[float]) -> str:
+    listed = ", ".join(f"{f:g}" for f in freqs)
+    return (
+        f"estimating the transport delay needs at least 4 distinct frequencies (freq_hz); "
+        f"{where} has {len(freqs)} ({listed} Hz): record a 4th frequency, or state the delay, "
+        "e.g. --set experiments.identification.transport_delay_s=0 for an arm without one"
+    )
 
 
 def _read_data(
@@ -226,7 +267,12 @@ def _fit(
             note = f" (the rejected model is in {rejected_dir / 'model_rejected.json'})"
         raise UserError(f"identification failed: {exc}{note}") from None
     except ValueError as exc:
-        raise UserError(f"identification failed: {exc}") from None
+        hint = ""
+        if "to estimate a transport delay" in str(exc):  # softarm.sysid.delay
+            hint = (
+                "; state experiments.identification.transport_delay_s to fit without estimating it"
+            )
+        raise UserError(f"identification failed: {exc}{hint}") from None
     if result.model is None:
         raise UserError(
             "identification needs both axes with >= 3 frequencies at >= 2 p̄ levels; the data has "
