@@ -157,7 +157,7 @@ def _delay_frequencies_text(where: str, freqs: list[float]) -> str:
     listed = ", ".join(f"{f:g}" for f in freqs)
     return (
         f"estimating the transport delay needs at least 4 distinct frequencies (freq_hz); "
-        f"{where} has {len(freqs)} ({listed} Hz): record a 4th frequency, or state the delay, "
+        f"{where} has {len(freqs)} ({listed} Hz): record at least 4, or state the delay, "
         "e.g. --set experiments.identification.transport_delay_s=0 for an arm without one"
     )
 
