@@ -118,3 +118,25 @@ def model():  # type: ignore[no-untyped-def]
 
 def test_model_g_comes_from_the_arm(model) -> None:  # type: ignore[no-untyped-def]
     assert model.gravity_m_s2 == 9.7
+
+
+def test_fake_arm_is_built_with_the_stated_placement() -> None:
+    """``--backend fake`` builds its arm as ``arm.bellows_angles_deg`` states: setpoints ξ of
+    that placement drive each axis with their Δp (C p), so the static angle is η Δp / k; the
+    paper's ξ⁻¹ of the same setpoints would give other angles."""
+    from softarm.backends.base import Command
+    from softarm.backends.fake import fake_cell
+
+    geo = BellowsGeometry((0.0, 100.0, 230.0))
+    cfg = load_config(overrides=["arm.bellows_angles_deg=[0,100,230]"])
+    backend = fake_cell(cfg).backend()
+    assert backend.geometry == geo
+    sp = np.array(xi(1.1, 0.3, -0.2, geo), dtype=float).reshape(3)
+    meas = backend.reset(sp)
+    want = (TRUE.eta * 0.3 / TRUE.k, TRUE.eta * -0.2 / TRUE.k)
+    assert (meas.alpha_rad, meas.beta_rad) == pytest.approx(want, rel=1e-12)
+    for _ in range(3):  # held: stays at that equilibrium
+        meas = backend.step(Command(p_sp_bar=sp))
+    assert (meas.alpha_rad, meas.beta_rad) == pytest.approx(want, rel=1e-9)
+    paper = fake_cell(load_config()).backend().reset(sp)
+    assert abs(paper.beta_rad - want[1]) > 0.1 * abs(want[1])

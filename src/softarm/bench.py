@@ -22,22 +22,24 @@ from typing import Any
 
 import numpy as np
 
-from softarm.allocation import xi
+from softarm.allocation import BellowsGeometry, xi
 from softarm.backends.base import Command
 from softarm.sim.backend import SimBackend, SimBatch
 from softarm.simconfig import SimConfig
 
 
 def _setpoint_schedule(cfg: SimConfig, n_steps: int, seed: int) -> np.ndarray:
-    """Setpoints (n_steps, 3) [bar]: a random (p̄, Δp_α, Δp_β) held for 0.5 s each."""
+    """Setpoints (n_steps, 3) [bar]: a random (p̄, Δp_α, Δp_β) [bar] held for 0.5 s each,
+    through ξ of the stated placement ``arm.bellows_angles_deg``."""
     rng = np.random.default_rng(seed)
+    geo = BellowsGeometry(cfg.arm.bellows_angles_deg)
     hold = max(1, round(0.5 * cfg.timing.outer_rate_hz))
     lo, hi = cfg.arm.pbar_range_bar
     out = np.empty((n_steps, 3))
     for start in range(0, n_steps, hold):
         pbar = rng.uniform(lo, hi)
         dpa, dpb = rng.uniform(-0.6, 0.6, size=2)
-        out[start : start + hold] = np.array(xi(pbar, dpa, dpb)).reshape(3)
+        out[start : start + hold] = np.array(xi(pbar, dpa, dpb, geo)).reshape(3)
     return out
 
 

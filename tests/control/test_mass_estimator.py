@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from _control_standin import AxisPlant, StandInModel
 
-from softarm.allocation import xi
+from softarm.allocation import BellowsGeometry, xi
 from softarm.control.feedback import FeedbackConfig, FeedbackController
 from softarm.control.feedforward import gravity_feedforward
 from softarm.control.mass_estimator import (
@@ -19,6 +19,7 @@ from softarm.control.mass_estimator import (
 )
 
 MODEL = StandInModel()
+PAPER = BellowsGeometry()
 CFG = MassEstimatorConfig()
 PBAR = 1.1
 PRIOR = (0.05, 0.35)
@@ -33,13 +34,17 @@ def _run(
     est: MassEstimator | None = None,
     attach_s: float | None = None,
     seal_lead: int = 0,
+    geometry: BellowsGeometry | None = None,
+    stated: BellowsGeometry | None = None,
 ) -> tuple[MassEstimator, list]:
     """Both axes of the stand-in plant (β with gravity) with load ``mass`` under the paper's
     controller (scheduled on ``mass``, gravity feedforward) tracking sines; the estimator sees
     the sampled angles (σ 0.1 mrad) and the lagged pressures ξ(p̄, τ/η) (σ 2 mbar). With
     ``attach_s`` the arm runs without load until then; the load attaches at that sample and the
     estimator is told the seal there (as the grip detector does), or ``seal_lead`` samples
-    earlier (the cup pressure passes ``seal_on_bar`` before the load lifts off the tray)."""
+    earlier (the cup pressure passes ``seal_on_bar`` before the load lifts off the tray).
+    ``geometry``: the arm's bellows placement (the pressures are its ξ; default the paper's),
+    ``stated``: the one the estimator is told (default ``geometry``)."""
     rng = np.random.default_rng(seed)
     pa, pb = MODEL.axis_params("alpha", PBAR), MODEL.axis_params("beta", PBAR)
     m_now = mass if attach_s is None else 0.0
@@ -55,7 +60,7 @@ def _run(
     ctrl = FeedbackController(MODEL, FeedbackConfig(kappa_alpha=1.0, kappa_beta=1.0))
     state = ctrl.initial_state(integ_bar=(0.0, 0.0))
     if est is None:
-        est = MassEstimator(MODEL, CFG, PRIOR)
+        est = MassEstimator(MODEL, CFG, PRIOR, geometry if stated is None else stated)
         if attach_s is None:
             est.on_seal()
     out = []
@@ -75,7 +80,7 @@ def _run(
         th = tuple(p.theta for p in plants)
         dp = [p.x[2] / e for p, e in zip(plants, eta, strict=True)]  # the lagged pressure
         meas_th = tuple(v + (1e-4 * rng.standard_normal() if noise else 0.0) for v in th)
-        p_bar = np.array(xi(PBAR, dp[0], dp[1]), float).reshape(3)
+        p_bar = np.array(xi(PBAR, dp[0], dp[1], geometry), float).reshape(3)
         if noise:
             p_bar = p_bar + 2e-3 * rng.standard_normal(3)
         out.append(est.update(meas_th, p_bar, PBAR))
@@ -129,6 +134,34 @@ def test_estimate_after_a_seal_is_unbiased(mass: float) -> None:
 def test_noise_free_estimate_is_nearly_exact() -> None:
     _, out = _run(0.2, 2.0, (10.0, 5.0), noise=False)
     assert out[-1].mass_kg == pytest.approx(0.2, abs=0.004)
+
+
+def test_estimate_uses_the_stated_bellows_placement() -> None:
+    # bellows at (0°, 100°, 230°), stated: the measured pressures are that placement's ξ
+    # (gauge) and ξ⁻¹ of the same placement gives back the torque per η, so the noise-free
+    # estimate is as exact as the paper's (above). Read through the paper's ξ⁻¹ instead (the
+    # estimator without the geometry, as before this was threaded through), the same
+    # pressures give a wrong Δp (Σ c_i ≠ 0: p̄ itself reads as a torque) and the 0.2 kg load
+    # is off by more than half of it (here 0.74 kg; 0.06-0.08 kg for 0.21 kg on the twin).
+    geo = BellowsGeometry((0.0, 100.0, 230.0))
+    _, out = _run(0.2, 2.0, (10.0, 5.0), noise=False, geometry=geo)
+    assert out[-1].mass_kg == pytest.approx(0.2, abs=0.004)
+    est_paper, _ = _run(0.2, 2.0, (10.0, 5.0), noise=False, geometry=geo, stated=PAPER)
+    assert abs(est_paper.m - 0.2) > 0.1
+
+
+def test_estimator_delta_p_is_the_placement_torque_per_eta() -> None:
+    # Δp the estimator forms from three measured pressures is C p of the stated placement
+    # (η Δp_β channel), not eqs. (1) and (7) of the paper's
+    geo = BellowsGeometry((0.0, 100.0, 230.0))
+    p = np.array(xi(1.1, 0.3, -0.4, geo), float).reshape(3)
+    est = MassEstimator(MODEL, CFG, PRIOR, geo)
+    u, _ = est._signals((0.0, 0.0), p, PBAR)
+    eta = (MODEL.axis_params("alpha", PBAR).eta, MODEL.axis_params("beta", PBAR).eta)
+    assert u[2] == pytest.approx(eta[0] * 0.3, rel=1e-12)
+    assert u[3] == pytest.approx(eta[1] * -0.4, rel=1e-12)
+    u_paper, _ = MassEstimator(MODEL, CFG, PRIOR)._signals((0.0, 0.0), p, PBAR)
+    assert abs(u_paper[3] - eta[1] * -0.4) > 0.05 * abs(eta[1] * 0.4)
 
 
 def test_gate_closes_alpha_without_motion_and_beta_keeps_gravity() -> None:

@@ -11,7 +11,8 @@ inertia :math:`J = (m + M/4) R_0^2` and gravity on β only,
     J \ddot\theta_i + d_i \dot\theta_i + k_i \theta_i = \eta_i \Delta p_i + \tau_{g,i}.
 
 :math:`\Delta p_i` is the *measured* Delta-Representation pressure (:func:`xi_inverse` of the
-three measured bellows pressures), i.e. the command after the pressure loop's lag T. The
+three measured bellows pressures, with the stated placement ``arm.bellows_angles_deg``: the
+estimator's ``geometry``), i.e. the command after the pressure loop's lag T. The
 unknown m enters linearly:
 
 .. math::
@@ -123,7 +124,7 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import NDArray
 
-from softarm.allocation import xi_inverse
+from softarm.allocation import BellowsGeometry, xi_inverse
 from softarm.control.feedback import LPVModelLike, clip_pbar
 
 Array = NDArray[np.float64]
@@ -294,12 +295,21 @@ class MassEstimator:
         Filter, noise and gate settings.
     prior_kg : (float, float)
         The prior range [lo, hi] of the object's mass [kg], used at each seal.
+    geometry : BellowsGeometry, optional
+        The bellows placement (``arm.bellows_angles_deg``) through which the measured bellows
+        pressures [bar] become (p̄, Δp_α, Δp_β) [bar] (:func:`softarm.allocation.xi_inverse`);
+        default the paper's (0°, 120°, 240°).
     """
 
     def __init__(
-        self, model: LPVModelLike, config: MassEstimatorConfig, prior_kg: tuple[float, float]
+        self,
+        model: LPVModelLike,
+        config: MassEstimatorConfig,
+        prior_kg: tuple[float, float],
+        geometry: BellowsGeometry | None = None,
     ) -> None:
         self.model, self.cfg, self.prior = model, config, prior_kg
+        self.geometry = geometry
         lam = 2.0 * math.pi * config.filter_hz
         self.filter = RegressorFilter(lam, config.dt_s, N_CHANNELS)
         self.n_corr = max(1.0, 2.0 / (lam * config.dt_s))
@@ -371,7 +381,7 @@ class MassEstimator:
         self, theta: tuple[float, float], p_bar: Array, pbar_sched: float
     ) -> tuple[Array, tuple[float, float]]:
         """Raw channels (see the module constants) and (d_α, d_β) at p̄."""
-        _, dpa, dpb = xi_inverse(float(p_bar[0]), float(p_bar[1]), float(p_bar[2]))
+        _, dpa, dpb = xi_inverse(float(p_bar[0]), float(p_bar[1]), float(p_bar[2]), self.geometry)
         pa = self.model.axis_params("alpha", pbar_sched)
         pb = self.model.axis_params("beta", pbar_sched)
         if self.loaded and self.seal_theta is None:

@@ -62,7 +62,8 @@ class _Holds:
         beta = pp.pick_beta_deg + pp.seal_lift_deg  # where the estimate is formed: lifted pick
         self.traj = tr.hold(HOLD_S, pp.pick_alpha_deg, beta, pbar, load_kg, name="h", dt_s=self.dt)
         self.fb = te.feedback_config(cfg, model)
-        self.sp = start_setpoints(model, self.traj)
+        # the stated placement and orientation (arm.*), through the controller's settings
+        self.sp = start_setpoints(model, self.traj, self.fb)
         self.backend = cell.backend(load_kg=load_kg)
 
     def next(self) -> tuple[float, float, float]:
@@ -72,7 +73,7 @@ class _Holds:
         c, t = self.cfg, self.traj
         pol = TrackingPolicy(self.model, self.fb, t, None, None, c.safety.max_pressure_bar)
         log = run(self.backend, pol, t.n_samples, self.sp, c.learning.settle_s, None)
-        return _mean_regression(self.model, log, t.n_samples, self.pbar, self.dt)
+        return _mean_regression(self.model, log, t.n_samples, self.pbar, self.dt, self.fb.bellows)
 
     def close(self) -> None:
         self.backend.close()
@@ -108,15 +109,17 @@ def _pairs(cfg: Any, cell: Cell, model: Any, pbar: float) -> NDArray[np.float64]
 
 
 def _mean_regression(
-    model: Any, log: Any, n_samples: int, pbar: float, dt: float
+    model: Any, log: Any, n_samples: int, pbar: float, dt: float, geometry: Any = None
 ) -> tuple[float, float, float]:
-    """Mean (z_β, φ_β, z_α) of a fresh, uncalibrated estimator over the last ``AVERAGE_S`` of
-    a hold (sample period ``dt`` [s])."""
+    """Mean (z_β, φ_β, z_α) [N·m, N·m/kg, N·m] of a fresh, uncalibrated estimator over the
+    last ``AVERAGE_S`` of a hold (sample period ``dt`` [s], applied p̄ ``pbar`` [bar]);
+    ``geometry`` the stated bellows placement (:class:`softarm.allocation.BellowsGeometry`,
+    default the paper's) through which the measured pressures become Δp."""
     from softarm.control.mass_estimator import MassEstimator, MassEstimatorConfig
 
     # the regressor of a load hanging on the arm all along (F[s φ] = F φ): no hold-off, so no
     # transition window either
-    est = MassEstimator(model, MassEstimatorConfig(dt_s=dt, holdoff_s=0.0), (0.0, 1.0))
+    est = MassEstimator(model, MassEstimatorConfig(dt_s=dt, holdoff_s=0.0), (0.0, 1.0), geometry)
     est.on_seal()
     zs, ps, za = [], [], []
     th: tuple[float, float] | None = None

@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from softarm.allocation import BellowsGeometry
 from softarm.config import StackConfig
 from softarm.control.mass_estimator import MassEstimator, MassEstimatorConfig, RateLimiter
 from softarm.control.release_timing import ReleaseTiming
@@ -107,6 +108,7 @@ def policy_factory(
     )
     rate = me.rate_limit_kg_s
     eject = eject_model(cfg, model)
+    bellows = BellowsGeometry(cfg.arm.bellows_angles_deg)  # the measured pressures' ξ⁻¹
 
     timing = release_timing
     if ppc.release_ff and timing is None:
@@ -144,7 +146,7 @@ def policy_factory(
             ramp_steps=ramp,
             confirm_by=t.phase("adhere").stop + round(ppc.grip_timeout_s / t.dt_s),
             retract_end=t.phase("retract").stop,
-            estimator=MassEstimator(model, est_cfg, prior),
+            estimator=MassEstimator(model, est_cfg, prior, bellows),
             limiter=RateLimiter(rate, t.dt_s, down_kg_s=me.rate_down_kg_s),
             use_estimate=unknown,
             eject=eject if ppc.eject_adapt else None,
