@@ -140,3 +140,14 @@ def test_fake_arm_is_built_with_the_stated_placement() -> None:
     assert (meas.alpha_rad, meas.beta_rad) == pytest.approx(want, rel=1e-9)
     paper = fake_cell(load_config()).backend().reset(sp)
     assert abs(paper.beta_rad - want[1]) > 0.1 * abs(want[1])
+
+
+def test_constrained_update_refuses_another_placement() -> None:
+    """The constrained update's bellows rows are the paper's ξ: another placement is refused
+    (naming both keys), not limited through the paper's pressures."""
+    with pytest.raises(ConfigError, match=r"learning\.constraints.*arm\.bellows_angles_deg"):
+        load_config(overrides=["learning.constraints=true", "arm.bellows_angles_deg=[0,100,230]"])
+    assert load_config(overrides=["learning.constraints=true"]).learning.constraints
+    assert (
+        load_config(overrides=["arm.bellows_angles_deg=[0,100,230]"]).learning.constraints is False
+    )

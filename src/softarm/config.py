@@ -974,6 +974,7 @@ class StackSections(_Frozen):
             )
         _check_identification_levels(self.experiments.identification, (lo, hi))
         _check_output_room(self)
+        _check_constrained_placement(self)
         if self.control.eject_boost != "none" and self.pick_and_place.mass_schedule != "measured":
             raise ValueError(
                 f"control.eject_boost={self.control.eject_boost!r} needs "
@@ -1016,6 +1017,20 @@ def _check_output_room(cfg: StackSections) -> None:
         f"space the bellows more evenly (max n / min n is {ratio:.3g} here; p̄ = {hi:g} bar needs "
         f"it below {room / hi:.3g})"
     )
+
+
+def _check_constrained_placement(cfg: StackSections) -> None:
+    """``learning.constraints`` only with the paper's bellows placement: the constrained
+    update's pressure and rate rows (:mod:`softarm.ilc.constrained_rows`) are the pieces of the
+    paper's ξ (eqs. 3-7), not yet those of another ``arm.bellows_angles_deg`` (where
+    p_X − p̄ also depends on p̄); refused rather than limiting the wrong pressures."""
+    angles = tuple(float(a) for a in cfg.arm.bellows_angles_deg)
+    if cfg.learning.constraints and angles != PAPER_ANGLES_DEG:
+        raise ValueError(
+            f"learning.constraints=true needs the paper's arm.bellows_angles_deg "
+            f"{list(PAPER_ANGLES_DEG)}, got {list(angles)}: the constrained update's bellows "
+            "rows (softarm.ilc.constrained_rows) are the paper's ξ only"
+        )
 
 
 def _check_identification_levels(ident: Identification, pbar_range: tuple[float, float]) -> None:
