@@ -63,3 +63,55 @@ def test_stated_delay_and_compensation() -> None:
     np.testing.assert_allclose([p.G for p in back], want, rtol=1e-12)
     with pytest.raises(ValueError, match="transport_delay_s"):
         resolve_transport_delay(pts, J, -0.1)
+
+
+# The twin's stepped sine (0.3-10 Hz, 20 points) and a twin-like FRF: the paper's structure with
+# J = (M/4) R0² of the twin, times a 3 % creep (a gain that falls by ~2 % from 0.3 to 0.8 Hz,
+# as the twin's viscoelastic bellows do) and the 20 Hz link mode (+33 % at 10 Hz).
+TWIN_J = 0.0060517205
+TWIN_FREQS = np.array([0.2994, 0.3597, 0.4348, 0.5208, 0.625, 0.7576, 0.9091, 1.087, 1.3158,
+                       1.5625, 1.9231, 2.2727, 2.7778, 3.3333, 3.8462, 5.0, 5.5556, 7.1429, 8.3333,
+                       10.0])  # fmt: skip
+
+
+def _twin_like(tau: float, creep: float = 0.03) -> dict:
+    r"""Both axes at 1.0 and 1.2 bar: :math:`G_3 (1 + c/(1 + 0.3 s))/(1 + c)\,
+    \omega_l^2/(s^2 + 0.1 \omega_l s + \omega_l^2)\, e^{-s\tau}`, 0.2 % noise variances."""
+    out: dict = {}
+    s = 2j * np.pi * TWIN_FREQS
+    wl = 2 * np.pi * 20.0
+    for ax in ("alpha", "beta"):
+        out[ax] = {}
+        for pb, k in ((1.0, 8.9), (1.2, 9.8)):
+            g = (lti.frf(AxisParams(8.2 * k / 8.9, 0.003, 0.136, k), TWIN_J, s)
+                 * (1 + creep / (1 + 0.3 * s)) / (1 + creep)
+                 * wl**2 / (s**2 + 0.1 * wl * s + wl**2) * np.exp(-s * tau))  # fmt: skip
+            out[ax][pb] = [
+                FrequencyPoint(float(f), complex(x), float((2e-3 * abs(x)) ** 2), 6, DIAG)
+                for f, x in zip(TWIN_FREQS, g, strict=True)
+            ]
+    return out
+
+
+def test_twin_like_creep_does_not_alias_the_delay() -> None:
+    """A 37 ms delay (the twin's 30 ms line and its ~7 ms dead time) with the twin's creep: no
+    physical linear fit exists near the true τ on the points below 1 Hz, only at aliases near
+    τ_max = 0.75/f_min = 2.5 s. The old coarse-to-fine search, which started on those points
+    and stayed within ±2 coarse steps, returned 2.44 s; the full-band grid finds the delay
+    (the link mode biases it by ~6 ms, as on the twin)."""
+    est = estimate_transport_delay(_twin_like(0.037), TWIN_J)
+    assert abs(est.delay_s - 0.037) < 0.01, est
+    assert est.std_s < 2e-3 and est.chi2_ratio > 2
+
+
+def test_candidate_windows_extend_over_unphysical_grid_points() -> None:
+    """A grid point without a physical linear fit (inf) is no evidence against τ: the window of
+    a neighbouring minimum covers it; without any finite cost the whole grid is scanned."""
+    from softarm.sysid.delay import MAX_WINDOW_STEPS, _candidate_windows
+
+    inf = np.inf
+    costs = np.array([5.0, 3.0, 4.0, inf, inf, 2.0, inf, 9.0, 1.0, 8.0])
+    assert _candidate_windows(costs) == [(7, 9), (2, 7), (0, 2)]
+    assert _candidate_windows(np.full(5, inf)) == [(0, 4)]
+    long = np.concatenate([[1.0], np.full(20, inf), [2.0]])
+    assert _candidate_windows(long)[0] == (0, MAX_WINDOW_STEPS)

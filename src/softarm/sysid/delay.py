@@ -10,12 +10,30 @@ with one τ [s] for both axes and every p̄ (the pneumatic lines and the valve b
 not depend on the stiffness). τ is found by *profiling*: for a candidate τ the points are
 multiplied by :math:`e^{i\omega\tau}` and the rational model is fitted per axis and level
 (:func:`softarm.sysid.fit.fit_axis`, relative-error weights with a floor of ``REL_FLOOR``); the
-profile :math:`\chi^2(\tau)` is the sum of the weighted residuals. The phase of a delay wraps,
-so the profile has local minima every :math:`1/f` — the search is coarse to fine: first with the
-points below 1 Hz on a grid of 1/(8 f) steps over [0, τ_max], then adding the higher
-frequencies with the grid step shrinking accordingly, and last a bounded scalar minimisation
-over every level. τ and T are not confused: a lag T also attenuates (|G| falls as
-:math:`1/\sqrt{1 + \omega^2 T^2}`), a delay does not.
+profile :math:`\chi^2(\tau)` is the sum of the weighted residuals.
+
+The search. The phase of a delay wraps, so the profile of the full band has a local minimum
+about every :math:`1/f_{max}`; a search must sample it finer than that and must judge every
+candidate on *all* frequencies:
+
+1. a grid of step :math:`h = 1/(8 f_{max})` over :math:`[0, \tau_{max}]` of the cheap linear
+   (Levy / Sanathanan–Koerner) cost of the middle level of each axis over the whole band
+   (:func:`softarm.sysid.fit.linear_fit_cost`, ``inf`` where no physical candidate exists);
+2. the ``N_CANDIDATES`` lowest local minima of that grid are candidates. A run of grid points
+   with no physical linear candidate next to a candidate is not evidence against it (the linear
+   estimate of a structure with viscoelastic creep or a link mode is often unphysical near the
+   true τ): the candidate's window extends over that run (at most ``MAX_WINDOW_STEPS`` steps
+   each side) and is scanned with the output-error fits (:func:`softarm.sysid.fit.fit_axis`) of
+   the same levels; without any physical grid point the whole range is scanned that way;
+3. the best of those output-error costs is refined by a bounded scalar minimisation of the
+   profile of every level over ±h.
+
+A coarse-to-fine search that first fits only the points below 1 Hz is *not* used: there the
+delay's phase (13° at 1 Hz for 37 ms) is below the misfit of the structure to the twin's
+creep (the gain *falls* by 2 % from 0.3 to 0.8 Hz), no physical linear fit exists near the true
+τ, and the only physical ones lie at aliases near τ_max (2.43 s for a 37 ms delay); a search
+confined to ±2 coarse steps around such a point cannot come back. τ and T are not confused: a
+lag T also attenuates (|G| falls as :math:`1/\sqrt{1 + \omega^2 T^2}`), a delay does not.
 
 Uncertainty: :math:`\sigma_\tau^2 = 2 s^2 / (\partial^2 \chi^2 / \partial \tau^2)` from the
 curvature of the profile at the optimum (central difference), with
@@ -40,7 +58,8 @@ from softarm.sysid.fit import fit_axis, linear_fit_cost
 Points = Mapping[Axis, Mapping[float, Sequence[FrequencyPoint]]]
 REL_FLOOR = 0.02  # relative error floor of the profile's weights (model error of the structure)
 MIN_DELAY_S = 1e-3  # below one inner tick a delay is indistinguishable from the lag T
-_STAGES_HZ = (1.0, 3.0, math.inf)  # coarse-to-fine frequency bands of the search
+N_CANDIDATES = 3  # local minima of the linear grid judged by the output-error fits
+MAX_WINDOW_STEPS = 8  # grid steps a window extends over points without a physical linear fit
 
 
 @dataclass(frozen=True)
@@ -126,10 +145,34 @@ class _Profile:
         return total
 
 
-def _grid_search(profile: _Profile, lo: float, hi: float, f_max_hz: float, step: float) -> float:
-    grid = np.arange(lo, hi + 0.5 * step, step)
-    costs = [profile(float(t), f_max_hz) for t in grid]
-    return float(grid[int(np.argmin(costs))])
+def _candidate_windows(costs: np.ndarray) -> list[tuple[int, int]]:
+    """Index windows [i0, i1] of the grid around its best local minima (module docstring, 2).
+
+    A local minimum is a finite cost not above its finite neighbours; its window extends over
+    adjacent runs of ``inf`` (no physical linear fit) by at most ``MAX_WINDOW_STEPS``. Without a
+    finite cost the window is the whole grid.
+    """
+    n = costs.size
+    fin = np.isfinite(costs)
+    if not np.any(fin):
+        return [(0, n - 1)]
+    minima: list[int] = []
+    for j in np.flatnonzero(fin).tolist():
+        left = costs[j - 1] if j > 0 else math.inf
+        right = costs[j + 1] if j + 1 < n else math.inf
+        if costs[j] <= left and costs[j] <= right:
+            minima.append(int(j))
+    minima.sort(key=lambda j: float(costs[j]))
+    out: list[tuple[int, int]] = []
+    for i in minima[:N_CANDIDATES]:
+        i0 = i - 1
+        while i0 > 0 and not fin[i0] and i - i0 < MAX_WINDOW_STEPS:
+            i0 -= 1
+        i1 = i + 1
+        while i1 < n - 1 and not fin[i1] and i1 - i < MAX_WINDOW_STEPS:
+            i1 += 1
+        out.append((max(i0, 0), min(i1, n - 1)))
+    return out
 
 
 def estimate_transport_delay(
@@ -153,24 +196,26 @@ def estimate_transport_delay(
         raise ValueError("need at least 4 frequencies to estimate a transport delay")
     f_min, f_top = freqs[0], freqs[-1]
     tau_max = min(5.0, 0.75 / f_min) if max_delay_s is None else float(max_delay_s)
-    # the coarse stages use the middle level of each axis (τ is common to all)
+    # the grid uses the middle level of each axis (τ is common to all)
     mids = []
     for levels in points.values():
         keys = sorted(levels)
         if keys:
             mids.append(list(levels[keys[len(keys) // 2]]))
-    coarse = _Profile(mids, inertia_kg_m2, linear=True)
-    lo, hi, tau = 0.0, tau_max, 0.0
-    for band in _STAGES_HZ:
-        f_band = min(band, f_top)
-        if sum(f <= f_band for f in freqs) < 4:
-            continue
-        step = 1.0 / (8.0 * f_band)
-        tau = _grid_search(coarse, lo, hi, f_band, step)
-        lo, hi = max(0.0, tau - 2 * step), min(tau_max, tau + 2 * step)
-    full = _Profile(groups, inertia_kg_m2, warm=True)
-    full(tau)  # the warm starts: fits at the coarse optimum
     step = 1.0 / (8.0 * f_top)
+    grid = np.arange(0.0, tau_max + 0.5 * step, step)
+    grid = grid[grid <= tau_max + 1e-12]
+    linear = _Profile(mids, inertia_kg_m2, linear=True)
+    costs = np.array([linear(float(t)) for t in grid])
+    output_error = _Profile(mids, inertia_kg_m2)
+    judged: dict[int, float] = {}
+    for i0, i1 in _candidate_windows(costs):
+        for i in range(i0, i1 + 1):
+            if i not in judged:
+                judged[i] = output_error(float(grid[i]))
+    tau = float(grid[min(judged, key=lambda i: (judged[i], i))])
+    full = _Profile(groups, inertia_kg_m2, warm=True)
+    full(tau)  # the warm starts: fits at the grid's optimum
     res = minimize_scalar(
         full, bounds=(max(0.0, tau - step), min(tau_max, tau + step)), method="bounded",
         options={"xatol": 2e-4},
