@@ -250,3 +250,18 @@ def test_plots_skip_non_finite_traces(tmp_path: Path) -> None:
         texts = [t.get_text() for a in fig.axes for t in a.texts]
         assert any("not drawn (non-finite values)" in t for t in texts), texts
     json.dumps(res.summary, default=str)
+
+
+def test_rejected_model_carries_the_delay_and_the_message_names_it() -> None:
+    """The gate sees the model with its transport delay: ``model_rejected.json`` holds the τ
+    the fits were made with, and the one-line message names it."""
+
+    def truth(pb: float) -> AxisParams:
+        return AxisParams(eta=300.0, T=0.03, d=0.03 + 0.01 * pb, k=0.4 + 0.6 * pb)
+
+    segs = _segments((0.5, 1.5, 2.5), noise_rad=2e-4, seed=3, truth=truth)
+    with pytest.raises(ImplausibleModelError) as exc:
+        identify(segs, M, R0, zoh_rate_hz=FS, transport_delay_s=0.05)
+    assert exc.value.model is not None and exc.value.model.transport_delay_s == 0.05
+    msg = _one_line(exc.value)
+    assert "DC gain eta/k" in msg and "transport delay τ = 0.05 ± 0 s, stated" in msg, msg

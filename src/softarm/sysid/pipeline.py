@@ -22,7 +22,7 @@ from softarm.model.lpv import PARAM_UNITS, LPVModel
 from softarm.model.params import AXES, Axis, inertia
 from softarm.model.plausibility import ImplausibleModelError, check_model
 from softarm.sysid.csvdata import Segment
-from softarm.sysid.delay import compensate, resolve_transport_delay
+from softarm.sysid.delay import DelayEstimate, compensate, resolve_transport_delay
 from softarm.sysid.estimator import FrequencyPoint, correlate, samples_per_period, sine_fit
 from softarm.sysid.fit import AxisFit, fit_axis
 from softarm.sysid.lag import fit_axis_lag
@@ -215,9 +215,9 @@ def identify(
         model, polys = fit_lpv(
             fits, link_mass_kg, radius_m, pbar_range_bar=pbar_range_bar, max_degree=max_degree,
         )  # fmt: skip
-        if check:
-            _gate(model, points)
         model = replace(model, transport_delay_s=delay.delay_s, transport_delay_std_s=delay.std_s)
+        if check:
+            _gate(model, points, delay)
     summary = _summary(points, fits, polys)
     summary["transport_delay"] = delay.as_dict()
     for ax in AXES:
@@ -271,8 +271,17 @@ def check_sign(
             )
 
 
-def _gate(model: LPVModel, points: dict[Axis, dict[float, list[FrequencyPoint]]]) -> None:
-    """Plausibility gate with the data checks; the rejected model rides on the exception."""
+def _gate(
+    model: LPVModel,
+    points: dict[Axis, dict[float, list[FrequencyPoint]]],
+    delay: DelayEstimate | None = None,
+) -> None:
+    r"""Plausibility gate with the data checks; the rejected model rides on the exception.
+
+    The model already carries its transport delay τ (a rejected ``model_rejected.json`` shows
+    the τ the fits were made with); with ``delay`` the message names τ, its σ and its source
+    (the points were compensated by :math:`e^{i\omega\tau}` before the fits).
+    """
     lowest = {ax: {pb: (min(pts, key=lambda p: p.freq_hz).freq_hz,
                         min(pts, key=lambda p: p.freq_hz).G) for pb, pts in points[ax].items()}
               for ax in AXES}  # fmt: skip
@@ -280,6 +289,14 @@ def _gate(model: LPVModel, points: dict[Axis, dict[float, list[FrequencyPoint]]]
     try:
         check_model(model, source="identification", lowest=lowest, f_min_hz=f_min)
     except ImplausibleModelError as exc:
+        if delay is not None:
+            raw = f", raw estimate {delay.estimate_s:.4g} s" if delay.delay_s == 0 else ""
+            err = ImplausibleModelError(
+                f"{exc} (fitted with transport delay τ = {delay.delay_s:.4g} ± "
+                f"{delay.std_s:.2g} s, {delay.source}{raw})"
+            )
+            err.model = model
+            raise err from None
         exc.model = model
         raise
 
