@@ -121,3 +121,30 @@ def test_header_only_file_with_metadata_is_refused(tmp_path: Path) -> None:
     p.write_text("# latency_s=0\n" + ",".join(HEADER) + "\n")
     with pytest.raises(DataFileError, match=r":3:1: no data rows"):
         read_csv(p)
+
+
+def test_inferred_hold_is_snapped_within_its_own_resolution(tmp_path: Path) -> None:
+    """A 50 Hz hold logged at 125 Hz: the runs (3, 2, 3, 2, ...) of each segment start and end
+    within a row of a hold instant, so the rate measured from them is off by ~2e-4 (50.0118 Hz
+    here), beyond the 1e-5 of a stated rate but within the inference's resolution
+    ``hold_rtol`` (~8e-4): the hold is snapped to f_s · 2/5 = 50 Hz and corrected at
+    lcm(125, 50) = 250 Hz (before: no correction, and a false τ of ~1.6 ms)."""
+    df = read_csv(Recording(125, 50).write(tmp_path / "r125.csv"))
+    inf = infer_hold(df.segments)
+    assert inf.kind == "held" and inf.hold_hz is not None and inf.hold_hz != 50.0
+    assert abs(inf.hold_hz / 50.0 - 1) < inf.hold_rtol < 1e-3
+    assert correction_rate(125.0, inf.hold_hz) is None  # the exact-ratio test alone fails
+    tm = resolve_timing(df.segments, df.meta)
+    assert tm.input_hold_hz == 50.0 and tm.zoh_rate_hz == 250.0
+
+
+def test_hold_near_but_not_at_a_ratio_is_not_snapped() -> None:
+    """200/π Hz logged at 200 Hz is within 4e-4 of 22/7, but its runs drift: not a lattice."""
+    from softarm.sysid.hold import _lattice
+
+    fh, fs = 200 / np.pi, 200.0
+    change = np.unique(np.ceil(np.arange(0, 2000) / fh * fs - 1e-9).astype(int))
+    runs = [np.diff(change)]
+    assert _lattice(runs, fs, fh, 1e-3) is None
+    change5 = np.unique(np.ceil(np.arange(0, 2000) / 50.0 * 125.0 - 1e-9).astype(int))
+    assert _lattice([np.diff(change5)], 125.0, 50.0068, 1e-3) == 50.0

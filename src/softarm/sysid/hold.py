@@ -55,7 +55,7 @@ HoldKind = Literal["held", "continuous", "irregular", "unknown"]
 
 @dataclass(frozen=True)
 class HoldInference:
-    """What the Δp columns of a recording show.
+    r"""What the Δp columns of a recording show.
 
     Attributes
     ----------
@@ -68,12 +68,26 @@ class HoldInference:
         Median logging rate [Hz].
     single_row_fraction : float
         Share of runs (rows between changes) that are a single row.
+    hold_rtol : float
+        Resolution of ``hold_hz`` (relative): a hold instant is seen at the first row after it,
+        up to one row :math:`1/f_s` late, and each time stamp carries its jitter, so the span of
+        the lattice runs of segment j is known to :math:`1/f_s + 3 \sigma_{\Delta t}`
+        (:math:`\sigma_{\Delta t}` the std of the time steps near the median) and
+        :math:`\delta f_h / f_h \le \sum_j (1/f_s + 3\sigma_{\Delta t}) / \sum_j S_j`
+        over the spans :math:`S_j` [s]; NaN unless held.
+    lattice_hz : float or None
+        :math:`f_s q / p` [Hz] when ``hold_hz`` is within ``hold_rtol`` of a ratio
+        :math:`f_s / f_h = p / q` (q <= ``MAX_RATIO_DENOMINATOR``) *and* the runs repeat with
+        that period: every q consecutive lattice runs span exactly p rows (a rate near but not
+        at the ratio, e.g. 200/π Hz at 200 Hz against 22/7, drifts by a row somewhere).
     """
 
     kind: HoldKind
     hold_hz: float | None
     sample_rate_hz: float
     single_row_fraction: float
+    hold_rtol: float = math.nan
+    lattice_hz: float | None = None
 
 
 @dataclass(frozen=True)
@@ -117,6 +131,8 @@ class Timing:
             "inferred": {
                 "kind": self.inference.kind,
                 "hold_hz": self.inference.hold_hz,
+                "hold_rtol": self.inference.hold_rtol,
+                "lattice_hz": self.inference.lattice_hz,
                 "sample_rate_hz": self.inference.sample_rate_hz,
             },
             "warnings": list(self.warnings),
@@ -152,7 +168,31 @@ def infer_hold(segments: Sequence[Segment]) -> HoldInference:
     if float(np.mean(regular)) < REGULAR_FRACTION:
         return HoldInference("irregular", None, fs, single)
     hold = float(np.sum(regular)) / (float(np.sum(lengths[regular])) / fs)
-    return HoldInference("held", _nice(hold), fs, single)
+    all_steps = np.concatenate(steps)
+    near = all_steps[np.abs(all_steps - np.median(all_steps)) < 0.5 * np.median(all_steps)]
+    sd = float(np.std(near)) if near.size > 1 else 0.0
+    rtol = len(runs) * (1.0 / fs + 3.0 * sd) / max(sum(spans), 1e-300)
+    return HoldInference("held", _nice(hold), fs, single, rtol, _lattice(runs, fs, hold, rtol))
+
+
+def _lattice(runs: Sequence[np.ndarray], fs: float, hold: float, rtol: float) -> float | None:
+    """The exact hold f_s q / p of a periodic run pattern (``HoldInference.lattice_hz``)."""
+    ratio = Fraction(fs / hold).limit_denominator(MAX_RATIO_DENOMINATOR)
+    p, q = ratio.numerator, ratio.denominator
+    if abs(float(ratio) * hold - fs) > max(rtol, 1e-5) * fs:
+        return None
+    lo, hi = math.floor(p / q), math.ceil(p / q)
+    n_windows = 0
+    for r in runs:
+        if r.size < q:
+            continue
+        ok = (r == lo) | (r == hi)
+        sums = np.convolve(r, np.ones(q, dtype=int), mode="valid")
+        clean = np.convolve(ok.astype(int), np.ones(q, dtype=int), mode="valid") == q
+        if np.any(sums[clean] != p):
+            return None
+        n_windows += int(np.sum(clean))
+    return fs * q / p if n_windows > 0 else None
 
 
 def _sample_rate(steps: np.ndarray) -> float:
@@ -179,6 +219,16 @@ def correction_rate(sample_rate_hz: float, hold_hz: float | None) -> float | Non
     if abs(float(ratio) * hold_hz - sample_rate_hz) > 1e-5 * sample_rate_hz:
         return None
     return float(hold_hz * ratio.numerator)  # f_h p = f_s q = lcm
+
+
+def _snap(inf: HoldInference) -> float | None:
+    r"""The inferred hold: its periodic lattice rate ``lattice_hz`` when it has one, else the
+    measured ``hold_hz``. A 50 Hz hold logged at 125 Hz measures 50.0068 Hz from the runs
+    (each segment's lattice runs start and end within a row of a hold instant): 1.4e-4 off,
+    beyond the 1e-5 of :func:`correction_rate`, within its resolution ``hold_rtol`` of 1.4e-3,
+    and its runs (3, 2) repeat exactly every 5 rows: 50 Hz.
+    """
+    return inf.lattice_hz if inf.lattice_hz is not None else inf.hold_hz
 
 
 def _close(a: float, b: float) -> bool:
@@ -228,7 +278,7 @@ def resolve_timing(
         hold = stated["input_hold_hz"]
         warn += _hold_contradiction(hold, inf, fs, name)
     else:
-        hold = inf.hold_hz
+        hold = _snap(inf)
         src["input_hold_hz"] = "inferred"
         if inf.kind == "irregular":
             warn.append(f"{name}: the Δp columns repeat irregularly (quantised?); treated as a "
