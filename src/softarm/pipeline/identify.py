@@ -28,6 +28,7 @@ from softarm.pipeline.identify_report import (
     identification_metrics,
 )
 from softarm.progress import progress_bar
+from softarm.sysid.delay import MIN_FREQUENCIES
 
 
 def identify(
@@ -149,15 +150,16 @@ def check_data_coverage(
             "another p̄ level"
         )
     freqs = sorted({float(seg.freq_hz) for seg in segments})
-    if transport_delay_s is None and len(freqs) < 4:
+    if transport_delay_s is None and len(freqs) < MIN_FREQUENCIES:
         raise UserError(_delay_frequencies_text(where, freqs))
 
 
 def _delay_frequencies_text(where: str, freqs: list[float]) -> str:
     listed = ", ".join(f"{f:g}" for f in freqs)
     return (
-        f"estimating the transport delay needs at least 4 distinct frequencies (freq_hz); "
-        f"{where} has {len(freqs)} ({listed} Hz): record at least 4, or state the delay, "
+        f"estimating the transport delay needs at least {MIN_FREQUENCIES} distinct frequencies "
+        f"(freq_hz); {where} has {len(freqs)} ({listed} Hz): record at least {MIN_FREQUENCIES}, "
+        "or state the delay, "
         "e.g. --set experiments.identification.transport_delay_s=0 for an arm without one"
     )
 
@@ -267,12 +269,7 @@ def _fit(
             note = f" (the rejected model is in {rejected_dir / 'model_rejected.json'})"
         raise UserError(f"identification failed: {exc}{note}") from None
     except ValueError as exc:
-        hint = ""
-        if "to estimate a transport delay" in str(exc):  # softarm.sysid.delay
-            hint = (
-                "; state experiments.identification.transport_delay_s to fit without estimating it"
-            )
-        raise UserError(f"identification failed: {exc}{hint}") from None
+        raise UserError(f"identification failed: {exc}") from None
     if result.model is None:
         raise UserError(
             "identification needs both axes with >= 3 frequencies at >= 2 p̄ levels; the data has "

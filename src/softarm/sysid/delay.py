@@ -55,6 +55,9 @@ from softarm.model.params import Axis, AxisParams
 from softarm.sysid.estimator import FrequencyPoint
 from softarm.sysid.fit import fit_axis, linear_fit_cost
 
+#: Distinct frequencies below which τ is not estimated (a common phase slope needs them).
+MIN_FREQUENCIES = 4
+
 Points = Mapping[Axis, Mapping[float, Sequence[FrequencyPoint]]]
 REL_FLOOR = 0.02  # relative error floor of the profile's weights (model error of the structure)
 MIN_DELAY_S = 1e-3  # below one inner tick a delay is indistinguishable from the lag T
@@ -192,8 +195,11 @@ def estimate_transport_delay(
     """
     groups = [list(pts) for levels in points.values() for pts in levels.values()]
     freqs = sorted({p.freq_hz for g in groups for p in g})
-    if len(freqs) < 4:
-        raise ValueError("need at least 4 frequencies to estimate a transport delay")
+    if len(freqs) < MIN_FREQUENCIES:
+        raise ValueError(
+            f"need at least {MIN_FREQUENCIES} frequencies to estimate a transport delay; state "
+            "experiments.identification.transport_delay_s to fit without estimating it"
+        )
     f_min, f_top = freqs[0], freqs[-1]
     tau_max = min(5.0, 0.75 / f_min) if max_delay_s is None else float(max_delay_s)
     # the grid uses the middle level of each axis (τ is common to all)
